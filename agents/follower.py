@@ -1,0 +1,64 @@
+"""A follower: its own sense message in, one of 8 headings out. Nothing else is read."""
+
+from __future__ import annotations
+
+import threading
+import time
+
+from swarm.bus import Bus
+from swarm.config import BusConfig, FollowerConfig
+from swarm.follower import FollowerController
+from swarm.messages import Cmd, Sense
+from swarm.policy.registry import make_policies
+from swarm.runtime.loop import RateLoop
+from swarm.runtime.shutdown import install_stop_flag
+from swarm.runtime.status import StatusReporter
+
+
+def main(bus_cfg: BusConfig, cfg: FollowerConfig, stop: threading.Event | None = None) -> int:
+    """Run the follower's control loop at ``cfg.rate_hz``.
+
+    The only subscription is ``sense/<own id>`` (decentralisation invariant, tested). Every tick
+    publishes a command; a follower that has lost sight of its reference commands zero.
+    """
+    stop = stop if stop is not None else install_stop_flag()
+    reach, keep = make_policies(cfg)
+    controller = FollowerController(cfg, reach, keep)
+    with Bus(bus_cfg, "follower", cfg.id) as bus:
+        sense = bus.latest(bus.keys.sense(cfg.id), Sense)
+        cmd = bus.publisher(bus.keys.cmd(cfg.id), Cmd)
+        status = StatusReporter(bus)
+        loop = RateLoop(cfg.rate_hz, stop)
+        window_start, window_ticks = time.monotonic(), 0
+        rate = 0.0
+        mode = "idle"
+        distance = float("nan")
+        while loop.wait():
+            fresh = sense.poll()
+            now = time.time()
+            if fresh is not None:
+                controller.observe(fresh, now)
+            d = controller.decide(now)
+            sent = cmd.send(robot=cfg.id, vx=d.vx, vy=d.vy, source_stamp=d.source_stamp)
+            if fresh is not None and d.source_stamp == fresh.stamp:
+                status.add_latency((sent.t - fresh.t) * 1000.0)
+            mode = d.mode
+            distance = d.target_distance if d.target_distance is not None else float("nan")
+            elapsed = time.monotonic() - window_start
+            if elapsed >= 1.0:
+                rate = (loop.ticks - window_ticks) / elapsed
+                window_start, window_ticks = time.monotonic(), loop.ticks
+            status.maybe_publish(counters=_counters(loop, rate, distance), mode=mode)
+        cmd.send(robot=cfg.id, vx=0.0, vy=0.0, source_stamp=None)
+        status.maybe_publish("stopping", _counters(loop, rate, distance), mode=mode, force=True)
+        time.sleep(0.05)
+    return 0
+
+
+def _counters(loop: RateLoop, rate: float, distance: float) -> dict[str, float]:
+    return {
+        "ticks": loop.ticks,
+        "missed_ticks": loop.missed,
+        "rate_hz": rate,
+        "target_distance_m": distance,
+    }

@@ -1,0 +1,66 @@
+"""The PyBullet simulator: commands in, ground truth out, paced to wall-clock time."""
+
+from __future__ import annotations
+
+import threading
+import time
+
+from swarm.bus import Bus
+from swarm.config import ArenaConfig, BusConfig, SimConfig, parse_obstacles
+from swarm.keys import last_part
+from swarm.messages import Cmd, Truth
+from swarm.runtime.loop import RateLoop
+from swarm.runtime.shutdown import install_stop_flag
+from swarm.runtime.status import StatusReporter
+from swarm.sim.spawn import spawn_positions
+from swarm.sim.world import World
+
+
+def main(
+    bus_cfg: BusConfig,
+    arena: ArenaConfig,
+    sim: SimConfig,
+    stop: threading.Event | None = None,
+) -> int:
+    """Step the world at ``sim.physics_hz``, publish truth at ``sim.truth_hz``."""
+    stop = stop if stop is not None else install_stop_flag()
+    start = (sim.leader_start[0], sim.leader_start[1]) if sim.leader_start else None
+    spawn = spawn_positions(
+        sim.robots, sim.leader, arena, start, sim.seed, parse_obstacles(arena.obstacles)
+    )
+    steps = max(1, round(sim.physics_hz / sim.truth_hz))
+    robots = set(sim.robots)
+    with World(arena, sim, spawn) as world, Bus(bus_cfg, "simulator", "sim") as bus:
+        cmds = bus.subscribe(bus.keys.cmd(), Cmd, capacity=8 * len(robots) + 64)
+        truth = {r: bus.publisher(bus.keys.truth(r), Truth) for r in sim.robots}
+        status = StatusReporter(bus)
+        loop = RateLoop(sim.truth_hz, stop if sim.realtime else threading.Event())
+        misaddressed = 0
+        while not stop.is_set() and loop.wait():
+            for key, cmd in cmds.drain():
+                robot = last_part(key)
+                if robot != cmd.robot or robot not in robots:
+                    misaddressed += 1
+                    bus.stats.dropped["cmd"] += 1
+                    continue
+                world.set_command(robot, cmd.vx, cmd.vy, world.time)
+            world.step(steps)
+            for robot, s in world.states().items():
+                truth[robot].send(
+                    robot=robot, x=s.x, y=s.y, vx=s.vx, vy=s.vy, sim_time=world.time
+                )
+            status.maybe_publish(counters=_counters(world, loop, misaddressed))
+        status.maybe_publish("stopping", _counters(world, loop, misaddressed), force=True)
+        time.sleep(0.05)  # let the last status leave before the session closes
+    return 0
+
+
+def _counters(world: World, loop: RateLoop, misaddressed: int) -> dict[str, float]:
+    return {
+        "ticks": loop.ticks,
+        "missed_ticks": loop.missed,
+        "sim_time": world.time,
+        "collisions": world.collisions,
+        "wall_contacts": world.wall_contacts,
+        "misaddressed_cmd": misaddressed,
+    }

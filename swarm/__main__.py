@@ -1,0 +1,7 @@
+"""``python -m swarm``: the same as the ``swarm`` console script."""
+
+import sys
+
+from swarm.cli import main
+
+sys.exit(main())

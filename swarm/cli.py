@@ -1,0 +1,261 @@
+"""The ``swarm`` command line: up, agent, inspect, bench, plot.
+
+Every option comes from a typed config dataclass (:mod:`swarm.config`); a bad value is a one-line
+error naming the option, with exit status 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import logging
+import sys
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any, NoReturn
+
+from swarm.config import (
+    ArenaConfig,
+    BusConfig,
+    ConfigError,
+    FollowerConfig,
+    LeaderConfig,
+    SimConfig,
+    TrackerConfig,
+    add_arguments,
+    from_args,
+    from_mapping,
+    load_file,
+)
+
+
+class _Parser(argparse.ArgumentParser):
+    """An ArgumentParser whose errors are one line naming the argument."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
+class UsageError(Exception):
+    """A one-line error for the user (exit status 2)."""
+
+
+# Sections of a config file and the options of each agent role.
+AGENT_SECTIONS: dict[str, tuple[tuple[str, type], ...]] = {
+    "router": (),
+    "simulator": (("arena", ArenaConfig), ("sim", SimConfig)),
+    "tracker": (("arena", ArenaConfig), ("tracker", TrackerConfig)),
+    "leader": (("leader", LeaderConfig),),
+    "follower": (("follower", FollowerConfig),),
+}
+
+UP_SECTIONS: tuple[tuple[str, type, str, tuple[str, ...]], ...] = (
+    ("arena", ArenaConfig, "", ()),
+    ("sim", SimConfig, "sim-", ("robots", "leader", "leader_start", "seed")),
+    ("tracker", TrackerConfig, "tracker-", ("leader", "seed")),
+    ("leader", LeaderConfig, "leader-", ("trajectory",)),
+    ("follower", FollowerConfig, "follower-", ("id", "offset", "follow", "policy")),
+)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The whole command-line surface."""
+    from swarm.runtime.up import UpConfig
+
+    root = _Parser(prog="swarm", description=__doc__.splitlines()[0])
+    root.add_argument("--log-level", default="WARNING", help="Python logging level")
+    sub = root.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    up = sub.add_parser("up", help="start a whole simulated formation run on this machine")
+    up.add_argument("--config", help="JSON/YAML file: UpConfig keys and sections arena, sim, ...")
+    add_arguments(up, UpConfig)
+    for _, cls, prefix, exclude in UP_SECTIONS:
+        add_arguments(up, cls, prefix, exclude)
+
+    agent = sub.add_parser("agent", help="run one process of one role (place roles on machines)")
+    roles = agent.add_subparsers(dest="role", required=True, parser_class=_Parser)
+    for role, sections in AGENT_SECTIONS.items():
+        p = roles.add_parser(role, help=f"run the {role} process")
+        p.add_argument("--config", help="JSON/YAML file with sections bus, " + ", ".join(
+            name for name, _ in sections) if sections else "JSON/YAML file with section bus")
+        add_arguments(p, BusConfig)
+        for _, cls in sections:
+            add_arguments(p, cls)
+
+    ins = sub.add_parser("inspect", help="list a run's live processes and their subscriptions")
+    add_arguments(ins, BusConfig)
+    ins.add_argument("--json", action="store_true", help="print JSON")
+
+    bench = sub.add_parser("bench", help="benchmarks (figures for docs/)")
+    kinds = bench.add_subparsers(dest="bench", required=True, parser_class=_Parser)
+    for name, text in (
+        ("formation", "formation error for follower counts x trajectories"),
+        ("scale", "latency and missed ticks against the number of followers"),
+    ):
+        b = kinds.add_parser(name, help=text)
+        b.add_argument("--followers", default="3,6" if name == "formation" else "3,20,50",
+                       help="comma-separated follower counts")
+        b.add_argument("--trajectory", default="circle,square" if name == "formation" else "circle",
+                       help="comma-separated trajectories")
+        b.add_argument("--duration", type=float, default=60.0 if name == "formation" else 30.0,
+                       help="seconds of each run after start-up")
+        b.add_argument("--seed", type=int, default=0, help="seed of every run")
+        b.add_argument("--spacing", type=float, default=0.3, help="formation spacing [m]")
+        b.add_argument("--out", default="runs/bench", help="directory of the runs and the summary")
+        b.add_argument("--port", type=int, default=7461, help="loopback port of the routers")
+        b.add_argument("--json", action="store_true", help="print the summary as JSON")
+
+    plot = sub.add_parser("plot", help="draw a run's paths and formation error from its --out")
+    plot.add_argument("run", help="a run directory written by swarm up --out")
+    plot.add_argument("--output", default="", help="PNG path (default: RUN/run.png)")
+    return root
+
+
+def _sections_from_file(path: str | None) -> dict[str, Any]:
+    return load_file(path) if path else {}
+
+
+def _section(cls: type, data: dict[str, Any], ns: argparse.Namespace, name: str,
+             prefix: str = "") -> Any:
+    raw = data.get(name, {})
+    if not isinstance(raw, dict):
+        raise ConfigError(f"--config: section {name!r} must be a mapping")
+    base = from_mapping(cls, raw, f"--config [{name}]")
+    return from_args(cls, ns, prefix, base=base)
+
+
+def _up(ns: argparse.Namespace) -> int:
+    from swarm.runtime.shutdown import install_stop_flag
+    from swarm.runtime.up import UpConfig, run_up
+
+    data = _sections_from_file(ns.config)
+    nested = {name: _section(cls, data, ns, name, prefix) for name, cls, prefix, _ in UP_SECTIONS}
+    top = {k: v for k, v in data.items() if k not in nested}
+    base = from_mapping(UpConfig, top, "--config")
+    cfg = dataclasses.replace(from_args(UpConfig, ns, base=base), **nested)
+    stop = install_stop_flag()
+    result = run_up(cfg, stop)
+    m = result.metrics
+    err = m.get("formation_error_m") or {}
+    lat = m.get("latency_ms") or {}
+    summary = (
+        f"swarm up: {cfg.followers} followers, formation error mean "
+        f"{_fmt(err.get('mean'))} m p95 {_fmt(err.get('p95'))} m, collisions "
+        f"{m.get('collisions')}, latency p50 {_fmt(lat.get('p50'), 1)} ms p99 "
+        f"{_fmt(lat.get('p99'), 1)} ms, missed ticks {m.get('missed_ticks')}/{m.get('ticks')}, "
+        f"dropped {m.get('dropped_messages')}; report in {result.out}"
+    )
+    print(summary)
+    if result.exit_code:
+        print(f"swarm up: error: {result.message}", file=sys.stderr)
+    return result.exit_code
+
+
+def _fmt(x: float | None, digits: int = 3) -> str:
+    return "n/a" if x is None else f"{x:.{digits}f}"
+
+
+def _agent(ns: argparse.Namespace) -> int:
+    data = _sections_from_file(ns.config)
+    bus = _section(BusConfig, data, ns, "bus")
+    sections = {name: _section(cls, data, ns, name) for name, cls in AGENT_SECTIONS[ns.role]}
+    runners: dict[str, Callable[[], int]] = {}
+    if ns.role == "router":
+        from agents import router
+
+        runners["router"] = lambda: router.main(bus)
+    elif ns.role == "simulator":
+        from agents import simulator
+
+        runners["simulator"] = lambda: simulator.main(bus, sections["arena"], sections["sim"])
+    elif ns.role == "tracker":
+        from agents import tracker
+
+        runners["tracker"] = lambda: tracker.main(bus, sections["arena"], sections["tracker"])
+    elif ns.role == "leader":
+        from agents import leader
+
+        runners["leader"] = lambda: leader.main(bus, sections["leader"])
+    else:
+        from agents import follower
+
+        runners["follower"] = lambda: follower.main(bus, sections["follower"])
+    return runners[ns.role]()
+
+
+def _inspect(ns: argparse.Namespace) -> int:
+    from swarm.bus import Bus
+    from swarm.runtime.introspect import subscriptions
+
+    bus_cfg = from_args(BusConfig, ns)
+    with Bus(bus_cfg, "inspect", "cli") as bus:
+        subs = subscriptions(bus.session, bus.keys)
+    subs.pop("inspect/cli", None)
+    if ns.json:
+        print(json.dumps({k: sorted(v) for k, v in subs.items()}, indent=2, sort_keys=True))
+    else:
+        for proc in sorted(subs):
+            print(f"{proc}: {', '.join(sorted(subs[proc])) or '(no subscriptions)'}")
+    return 0
+
+
+def _bench(ns: argparse.Namespace) -> int:
+    from swarm.bench import run_bench
+
+    return run_bench(ns)
+
+
+def _plot(ns: argparse.Namespace) -> int:
+    from swarm import formations
+    from swarm.metrics import Recording
+    from swarm.plot import plot_run
+
+    run = Path(ns.run)
+    try:
+        rec = Recording.load(run / "truth.npz")
+        form_data = load_file(run / "formation.json")
+        metrics = load_file(run / "metrics.json")
+    except (OSError, ValueError) as exc:
+        raise UsageError(f"{run}: not a run directory written by swarm up --out ({exc})") from None
+    form = formations.Formation(
+        offsets=tuple(tuple(o) for o in form_data["offsets"]),  # type: ignore[misc]
+        follow=tuple(form_data["follow"]),
+        ids=tuple(form_data["ids"]),
+    )
+    arena = metrics.get("config", {}).get("arena", {})
+    out = Path(ns.output) if ns.output else run / "run.png"
+    plot_run(rec, form, out, (arena.get("arena_width", 2.5), arena.get("arena_height", 2.0)))
+    print(out)
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``swarm`` console script."""
+    parser = build_parser()
+    ns = parser.parse_args(argv)
+    logging.basicConfig(level=ns.log_level.upper(), format="%(asctime)s %(name)s: %(message)s")
+    handlers: dict[str, Callable[[argparse.Namespace], int]] = {
+        "up": _up,
+        "agent": _agent,
+        "inspect": _inspect,
+        "bench": _bench,
+        "plot": _plot,
+    }
+    prog = f"swarm {ns.command}" + (f" {ns.role}" if ns.command == "agent" else "")
+    try:
+        return handlers[ns.command](ns)
+    except (ConfigError, UsageError) as exc:
+        print(f"{prog}: error: {exc}", file=sys.stderr)
+        return 2
+    except Exception as exc:
+        from swarm.bus import BusError
+
+        if isinstance(exc, BusError):
+            print(f"{prog}: error: {exc}", file=sys.stderr)
+            return 1
+        raise
+
+
+if __name__ == "__main__":
+    sys.exit(main())

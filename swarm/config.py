@@ -1,0 +1,388 @@
+"""Typed, frozen configuration for every process role.
+
+Each role has one frozen dataclass. Every field carries its help text (with units and frame) in
+``metadata["help"]``; :func:`add_arguments` turns a dataclass into ``--kebab-case`` options and
+:func:`from_args` builds it back, so the same class is filled from the command line, from a JSON or
+YAML file (:func:`load_file`), or from Python. :func:`to_argv` renders a config as the arguments
+that reproduce it, which is how ``swarm up`` launches each process.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import math
+import types
+import typing
+from collections.abc import Collection, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, TypeVar
+
+import yaml
+
+from swarm import ROBOT_RADIUS_M
+
+T = TypeVar("T")
+
+
+class ConfigError(ValueError):
+    """A configuration value is invalid; the message names the option."""
+
+
+def opt(default: Any, help: str) -> Any:
+    """A dataclass field with a default and its help text (state units and frame)."""
+    if isinstance(default, list | dict):
+        raise TypeError("use tuples for sequence defaults: configs are frozen")
+    return field(default=default, metadata={"help": help})
+
+
+# --------------------------------------------------------------------------------------------
+# Role configurations
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class BusConfig:
+    """How a process joins the Zenoh network."""
+
+    mode: str = opt("client", "Zenoh mode of this process: client, peer or router")
+    connect: tuple[str, ...] = opt((), "Zenoh endpoints to connect to, e.g. tcp/127.0.0.1:7447")
+    listen: tuple[str, ...] = opt((), "Zenoh endpoints to listen on, e.g. tcp/0.0.0.0:7447")
+    zenoh_config: str = opt("", "path of a Zenoh JSON5 config file applied before the options")
+    multicast: bool = opt(False, "enable multicast scouting (off: connect to explicit endpoints)")
+    fleet: str = opt("default", "fleet name: all keys live under swarm/<fleet>/")
+
+    def __post_init__(self) -> None:
+        if self.mode not in ("client", "peer", "router"):
+            raise ConfigError(f"--mode must be client, peer or router, got {self.mode!r}")
+        if not self.fleet or "/" in self.fleet or "*" in self.fleet:
+            raise ConfigError(f"--fleet must be a non-empty name without '/' or '*': {self.fleet!r}")
+
+
+@dataclass(frozen=True)
+class ArenaConfig:
+    """The world shared by the simulator and the tracker."""
+
+    arena_width: float = opt(2.5, "arena size along x [m]; the arena spans [0, width]")
+    arena_height: float = opt(2.0, "arena size along y [m]; the arena spans [0, height]")
+    robot_radius: float = opt(ROBOT_RADIUS_M, "robot radius [m] (Sphero SPRK+: 0.0365)")
+    obstacles: str = opt(
+        "", "static cylinders 'x,y,r;x,y,r' [m, world frame] or a JSON/YAML file path"
+    )
+
+    def __post_init__(self) -> None:
+        _positive(self.arena_width, "--arena-width")
+        _positive(self.arena_height, "--arena-height")
+        _positive(self.robot_radius, "--robot-radius")
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    """The PyBullet simulator process."""
+
+    robots: tuple[str, ...] = opt(("leader", "f1", "f2", "f3"), "ids of the simulated robots")
+    leader: str = opt("leader", "id of the leader (placed on the trajectory's start)")
+    leader_start: tuple[float, ...] = opt((), "leader start x,y [m]; empty: arena centre")
+    seed: int = opt(0, "seed of the followers' random start positions")
+    physics_hz: float = opt(250.0, "physics rate [Hz] (>= 240)")
+    truth_hz: float = opt(50.0, "ground-truth publish rate [Hz]")
+    tau: float = opt(0.15, "time constant of the robots' first-order velocity loop [s]")
+    accel_limit: float = opt(1.5, "acceleration limit of the robots' velocity loop [m/s^2]")
+    max_speed: float = opt(1.0, "commanded speeds are clipped to this [m/s]")
+    cmd_timeout: float = opt(0.5, "a robot with no valid command for this long stops [s]")
+    realtime: bool = opt(True, "pace the physics to wall-clock time")
+
+    def __post_init__(self) -> None:
+        if not self.robots:
+            raise ConfigError("--robots must name at least one robot")
+        if len(set(self.robots)) != len(self.robots):
+            raise ConfigError(f"--robots has duplicate ids: {','.join(self.robots)}")
+        if self.physics_hz < 240:
+            raise ConfigError(f"--physics-hz must be >= 240, got {self.physics_hz}")
+        _positive(self.truth_hz, "--truth-hz")
+        _positive(self.tau, "--tau")
+        _positive(self.accel_limit, "--accel-limit")
+        _positive(self.cmd_timeout, "--cmd-timeout")
+        if self.leader_start and len(self.leader_start) != 2:
+            raise ConfigError("--leader-start must be x,y")
+
+
+@dataclass(frozen=True)
+class TrackerConfig:
+    """The tracker process (truth mode: ground truth plus modelled sensing errors)."""
+
+    camera: str = opt("truth", "input: truth (simulator ground truth)")
+    leader: str = opt("leader", "id of the leader, marked as such in sense messages")
+    rate_hz: float = opt(30.0, "pose/sense publish rate [Hz] (a camera's frame rate)")
+    sense_range: float = opt(3.0, "robots and obstacles within this distance are sensed [m]")
+    bearing_noise: float = opt(0.0, "std of Gaussian noise on each bearing [rad]")
+    distance_noise: float = opt(0.0, "std of Gaussian noise on each distance [m]")
+    position_noise: float = opt(0.0, "std of Gaussian noise on each pose coordinate [m]")
+    dropout: float = opt(0.0, "probability that one sensed entry is missing from a message")
+    message_dropout: float = opt(0.0, "probability that a whole pose/sense message is not sent")
+    delay: float = opt(0.0, "sensing latency added before publishing [s]")
+    truth_timeout: float = opt(0.5, "a robot whose truth is older than this is not seen [s]")
+    seed: int = opt(0, "seed of the sensing noise")
+
+    def __post_init__(self) -> None:
+        if self.camera != "truth":
+            raise ConfigError(f"--camera must be 'truth' (camera mode comes later): {self.camera!r}")
+        _positive(self.rate_hz, "--rate-hz")
+        _positive(self.sense_range, "--sense-range")
+        for name in ("bearing_noise", "distance_noise", "position_noise", "delay"):
+            if getattr(self, name) < 0:
+                raise ConfigError(f"--{_kebab(name)} must be >= 0")
+        for name in ("dropout", "message_dropout"):
+            if not 0 <= getattr(self, name) < 1:
+                raise ConfigError(f"--{_kebab(name)} must be in [0, 1)")
+
+
+@dataclass(frozen=True)
+class LeaderConfig:
+    """The leader process: a PID position controller on a moving reference."""
+
+    id: str = opt("leader", "robot id of the leader")
+    trajectory: str = opt("circle", "circle, square, or a CSV file with header x,y [m]")
+    size: float = opt(0.5, "circle radius or half the square's side [m]")
+    center: tuple[float, ...] = opt((1.25, 1.0), "centre x,y of circle/square [m, world frame]")
+    speed: float = opt(0.08, "speed of the reference along the trajectory [m/s]")
+    rate_hz: float = opt(20.0, "control rate [Hz]")
+    kp: float = opt(1.5, "PID proportional gain [1/s]")
+    ki: float = opt(0.1, "PID integral gain [1/s^2]")
+    kd: float = opt(0.05, "PID derivative gain [-]")
+    max_speed: float = opt(0.3, "command speed limit [m/s]")
+    pose_timeout: float = opt(0.5, "with no pose for this long the leader stops [s]")
+
+    def __post_init__(self) -> None:
+        _positive(self.size, "--size")
+        _positive(self.speed, "--speed")
+        _positive(self.rate_hz, "--rate-hz")
+        _positive(self.max_speed, "--max-speed")
+        if len(self.center) != 2:
+            raise ConfigError("--center must be x,y")
+
+
+@dataclass(frozen=True)
+class FollowerConfig:
+    """One follower process: local sensing in, one of 8 headings out."""
+
+    id: str = opt("f1", "robot id of this follower")
+    offset: tuple[float, ...] = opt((0.0, -0.3), "formation offset dx,dy from its reference [m]")
+    follow: str = opt("leader", "id of the robot whose position + offset is the target")
+    speed: float = opt(0.12, "constant speed of every action [m/s]")
+    rate_hz: float = opt(20.0, "control rate [Hz]")
+    policy: str = opt("baseline", "policy: baseline (classical)")
+    reach_in: float = opt(0.05, "switch reaching -> keeping within this target distance [m]")
+    reach_out: float = opt(0.15, "switch keeping -> reaching beyond this target distance [m]")
+    sense_timeout: float = opt(0.5, "with no sight of the reference for this long, stop [s]")
+    safety_distance: float = opt(0.1, "centre distance below which a heading is unsafe [m]")
+
+    def __post_init__(self) -> None:
+        if len(self.offset) != 2:
+            raise ConfigError("--offset must be dx,dy")
+        _positive(self.speed, "--speed")
+        _positive(self.rate_hz, "--rate-hz")
+        if not 0 < self.reach_in < self.reach_out:
+            raise ConfigError("--reach-in must be positive and below --reach-out")
+        _positive(self.sense_timeout, "--sense-timeout")
+        if self.follow == self.id:
+            raise ConfigError("--follow must name another robot than --id")
+
+
+# --------------------------------------------------------------------------------------------
+# Generic dataclass <-> argparse / file mapping
+# --------------------------------------------------------------------------------------------
+
+
+def _positive(value: float, name: str) -> None:
+    if not (math.isfinite(value) and value > 0):
+        raise ConfigError(f"{name} must be a positive number, got {value}")
+
+
+def _kebab(name: str) -> str:
+    return name.replace("_", "-")
+
+
+def _hints(cls: type) -> dict[str, Any]:
+    return typing.get_type_hints(cls)
+
+
+def _parse_scalar(kind: type, text: str, option: str) -> Any:
+    try:
+        if kind is bool:
+            low = text.strip().lower()
+            if low in ("1", "true", "yes", "on"):
+                return True
+            if low in ("0", "false", "no", "off"):
+                return False
+            raise ValueError(text)
+        return kind(text)
+    except ValueError:
+        raise ConfigError(f"{option}: expected {kind.__name__}, got {text!r}") from None
+
+
+def parse_value(hint: Any, text: str, option: str) -> Any:
+    """Parse ``text`` for a field of type ``hint``; tuples are comma-separated."""
+    origin = typing.get_origin(hint)
+    if origin is tuple:
+        (item,) = {a for a in typing.get_args(hint) if a is not Ellipsis}
+        parts = [p for p in (s.strip() for s in text.split(",")) if p]
+        values = tuple(_parse_scalar(item, p, option) for p in parts)
+        if item is float and not all(math.isfinite(v) for v in values):
+            raise ConfigError(f"{option}: values must be finite, got {text!r}")
+        return values
+    if origin in (typing.Union, types.UnionType):
+        raise TypeError("optional fields are not supported; use a sentinel default")
+    value = _parse_scalar(hint, text, option)
+    if hint is float and not math.isfinite(value):
+        raise ConfigError(f"{option}: value must be finite, got {text!r}")
+    return value
+
+
+def add_arguments(
+    parser: argparse.ArgumentParser,
+    cls: type,
+    prefix: str = "",
+    exclude: Collection[str] = (),
+) -> None:
+    """Add one ``--option`` per field of dataclass ``cls`` (defaults left unset: None).
+
+    Fields named in ``exclude`` and fields that are themselves dataclasses are skipped.
+    """
+    hints = _hints(cls)
+    group = parser.add_argument_group(cls.__name__, (cls.__doc__ or "").strip())
+    for f in dataclasses.fields(cls):
+        if f.name in exclude or dataclasses.is_dataclass(hints[f.name]):
+            continue
+        default = f.default
+        shown = ",".join(map(str, default)) if isinstance(default, tuple) else default
+        flag = hints[f.name] is bool
+        group.add_argument(
+            f"--{prefix}{_kebab(f.name)}",
+            dest=f"{prefix.replace('-', '_')}{f.name}",
+            metavar="BOOL" if flag else _metavar(hints[f.name]),
+            nargs="?" if flag else None,
+            const="true" if flag else None,
+            default=None,
+            help=f"{f.metadata.get('help', '')} (default: {shown})",
+        )
+
+
+def _metavar(hint: Any) -> str:
+    if typing.get_origin(hint) is tuple:
+        (item,) = {a for a in typing.get_args(hint) if a is not Ellipsis}
+        return f"{item.__name__.upper()},..."
+    return str(hint.__name__).upper()
+
+
+def from_args(cls: type[T], ns: argparse.Namespace, prefix: str = "", base: T | None = None) -> T:
+    """Build ``cls`` from parsed options, starting from ``base`` (or the defaults)."""
+    hints = _hints(cls)
+    values: dict[str, Any] = {}
+    for f in dataclasses.fields(cls):  # type: ignore[arg-type]
+        if dataclasses.is_dataclass(hints[f.name]):
+            continue
+        raw = getattr(ns, f"{prefix.replace('-', '_')}{f.name}", None)
+        if raw is not None:
+            values[f.name] = parse_value(hints[f.name], raw, f"--{prefix}{_kebab(f.name)}")
+    try:
+        if base is not None:
+            return dataclasses.replace(base, **values)  # type: ignore[type-var]
+        return cls(**values)
+    except TypeError as exc:  # pragma: no cover - programming error
+        raise ConfigError(str(exc)) from None
+
+
+def from_mapping(cls: type[T], data: dict[str, Any], where: str = "config") -> T:
+    """Build ``cls`` from a mapping (file contents); unknown keys are an error."""
+    hints = _hints(cls)
+    names = {f.name for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
+    values: dict[str, Any] = {}
+    for key, raw in data.items():
+        name = key.replace("-", "_")
+        if name not in names:
+            raise ConfigError(f"{where}: unknown option {key!r} for {cls.__name__}")
+        if dataclasses.is_dataclass(hints[name]):
+            if not isinstance(raw, dict):
+                raise ConfigError(f"{where}: section {key!r} must be a mapping")
+            values[name] = from_mapping(hints[name], raw, f"{where}: {key}")
+        elif isinstance(raw, str):
+            values[name] = parse_value(hints[name], raw, f"{where}: {key}")
+        elif typing.get_origin(hints[name]) is tuple:
+            values[name] = tuple(raw)
+        else:
+            values[name] = raw
+    return cls(**values)
+
+
+def load_file(path: str | Path) -> dict[str, Any]:
+    """Read a JSON or YAML mapping from ``path``."""
+    p = Path(path)
+    try:
+        text = p.read_text()
+    except OSError as exc:
+        raise ConfigError(f"cannot read {p}: {exc.strerror}") from None
+    try:
+        data = json.loads(text) if p.suffix == ".json" else yaml.safe_load(text)
+    except (json.JSONDecodeError, yaml.YAMLError) as exc:
+        raise ConfigError(f"{p}: not valid {'JSON' if p.suffix == '.json' else 'YAML'}: {exc}")
+    if not isinstance(data, dict):
+        raise ConfigError(f"{p}: expected a mapping at the top level")
+    return data
+
+
+def to_argv(cfg: Any, prefix: str = "") -> list[str]:
+    """Arguments that rebuild ``cfg`` through :func:`add_arguments`/:func:`from_args`.
+
+    Only fields that differ from the defaults are written.
+    """
+    argv: list[str] = []
+    for f in dataclasses.fields(cfg):
+        value = getattr(cfg, f.name)
+        if value == f.default:
+            continue
+        if isinstance(value, tuple):
+            text = ",".join(repr(v) if isinstance(v, float) else str(v) for v in value)
+        elif isinstance(value, float):
+            text = repr(value)
+        else:
+            text = str(value)
+        argv.append(f"--{prefix}{_kebab(f.name)}={text}")
+    return argv
+
+
+def to_dict(cfg: Any) -> dict[str, Any]:
+    """A JSON-ready mapping of a config (tuples become lists)."""
+    return {
+        k: list(v) if isinstance(v, tuple) else v for k, v in dataclasses.asdict(cfg).items()
+    }
+
+
+def parse_obstacles(spec: str) -> list[tuple[float, float, float]]:
+    """Static cylinders (x, y, r) [m, world frame] from ``'x,y,r;...'`` or a JSON/YAML file.
+
+    A file holds ``{"obstacles": [[x, y, r], ...]}``.
+    """
+    spec = spec.strip()
+    if not spec:
+        return []
+    rows: list[Sequence[Any]]
+    if spec.endswith((".json", ".yaml", ".yml")):
+        data = load_file(spec)
+        rows = data.get("obstacles", [])
+        if not isinstance(rows, list):
+            raise ConfigError(f"{spec}: 'obstacles' must be a list of [x, y, r]")
+    else:
+        rows = [part.split(",") for part in spec.split(";") if part.strip()]
+    out: list[tuple[float, float, float]] = []
+    for row in rows:
+        try:
+            x, y, r = (float(v) for v in row)
+        except (TypeError, ValueError):
+            raise ConfigError(f"--obstacles: each obstacle is x,y,r; got {row!r}") from None
+        if not all(math.isfinite(v) for v in (x, y, r)) or r <= 0:
+            raise ConfigError(f"--obstacles: need finite x,y and r > 0; got {row!r}")
+        out.append((x, y, r))
+    return out

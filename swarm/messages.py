@@ -1,0 +1,355 @@
+"""Every message of the system: one frozen dataclass per key family, one encode/decode pair.
+
+Wire format: a msgpack map. Every message carries
+
+- ``v``: the schema version (:data:`SCHEMA_VERSION`); a message of another version is rejected,
+- ``seq``: the sender's sequence number on that key (int >= 0),
+- ``t``: the sender's timestamp [s, Unix epoch, sender's clock].
+
+:func:`decode` validates types, lengths, finiteness and ranges and raises :class:`MessageError`
+on anything else; callers drop and count such messages (see :mod:`swarm.bus`). Key expressions
+are built by :mod:`swarm.keys`.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from collections.abc import Callable
+from dataclasses import dataclass, field, fields
+from typing import Any, ClassVar, TypeVar
+
+import msgpack
+
+SCHEMA_VERSION = 1
+"""Version of every schema in this module; bump on any incompatible change."""
+
+MAX_MESSAGE_BYTES = 1 << 20
+"""Larger payloads are rejected before unpacking [bytes]."""
+
+MAX_SPEED_M_S = 5.0
+"""Velocities beyond this are rejected as implausible for a Sphero [m/s]."""
+
+MAX_COORD_M = 1000.0
+"""Positions and distances beyond this are rejected [m]."""
+
+MAX_ENTRIES = 512
+"""Most entries in one sense message."""
+
+MAX_LATENCY_SAMPLES = 256
+"""Most latency samples in one status message."""
+
+ID_PATTERN = re.compile(r"^[A-Za-z0-9_.\-]{1,64}$")
+"""Robot, role and process ids: letters, digits, '_', '.', '-'; 1 to 64 characters."""
+
+MODES = ("reaching", "keeping", "lost", "idle")
+"""Follower control modes reported in status."""
+
+
+class MessageError(ValueError):
+    """A payload that is not a valid message of the expected schema."""
+
+
+# --------------------------------------------------------------------------------------------
+# Field validators
+# --------------------------------------------------------------------------------------------
+
+Check = Callable[[Any, str], Any]
+
+
+def _real(lo: float, hi: float) -> Check:
+    def check(x: Any, name: str) -> float:
+        if isinstance(x, bool) or not isinstance(x, int | float):
+            raise MessageError(f"{name}: expected a number, got {type(x).__name__}")
+        x = float(x)
+        if not math.isfinite(x):
+            raise MessageError(f"{name}: not finite")
+        if not lo <= x <= hi:
+            raise MessageError(f"{name}: {x} outside [{lo}, {hi}]")
+        return x
+
+    return check
+
+
+def _int(lo: int, hi: int) -> Check:
+    def check(x: Any, name: str) -> int:
+        if isinstance(x, bool) or not isinstance(x, int):
+            raise MessageError(f"{name}: expected an integer, got {type(x).__name__}")
+        if not lo <= x <= hi:
+            raise MessageError(f"{name}: {x} outside [{lo}, {hi}]")
+        return x
+
+    return check
+
+
+def _ident(x: Any, name: str) -> str:
+    if not isinstance(x, str) or not ID_PATTERN.match(x):
+        raise MessageError(f"{name}: not a valid id: {x!r}")
+    return x
+
+
+def _bool(x: Any, name: str) -> bool:
+    if not isinstance(x, bool):
+        raise MessageError(f"{name}: expected a boolean, got {type(x).__name__}")
+    return x
+
+
+def _choice(options: tuple[str, ...]) -> Check:
+    def check(x: Any, name: str) -> str:
+        if x not in options:
+            raise MessageError(f"{name}: {x!r} not one of {options}")
+        return str(x)
+
+    return check
+
+
+def _optional(inner: Check) -> Check:
+    def check(x: Any, name: str) -> Any:
+        return None if x is None else inner(x, name)
+
+    return check
+
+
+def _list_of(inner: Check, max_len: int) -> Check:
+    def check(x: Any, name: str) -> tuple[Any, ...]:
+        if not isinstance(x, list | tuple):
+            raise MessageError(f"{name}: expected a list, got {type(x).__name__}")
+        if len(x) > max_len:
+            raise MessageError(f"{name}: {len(x)} items, at most {max_len}")
+        return tuple(inner(item, f"{name}[{i}]") for i, item in enumerate(x))
+
+    return check
+
+
+def _counters(x: Any, name: str) -> dict[str, float]:
+    if not isinstance(x, dict) or len(x) > 64:
+        raise MessageError(f"{name}: expected a map of at most 64 counters")
+    out: dict[str, float] = {}
+    for k, val in x.items():
+        if not isinstance(k, str) or not ID_PATTERN.match(k):
+            raise MessageError(f"{name}: bad counter name {k!r}")
+        out[k] = _real(-1e15, 1e15)(val, f"{name}.{k}")
+    return out
+
+
+def _nested(cls: type[Message]) -> Check:
+    def check(x: Any, name: str) -> Any:
+        if not isinstance(x, dict):
+            raise MessageError(f"{name}: expected a map")
+        return _build(cls, x, name)
+
+    return check
+
+
+_COORD = _real(-MAX_COORD_M, MAX_COORD_M)
+_SPEED = _real(-MAX_SPEED_M_S, MAX_SPEED_M_S)
+_STAMP = _real(0.0, 1e11)
+
+
+def spec(check: Check, doc: str) -> Any:
+    """A message field: its validator and its documentation (units and frame)."""
+    return field(metadata={"check": check, "doc": doc})
+
+
+# --------------------------------------------------------------------------------------------
+# Messages
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Message:
+    """Base of all messages: the header every message carries."""
+
+    seq: int = field(metadata={"check": _int(0, 2**63 - 1), "doc": "sender's sequence number"})
+    t: float = field(metadata={"check": _STAMP, "doc": "send time [s, Unix epoch]"})
+
+    family: ClassVar[str] = ""
+
+
+@dataclass(frozen=True)
+class Truth(Message):
+    """Ground-truth state of one robot from the simulator (``truth/<robot>``)."""
+
+    robot: str = spec(_ident, "robot id")
+    x: float = spec(_COORD, "position x [m, world frame]")
+    y: float = spec(_COORD, "position y [m, world frame]")
+    vx: float = spec(_SPEED, "velocity x [m/s, world frame]")
+    vy: float = spec(_SPEED, "velocity y [m/s, world frame]")
+    sim_time: float = spec(_real(0.0, 1e9), "simulation time [s] since the world started")
+
+    family: ClassVar[str] = "truth"
+
+
+@dataclass(frozen=True)
+class Pose(Message):
+    """The tracker's estimate of one robot's own pose (``pose/<robot>``)."""
+
+    robot: str = spec(_ident, "robot id")
+    x: float = spec(_COORD, "position x [m, world frame]")
+    y: float = spec(_COORD, "position y [m, world frame]")
+    vx: float = spec(_SPEED, "velocity x [m/s, world frame]")
+    vy: float = spec(_SPEED, "velocity y [m/s, world frame]")
+    stamp: float = spec(_STAMP, "time the pose refers to (measurement time) [s, Unix epoch]")
+
+    family: ClassVar[str] = "pose"
+
+
+@dataclass(frozen=True)
+class SenseEntry(Message):
+    """One thing a robot senses: a robot or a static obstacle (inside :class:`Sense`).
+
+    The header fields are unused (0) inside a sense message.
+    """
+
+    id: str = spec(_ident, "id of the sensed robot or obstacle")
+    bearing: float = spec(_real(-math.pi, math.pi), "bearing [rad, world frame, -pi..pi]")
+    distance: float = spec(_real(0.0, MAX_COORD_M), "centre-to-centre distance [m]")
+    leader: bool = spec(_bool, "whether the sensed robot is the leader")
+    obstacle: bool = spec(_bool, "whether this is a static obstacle rather than a robot")
+    radius: float = spec(_real(0.0, 10.0), "radius of the sensed body [m]")
+
+
+@dataclass(frozen=True)
+class Sense(Message):
+    """One robot's local measurements (``sense/<robot>``): what it sees, relative to itself."""
+
+    robot: str = spec(_ident, "id of the sensing robot")
+    stamp: float = spec(_STAMP, "measurement time [s, Unix epoch]")
+    entries: tuple[SenseEntry, ...] = spec(
+        _list_of(lambda x, n: _nested(SenseEntry)(x, n), MAX_ENTRIES),
+        "everything seen within sensing range",
+    )
+
+    family: ClassVar[str] = "sense"
+
+
+@dataclass(frozen=True)
+class Cmd(Message):
+    """A velocity command to one robot (``cmd/<robot>``)."""
+
+    robot: str = spec(_ident, "id of the commanded robot")
+    vx: float = spec(_SPEED, "commanded velocity x [m/s, world frame]")
+    vy: float = spec(_SPEED, "commanded velocity y [m/s, world frame]")
+    source_stamp: float = spec(
+        _optional(_STAMP), "stamp of the sense/pose message this command was computed from [s]"
+    )
+
+    family: ClassVar[str] = "cmd"
+
+
+@dataclass(frozen=True)
+class Led(Message):
+    """LED colour and brightness of one robot (``led/<robot>``)."""
+
+    robot: str = spec(_ident, "robot id")
+    r: int = spec(_int(0, 255), "red [0..255]")
+    g: int = spec(_int(0, 255), "green [0..255]")
+    b: int = spec(_int(0, 255), "blue [0..255]")
+    brightness: float = spec(_real(0.0, 1.0), "brightness [0..1]")
+
+    family: ClassVar[str] = "led"
+
+
+@dataclass(frozen=True)
+class Status(Message):
+    """Health and counters of one process (``status/<role>/<id>``), about once a second."""
+
+    role: str = spec(_ident, "process role")
+    id: str = spec(_ident, "process id")
+    state: str = spec(_choice(("starting", "running", "stopping")), "life-cycle state")
+    counters: dict[str, float] = spec(
+        _counters,
+        "cumulative counters since start: rx, dropped, ticks, missed_ticks, ... (see docs)",
+    )
+    mode: str = spec(_optional(_choice(MODES)), "follower mode, None for other roles")
+    latency_ms: tuple[float, ...] = spec(
+        _list_of(_real(0.0, 1e6), MAX_LATENCY_SAMPLES),
+        "sense-to-command latencies [ms] measured since the previous status",
+    )
+
+    family: ClassVar[str] = "status"
+
+
+MESSAGE_TYPES: tuple[type[Message], ...] = (Truth, Pose, Sense, Cmd, Led, Status)
+"""Every top-level message class."""
+
+M = TypeVar("M", bound=Message)
+
+
+def _to_wire(msg: Message) -> dict[str, Any]:
+    out: dict[str, Any] = {"v": SCHEMA_VERSION}
+    for f in fields(msg):
+        value = getattr(msg, f.name)
+        if isinstance(value, tuple):
+            value = [_entry_to_wire(v) if isinstance(v, Message) else v for v in value]
+        out[f.name] = value
+    return out
+
+
+def _entry_to_wire(msg: Message) -> dict[str, Any]:
+    return {f.name: getattr(msg, f.name) for f in fields(msg) if f.name not in ("seq", "t")}
+
+
+def encode(msg: Message) -> bytes:
+    """Serialise ``msg`` to msgpack bytes."""
+    return msgpack.packb(_to_wire(msg), use_bin_type=True)
+
+
+def _build(cls: type[M], data: dict[Any, Any], where: str) -> M:
+    values: dict[str, Any] = {}
+    nested = cls is SenseEntry
+    for f in fields(cls):
+        if nested and f.name in ("seq", "t"):
+            values[f.name] = 0 if f.name == "seq" else 0.0
+            continue
+        if f.name not in data:
+            raise MessageError(f"{where}: missing field {f.name!r}")
+        values[f.name] = f.metadata["check"](data[f.name], f"{where}.{f.name}")
+    known = {f.name for f in fields(cls)} | {"v"}
+    extra = set(data) - known
+    if extra:
+        raise MessageError(f"{where}: unknown fields {sorted(map(str, extra))}")
+    return cls(**values)
+
+
+def decode(cls: type[M], payload: bytes | bytearray | memoryview) -> M:
+    """Parse and validate a payload as message type ``cls``; raise :class:`MessageError`."""
+    if len(payload) > MAX_MESSAGE_BYTES:
+        raise MessageError(f"{cls.family}: payload of {len(payload)} bytes is too large")
+    try:
+        data = msgpack.unpackb(bytes(payload), raw=False, strict_map_key=True)
+    except Exception as exc:  # msgpack raises several unrelated types on garbage
+        raise MessageError(f"{cls.family}: not msgpack: {type(exc).__name__}") from None
+    if not isinstance(data, dict):
+        raise MessageError(f"{cls.family}: expected a map, got {type(data).__name__}")
+    version = data.get("v")
+    if version != SCHEMA_VERSION:
+        raise MessageError(f"{cls.family}: schema version {version!r}, expected {SCHEMA_VERSION}")
+    return _build(cls, data, cls.family)
+
+
+def entry(
+    id: str,
+    bearing: float,
+    distance: float,
+    *,
+    leader: bool = False,
+    obstacle: bool = False,
+    radius: float = 0.0365,
+) -> SenseEntry:
+    """Build a :class:`SenseEntry` (its unused header set to zero)."""
+    return SenseEntry(
+        seq=0,
+        t=0.0,
+        id=id,
+        bearing=bearing,
+        distance=distance,
+        leader=leader,
+        obstacle=obstacle,
+        radius=radius,
+    )
+
+
+def field_docs(cls: type[Message]) -> dict[str, str]:
+    """Each field's documentation (units and frame), for docs and ``--help``."""
+    return {f.name: f.metadata["doc"] for f in fields(cls)}

@@ -1,0 +1,67 @@
+"""Pictures of a run: robot paths and formation error over time (matplotlib, no display)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from swarm.formations import Formation
+from swarm.metrics import Recording, follower_errors
+
+
+def plot_run(
+    rec: Recording,
+    formation: Formation,
+    path: Path,
+    arena: tuple[float, float] = (2.5, 2.0),
+    obstacles: tuple[tuple[float, float, float], ...] = (),
+    title: str = "",
+) -> None:
+    """Write a PNG: left the paths in the arena [m], right each follower's error [m] vs time."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (ax_path, ax_err) = plt.subplots(1, 2, figsize=(13, 5.5))
+    try:
+        ax_path.add_patch(
+            plt.Rectangle((0, 0), arena[0], arena[1], fill=False, lw=1.5, color="0.3")
+        )
+        for x, y, r in obstacles:
+            ax_path.add_patch(plt.Circle((x, y), r, color="0.5"))
+        for i, robot in enumerate(rec.robots):
+            p = rec.positions[:, i]
+            ok = np.isfinite(p[:, 0])
+            if not ok.any():
+                continue
+            style = {"lw": 2.0, "color": "k"} if robot not in formation.ids else {"lw": 1.0}
+            (line,) = ax_path.plot(p[ok, 0], p[ok, 1], label=robot, **style)
+            ax_path.plot(*p[ok][0], "o", ms=4, color=line.get_color())
+            ax_path.plot(*p[ok][-1], "s", ms=6, color=line.get_color())
+        ax_path.set_aspect("equal")
+        ax_path.set_xlim(-0.05, arena[0] + 0.05)
+        ax_path.set_ylim(-0.05, arena[1] + 0.05)
+        ax_path.set_xlabel("x [m]")
+        ax_path.set_ylabel("y [m]")
+        ax_path.set_title("paths (o start, ■ end)")
+        if len(rec.robots) <= 12:
+            ax_path.legend(fontsize=7, loc="upper right")
+        errors = follower_errors(rec, formation)
+        t = rec.times - (rec.times[0] if len(rec.times) else 0.0)
+        for j, fid in enumerate(formation.ids):
+            ax_err.plot(t, errors[:, j], lw=1.0, label=fid)
+        ax_err.set_yscale("log")
+        ax_err.set_xlabel("time [s]")
+        ax_err.set_ylabel("formation error [m]")
+        ax_err.set_title("distance to target point (ground truth)")
+        ax_err.grid(True, which="both", alpha=0.3)
+        if len(formation.ids) <= 12:
+            ax_err.legend(fontsize=7)
+        if title:
+            fig.suptitle(title)
+        fig.tight_layout()
+        fig.savefig(path, dpi=110)
+    finally:
+        plt.close(fig)

@@ -1,0 +1,1 @@
+"""Process plumbing shared by every role: pacing, shutdown, status, supervision."""

@@ -1,0 +1,110 @@
+"""The supervisor's view of a run: liveliness, statuses, ground truth, and the live table.
+
+The monitor is an observer: it reads ``alive/**``, ``status/**`` and ``truth/*`` (ground truth is
+for metrics only and never reaches a controller) and writes nothing to the robots.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from swarm.bus import Bus
+from swarm.formations import Formation
+from swarm.keys import process_of
+from swarm.messages import Status, Truth
+
+
+@dataclass
+class ProcessView:
+    """What the monitor last heard from one process."""
+
+    status: Status | None = None
+    latency_ms: list[float] = field(default_factory=list)
+
+
+class RunMonitor:
+    """Collects a run's liveliness, statuses and ground truth from the bus."""
+
+    def __init__(self, bus: Bus, formation: Formation, leader: str) -> None:
+        self.formation = formation
+        self.leader = leader
+        keys = bus.keys
+        self._truth = bus.subscribe(keys.truth(), Truth, capacity=1 << 16)
+        self._status = bus.subscribe(keys.status(), Status, capacity=4096)
+        self._alive = bus.watch_liveliness(keys.alive())
+        self._bus = bus
+        self.rows: list[tuple[float, str, float, float]] = []
+        self.latest: dict[str, Truth] = {}
+        self.processes: dict[str, ProcessView] = {}
+        self.sim_time = 0.0
+        self._errors: dict[str, deque[float]] = {f: deque(maxlen=10) for f in formation.ids}
+
+    @property
+    def alive(self) -> set[str]:
+        """``"<role>/<id>"`` of every process whose liveliness token is up."""
+        return {process_of(k) for k in self._alive.alive}
+
+    def poll(self) -> None:
+        """Drain everything received since the last call."""
+        self._alive.poll()
+        for _, msg in self._truth.drain():
+            self.rows.append((msg.sim_time, msg.robot, msg.x, msg.y))
+            self.latest[msg.robot] = msg
+            self.sim_time = max(self.sim_time, msg.sim_time)
+        for key, st in self._status.drain():
+            view = self.processes.setdefault(process_of(key), ProcessView())
+            view.status = st
+            view.latency_ms.extend(st.latency_ms)
+        for fid, err in self.current_errors().items():
+            self._errors[fid].append(err)
+
+    def current_errors(self) -> dict[str, float]:
+        """Each follower's formation error [m] from the newest ground truth."""
+        out: dict[str, float] = {}
+        for fid, ref, off in zip(
+            self.formation.ids, self.formation.follow, self.formation.offsets, strict=True
+        ):
+            me, target = self.latest.get(fid), self.latest.get(ref)
+            if me is not None and target is not None:
+                out[fid] = math.hypot(me.x - target.x - off[0], me.y - target.y - off[1])
+        return out
+
+    def counters(self) -> dict[str, dict[str, float]]:
+        """Latest counters of every process that has reported, plus this monitor's own."""
+        out = {
+            name: dict(v.status.counters)
+            for name, v in self.processes.items()
+            if v.status is not None
+        }
+        out[f"{self._bus.role}/{self._bus.ident}"] = self._bus.stats.counters()
+        return out
+
+    def latencies(self, role: str) -> list[float]:
+        """Every latency sample [ms] reported by processes of ``role``."""
+        return [
+            x
+            for name, v in self.processes.items()
+            if name.split("/", 1)[0] == role
+            for x in v.latency_ms
+        ]
+
+    def table(self) -> str:
+        """The live table: per robot its mode, formation error and control rate."""
+        lines = [f"{'robot':<10} {'mode':<9} {'error [m]':>10} {'rate [Hz]':>10} {'dropped':>8}"]
+        names = [("leader", self.leader), *[("follower", f) for f in self.formation.ids]]
+        errors = {f: float(np.mean(e)) for f, e in self._errors.items() if e}
+        for role, robot in names:
+            view = self.processes.get(f"{role}/{robot}")
+            st = view.status if view else None
+            mode = (st.mode or "-") if st else "(none)"
+            rate = st.counters.get("rate_hz", math.nan) if st else math.nan
+            dropped = int(st.counters.get("dropped", 0)) if st else 0
+            err = errors.get(robot, math.nan)
+            err_s = "-" if math.isnan(err) else f"{err:10.3f}"
+            rate_s = "-" if math.isnan(rate) else f"{rate:10.1f}"
+            lines.append(f"{robot:<10} {mode:<9} {err_s:>10} {rate_s:>10} {dropped:>8}")
+        return "\n".join(lines)

@@ -1,0 +1,66 @@
+"""Periodic status of one process on ``status/<role>/<id>``."""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+
+from swarm.bus import Bus
+from swarm.messages import MAX_LATENCY_SAMPLES, Status
+
+
+class StatusReporter:
+    """Publishes a :class:`~swarm.messages.Status` at most every ``period`` seconds.
+
+    Counters are the bus's (rx, tx, dropped, dropped_<family>) plus those the role adds.
+    Latency samples [ms] are collected with :meth:`add_latency` and sent with the next status
+    (at most :data:`~swarm.messages.MAX_LATENCY_SAMPLES`; extra samples are subsampled away).
+    """
+
+    def __init__(
+        self,
+        bus: Bus,
+        period: float = 1.0,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
+        self._bus = bus
+        self._pub = bus.publisher(bus.keys.status(bus.role, bus.ident), Status, express=False)
+        self._period = period
+        self._clock = clock
+        self._last = -float("inf")
+        self._latency: list[float] = []
+        self._seen = 0
+
+    def add_latency(self, ms: float) -> None:
+        """Record one sense-to-command latency [ms] (reservoir-limited per period)."""
+        self._seen += 1
+        if len(self._latency) < MAX_LATENCY_SAMPLES:
+            self._latency.append(max(0.0, ms))
+
+    def maybe_publish(
+        self,
+        state: str = "running",
+        counters: dict[str, float] | None = None,
+        mode: str | None = None,
+        force: bool = False,
+    ) -> bool:
+        """Publish if the period has passed (or ``force``); return whether it did."""
+        now = self._clock()
+        if not force and now - self._last < self._period:
+            return False
+        self._last = now
+        merged = self._bus.stats.counters()
+        if counters:
+            # A counter that is not known yet (NaN) is left out rather than sent.
+            merged.update({k: v for k, v in counters.items() if math.isfinite(v)})
+        self._pub.send(
+            role=self._bus.role,
+            id=self._bus.ident,
+            state=state,
+            counters=merged,
+            mode=mode,
+            latency_ms=tuple(self._latency),
+        )
+        self._latency = []
+        return True

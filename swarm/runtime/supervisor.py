@@ -1,0 +1,124 @@
+"""Start processes in their own process groups, watch them, stop them with escalation.
+
+Stopping sends SIGINT to a process group, waits up to ``sigint_timeout``, then SIGTERM and
+``sigterm_timeout``, then SIGKILL. Every step is recorded in :class:`Exit` so that reports and
+tests can see how each process ended.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import IO
+
+
+@dataclass(frozen=True)
+class Exit:
+    """How one supervised process ended."""
+
+    name: str
+    pid: int
+    returncode: int
+    signal_sent: str
+    """Strongest signal the supervisor had to send: none, SIGINT, SIGTERM or SIGKILL."""
+    unexpected: bool
+    """It exited before the supervisor asked it to."""
+
+
+@dataclass
+class _Child:
+    name: str
+    proc: subprocess.Popen[bytes]
+    log: IO[bytes] | None
+    signal_sent: str = "none"
+    unexpected: bool = False
+
+
+class Supervisor:
+    """Owns a set of child processes; each runs in its own session and process group."""
+
+    def __init__(self, log_dir: Path | None = None) -> None:
+        self._log_dir = log_dir
+        self._children: dict[str, _Child] = {}
+        if log_dir is not None:
+            log_dir.mkdir(parents=True, exist_ok=True)
+
+    @property
+    def pids(self) -> dict[str, int]:
+        """``{"<role>/<id>": pid}`` of every process started."""
+        return {name: c.proc.pid for name, c in self._children.items()}
+
+    def start(self, name: str, argv: Sequence[str], env: dict[str, str] | None = None) -> int:
+        """Spawn ``argv`` as process ``name`` (fork+exec, new process group); return its pid."""
+        if name in self._children:
+            raise ValueError(f"process {name} already started")
+        log: IO[bytes] | None = None
+        if self._log_dir is not None:
+            log = open(self._log_dir / f"{name.replace('/', '_')}.log", "wb")  # noqa: SIM115
+        proc = subprocess.Popen(
+            list(argv),
+            stdin=subprocess.DEVNULL,
+            stdout=log if log is not None else subprocess.DEVNULL,
+            stderr=subprocess.STDOUT if log is not None else subprocess.DEVNULL,
+            start_new_session=True,
+            env=env,
+        )
+        self._children[name] = _Child(name, proc, log)
+        return proc.pid
+
+    def dead(self) -> list[tuple[str, int]]:
+        """Processes that have exited on their own: ``(name, returncode)``."""
+        out = []
+        for c in self._children.values():
+            rc = c.proc.poll()
+            if rc is not None and c.signal_sent == "none":
+                c.unexpected = True
+                out.append((c.name, rc))
+        return out
+
+    def stop(
+        self,
+        names: Sequence[str] | None = None,
+        sigint_timeout: float = 5.0,
+        sigterm_timeout: float = 3.0,
+        kill_timeout: float = 2.0,
+    ) -> list[Exit]:
+        """Stop ``names`` (default: all, in reverse start order) together, escalating."""
+        order = list(names) if names is not None else list(reversed(self._children))
+        group = [self._children[n] for n in order]
+        for c in group:
+            if c.proc.poll() is not None and c.signal_sent == "none":
+                c.unexpected = True
+        for sig, timeout in (
+            (signal.SIGINT, sigint_timeout),
+            (signal.SIGTERM, sigterm_timeout),
+            (signal.SIGKILL, kill_timeout),
+        ):
+            running = [c for c in group if c.proc.poll() is None]
+            if not running:
+                break
+            for c in running:
+                c.signal_sent = sig.name
+                _signal_group(c.proc.pid, sig)
+            deadline = time.monotonic() + timeout
+            while time.monotonic() < deadline and any(c.proc.poll() is None for c in running):
+                time.sleep(0.02)
+        exits = []
+        for c in group:
+            rc = c.proc.wait()
+            if c.log is not None:
+                c.log.close()
+            exits.append(Exit(c.name, c.proc.pid, rc, c.signal_sent, c.unexpected))
+        return exits
+
+
+def _signal_group(pid: int, sig: signal.Signals) -> None:
+    try:
+        os.killpg(pid, sig)
+    except ProcessLookupError:
+        pass
