@@ -39,9 +39,9 @@ def main(
         while not stop.is_set() and loop.wait():
             for key, cmd in cmds.drain():
                 robot = last_part(key)
-                if robot != cmd.robot or robot not in robots:
+                if robot not in robots:
                     misaddressed += 1
-                    bus.stats.dropped["cmd"] += 1
+                    bus.stats.count_dropped("cmd", f"{key}: no such robot in this world")
                     continue
                 world.set_command(robot, cmd.vx, cmd.vy, world.time)
             world.step(steps)
@@ -62,5 +62,5 @@ def _counters(world: World, loop: RateLoop, misaddressed: int) -> dict[str, floa
         "sim_time": world.time,
         "collisions": world.collisions,
         "wall_contacts": world.wall_contacts,
-        "misaddressed_cmd": misaddressed,
+        "unknown_robot_cmd": misaddressed,
     }

@@ -4,19 +4,20 @@ One :class:`Bus` per process, used as a context manager: it opens the Zenoh sess
 process's liveliness token ``alive/<role>/<id>``, and on exit undeclares everything and closes the
 session (one shutdown path; a process must leave the ``with`` block before it exits).
 
-Subscriptions never block and never run user code inside Zenoh's threads: every subscriber is a
-bounded ring channel (oldest samples are overwritten) that the process drains with ``poll()`` from
-its own loop. A payload that fails :func:`swarm.messages.decode` is dropped and counted in
-:attr:`Bus.stats`; it never reaches the caller.
+Subscriptions never block: each subscriber's callback only decodes the payload and appends it to
+a bounded queue (oldest overwritten) that the process drains with ``poll()``/``drain()`` from its
+own loop; no Zenoh call and no user code runs inside Zenoh's threads. A payload that fails
+:func:`swarm.messages.decode` is dropped and counted in :attr:`Bus.stats`; it never reaches the
+caller and never displaces a valid message.
 """
 
 from __future__ import annotations
 
 import json
 import logging
+import threading
 import time
-from collections import Counter
-from collections.abc import Iterator
+from collections import Counter, deque
 from dataclasses import dataclass, field
 from typing import Any, Generic, TypeVar
 
@@ -24,7 +25,7 @@ import zenoh
 
 from swarm.config import BusConfig
 from swarm.keys import Keys
-from swarm.messages import Message, MessageError, decode, encode
+from swarm.messages import Message, MessageError, Status, decode, encode
 
 log = logging.getLogger(__name__)
 
@@ -59,15 +60,36 @@ def zenoh_config(cfg: BusConfig) -> zenoh.Config:
 
 @dataclass
 class BusStats:
-    """Per-family counts of received and dropped messages of one process."""
+    """Per-family counts of received, sent and dropped messages of one process (thread-safe)."""
 
     received: Counter[str] = field(default_factory=Counter)
     dropped: Counter[str] = field(default_factory=Counter)
     sent: Counter[str] = field(default_factory=Counter)
     last_error: str = ""
+    _lock: threading.Lock = field(default_factory=threading.Lock, repr=False)
+
+    def count_received(self, family: str) -> None:
+        with self._lock:
+            self.received[family] += 1
+
+    def count_sent(self, family: str) -> None:
+        with self._lock:
+            self.sent[family] += 1
+
+    def count_dropped(self, family: str, error: str = "") -> int:
+        """Count one dropped message of ``family``; return that family's total."""
+        with self._lock:
+            self.dropped[family] += 1
+            if error:
+                self.last_error = error
+            return self.dropped[family]
 
     def counters(self) -> dict[str, float]:
         """Flat counters for a status message: rx, tx, dropped, dropped_<family>."""
+        with self._lock:
+            return self._counters()
+
+    def _counters(self) -> dict[str, float]:
         out: dict[str, float] = {
             "rx": float(sum(self.received.values())),
             "tx": float(sum(self.sent.values())),
@@ -93,51 +115,71 @@ class Publisher(Generic[M]):
         msg = self.cls(seq=self._seq, t=time.time(), **fields)
         self._seq += 1
         self._pub.put(encode(msg))
-        self._bus.stats.sent[self.cls.family] += 1
+        self._bus.stats.count_sent(self.cls.family)
         return msg
 
     def undeclare(self) -> None:
         self._pub.undeclare()
 
 
+def check_addressing(key: str, msg: Message) -> None:
+    """Raise :class:`MessageError` unless the message belongs to the key it arrived on.
+
+    A robot-keyed message (``.../<family>/<robot>``) must name that robot; a status message
+    (``.../status/<role>/<id>``) that role and id.
+    """
+    parts = key.split("/")
+    robot = getattr(msg, "robot", None)
+    if isinstance(msg, Status):
+        if parts[-2:] != [msg.role, msg.id]:
+            raise MessageError(f"{key}: status of {msg.role}/{msg.id} on another key")
+    elif robot is not None and parts[-1] != robot:
+        raise MessageError(f"{key}: message for robot {robot!r} on another robot's key")
+
+
 class Subscription(Generic[M]):
     """A non-blocking subscription on a key expression, drained by :meth:`drain`.
 
-    Samples wait in a ring of ``capacity`` (the oldest overwritten when full): with capacity 1
-    it is a latest-value subscription.
+    Each sample is decoded as it arrives (on Zenoh's callback thread, which does nothing else):
+    a malformed one is counted and dropped there, so it can never displace a valid message.
+    Valid messages wait in a queue of ``capacity`` (the oldest overwritten when full): with
+    capacity 1 it is a latest-value subscription.
     """
 
     def __init__(self, bus: Bus, key: str, cls: type[M], capacity: int) -> None:
         self.key = key
         self.cls = cls
-        self._bus = bus
-        self._sub = bus.session.declare_subscriber(key, zenoh.handlers.RingChannel(capacity))
+        self._stats = bus.stats
+        self._lock = threading.Lock()
+        self._queue: deque[tuple[str, M]] = deque(maxlen=capacity)
+        self._sub = bus.session.declare_subscriber(key, self._on_sample)
 
-    def drain(self) -> Iterator[tuple[str, M]]:
-        """Yield ``(key, message)`` for every valid sample received since the last drain."""
-        stats = self._bus.stats
+    def _on_sample(self, sample: zenoh.Sample) -> None:
         family = self.cls.family
-        while True:
-            sample = self._sub.try_recv()
-            if sample is None:
-                return
-            stats.received[family] += 1
-            try:
-                msg = decode(self.cls, sample.payload.to_bytes())
-            except MessageError as exc:
-                stats.dropped[family] += 1
-                if stats.dropped[family] <= 3 or stats.dropped[family] % 100 == 0:
-                    log.warning("dropped a malformed %s message: %s", family, exc)
-                stats.last_error = str(exc)
-                continue
-            yield str(sample.key_expr), msg
+        key = str(sample.key_expr)
+        try:
+            msg = decode(self.cls, sample.payload.to_bytes())
+            check_addressing(key, msg)
+        except MessageError as exc:
+            n = self._stats.count_dropped(family, str(exc))
+            if n <= 3 or n % 100 == 0:
+                log.warning("dropped a malformed %s message (%d so far): %s", family, n, exc)
+            return
+        self._stats.count_received(family)
+        with self._lock:
+            self._queue.append((key, msg))
+
+    def drain(self) -> list[tuple[str, M]]:
+        """Every ``(key, message)`` received since the last drain, oldest first."""
+        with self._lock:
+            items = list(self._queue)
+            self._queue.clear()
+        return items
 
     def poll(self) -> M | None:
         """The newest valid message received since the last call, or None."""
-        newest: M | None = None
-        for _, msg in self.drain():
-            newest = msg
-        return newest
+        items = self.drain()
+        return items[-1][1] if items else None
 
     def poll_by_key(self) -> dict[str, M]:
         """The newest valid message of each key received since the last call."""

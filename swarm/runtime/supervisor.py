@@ -72,11 +72,11 @@ class Supervisor:
         return proc.pid
 
     def dead(self) -> list[tuple[str, int]]:
-        """Processes that have exited on their own: ``(name, returncode)``."""
+        """Processes that exited on their own since the last call: ``(name, returncode)``."""
         out = []
         for c in self._children.values():
             rc = c.proc.poll()
-            if rc is not None and c.signal_sent == "none":
+            if rc is not None and c.signal_sent == "none" and not c.unexpected:
                 c.unexpected = True
                 out.append((c.name, rc))
         return out

@@ -241,12 +241,15 @@ def _run(
     end = time.monotonic() + cfg.duration
     next_table = time.monotonic() + 1.0
     tty = console.isatty()
+    deaths: list[str] = []
     while not stop.is_set() and time.monotonic() < end:
         time.sleep(0.1)
         monitor.poll()
-        dead = sup.dead()
-        if dead:
-            return _died(dead, out)
+        for name, rc in sup.dead():
+            # A dead process never takes the others down: report it, run on, fail at the end.
+            deaths.append(_died([(name, rc)], out))
+            console.write(f"swarm up: {deaths[-1]}\n")
+            console.flush()
         if not cfg.quiet and time.monotonic() >= next_table:
             next_table += 1.0 if tty else 5.0
             left = max(0.0, end - time.monotonic())
@@ -254,7 +257,7 @@ def _run(
             text = f"{head}\n{monitor.table()}\n"
             console.write(("\x1b[H\x1b[2J" + text) if tty else text)
             console.flush()
-    return ""
+    return "; ".join(deaths)
 
 
 def _died(dead: list[tuple[str, int]], out: Path) -> str:

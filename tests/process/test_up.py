@@ -1,0 +1,124 @@
+"""Real formation runs: every role its own process, talking over Zenoh on loopback."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import pytest
+
+from swarm.bus import Bus
+from swarm.config import BusConfig
+from swarm.messages import Truth
+from swarm.runtime.introspect import subscriptions
+
+pytestmark = pytest.mark.slow
+
+
+def start_up(out: Path, endpoint: str, *args: str) -> subprocess.Popen[bytes]:
+    cmd = [sys.executable, "-m", "swarm", "up", "--out", str(out), "--listen", endpoint, "--quiet"]
+    return subprocess.Popen(
+        [*cmd, *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True
+    )
+
+
+def wait_for(cond: Callable[[], bool], timeout: float) -> bool:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if cond():
+            return True
+        time.sleep(0.05)
+    return False
+
+
+def wait_processes(out: Path, proc: subprocess.Popen[bytes]) -> dict[str, int]:
+    path = out / "processes.json"
+    assert wait_for(lambda: path.exists() or proc.poll() is not None, 60), "run never started"
+    assert proc.poll() is None, proc.communicate()
+    return dict(json.loads(path.read_text()))
+
+
+def finish(proc: subprocess.Popen[bytes], timeout: float = 60) -> tuple[int, str, str]:
+    try:
+        stdout, stderr = proc.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        stdout, stderr = proc.communicate()
+        raise AssertionError(f"swarm up did not exit:\n{stderr.decode()}") from None
+    return proc.returncode, stdout.decode(), stderr.decode()
+
+
+def test_formation_run_is_clean_decentralised_and_robust(tmp_path: Path, endpoint: str) -> None:
+    out = tmp_path / "run"
+    proc = start_up(out, endpoint, "--followers", "3", "--duration", "120", "--seed", "1")
+    pids = wait_processes(out, proc)
+    roles = {"router/router", "simulator/sim", "tracker/tracker", "leader/leader"}
+    assert set(pids) == roles | {"follower/f1", "follower/f2", "follower/f3"}
+    with Bus(BusConfig(connect=(endpoint,)), "test", "probe") as bus:
+        # Decentralisation: a follower's only subscription is its own sense key.
+        subs = subscriptions(bus.session, bus.keys)
+        for fid in ("f1", "f2", "f3"):
+            assert subs[f"follower/{fid}"] == {bus.keys.sense(fid)}, subs
+        # Malformed messages on the robots' keys: dropped and counted, without harm.
+        garbage = [b"", b"\x00\x01not msgpack", json.dumps({"vx": 1e9}).encode()]
+        bad = {bus.keys.cmd("f1"): "simulator/sim", bus.keys.sense("f2"): "follower/f2",
+               bus.keys.pose("leader"): "leader/leader"}
+        for key in bad:
+            for payload in garbage:
+                bus.session.put(key, payload)
+        time.sleep(25.0)
+    proc.send_signal(signal.SIGINT)  # Ctrl-C: a clean stop, reports written
+    rc, stdout, stderr = finish(proc)
+    assert rc == 0, stderr
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["ok"], m["message"]
+    for name, e in m["processes"].items():
+        assert e["returncode"] == 0 and e["signal_sent"] == "SIGINT", (name, e)
+    for key, proc_name in bad.items():
+        assert m["dropped_by_process"][proc_name] == len(garbage), (key, m["dropped_by_process"])
+    assert m["dropped_messages"] == len(garbage) * len(bad)
+    assert m["collisions"] == 0
+    assert all(m["reach_time_s"][f] is not None for f in ("f1", "f2", "f3")), m["reach_time_s"]
+    assert m["formation_error_m"]["mean"] < 0.05  # generous: measured ~0.007 m
+    assert m["min_separation_m"] > 2 * 0.0365
+    assert m["ticks"] > 0 and m["latency_ms"]["samples"] > 0
+    assert (out / "run.png").stat().st_size > 10_000
+    assert "formation error" in stdout
+
+
+def test_robot_stops_when_its_follower_is_killed(tmp_path: Path, endpoint: str) -> None:
+    out = tmp_path / "run"
+    proc = start_up(out, endpoint, "--followers", "2", "--duration", "22", "--seed", "2")
+    pids = wait_processes(out, proc)
+    with Bus(BusConfig(connect=(endpoint,)), "test", "probe") as bus:
+        truth = bus.latest(bus.keys.truth("f1"), Truth)
+
+        def speed() -> float:
+            msg = truth.poll()
+            return math.inf if msg is None else math.hypot(msg.vx, msg.vy)
+
+        assert wait_for(lambda: speed() > 0.05, 20), "f1 never moved"
+        time.sleep(6.0)
+        os.killpg(pids["follower/f1"], signal.SIGKILL)
+        killed = time.monotonic()
+        # Command timeout 0.5 s, then the velocity loop (tau 0.15 s) brings it to rest.
+        assert wait_for(lambda: speed() < 0.005, 3.0), "f1 kept moving after its follower died"
+        stopped_after = time.monotonic() - killed
+        time.sleep(1.0)
+        assert speed() < 0.005
+    rc, _, stderr = finish(proc)
+    assert rc == 1
+    assert "follower/f1 died" in stderr
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["processes"]["follower/f1"]["unexpected"]
+    # The others ran on to the end and stopped cleanly.
+    for name in ("follower/f2", "leader/leader", "simulator/sim", "tracker/tracker"):
+        assert m["processes"][name]["returncode"] == 0, m["processes"][name]
+    assert stopped_after < 3.0

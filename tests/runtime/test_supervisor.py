@@ -1,0 +1,68 @@
+"""The supervisor's escalation SIGINT -> SIGTERM -> SIGKILL, each step proven on a real child."""
+
+from __future__ import annotations
+
+import os
+import sys
+import time
+
+from swarm.runtime.supervisor import Supervisor
+
+# Each child prints READY once its handlers are installed, then idles.
+POLITE = "import time; print('READY', flush=True); time.sleep(60)"
+DEAF_TO_SIGINT = (
+    "import signal, time; signal.signal(signal.SIGINT, signal.SIG_IGN); "
+    "print('READY', flush=True); time.sleep(60)"
+)
+DEAF_TO_BOTH = (
+    "import signal, time; signal.signal(signal.SIGINT, signal.SIG_IGN); "
+    "signal.signal(signal.SIGTERM, signal.SIG_IGN); print('READY', flush=True); time.sleep(60)"
+)
+
+
+def _start_ready(sup: Supervisor, name: str, code: str, log_dir) -> int:
+    pid = sup.start(name, [sys.executable, "-c", code])
+    log = log_dir / f"{name.replace('/', '_')}.log"
+    deadline = time.monotonic() + 10
+    while time.monotonic() < deadline:
+        if log.exists() and b"READY" in log.read_bytes():
+            return pid
+        time.sleep(0.02)
+    raise AssertionError(f"{name} never became ready")
+
+
+def test_each_escalation_step_fires(tmp_path) -> None:
+    sup = Supervisor(tmp_path)
+    for name, code in (("t/polite", POLITE), ("t/deaf1", DEAF_TO_SIGINT), ("t/deaf2", DEAF_TO_BOTH)):
+        _start_ready(sup, name, code, tmp_path)
+    exits = {e.name: e for e in sup.stop(sigint_timeout=1.0, sigterm_timeout=1.0)}
+    assert exits["t/polite"].signal_sent == "SIGINT"
+    assert exits["t/polite"].returncode != 0  # KeyboardInterrupt: Python's default handler
+    assert exits["t/deaf1"].signal_sent == "SIGTERM"
+    assert exits["t/deaf1"].returncode == -15
+    assert exits["t/deaf2"].signal_sent == "SIGKILL"
+    assert exits["t/deaf2"].returncode == -9
+    assert not any(e.unexpected for e in exits.values())
+
+
+def test_children_run_in_their_own_process_group(tmp_path) -> None:
+    sup = Supervisor(tmp_path)
+    pid = _start_ready(sup, "t/one", POLITE, tmp_path)
+    try:
+        assert os.getpgid(pid) == pid != os.getpgid(0)
+        assert sup.pids == {"t/one": pid}
+    finally:
+        sup.stop(sigint_timeout=2.0)
+
+
+def test_a_child_that_dies_is_reported_as_unexpected(tmp_path) -> None:
+    sup = Supervisor(tmp_path)
+    sup.start("t/crash", [sys.executable, "-c", "raise SystemExit(3)"])
+    deadline = time.monotonic() + 10
+    dead: list[tuple[str, int]] = []
+    while not dead and time.monotonic() < deadline:
+        dead = sup.dead()
+        time.sleep(0.02)
+    assert dead == [("t/crash", 3)]
+    (exit_,) = sup.stop()
+    assert exit_.unexpected and exit_.returncode == 3 and exit_.signal_sent == "none"
