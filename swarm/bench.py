@@ -1,0 +1,138 @@
+"""``swarm bench``: measured figures for docs/, each from real ``swarm up`` runs.
+
+- ``formation``: formation error (mean, p95 after every follower reached), reach times,
+  collisions and separation for each follower count x trajectory.
+- ``scale``: sense-to-command latency (p50, p99) and missed control ticks against the number of
+  followers, and the largest count tested whose missed ticks stay under 1 %.
+
+Every run's full report stays under ``--out``; the summary is ``--out/<kind>.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+import threading
+from pathlib import Path
+from typing import Any
+
+from swarm.config import ConfigError, LeaderConfig
+from swarm.runtime.up import UpConfig, run_up
+
+MISSED_TICKS_LIMIT = 0.01
+"""Fraction of missed control ticks under which a follower count is 'held'."""
+
+
+def _counts(text: str, name: str) -> list[int]:
+    try:
+        values = [int(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise ConfigError(f"{name}: expected comma-separated integers, got {text!r}") from None
+    if not values or min(values) < 1:
+        raise ConfigError(f"{name}: expected positive integers, got {text!r}")
+    return values
+
+
+def _one(cfg: UpConfig, stop: threading.Event) -> dict[str, Any]:
+    result = run_up(cfg, stop)
+    m = result.metrics
+    ticks = m.get("ticks") or 0
+    missed = m.get("missed_ticks") or 0
+    return {
+        "followers": cfg.followers,
+        "trajectory": cfg.trajectory,
+        "formation": cfg.formation,
+        "ok": m.get("ok"),
+        "message": m.get("message"),
+        "formation_error_m": m.get("formation_error_m"),
+        "reach_time_s": m.get("reach_time_s"),
+        "collisions": m.get("collisions"),
+        "min_separation_m": m.get("min_separation_m"),
+        "latency_ms": m.get("latency_ms"),
+        "ticks": ticks,
+        "missed_ticks": missed,
+        "missed_fraction": missed / (ticks + missed) if ticks + missed else None,
+        "dropped_messages": m.get("dropped_messages"),
+        "report": str(result.out),
+    }
+
+
+def run_bench(ns: argparse.Namespace) -> int:
+    """Run the benchmark named by ``ns.bench``; print a table (or JSON); 0 if every run was ok."""
+    from swarm.runtime.shutdown import install_stop_flag
+
+    stop = install_stop_flag()
+    counts = _counts(ns.followers, "--followers")
+    trajectories = [t for t in ns.trajectory.split(",") if t]
+    out = Path(ns.out)
+    rows: list[dict[str, Any]] = []
+    for traj in trajectories:
+        for n in counts:
+            if stop.is_set():
+                break
+            cfg = UpConfig(
+                followers=n,
+                trajectory=traj,
+                duration=ns.duration,
+                seed=ns.seed,
+                spacing=ns.spacing,
+                formation="triangle" if ns.bench == "formation" else "grid",
+                out=str(out / ns.bench / f"{traj}-{n}"),
+                listen=f"tcp/127.0.0.1:{ns.port}",
+                quiet=True,
+            )
+            if ns.bench == "scale":
+                # Dense formations on a smaller circle so that many followers fit the arena.
+                cfg = dataclasses.replace(cfg, leader=LeaderConfig(size=0.3))
+            print(f"swarm bench {ns.bench}: {traj}, {n} followers ...", file=sys.stderr)
+            rows.append(_one(cfg, stop))
+    summary: dict[str, Any] = {"bench": ns.bench, "duration_s": ns.duration, "runs": rows}
+    if ns.bench == "scale":
+        held = [
+            r["followers"]
+            for r in rows
+            if r["ok"] and r["missed_fraction"] is not None
+            and r["missed_fraction"] < MISSED_TICKS_LIMIT
+        ]
+        summary["max_followers_under_1pct_missed"] = max(held) if held else None
+    out.mkdir(parents=True, exist_ok=True)
+    (out / f"{ns.bench}.json").write_text(json.dumps(summary, indent=2) + "\n")
+    if ns.json:
+        print(json.dumps(summary, indent=2))
+    else:
+        print(_table(ns.bench, rows))
+        if ns.bench == "scale":
+            print(f"largest count held (< 1% missed): {summary['max_followers_under_1pct_missed']}")
+    return 0 if all(r["ok"] for r in rows) else 1
+
+
+def _f(x: float | None, fmt: str) -> str:
+    return "-" if x is None else format(x, fmt)
+
+
+def _table(kind: str, rows: list[dict[str, Any]]) -> str:
+    if kind == "formation":
+        lines = ["| trajectory | followers | error mean [m] | error p95 [m] | last reach [s] "
+                 "| collisions | min separation [m] |", "|---|---|---|---|---|---|---|"]
+        for r in rows:
+            err = r["formation_error_m"] or {}
+            reach = [v for v in (r["reach_time_s"] or {}).values() if v is not None]
+            last = max(reach) if reach and len(reach) == r["followers"] else None
+            lines.append(
+                f"| {r['trajectory']} | {r['followers']} | {_f(err.get('mean'), '.4f')} "
+                f"| {_f(err.get('p95'), '.4f')} | {_f(last, '.1f')} | {r['collisions']} "
+                f"| {_f(r['min_separation_m'], '.3f')} |"
+            )
+        return "\n".join(lines)
+    lines = ["| followers | latency p50 [ms] | latency p99 [ms] | ticks | missed | missed [%] |",
+             "|---|---|---|---|---|---|"]
+    for r in rows:
+        lat = r["latency_ms"] or {}
+        frac = r["missed_fraction"]
+        lines.append(
+            f"| {r['followers']} | {_f(lat.get('p50'), '.1f')} | {_f(lat.get('p99'), '.1f')} "
+            f"| {r['ticks']} | {r['missed_ticks']} | {_f(None if frac is None else 100 * frac, '.2f')} |"
+        )
+    return "\n".join(lines)
