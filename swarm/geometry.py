@@ -22,7 +22,9 @@ HEADINGS = np.array(
 
 def wrap_angle(a: float) -> float:
     """Wrap an angle [rad] to [-pi, pi)."""
-    return (a + math.pi) % (2.0 * math.pi) - math.pi
+    r = (a + math.pi) % (2.0 * math.pi) - math.pi
+    # Rounding can land exactly on +pi for inputs just below -pi.
+    return -math.pi if r >= math.pi else r
 
 
 def bearing_distance(dx: float, dy: float) -> tuple[float, float]:

@@ -1,0 +1,1 @@
+"""Motion controllers (pure functions with thin stateful wrappers)."""
