@@ -23,7 +23,9 @@ def main(bus_cfg: BusConfig, cfg: FollowerConfig, stop: threading.Event | None =
     """
     stop = stop if stop is not None else install_stop_flag()
     reach, keep = make_policies(cfg)
-    controller = FollowerController(cfg, reach, keep)
+    controller = FollowerController(
+        cfg, reach, keep, tau=cfg.velocity_tau, velocity_filter_tau=cfg.velocity_filter_tau
+    )
     with Bus(bus_cfg, "follower", cfg.id) as bus:
         sense = bus.latest(bus.keys.sense(cfg.id), Sense)
         cmd = bus.publisher(bus.keys.cmd(cfg.id), Cmd)

@@ -50,9 +50,7 @@ def main(bus_cfg: BusConfig, cfg: LeaderConfig, stop: threading.Event | None = N
                 error = ref_pos - np.array([pose.x, pose.y])
                 tracking_error = float(np.linalg.norm(error))
                 u = pid.step(error, dt, feedforward=ref_vel)
-                sent = cmd.send(
-                    robot=cfg.id, vx=float(u[0]), vy=float(u[1]), source_stamp=pose.t
-                )
+                sent = cmd.send(robot=cfg.id, vx=float(u[0]), vy=float(u[1]), source_stamp=pose.t)
                 if fresh is not None:
                     status.add_latency((sent.t - fresh.t) * 1000.0)
                 ref_time += dt
@@ -66,7 +64,8 @@ def main(bus_cfg: BusConfig, cfg: LeaderConfig, stop: threading.Event | None = N
                 mode=mode,
             )
         cmd.send(robot=cfg.id, vx=0.0, vy=0.0, source_stamp=None)
-        status.maybe_publish("stopping", {"ticks": loop.ticks, "missed_ticks": loop.missed},
-                             force=True)
+        status.maybe_publish(
+            "stopping", {"ticks": loop.ticks, "missed_ticks": loop.missed}, force=True
+        )
         time.sleep(0.05)
     return 0

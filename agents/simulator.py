@@ -46,9 +46,7 @@ def main(
                 world.set_command(robot, cmd.vx, cmd.vy, world.time)
             world.step(steps)
             for robot, s in world.states().items():
-                truth[robot].send(
-                    robot=robot, x=s.x, y=s.y, vx=s.vx, vy=s.vy, sim_time=world.time
-                )
+                truth[robot].send(robot=robot, x=s.x, y=s.y, vx=s.vx, vy=s.vy, sim_time=world.time)
             status.maybe_publish(counters=_counters(world, loop, misaddressed))
         status.maybe_publish("stopping", _counters(world, loop, misaddressed), force=True)
         time.sleep(0.05)  # let the last status leave before the session closes

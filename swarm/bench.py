@@ -93,7 +93,8 @@ def run_bench(ns: argparse.Namespace) -> int:
         held = [
             r["followers"]
             for r in rows
-            if r["ok"] and r["missed_fraction"] is not None
+            if r["ok"]
+            and r["missed_fraction"] is not None
             and r["missed_fraction"] < MISSED_TICKS_LIMIT
         ]
         summary["max_followers_under_1pct_missed"] = max(held) if held else None
@@ -114,8 +115,11 @@ def _f(x: float | None, fmt: str) -> str:
 
 def _table(kind: str, rows: list[dict[str, Any]]) -> str:
     if kind == "formation":
-        lines = ["| trajectory | followers | error mean [m] | error p95 [m] | last reach [s] "
-                 "| collisions | min separation [m] |", "|---|---|---|---|---|---|---|"]
+        lines = [
+            "| trajectory | followers | error mean [m] | error p95 [m] | last reach [s] "
+            "| collisions | min separation [m] |",
+            "|---|---|---|---|---|---|---|",
+        ]
         for r in rows:
             err = r["formation_error_m"] or {}
             reach = [v for v in (r["reach_time_s"] or {}).values() if v is not None]
@@ -126,13 +130,16 @@ def _table(kind: str, rows: list[dict[str, Any]]) -> str:
                 f"| {_f(r['min_separation_m'], '.3f')} |"
             )
         return "\n".join(lines)
-    lines = ["| followers | latency p50 [ms] | latency p99 [ms] | ticks | missed | missed [%] |",
-             "|---|---|---|---|---|---|"]
+    lines = [
+        "| followers | latency p50 [ms] | latency p99 [ms] | ticks | missed | missed [%] |",
+        "|---|---|---|---|---|---|",
+    ]
     for r in rows:
         lat = r["latency_ms"] or {}
         frac = r["missed_fraction"]
+        pct = None if frac is None else 100 * frac
         lines.append(
             f"| {r['followers']} | {_f(lat.get('p50'), '.1f')} | {_f(lat.get('p99'), '.1f')} "
-            f"| {r['ticks']} | {r['missed_ticks']} | {_f(None if frac is None else 100 * frac, '.2f')} |"
+            f"| {r['ticks']} | {r['missed_ticks']} | {_f(pct, '.2f')} |"
         )
     return "\n".join(lines)

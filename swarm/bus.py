@@ -223,7 +223,9 @@ class Bus:
             self._session = zenoh.open(conf)
         except Exception as exc:
             where = ",".join(self.cfg.connect or self.cfg.listen) or "(no endpoint)"
-            raise BusError(f"cannot open a Zenoh {self.cfg.mode} session at {where}: {exc}") from None
+            raise BusError(
+                f"cannot open a Zenoh {self.cfg.mode} session at {where}: {exc}"
+            ) from None
         self._token = self.session.liveliness().declare_token(
             self.keys.alive(self.role, self.ident)
         )

@@ -77,8 +77,12 @@ def build_parser() -> argparse.ArgumentParser:
     roles = agent.add_subparsers(dest="role", required=True, parser_class=_Parser)
     for role, sections in AGENT_SECTIONS.items():
         p = roles.add_parser(role, help=f"run the {role} process")
-        p.add_argument("--config", help="JSON/YAML file with sections bus, " + ", ".join(
-            name for name, _ in sections) if sections else "JSON/YAML file with section bus")
+        p.add_argument(
+            "--config",
+            help="JSON/YAML file with sections bus, " + ", ".join(name for name, _ in sections)
+            if sections
+            else "JSON/YAML file with section bus",
+        )
         add_arguments(p, BusConfig)
         for _, cls in sections:
             add_arguments(p, cls)
@@ -94,12 +98,22 @@ def build_parser() -> argparse.ArgumentParser:
         ("scale", "latency and missed ticks against the number of followers"),
     ):
         b = kinds.add_parser(name, help=text)
-        b.add_argument("--followers", default="3,6" if name == "formation" else "3,20,50",
-                       help="comma-separated follower counts")
-        b.add_argument("--trajectory", default="circle,square" if name == "formation" else "circle",
-                       help="comma-separated trajectories")
-        b.add_argument("--duration", type=float, default=60.0 if name == "formation" else 30.0,
-                       help="seconds of each run after start-up")
+        b.add_argument(
+            "--followers",
+            default="3,6" if name == "formation" else "3,20,50",
+            help="comma-separated follower counts",
+        )
+        b.add_argument(
+            "--trajectory",
+            default="circle,square" if name == "formation" else "circle",
+            help="comma-separated trajectories",
+        )
+        b.add_argument(
+            "--duration",
+            type=float,
+            default=60.0 if name == "formation" else 30.0,
+            help="seconds of each run after start-up",
+        )
         b.add_argument("--seed", type=int, default=0, help="seed of every run")
         b.add_argument("--spacing", type=float, default=0.3, help="formation spacing [m]")
         b.add_argument("--out", default="runs/bench", help="directory of the runs and the summary")
@@ -116,12 +130,13 @@ def _sections_from_file(path: str | None) -> dict[str, Any]:
     return load_file(path) if path else {}
 
 
-def _section(cls: type, data: dict[str, Any], ns: argparse.Namespace, name: str,
-             prefix: str = "") -> Any:
+def _section(
+    cls: type, data: dict[str, Any], ns: argparse.Namespace, name: str, prefix: str = ""
+) -> Any:
     raw = data.get(name, {})
     if not isinstance(raw, dict):
         raise ConfigError(f"--config: section {name!r} must be a mapping")
-    base = from_mapping(cls, raw, f"--config [{name}]")
+    base: Any = from_mapping(cls, raw, f"--config [{name}]")
     return from_args(cls, ns, prefix, base=base)
 
 
@@ -214,15 +229,10 @@ def _plot(ns: argparse.Namespace) -> int:
     run = Path(ns.run)
     try:
         rec = Recording.load(run / "truth.npz")
-        form_data = load_file(run / "formation.json")
         metrics = load_file(run / "metrics.json")
     except (OSError, ValueError) as exc:
         raise UsageError(f"{run}: not a run directory written by swarm up --out ({exc})") from None
-    form = formations.Formation(
-        offsets=tuple(tuple(o) for o in form_data["offsets"]),  # type: ignore[misc]
-        follow=tuple(form_data["follow"]),
-        ids=tuple(form_data["ids"]),
-    )
+    form = formations.load(run / "formation.json")
     arena = metrics.get("config", {}).get("arena", {})
     out = Path(ns.output) if ns.output else run / "run.png"
     plot_run(rec, form, out, (arena.get("arena_width", 2.5), arena.get("arena_height", 2.0)))

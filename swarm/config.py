@@ -13,6 +13,7 @@ import argparse
 import dataclasses
 import json
 import math
+import re
 import types
 import typing
 from collections.abc import Collection, Sequence
@@ -58,7 +59,9 @@ class BusConfig:
         if self.mode not in ("client", "peer", "router"):
             raise ConfigError(f"--mode must be client, peer or router, got {self.mode!r}")
         if not self.fleet or "/" in self.fleet or "*" in self.fleet:
-            raise ConfigError(f"--fleet must be a non-empty name without '/' or '*': {self.fleet!r}")
+            raise ConfigError(
+                f"--fleet must be a non-empty name without '/' or '*': {self.fleet!r}"
+            )
 
 
 @dataclass(frozen=True)
@@ -99,11 +102,12 @@ class SimConfig:
             raise ConfigError("--robots must name at least one robot")
         if len(set(self.robots)) != len(self.robots):
             raise ConfigError(f"--robots has duplicate ids: {','.join(self.robots)}")
-        if self.physics_hz < 240:
+        if not (math.isfinite(self.physics_hz) and self.physics_hz >= 240):
             raise ConfigError(f"--physics-hz must be >= 240, got {self.physics_hz}")
         _positive(self.truth_hz, "--truth-hz")
         _positive(self.tau, "--tau")
         _positive(self.accel_limit, "--accel-limit")
+        _positive(self.max_speed, "--max-speed")
         _positive(self.cmd_timeout, "--cmd-timeout")
         if self.leader_start and len(self.leader_start) != 2:
             raise ConfigError("--leader-start must be x,y")
@@ -128,11 +132,14 @@ class TrackerConfig:
 
     def __post_init__(self) -> None:
         if self.camera != "truth":
-            raise ConfigError(f"--camera must be 'truth' (camera mode comes later): {self.camera!r}")
+            raise ConfigError(
+                f"--camera must be 'truth' (camera mode comes later): {self.camera!r}"
+            )
         _positive(self.rate_hz, "--rate-hz")
         _positive(self.sense_range, "--sense-range")
+        _positive(self.truth_timeout, "--truth-timeout")
         for name in ("bearing_noise", "distance_noise", "position_noise", "delay"):
-            if getattr(self, name) < 0:
+            if not (math.isfinite(getattr(self, name)) and getattr(self, name) >= 0):
                 raise ConfigError(f"--{_kebab(name)} must be >= 0")
         for name in ("dropout", "message_dropout"):
             if not 0 <= getattr(self, name) < 1:
@@ -160,6 +167,7 @@ class LeaderConfig:
         _positive(self.speed, "--speed")
         _positive(self.rate_hz, "--rate-hz")
         _positive(self.max_speed, "--max-speed")
+        _positive(self.pose_timeout, "--pose-timeout")
         if len(self.center) != 2:
             raise ConfigError("--center must be x,y")
 
@@ -178,6 +186,10 @@ class FollowerConfig:
     reach_out: float = opt(0.15, "switch keeping -> reaching beyond this target distance [m]")
     sense_timeout: float = opt(0.5, "with no sight of the reference for this long, stop [s]")
     safety_distance: float = opt(0.1, "centre distance below which a heading is unsafe [m]")
+    velocity_tau: float = opt(0.15, "assumed time constant of the robot's velocity loop [s]")
+    velocity_filter_tau: float = opt(
+        0.5, "low-pass time constant of the reference-velocity estimate [s]"
+    )
 
     def __post_init__(self) -> None:
         if len(self.offset) != 2:
@@ -187,6 +199,9 @@ class FollowerConfig:
         if not 0 < self.reach_in < self.reach_out:
             raise ConfigError("--reach-in must be positive and below --reach-out")
         _positive(self.sense_timeout, "--sense-timeout")
+        _positive(self.safety_distance, "--safety-distance")
+        _positive(self.velocity_tau, "--velocity-tau")
+        _positive(self.velocity_filter_tau, "--velocity-filter-tau")
         if self.follow == self.id:
             raise ConfigError("--follow must name another robot than --id")
 
@@ -291,8 +306,12 @@ def from_args(cls: type[T], ns: argparse.Namespace, prefix: str = "", base: T | 
         if base is not None:
             return dataclasses.replace(base, **values)  # type: ignore[type-var]
         return cls(**values)
-    except TypeError as exc:  # pragma: no cover - programming error
-        raise ConfigError(str(exc)) from None
+    except ConfigError as exc:
+        if not prefix:
+            raise
+        # Name the option as the user typed it: --speed of the follower is --follower-speed.
+        names = "|".join(_kebab(f.name) for f in dataclasses.fields(cls))  # type: ignore[arg-type]
+        raise ConfigError(re.sub(rf"--({names})\b", rf"--{prefix}\1", str(exc))) from None
 
 
 def from_mapping(cls: type[T], data: dict[str, Any], where: str = "config") -> T:
@@ -310,11 +329,34 @@ def from_mapping(cls: type[T], data: dict[str, Any], where: str = "config") -> T
             values[name] = from_mapping(hints[name], raw, f"{where}: {key}")
         elif isinstance(raw, str):
             values[name] = parse_value(hints[name], raw, f"{where}: {key}")
-        elif typing.get_origin(hints[name]) is tuple:
-            values[name] = tuple(raw)
         else:
-            values[name] = raw
+            values[name] = _file_value(hints[name], raw, f"{where}: {key}")
     return cls(**values)
+
+
+def _file_value(hint: Any, raw: Any, option: str) -> Any:
+    """Check a value that a file gave as a number, boolean or list against field type ``hint``."""
+    if typing.get_origin(hint) is tuple:
+        if not isinstance(raw, list | tuple):
+            raise ConfigError(f"{option}: expected a list, got {raw!r}")
+        (item,) = {a for a in typing.get_args(hint) if a is not Ellipsis}
+        return tuple(_file_scalar(item, v, option) for v in raw)
+    return _file_scalar(hint, raw, option)
+
+
+def _file_scalar(kind: type, raw: Any, option: str) -> Any:
+    if isinstance(raw, str):
+        return parse_value(kind, raw, option)
+    number = isinstance(raw, int | float) and not isinstance(raw, bool)
+    if kind is float and number:
+        if not math.isfinite(raw):
+            raise ConfigError(f"{option}: value must be finite, got {raw!r}")
+        return float(raw)
+    if kind is int and number and isinstance(raw, int):
+        return raw
+    if kind is bool and isinstance(raw, bool):
+        return raw
+    raise ConfigError(f"{option}: expected {kind.__name__}, got {raw!r}")
 
 
 def load_file(path: str | Path) -> dict[str, Any]:
@@ -324,12 +366,15 @@ def load_file(path: str | Path) -> dict[str, Any]:
         text = p.read_text()
     except OSError as exc:
         raise ConfigError(f"cannot read {p}: {exc.strerror}") from None
+    except UnicodeDecodeError:
+        raise ConfigError(f"{p}: not a text file") from None
     try:
         data = json.loads(text) if p.suffix == ".json" else yaml.safe_load(text)
     except (json.JSONDecodeError, yaml.YAMLError) as exc:
-        raise ConfigError(f"{p}: not valid {'JSON' if p.suffix == '.json' else 'YAML'}: {exc}")
-    if not isinstance(data, dict):
-        raise ConfigError(f"{p}: expected a mapping at the top level")
+        kind = "JSON" if p.suffix == ".json" else "YAML"
+        raise ConfigError(f"{p}: not valid {kind}: {exc}") from None
+    if not isinstance(data, dict) or not all(isinstance(k, str) for k in data):
+        raise ConfigError(f"{p}: expected a mapping with string keys at the top level")
     return data
 
 
@@ -355,9 +400,7 @@ def to_argv(cfg: Any, prefix: str = "") -> list[str]:
 
 def to_dict(cfg: Any) -> dict[str, Any]:
     """A JSON-ready mapping of a config (tuples become lists)."""
-    return {
-        k: list(v) if isinstance(v, tuple) else v for k, v in dataclasses.asdict(cfg).items()
-    }
+    return {k: list(v) if isinstance(v, tuple) else v for k, v in dataclasses.asdict(cfg).items()}
 
 
 def parse_obstacles(spec: str) -> list[tuple[float, float, float]]:
@@ -371,8 +414,10 @@ def parse_obstacles(spec: str) -> list[tuple[float, float, float]]:
     rows: list[Sequence[Any]]
     if spec.endswith((".json", ".yaml", ".yml")):
         data = load_file(spec)
-        rows = data.get("obstacles", [])
-        if not isinstance(rows, list):
+        if "obstacles" not in data:
+            raise ConfigError(f"{spec}: expected a key 'obstacles' with a list of [x, y, r]")
+        rows = data["obstacles"]
+        if not isinstance(rows, list) or not all(isinstance(r, list) for r in rows):
             raise ConfigError(f"{spec}: 'obstacles' must be a list of [x, y, r]")
     else:
         rows = [part.split(",") for part in spec.split(";") if part.strip()]

@@ -13,6 +13,7 @@ are built by :mod:`swarm.keys`.
 
 from __future__ import annotations
 
+import functools
 import math
 import re
 from collections.abc import Callable
@@ -39,7 +40,7 @@ MAX_ENTRIES = 512
 MAX_LATENCY_SAMPLES = 256
 """Most latency samples in one status message."""
 
-ID_PATTERN = re.compile(r"^[A-Za-z0-9_.\-]{1,64}$")
+ID_PATTERN = re.compile(r"^[A-Za-z0-9_.\-]{1,64}\Z")
 """Robot, role and process ids: letters, digits, '_', '.', '-'; 1 to 64 characters."""
 
 MODES = ("reaching", "keeping", "lost", "idle")
@@ -230,7 +231,7 @@ class Cmd(Message):
     robot: str = spec(_ident, "id of the commanded robot")
     vx: float = spec(_SPEED, "commanded velocity x [m/s, world frame]")
     vy: float = spec(_SPEED, "commanded velocity y [m/s, world frame]")
-    source_stamp: float = spec(
+    source_stamp: float | None = spec(
         _optional(_STAMP), "stamp of the sense/pose message this command was computed from [s]"
     )
 
@@ -257,11 +258,11 @@ class Status(Message):
     role: str = spec(_ident, "process role")
     id: str = spec(_ident, "process id")
     state: str = spec(_choice(("starting", "running", "stopping")), "life-cycle state")
-    counters: dict[str, float] = spec(
+    counters: dict[str, float] = spec(  # noqa: RUF009 - a field() with metadata
         _counters,
         "cumulative counters since start: rx, dropped, ticks, missed_ticks, ... (see docs)",
     )
-    mode: str = spec(_optional(_choice(MODES)), "follower mode, None for other roles")
+    mode: str | None = spec(_optional(_choice(MODES)), "follower mode, None for other roles")
     latency_ms: tuple[float, ...] = spec(
         _list_of(_real(0.0, 1e6), MAX_LATENCY_SAMPLES),
         "sense-to-command latencies [ms] measured since the previous status",
@@ -295,19 +296,28 @@ def encode(msg: Message) -> bytes:
     return msgpack.packb(_to_wire(msg), use_bin_type=True)
 
 
-def _build(cls: type[M], data: dict[Any, Any], where: str) -> M:
-    values: dict[str, Any] = {}
+@functools.cache
+def _schema(cls: type[Message]) -> tuple[tuple[tuple[str, Check], ...], frozenset[str]]:
+    """The (name, validator) pairs of a message class on the wire, and its allowed keys."""
     nested = cls is SenseEntry
-    for f in fields(cls):
-        if nested and f.name in ("seq", "t"):
-            values[f.name] = 0 if f.name == "seq" else 0.0
-            continue
-        if f.name not in data:
-            raise MessageError(f"{where}: missing field {f.name!r}")
-        values[f.name] = f.metadata["check"](data[f.name], f"{where}.{f.name}")
-    known = {f.name for f in fields(cls)} | {"v"}
-    extra = set(data) - known
-    if extra:
+    checks = tuple(
+        (f.name, f.metadata["check"])
+        for f in fields(cls)
+        if not (nested and f.name in ("seq", "t"))
+    )
+    known = frozenset(name for name, _ in checks) | ({"v"} if not nested else set())
+    return checks, known
+
+
+def _build(cls: type[M], data: dict[Any, Any], where: str) -> M:
+    checks, known = _schema(cls)  # type: ignore[arg-type]
+    values: dict[str, Any] = {"seq": 0, "t": 0.0} if cls is SenseEntry else {}
+    for name, check in checks:
+        if name not in data:
+            raise MessageError(f"{where}: missing field {name!r}")
+        values[name] = check(data[name], f"{where}.{name}")
+    if len(data) > len(known) or not known.issuperset(data):
+        extra = set(data) - known
         raise MessageError(f"{where}: unknown fields {sorted(map(str, extra))}")
     return cls(**values)
 
@@ -323,7 +333,7 @@ def decode(cls: type[M], payload: bytes | bytearray | memoryview) -> M:
     if not isinstance(data, dict):
         raise MessageError(f"{cls.family}: expected a map, got {type(data).__name__}")
     version = data.get("v")
-    if version != SCHEMA_VERSION:
+    if type(version) is not int or version != SCHEMA_VERSION:  # True == 1 == 1.0 in Python
         raise MessageError(f"{cls.family}: schema version {version!r}, expected {SCHEMA_VERSION}")
     return _build(cls, data, cls.family)
 

@@ -33,7 +33,9 @@ class Recording:
     robots: tuple[str, ...]
 
     @staticmethod
-    def from_rows(rows: Iterable[tuple[float, str, float, float]], robots: Sequence[str]) -> Recording:
+    def from_rows(
+        rows: Iterable[tuple[float, str, float, float]], robots: Sequence[str]
+    ) -> Recording:
         """Build from ``(sim_time, robot, x, y)`` rows in any order (unknown robots ignored)."""
         index = {r: i for i, r in enumerate(robots)}
         by_time: dict[float, NDArray[np.float64]] = {}
@@ -53,9 +55,10 @@ class Recording:
 
     def save(self, path: Path) -> None:
         """Write as ``.npz`` (arrays ``times``, ``positions``, ``robots``)."""
-        np.savez_compressed(
-            path, times=self.times, positions=self.positions, robots=np.array(self.robots)
-        )
+        with open(path, "wb") as f:  # a file object: numpy adds no ".npz" to the name
+            np.savez_compressed(
+                f, times=self.times, positions=self.positions, robots=np.array(self.robots)
+            )
 
     @staticmethod
     def load(path: Path) -> Recording:
@@ -66,13 +69,13 @@ class Recording:
             )
 
 
-def follower_errors(
-    rec: Recording, formation: Formation
-) -> NDArray[np.float64]:
+def follower_errors(rec: Recording, formation: Formation) -> NDArray[np.float64]:
     """Formation error [m] of each follower at each tick, shape (T, F); NaN where unknown."""
     col = {r: i for i, r in enumerate(rec.robots)}
     errors = np.full((len(rec.times), len(formation.ids)), np.nan)
-    for j, (fid, ref, off) in enumerate(zip(formation.ids, formation.follow, formation.offsets, strict=True)):
+    for j, (fid, ref, off) in enumerate(
+        zip(formation.ids, formation.follow, formation.offsets, strict=True)
+    ):
         if fid not in col or ref not in col:
             continue
         target = rec.positions[:, col[ref]] + np.asarray(off)
@@ -156,7 +159,9 @@ def latency_summary(samples_ms: Sequence[float]) -> dict[str, float | int | None
     }
 
 
-def sum_counter(statuses: Mapping[str, Mapping[str, float]], name: str, roles: Sequence[str] | None = None) -> int:
+def sum_counter(
+    statuses: Mapping[str, Mapping[str, float]], name: str, roles: Sequence[str] | None = None
+) -> int:
     """Sum of one counter over processes ``"<role>/<id>"`` (optionally only some roles)."""
     total = 0.0
     for proc, counters in statuses.items():

@@ -75,7 +75,13 @@ def test_status_must_match_its_key(client_cfg: BusConfig) -> None:
         sub = b.subscribe(b.keys.status(), Status)
         time.sleep(0.3)
         msg = Status(
-            seq=0, t=1.0, role="follower", id="f9", state="running", counters={}, mode=None,
+            seq=0,
+            t=1.0,
+            role="follower",
+            id="f9",
+            state="running",
+            counters={},
+            mode=None,
             latency_ms=(),
         )
         a.session.put(a.keys.status("follower", "f1"), encode(msg))

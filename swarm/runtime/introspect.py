@@ -31,9 +31,7 @@ def _admin(session: zenoh.Session, selector: str, timeout: float) -> dict[str, s
     return out
 
 
-def subscriptions(
-    session: zenoh.Session, keys: Keys, timeout: float = 2.0
-) -> dict[str, set[str]]:
+def subscriptions(session: zenoh.Session, keys: Keys, timeout: float = 2.0) -> dict[str, set[str]]:
     """``{"<role>/<id>": {subscribed key expressions}}`` for every live process of the fleet."""
     tokens = _admin(session, f"@/*/router/token/{keys.alive('*', '*')}", timeout)
     subs = _admin(session, "@/*/router/subscriber/**", timeout)

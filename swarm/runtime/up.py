@@ -70,7 +70,9 @@ class UpConfig:
         if not self.duration > 0:
             raise ConfigError(f"--duration must be positive, got {self.duration}")
         if not self.listen.startswith(("tcp/", "udp/", "quic/", "tls/", "unixsock-stream/")):
-            raise ConfigError(f"--listen must be a Zenoh endpoint like tcp/127.0.0.1:7447: {self.listen!r}")
+            raise ConfigError(
+                f"--listen must be a Zenoh endpoint like tcp/127.0.0.1:7447: {self.listen!r}"
+            )
 
 
 @dataclass(frozen=True)
@@ -99,7 +101,9 @@ def connect_endpoint(listen: str) -> str:
 def plan(cfg: UpConfig) -> tuple[formations.Formation, list[ProcessPlan]]:
     """The formation and every process of a run, in start order (pure)."""
     form = formations.resolve(cfg.formation, cfg.followers, cfg.spacing, cfg.leader.id)
-    path = trajectory.make(cfg.trajectory, cfg.leader.size, (cfg.leader.center[0], cfg.leader.center[1]))
+    path = trajectory.make(
+        cfg.trajectory, cfg.leader.size, (cfg.leader.center[0], cfg.leader.center[1])
+    )
     start, _ = path.reference(0.0, cfg.leader.speed)
     robots = (cfg.leader.id, *form.ids)
     router = BusConfig(mode="router", listen=(cfg.listen,), fleet=cfg.fleet)
@@ -128,7 +132,11 @@ def plan(cfg: UpConfig) -> tuple[formations.Formation, list[ProcessPlan]]:
     ]
     for fid, ref, off in zip(form.ids, form.follow, form.offsets, strict=True):
         fcfg = dataclasses.replace(
-            cfg.follower, id=fid, follow=ref, offset=(float(off[0]), float(off[1])), policy=cfg.policy
+            cfg.follower,
+            id=fid,
+            follow=ref,
+            offset=(float(off[0]), float(off[1])),
+            policy=cfg.policy,
         )
         procs.append(
             ProcessPlan(f"follower/{fid}", (*agent, "follower", *to_argv(client), *to_argv(fcfg)))
@@ -162,7 +170,9 @@ def run_up(
     bus = _join(monitor_cfg, sup, stop)
     if bus is None:
         exits = sup.stop()
-        return _fail(out, exits, "router did not start: see " + str(out / "logs" / "router_router.log"))
+        return _fail(
+            out, exits, "router did not start: see " + str(out / "logs" / "router_router.log")
+        )
     message = ""
     exit_code = 0
     with bus:

@@ -68,8 +68,11 @@ def test_formation_run_is_clean_decentralised_and_robust(tmp_path: Path, endpoin
             assert subs[f"follower/{fid}"] == {bus.keys.sense(fid)}, subs
         # Malformed messages on the robots' keys: dropped and counted, without harm.
         garbage = [b"", b"\x00\x01not msgpack", json.dumps({"vx": 1e9}).encode()]
-        bad = {bus.keys.cmd("f1"): "simulator/sim", bus.keys.sense("f2"): "follower/f2",
-               bus.keys.pose("leader"): "leader/leader"}
+        bad = {
+            bus.keys.cmd("f1"): "simulator/sim",
+            bus.keys.sense("f2"): "follower/f2",
+            bus.keys.pose("leader"): "leader/leader",
+        }
         for key in bad:
             for payload in garbage:
                 bus.session.put(key, payload)

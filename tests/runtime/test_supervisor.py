@@ -33,7 +33,11 @@ def _start_ready(sup: Supervisor, name: str, code: str, log_dir) -> int:
 
 def test_each_escalation_step_fires(tmp_path) -> None:
     sup = Supervisor(tmp_path)
-    for name, code in (("t/polite", POLITE), ("t/deaf1", DEAF_TO_SIGINT), ("t/deaf2", DEAF_TO_BOTH)):
+    for name, code in (
+        ("t/polite", POLITE),
+        ("t/deaf1", DEAF_TO_SIGINT),
+        ("t/deaf2", DEAF_TO_BOTH),
+    ):
         _start_ready(sup, name, code, tmp_path)
     exits = {e.name: e for e in sup.stop(sigint_timeout=1.0, sigterm_timeout=1.0)}
     assert exits["t/polite"].signal_sent == "SIGINT"

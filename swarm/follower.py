@@ -1,0 +1,361 @@
+"""A follower's control logic, without any network: sense messages in, velocity commands out.
+
+World frame (x right, y up), metres, seconds. ``now`` is the follower's clock [s]; it is compared
+with sense stamps (the tracker's measurement time), so the two clocks must agree (same host or
+NTP), as the system's latency metric already assumes.
+
+Per control tick the process calls :meth:`FollowerController.observe` for every sense message
+that arrived and then :meth:`FollowerController.decide`. The controller
+
+- keeps the newest valid sense message of its own robot (others and out-of-order or stale stamps
+  are dropped and counted),
+- estimates its *own* velocity from its own commands with a first-order model
+  (:class:`FirstOrderVelocityModel`, the robot's velocity loop), and the *reference's* velocity
+  from its own stream of sense messages: between consecutive messages with stamps s0 < s1 that
+  both see the reference,
+
+      v_ref_raw = (r(s1) - r(s0)) / (s1 - s0) + (D(s1) - D(s0)) / (s1 - s0)
+
+  where r is the vector to the reference and D the follower's own modelled displacement (so the
+  own-motion term is the model's mean velocity over exactly that interval); v_ref_raw is
+  low-pass filtered with time constant ``velocity_filter_tau`` (exponential smoothing with
+  ``1 - exp(-(s1 - s0) / velocity_filter_tau)``),
+- builds the :class:`~swarm.policy.base.Observation` (optionally predicted from the sense stamp
+  to ``now``: the reference moves with its estimated velocity, static bodies stay, the follower
+  moves by its modelled displacement), switches modes with hysteresis and asks the mode's policy
+  for an action.
+
+Lost: no accepted sense message yet, the newest one is older than ``sense_timeout`` (measured
+from its stamp, i.e. the measurement time; a message older than that on arrival is dropped as
+stale), or it does not contain the reference. Then the command is zero and the next valid sense
+resumes in ``reaching``.
+"""
+
+from __future__ import annotations
+
+import bisect
+import dataclasses
+import math
+from collections import Counter
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from swarm import ROBOT_RADIUS_M
+from swarm.config import FollowerConfig
+from swarm.geometry import action_velocity, from_polar
+from swarm.messages import Sense
+from swarm.policy.base import FloatArray, Observation, Policy, PolicyMode, build_observation
+
+FollowerMode = Literal["reaching", "keeping", "lost"]
+
+
+@dataclass(frozen=True)
+class Decision:
+    """The outcome of one control tick."""
+
+    vx: float
+    """Commanded velocity x [m/s, world frame]."""
+    vy: float
+    """Commanded velocity y [m/s, world frame]."""
+    action: int | None
+    """Action index 0..7 (heading ``action * pi/4``), None when lost."""
+    mode: FollowerMode
+    """Mode the command was computed in."""
+    target_distance: float | None
+    """Distance to the target point at ``now`` [m], None when lost without a reference."""
+    source_stamp: float | None
+    """Stamp of the sense message the command was computed from [s], None if none."""
+
+
+class FirstOrderVelocityModel:
+    """Own velocity and displacement predicted from one's own commands.
+
+    The robot's velocity loop is modelled as ``dv/dt = (u - v) / tau`` with the command ``u``
+    piecewise constant from each :meth:`command` call on; velocity and cumulative displacement
+    (since the first command) have closed forms per segment. A short history of segments
+    (``history`` seconds) answers queries at past times, e.g. the stamp of a delayed sense
+    message. Before the first command the robot is assumed at rest. World frame, m, m/s, s.
+    """
+
+    def __init__(self, tau: float = 0.15, history: float = 2.0) -> None:
+        if not (math.isfinite(tau) and tau > 0):
+            raise ValueError(f"tau must be positive, got {tau}")
+        self.tau = tau
+        self.history = history
+        self._t: list[float] = []
+        self._seg: list[tuple[FloatArray, FloatArray, FloatArray]] = []  # (v0, d0, u)
+
+    def reset(self) -> None:
+        """Forget all commands (the robot is assumed at rest)."""
+        self._t.clear()
+        self._seg.clear()
+
+    def _state(self, t: float) -> tuple[FloatArray, FloatArray]:
+        if not self._t:
+            return np.zeros(2), np.zeros(2)
+        i = max(bisect.bisect_right(self._t, t) - 1, 0)
+        v0, d0, u = self._seg[i]
+        h = max(t - self._t[i], 0.0)
+        decay = math.exp(-h / self.tau)
+        v = u + (v0 - u) * decay
+        d = d0 + u * h + (v0 - u) * self.tau * (1.0 - decay)
+        return v, d
+
+    def command(self, t: float, u: ArrayLike) -> None:
+        """Command velocity ``u`` (2,) [m/s] from time ``t`` [s] on (clamped to be monotonic)."""
+        if self._t:
+            t = max(t, self._t[-1])
+        v, d = self._state(t)
+        self._t.append(t)
+        self._seg.append((v, d, np.asarray(u, dtype=np.float64).copy()))
+        while len(self._t) > 2 and self._t[1] < t - self.history:
+            del self._t[0]
+            del self._seg[0]
+
+    def velocity(self, t: float) -> FloatArray:
+        """Modelled velocity at time ``t``, (2,) [m/s, world frame]."""
+        return self._state(t)[0]
+
+    def displacement(self, t: float) -> FloatArray:
+        """Modelled cumulative displacement at time ``t`` since the first command, (2,) [m]."""
+        return self._state(t)[1]
+
+
+@dataclass(frozen=True)
+class _Snapshot:
+    """The parts of one accepted sense message the controller keeps."""
+
+    stamp: float
+    arrival: float
+    reference: FloatArray | None  # vector to the reference [m]
+    bodies: FloatArray  # (k, 2) vectors to every sensed body [m]
+    radii: FloatArray  # (k,) [m]
+    static: np.ndarray  # (k,) bool
+    reference_index: int | None
+
+
+class FollowerController:
+    """One follower's decision logic (no network, no clock of its own: pass ``now``).
+
+    Args:
+        cfg: the follower's configuration (id, offset, follow, speed, rate_hz, reach_in,
+            reach_out, sense_timeout, safety_distance are used).
+        reaching: policy of the reaching mode.
+        keeping: policy of the keeping mode (default: the reaching policy).
+        tau: time constant of the own-velocity model [s] (the robot's velocity loop).
+        velocity_filter_tau: time constant of the reference-velocity low-pass filter [s].
+        predict_to_now: predict the observation from the sense stamp to ``now``.
+        robot_radius: the follower's radius [m].
+    """
+
+    def __init__(
+        self,
+        cfg: FollowerConfig,
+        reaching: Policy,
+        keeping: Policy | None = None,
+        *,
+        tau: float = 0.15,
+        velocity_filter_tau: float = 0.5,
+        predict_to_now: bool = True,
+        robot_radius: float = ROBOT_RADIUS_M,
+    ) -> None:
+        if not (math.isfinite(velocity_filter_tau) and velocity_filter_tau > 0):
+            raise ValueError(f"velocity_filter_tau must be positive, got {velocity_filter_tau}")
+        self.cfg = cfg
+        self.policies: dict[PolicyMode, Policy] = {
+            "reaching": reaching,
+            "keeping": keeping if keeping is not None else reaching,
+        }
+        self.offset = np.asarray(cfg.offset, dtype=np.float64)
+        self.dt = 1.0 / cfg.rate_hz
+        self.velocity_filter_tau = velocity_filter_tau
+        self.predict_to_now = predict_to_now
+        self.robot_radius = robot_radius
+        self.model = FirstOrderVelocityModel(tau)
+        self.counters: Counter[str] = Counter()
+        """Cumulative counts: received, accepted, foreign, out_of_order, stale, ticks, lost_ticks,
+        mode_switches."""
+        self.mode: FollowerMode = "lost"
+        self._latest: _Snapshot | None = None
+        self._ref_velocity: FloatArray | None = None
+
+    # ---------------------------------------------------------------------------------------
+    # Input
+    # ---------------------------------------------------------------------------------------
+
+    def reset(self) -> None:
+        """Forget everything (sense, estimates, mode); the policies are reset too."""
+        self._latest = None
+        self._ref_velocity = None
+        self.mode = "lost"
+        self.model.reset()
+        for policy in self.policies.values():
+            policy.reset()
+
+    def observe(self, sense: Sense, now: float) -> bool:
+        """Ingest one sense message at local time ``now`` [s]; return whether it was accepted.
+
+        Dropped (and counted): a message of another robot (``foreign``), one whose stamp is not
+        newer than the newest accepted one (``out_of_order``), one older than ``sense_timeout``
+        on arrival (``stale``).
+        """
+        self.counters["received"] += 1
+        if sense.robot != self.cfg.id:
+            self.counters["foreign"] += 1
+            return False
+        prev = self._latest
+        if prev is not None and sense.stamp <= prev.stamp:
+            self.counters["out_of_order"] += 1
+            return False
+        if now - sense.stamp > self.cfg.sense_timeout:
+            self.counters["stale"] += 1
+            return False
+        snap = self._snapshot(sense, now)
+        self._update_reference_velocity(prev, snap)
+        self._latest = snap
+        self.counters["accepted"] += 1
+        return True
+
+    def _snapshot(self, sense: Sense, now: float) -> _Snapshot:
+        vecs: list[tuple[float, float]] = []
+        radii: list[float] = []
+        static: list[bool] = []
+        reference: FloatArray | None = None
+        ref_index: int | None = None
+        for e in sense.entries:
+            if e.id == self.cfg.id:
+                continue
+            vec = from_polar(e.bearing, e.distance)
+            if e.id == self.cfg.follow and not e.obstacle and reference is None:
+                reference = np.array(vec)
+                ref_index = len(vecs)
+            vecs.append(vec)
+            radii.append(e.radius)
+            static.append(e.obstacle)
+        return _Snapshot(
+            stamp=sense.stamp,
+            arrival=now,
+            reference=reference,
+            bodies=np.array(vecs, dtype=np.float64).reshape(-1, 2),
+            radii=np.array(radii, dtype=np.float64),
+            static=np.array(static, dtype=bool),
+            reference_index=ref_index,
+        )
+
+    def _update_reference_velocity(self, prev: _Snapshot | None, snap: _Snapshot) -> None:
+        if snap.reference is None:
+            self._ref_velocity = None
+            return
+        if prev is None or prev.reference is None:
+            return
+        gap = snap.stamp - prev.stamp
+        if gap > self.cfg.sense_timeout:
+            self._ref_velocity = None
+            return
+        own = self.model.displacement(snap.stamp) - self.model.displacement(prev.stamp)
+        raw = (snap.reference - prev.reference + own) / gap
+        if self._ref_velocity is None:
+            self._ref_velocity = raw
+        else:
+            beta = 1.0 - math.exp(-gap / self.velocity_filter_tau)
+            self._ref_velocity = self._ref_velocity + beta * (raw - self._ref_velocity)
+
+    # ---------------------------------------------------------------------------------------
+    # Estimates and observation
+    # ---------------------------------------------------------------------------------------
+
+    @property
+    def reference_velocity(self) -> FloatArray:
+        """Estimated reference velocity, (2,) [m/s, world frame]; zero until two samples."""
+        return np.zeros(2) if self._ref_velocity is None else self._ref_velocity.copy()
+
+    def own_velocity(self, now: float) -> FloatArray:
+        """Modelled own velocity at ``now``, (2,) [m/s, world frame]."""
+        return self.model.velocity(now)
+
+    def is_lost(self, now: float) -> bool:
+        """Whether the reference is out of sight at ``now`` (see the module docstring)."""
+        snap = self._latest
+        return snap is None or snap.reference is None or now - snap.stamp > self.cfg.sense_timeout
+
+    def observation(self, now: float, mode: PolicyMode | None = None) -> Observation | None:
+        """The :class:`Observation` at ``now`` in ``mode`` (default: the current mode, or
+        reaching when lost); None when lost."""
+        snap = self._latest
+        if snap is None or snap.reference is None or self.is_lost(now):
+            return None
+        if mode is None:
+            mode = "reaching" if self.mode == "lost" else self.mode
+        v_ref = self.reference_velocity
+        reference = snap.reference
+        bodies = snap.bodies
+        if self.predict_to_now:
+            h = max(now - snap.stamp, 0.0)
+            own = self.model.displacement(now) - self.model.displacement(snap.stamp)
+            reference = reference + v_ref * h - own
+            bodies = bodies - own[None, :]
+            if snap.reference_index is not None:
+                bodies = bodies.copy()
+                bodies[snap.reference_index] = reference
+        return build_observation(
+            reference,
+            self.offset,
+            bodies,
+            snap.radii,
+            static=snap.static,
+            reference_index=snap.reference_index,
+            reference_velocity=v_ref,
+            own_velocity=self.own_velocity(now),
+            mode=mode,
+            dt=self.dt,
+            speed=self.cfg.speed,
+            safety_distance=self.cfg.safety_distance,
+            robot_radius=self.robot_radius,
+        )
+
+    # ---------------------------------------------------------------------------------------
+    # Output
+    # ---------------------------------------------------------------------------------------
+
+    def _switch(self, mode: FollowerMode) -> None:
+        if mode != self.mode:
+            self.counters["mode_switches"] += 1
+            self.mode = mode
+
+    def decide(self, now: float) -> Decision:
+        """One control tick at local time ``now`` [s]: mode switch, policy, command.
+
+        Hysteresis: reaching -> keeping when the target distance < ``reach_in``, keeping ->
+        reaching when > ``reach_out``; lost -> reaching as soon as the reference is seen again.
+        The command is fed to the own-velocity model.
+        """
+        self.counters["ticks"] += 1
+        snap = self._latest
+        stamp = None if snap is None else snap.stamp
+        obs = self.observation(now, "reaching")
+        if obs is None:
+            if self.mode != "lost":
+                for policy in self.policies.values():
+                    policy.reset()
+            self._switch("lost")
+            self.counters["lost_ticks"] += 1
+            self.model.command(now, (0.0, 0.0))
+            return Decision(0.0, 0.0, None, "lost", None, stamp)
+        distance = float(np.hypot(obs.target[0], obs.target[1]))
+        mode: PolicyMode
+        if self.mode == "keeping":
+            mode = "reaching" if distance > self.cfg.reach_out else "keeping"
+        elif self.mode == "reaching":
+            mode = "keeping" if distance < self.cfg.reach_in else "reaching"
+        else:
+            mode = "reaching"
+        self._switch(mode)
+        if mode != obs.mode:
+            obs = dataclasses.replace(obs, mode=mode)
+        action = int(self.policies[mode].act(obs))
+        vx, vy = action_velocity(action, self.cfg.speed)
+        self.model.command(now, (vx, vy))
+        return Decision(vx, vy, action, mode, distance, stamp)

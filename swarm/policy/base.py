@@ -1,0 +1,274 @@
+"""The policy interface and the observation every follower policy sees.
+
+Conventions: world frame (x right, y up), metres, seconds, radians. Every vector in an
+:class:`Observation` points *from the follower* to the thing it names, so the follower sits at the
+origin; velocities are absolute (world frame), not relative.
+
+The same :class:`Observation` feeds the classical :class:`~swarm.policy.baseline.BaselinePolicy`
+and the learned Double-DQN policies, which see it through :func:`paper_features` (8 numbers, as
+in the source paper) or :func:`extended_features` (10 numbers). Training environments build
+observations with :func:`build_observation`, the follower process with
+:class:`~swarm.follower.FollowerController`, so both featurise identically.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Literal, Protocol
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from swarm import ROBOT_RADIUS_M
+
+FloatArray = NDArray[np.float64]
+BoolArray = NDArray[np.bool_]
+
+PolicyMode = Literal["reaching", "keeping"]
+"""The two control modes a policy acts in (``lost`` never reaches a policy)."""
+
+POLICY_MODES: tuple[PolicyMode, ...] = ("reaching", "keeping")
+
+DEFAULT_FAR = 5.0
+"""Distance [m] of the placeholder for a missing obstacle in the features: beyond any sensing
+range and any arena side of the default setup (2.5 m x 2 m), so it looks like "nothing there"."""
+
+PAPER_N_OBSTACLES = 2
+"""Number of nearest obstacles in the paper's 8-number input."""
+
+
+def _vec(x: ArrayLike, name: str) -> FloatArray:
+    a = np.array(x, dtype=np.float64)
+    if a.shape != (2,):
+        raise ValueError(f"{name}: expected shape (2,), got {a.shape}")
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"{name}: not finite")
+    a.setflags(write=False)
+    return a
+
+
+def _frozen(a: NDArray[np.generic]) -> NDArray[np.generic]:
+    a.setflags(write=False)
+    return a
+
+
+@dataclass(frozen=True, eq=False)
+class Observation:
+    """What a follower knows at one control tick, relative to itself (it sits at the origin).
+
+    All arrays are converted to float64 (bool for ``obstacle_static``), validated and made
+    read-only. ``obstacles`` is sorted by surface distance (centre distance minus the body's
+    radius), nearest first; the parallel arrays follow the same order.
+    """
+
+    reference: FloatArray
+    """Vector from self to the reference robot's centre, shape (2,) [m, world frame]."""
+    target: FloatArray
+    """Vector from self to the target point (reference + formation offset), (2,) [m, world]."""
+    obstacles: FloatArray
+    """Vectors from self to the centres of ALL other sensed bodies, shape (k, 2), k >= 0
+    [m, world frame]: robots (the reference and the other followers are dynamic obstacles) and
+    static cylinders, sorted by surface distance."""
+    obstacle_radii: FloatArray
+    """Radius of each body in ``obstacles``, shape (k,) [m]."""
+    reference_velocity: FloatArray
+    """The follower's own estimate of the reference's velocity, (2,) [m/s, world frame]."""
+    own_velocity: FloatArray
+    """The follower's estimate of its own (lagging) velocity, (2,) [m/s, world frame]."""
+    mode: PolicyMode
+    """Control mode: ``reaching`` (approach the target, avoid obstacles) or ``keeping``."""
+    dt: float
+    """Control period [s]: the action is held this long."""
+    speed: float = 0.12
+    """Magnitude of every action's velocity [m/s]."""
+    safety_distance: float = 0.1
+    """Centre-to-centre distance [m] below which a robot is too close (see the baseline)."""
+    obstacle_static: BoolArray = field(default_factory=lambda: np.zeros(0, dtype=bool))
+    """Per body of ``obstacles``: True for a static cylinder, False for a robot, shape (k,).
+    Empty (the default) means: every body is a robot."""
+    obstacle_velocities: FloatArray = field(default_factory=lambda: np.zeros((0, 2)))
+    """Per body of ``obstacles``: its assumed velocity, shape (k, 2) [m/s, world frame].
+    Empty (the default) means: all at rest."""
+    robot_radius: float = ROBOT_RADIUS_M
+    """Radius of the follower itself [m]."""
+
+    def __post_init__(self) -> None:
+        put = object.__setattr__
+        put(self, "reference", _vec(self.reference, "reference"))
+        put(self, "target", _vec(self.target, "target"))
+        put(self, "reference_velocity", _vec(self.reference_velocity, "reference_velocity"))
+        put(self, "own_velocity", _vec(self.own_velocity, "own_velocity"))
+        obstacles = np.array(self.obstacles, dtype=np.float64).reshape(-1, 2)
+        k = len(obstacles)
+        radii = np.array(self.obstacle_radii, dtype=np.float64).reshape(-1)
+        static = np.array(self.obstacle_static, dtype=bool).reshape(-1)
+        if len(static) == 0:
+            static = np.zeros(k, dtype=bool)
+        velocities = np.array(self.obstacle_velocities, dtype=np.float64).reshape(-1, 2)
+        if len(velocities) == 0:
+            velocities = np.zeros((k, 2))
+        for name, arr in (("obstacle_radii", radii), ("obstacle_static", static)):
+            if len(arr) != k:
+                raise ValueError(f"{name}: {len(arr)} values for {k} obstacles")
+        if len(velocities) != k:
+            raise ValueError(f"obstacle_velocities: {len(velocities)} rows for {k} obstacles")
+        if not (np.all(np.isfinite(obstacles)) and np.all(np.isfinite(velocities))):
+            raise ValueError("obstacles and their velocities must be finite")
+        if np.any(~np.isfinite(radii)) or np.any(radii < 0):
+            raise ValueError("obstacle_radii must be finite and >= 0")
+        put(self, "obstacles", _frozen(obstacles))
+        put(self, "obstacle_radii", _frozen(radii))
+        put(self, "obstacle_static", _frozen(static))
+        put(self, "obstacle_velocities", _frozen(velocities))
+        if self.mode not in POLICY_MODES:
+            raise ValueError(f"mode must be one of {POLICY_MODES}, got {self.mode!r}")
+        for name in ("dt", "speed", "safety_distance"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"{name} must be a positive number, got {value}")
+        if not (math.isfinite(self.robot_radius) and self.robot_radius >= 0):
+            raise ValueError(f"robot_radius must be >= 0, got {self.robot_radius}")
+
+    @property
+    def surface_distances(self) -> FloatArray:
+        """Centre distance minus each body's radius, shape (k,) [m]; ascending."""
+        return np.linalg.norm(self.obstacles, axis=1) - self.obstacle_radii
+
+
+def surface_order(vectors: FloatArray, radii: FloatArray) -> NDArray[np.intp]:
+    """Indices that sort bodies by surface distance (|vector| - radius), nearest first.
+
+    Shapes: ``vectors`` (k, 2) [m], ``radii`` (k,) [m]; stable for ties.
+    """
+    return np.argsort(np.linalg.norm(vectors, axis=1) - radii, kind="stable")
+
+
+def build_observation(
+    reference: ArrayLike,
+    offset: ArrayLike,
+    bodies: ArrayLike,
+    radii: ArrayLike,
+    *,
+    static: ArrayLike | None = None,
+    reference_index: int | None = None,
+    reference_velocity: ArrayLike = (0.0, 0.0),
+    own_velocity: ArrayLike = (0.0, 0.0),
+    mode: PolicyMode = "reaching",
+    dt: float = 0.05,
+    speed: float = 0.12,
+    safety_distance: float = 0.1,
+    robot_radius: float = ROBOT_RADIUS_M,
+) -> Observation:
+    """Build an :class:`Observation` from unsorted relative measurements.
+
+    Args:
+        reference: vector self -> reference robot, (2,) [m, world frame].
+        offset: formation offset of self from its reference, (2,) [m, world frame]; the target
+            is ``reference + offset``.
+        bodies: vectors self -> every other sensed body (the reference included), (k, 2) [m].
+        radii: their radii, (k,) [m].
+        static: per body, True for a static cylinder (default: all robots).
+        reference_index: the row of ``bodies`` that is the reference robot, if sensed; it is
+            given ``reference_velocity``, every other body is assumed at rest (the follower
+            estimates only its reference's velocity).
+        reference_velocity: estimated reference velocity, (2,) [m/s, world frame].
+        own_velocity: estimated own velocity, (2,) [m/s, world frame].
+        mode, dt, speed, safety_distance, robot_radius: see :class:`Observation`.
+    """
+    ref = np.asarray(reference, dtype=np.float64)
+    vecs = np.asarray(bodies, dtype=np.float64).reshape(-1, 2)
+    rad = np.asarray(radii, dtype=np.float64).reshape(-1)
+    k = len(vecs)
+    if len(rad) != k:
+        raise ValueError(f"radii: {len(rad)} values for {k} bodies")
+    stat = np.zeros(k, dtype=bool) if static is None else np.asarray(static, dtype=bool)
+    if stat.shape != (k,):
+        raise ValueError(f"static: shape {stat.shape} for {k} bodies")
+    vel = np.zeros((k, 2))
+    if reference_index is not None:
+        if not 0 <= reference_index < k:
+            raise ValueError(f"reference_index {reference_index} outside 0..{k - 1}")
+        vel[reference_index] = np.asarray(reference_velocity, dtype=np.float64)
+    order = surface_order(vecs, rad)
+    return Observation(
+        reference=ref,
+        target=ref + np.asarray(offset, dtype=np.float64),
+        obstacles=vecs[order],
+        obstacle_radii=rad[order],
+        reference_velocity=np.asarray(reference_velocity, dtype=np.float64),
+        own_velocity=np.asarray(own_velocity, dtype=np.float64),
+        mode=mode,
+        dt=dt,
+        speed=speed,
+        safety_distance=safety_distance,
+        obstacle_static=stat[order],
+        obstacle_velocities=vel[order],
+        robot_radius=robot_radius,
+    )
+
+
+def far_placeholder(target: FloatArray, far: float = DEFAULT_FAR) -> FloatArray:
+    """The stand-in vector for a missing obstacle, (2,) [m, world frame].
+
+    It lies ``far`` metres from the follower, straight *behind* it as seen from its target
+    (``-far * target / |target|``; ``(-far, 0)`` when the target vector is zero). Placing it
+    relative to the target rather than along a fixed axis keeps the features rotation
+    equivariant (a rotated scene gives rotated features), and behind the follower it never
+    stands between the follower and its target.
+    """
+    n = float(np.hypot(target[0], target[1]))
+    if n < 1e-9:
+        return np.array([-far, 0.0])
+    return -far * np.asarray(target, dtype=np.float64) / n
+
+
+def paper_features(
+    obs: Observation, n_obstacles: int = PAPER_N_OBSTACLES, far: float = DEFAULT_FAR
+) -> FloatArray:
+    """The source paper's network input: shape (4 + 2 * n_obstacles,), (8,) by default.
+
+    Layout: ``[reference_x, reference_y, target_x, target_y, o1_x, o1_y, o2_x, o2_y]``, all
+    vectors from self [m, world frame], unscaled; ``o1``, ``o2`` are the centres of the nearest
+    sensed bodies by surface distance (the reference robot included, as it is a dynamic obstacle
+    too). Missing obstacles are filled with :func:`far_placeholder` (``far`` metres behind).
+    """
+    if n_obstacles < 0:
+        raise ValueError(f"n_obstacles must be >= 0, got {n_obstacles}")
+    out = np.empty(4 + 2 * n_obstacles)
+    out[0:2] = obs.reference
+    out[2:4] = obs.target
+    k = min(n_obstacles, len(obs.obstacles))
+    out[4 : 4 + 2 * k] = obs.obstacles[:k].reshape(-1)
+    if k < n_obstacles:
+        out[4 + 2 * k :] = np.tile(far_placeholder(obs.target, far), n_obstacles - k)
+    return out
+
+
+def extended_features(
+    obs: Observation, n_obstacles: int = PAPER_N_OBSTACLES, far: float = DEFAULT_FAR
+) -> FloatArray:
+    """:func:`paper_features` followed by the reference velocity: shape (10,) by default.
+
+    The last two numbers are ``reference_velocity`` [m/s, world frame], unscaled.
+    """
+    return np.concatenate([paper_features(obs, n_obstacles, far), obs.reference_velocity])
+
+
+class Policy(Protocol):
+    """A follower policy: an observation in, one of the 8 headings out.
+
+    Gymnasium-like: :meth:`reset` at the start of an episode (and whenever the follower resumes
+    after losing its reference), then :meth:`act` once per control tick.
+    """
+
+    name: str
+    """Short name, used in reports and status."""
+
+    def act(self, obs: Observation) -> int:
+        """Action index 0..7: velocity ``speed`` at heading ``index * pi/4`` (world frame)."""
+        ...
+
+    def reset(self) -> None:
+        """Forget any internal state."""
+        ...

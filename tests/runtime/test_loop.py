@@ -1,0 +1,197 @@
+"""Tests of swarm.runtime.loop.RateLoop: absolute schedule, missed ticks, no bursts, stop."""
+
+from __future__ import annotations
+
+import itertools
+import math
+import threading
+import time
+
+import pytest
+
+from swarm.runtime.loop import RateLoop
+
+
+class FakeTime:
+    """A clock that only moves when told to, and a stop flag whose wait() moves it.
+
+    ``stop.wait(delay)`` never blocks: it advances the clock by ``delay`` (as a real wait that
+    times out would), records the delay and returns whether the flag is set. ``stop_after``
+    sets the flag during the n-th wait, as a signal arriving while the loop sleeps would.
+    """
+
+    def __init__(self, start: float = 100.0) -> None:
+        self.now = start
+        self.waits: list[float] = []
+        self.stop_after: int | None = None
+        clock = self
+
+        class _Stop(threading.Event):
+            def wait(self, timeout: float | None = None) -> bool:
+                assert timeout is not None and timeout > 0
+                clock.waits.append(timeout)
+                if clock.stop_after is not None and len(clock.waits) >= clock.stop_after:
+                    self.set()
+                    return True
+                clock.now += timeout
+                return self.is_set()
+
+        self.stop = _Stop()
+
+    def __call__(self) -> float:
+        return self.now
+
+    def work(self, seconds: float) -> None:
+        self.now += seconds
+
+
+def test_first_tick_is_immediate() -> None:
+    ft = FakeTime()
+    loop = RateLoop(4.0, ft.stop, ft)
+    assert loop.period == 0.25
+    assert loop.wait() is True
+    assert ft.waits == []
+    assert (loop.ticks, loop.missed) == (1, 0)
+
+
+def test_ticks_follow_an_absolute_schedule() -> None:
+    ft = FakeTime(start=10.0)
+    loop = RateLoop(4.0, ft.stop, ft)
+    starts = []
+    for k in range(8):
+        assert loop.wait()
+        starts.append(ft.now)
+        ft.work(0.1 if k % 2 else 0.05)  # work shorter than the period, varying
+    assert starts == pytest.approx([10.0 + 0.25 * k for k in range(8)])
+    # Sleeps make up the rest of each period: no drift from the time spent working.
+    assert ft.waits == pytest.approx([0.2, 0.15] * 3 + [0.2])
+    assert (loop.ticks, loop.missed) == (8, 0)
+
+
+def test_overrun_counts_the_skipped_slots() -> None:
+    ft = FakeTime(start=0.0)
+    loop = RateLoop(1.0, ft.stop, ft)  # slots at 0, 1, 2, ...
+    assert loop.wait()  # slot 0
+    ft.work(3.5)  # slots 1 and 2 pass while working; slot 3 has begun
+    assert loop.wait()
+    assert loop.missed == 2
+    assert ft.waits == []  # late already: no sleep
+    assert loop.wait()  # the next tick waits for slot 4
+    assert ft.waits == pytest.approx([0.5])
+    assert ft.now == pytest.approx(4.0)
+    assert (loop.ticks, loop.missed) == (3, 2)
+
+
+def test_overrun_does_not_burst() -> None:
+    ft = FakeTime(start=0.0)
+    loop = RateLoop(10.0, ft.stop, ft)
+    assert loop.wait()
+    ft.work(1.05)  # slots 0.1 .. 0.9 are over, slot 1.0 has begun
+    assert loop.wait()
+    assert loop.missed == 9
+    # After the late tick, every tick waits for its own slot: one tick per period, none at once.
+    starts = []
+    for _ in range(5):
+        assert loop.wait()
+        starts.append(ft.now)
+    assert len(ft.waits) == 5 and all(w > 0 for w in ft.waits)
+    assert [b - a for a, b in itertools.pairwise(starts)] == pytest.approx([0.1] * 4)
+    assert starts[0] == pytest.approx(1.1)
+    assert loop.missed == 9 and loop.ticks == 7
+
+
+def test_late_by_less_than_a_period_is_not_missed() -> None:
+    ft = FakeTime(start=0.0)
+    loop = RateLoop(1.0, ft.stop, ft)
+    loop.wait()
+    ft.work(1.75)  # slot 1 started 0.75 ago and is not over
+    assert loop.wait()
+    assert loop.missed == 0 and ft.waits == []
+    loop.wait()
+    assert ft.now == pytest.approx(2.0)  # slot 2 keeps its place
+    assert loop.missed == 0
+
+
+def test_late_by_exactly_a_period_is_missed() -> None:
+    ft = FakeTime(start=0.0)
+    loop = RateLoop(1.0, ft.stop, ft)
+    loop.wait()
+    ft.work(2.0)  # slot 1 is over as slot 2 begins
+    assert loop.wait()
+    assert loop.missed == 1
+    loop.wait()
+    assert ft.now == pytest.approx(3.0)
+
+
+def test_missed_ticks_accumulate() -> None:
+    ft = FakeTime(start=0.0)
+    loop = RateLoop(2.0, ft.stop, ft)
+    loop.wait()
+    for _ in range(3):
+        ft.work(1.25)  # 2.5 periods of work after each tick
+        loop.wait()
+    assert loop.ticks == 4
+    # t=1.25: slot 1 at 0.5 skipped and 1.0 current -> 1 missed (next 1.5)
+    # t=2.5: from 1.5: 2 skipped, current 2.5 (next 3.0)
+    # t=3.75: from 3.0: 1 skipped, current 3.5 (next 4.0)
+    assert loop.missed == 4
+
+
+def test_returns_false_when_stop_is_set_before_waiting() -> None:
+    ft = FakeTime()
+    loop = RateLoop(4.0, ft.stop, ft)
+    assert loop.wait()
+    ft.stop.set()
+    assert loop.wait() is False
+    assert loop.wait() is False
+    assert loop.ticks == 1
+
+
+def test_returns_false_when_stop_is_set_with_no_delay_left() -> None:
+    ft = FakeTime()
+    loop = RateLoop(4.0, ft.stop, ft)
+    ft.stop.set()
+    assert loop.wait() is False  # the first slot needs no sleep, but the flag is set
+    assert loop.ticks == 0
+
+
+def test_returns_false_when_stop_is_set_during_the_wait() -> None:
+    ft = FakeTime()
+    loop = RateLoop(4.0, ft.stop, ft)
+    assert loop.wait()
+    ft.stop_after = 1
+    assert loop.wait() is False
+    assert loop.ticks == 1
+
+
+@pytest.mark.parametrize("rate", [0.0, -1.0, math.nan, math.inf, -math.inf])
+def test_rejects_a_bad_rate(rate: float) -> None:
+    with pytest.raises(ValueError, match="rate"):
+        RateLoop(rate, threading.Event())
+
+
+def test_real_clock_paces_the_loop() -> None:
+    stop = threading.Event()
+    loop = RateLoop(200.0, stop)  # 5 ms period
+    t0 = time.monotonic()
+    for _ in range(21):
+        assert loop.wait()
+    elapsed = time.monotonic() - t0
+    assert elapsed >= 20 * 0.005 - 0.002  # 20 periods after the immediate first tick
+    assert elapsed < 1.0
+    assert loop.ticks == 21
+
+
+def test_real_stop_interrupts_a_long_wait() -> None:
+    stop = threading.Event()
+    loop = RateLoop(0.1, stop)  # a 10 s period
+    assert loop.wait()
+    timer = threading.Timer(0.05, stop.set)
+    timer.start()
+    t0 = time.monotonic()
+    try:
+        assert loop.wait() is False
+    finally:
+        timer.cancel()
+    assert time.monotonic() - t0 < 2.0
+    assert loop.ticks == 1

@@ -1,0 +1,369 @@
+"""Tests of the follower controller: sense handling, modes, estimates, and closed loops.
+
+The closed loops are pure numpy, no network: point masses with a first-order velocity loop
+(tau 0.15 s, acceleration limit 1.5 m/s^2), 20 Hz control, exact relative sensing built with
+``swarm.messages.entry``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+import pytest
+
+from swarm.config import FollowerConfig
+from swarm.follower import Decision, FirstOrderVelocityModel, FollowerController
+from swarm.geometry import bearing_distance
+from swarm.messages import Sense, SenseEntry, entry
+from swarm.policy.base import Observation
+from swarm.policy.baseline import BaselineParams, BaselinePolicy
+
+R = 0.0365
+T0 = 1_000.0  # clock origin [s]: stamps are Unix-like, never 0
+DT = 0.05
+
+
+# --------------------------------------------------------------------------------------------
+# Helpers
+# --------------------------------------------------------------------------------------------
+
+
+class Recorder:
+    """A policy that always goes +x and records what it was shown."""
+
+    name = "recorder"
+
+    def __init__(self) -> None:
+        self.seen: list[Observation] = []
+        self.resets = 0
+
+    def act(self, obs: Observation) -> int:
+        self.seen.append(obs)
+        return 0
+
+    def reset(self) -> None:
+        self.resets += 1
+
+
+def sense(stamp: float, entries: Sequence[SenseEntry], robot: str = "f1", seq: int = 0) -> Sense:
+    return Sense(seq=seq, t=stamp, robot=robot, stamp=stamp, entries=tuple(entries))
+
+
+def leader_at(dx: float, dy: float) -> SenseEntry:
+    b, d = bearing_distance(dx, dy)
+    return entry("leader", b, d, leader=True)
+
+
+def controller(
+    policy: Recorder | None = None, predict_to_now: bool = True, **cfg: object
+) -> FollowerController:
+    args: dict[str, object] = dict(id="f1", offset=(0.0, -0.3), follow="leader")
+    args.update(cfg)
+    return FollowerController(
+        FollowerConfig(**args),  # type: ignore[arg-type]
+        policy or Recorder(),
+        predict_to_now=predict_to_now,
+    )
+
+
+@dataclass
+class Run:
+    """What a closed-loop simulation measured."""
+
+    reach_time: list[float | None]
+    min_separation: float
+    errors: np.ndarray  # (n, followers) target errors [m] at the ticks after all reached
+    velocity_errors: np.ndarray  # (n, followers) |v_ref estimate - truth| [m/s], same ticks
+    final_modes: list[str]
+    decisions: list[list[Decision]] = field(default_factory=list)
+
+
+def simulate(
+    leader: Callable[[float], tuple[np.ndarray, np.ndarray]],
+    offsets: Sequence[tuple[float, float]],
+    starts: Sequence[tuple[float, float]],
+    duration: float,
+    *,
+    tau: float = 0.15,
+    accel_limit: float = 1.5,
+    substeps: int = 10,
+    params: BaselineParams | None = None,
+) -> Run:
+    """Leader on a prescribed path (position, velocity of time [s]) and baseline followers."""
+    n = len(offsets)
+    ids = [f"f{i + 1}" for i in range(n)]
+    names = ["leader", *ids]
+    ctrls = [
+        FollowerController(FollowerConfig(id=i, offset=o), BaselinePolicy(params))
+        for i, o in zip(ids, offsets, strict=True)
+    ]
+    pos = np.array(starts, dtype=float)
+    vel = np.zeros((n, 2))
+    cmd = np.zeros((n, 2))
+    off = np.array(offsets, dtype=float)
+    reach: list[float | None] = [None] * n
+    errors, v_errors, decisions = [], [], []
+    min_sep = math.inf
+    h = DT / substeps
+    t = 0.0
+    for k in range(round(duration / DT)):
+        lp, lv = leader(t)
+        bodies = np.vstack([lp[None], pos])
+        row = []
+        for i, ctl in enumerate(ctrls):
+            entries = [
+                entry(name, *bearing_distance(*(bodies[j] - pos[i])), leader=(j == 0))
+                for j, name in enumerate(names)
+                if j != i + 1
+            ]
+            ctl.observe(sense(T0 + t, entries, robot=ids[i], seq=k), T0 + t)
+            d = ctl.decide(T0 + t)
+            row.append(d)
+            cmd[i] = (d.vx, d.vy)
+            if d.mode == "keeping" and reach[i] is None:
+                reach[i] = t
+        decisions.append(row)
+        if all(r is not None for r in reach):
+            errors.append(np.linalg.norm(lp + off - pos, axis=1))
+            v_errors.append([np.linalg.norm(c.reference_velocity - lv) for c in ctrls])
+        for _ in range(substeps):
+            acc = (cmd - vel) / tau
+            norm = np.linalg.norm(acc, axis=1, keepdims=True)
+            acc = np.where(norm > accel_limit, acc * accel_limit / np.maximum(norm, 1e-12), acc)
+            vel = vel + acc * h
+            pos = pos + vel * h
+            t += h
+            everyone = np.vstack([leader(t)[0][None], pos])
+            gaps = np.linalg.norm(everyone[:, None] - everyone[None], axis=-1)
+            gaps[np.arange(n + 1), np.arange(n + 1)] = np.inf
+            min_sep = min(min_sep, float(gaps.min()))
+    return Run(
+        reach,
+        min_sep,
+        np.array(errors).reshape(-1, n),
+        np.array(v_errors).reshape(-1, n),
+        [c.mode for c in ctrls],
+        decisions,
+    )
+
+
+def circle(
+    centre: tuple[float, float] = (1.25, 1.0), radius: float = 0.5, speed: float = 0.08
+) -> Callable[[float], tuple[np.ndarray, np.ndarray]]:
+    w = speed / radius
+
+    def at(t: float) -> tuple[np.ndarray, np.ndarray]:
+        c, s = math.cos(w * t), math.sin(w * t)
+        return np.array(centre) + radius * np.array([c, s]), speed * np.array([-s, c])
+
+    return at
+
+
+# --------------------------------------------------------------------------------------------
+# Closed loops
+# --------------------------------------------------------------------------------------------
+
+
+def test_closed_loop_circle_three_followers() -> None:
+    offsets = [(0.0, -0.3), (-0.26, 0.15), (0.26, 0.15)]
+    # leader starts at (1.75, 1.0) heading +y; f1 starts on the far side of the leader from its
+    # target (it has to go round it), all 0.7-0.8 m from their targets
+    starts = [(1.75, 1.5), (0.9, 0.8), (2.3, 0.5)]
+    lead = circle()
+    p0 = lead(0.0)[0]
+    distances = [float(np.hypot(*(p0 + o - s))) for o, s in zip(offsets, starts, strict=True)]
+    assert all(0.5 <= d <= 1.0 for d in distances)
+    run = simulate(lead, offsets, starts, 60.0)
+    err = run.errors
+    print(
+        f"\nclosed loop (circle r 0.5 m, 0.08 m/s, 3 followers): reach times "
+        f"{[None if r is None else round(r, 2) for r in run.reach_time]} s, "
+        f"min separation {run.min_separation:.4f} m, steady-state error after all reached "
+        f"mean {err.mean():.4f} m, p95 {np.percentile(err, 95):.4f} m, max {err.max():.4f} m; "
+        f"after +10 s mean {err[200:].mean():.4f} m, p95 {np.percentile(err[200:], 95):.4f} m; "
+        f"reference-velocity error mean {run.velocity_errors[200:].mean():.4f} m/s"
+    )
+    assert all(r is not None and r < 40.0 for r in run.reach_time)
+    assert run.min_separation > 2 * R
+    assert err.mean() < 0.02
+    assert err[200:].mean() < 0.01
+    assert run.final_modes == ["keeping"] * 3
+    # the reference-velocity estimate converges to the leader's true velocity (0.08 m/s)
+    assert run.velocity_errors[200:].mean() < 0.01
+    assert run.velocity_errors[200:].max() < 0.02
+
+
+def test_head_on_followers_do_not_collide() -> None:
+    """Two followers whose targets lie behind each other on one line."""
+    still = (np.array([0.0, 1.0]), np.zeros(2))
+    offsets = [(0.5, -1.0), (-0.5, -1.0)]
+    run = simulate(lambda t: still, offsets, [(-0.5, 0.0), (0.5, 0.0)], 25.0)
+    print(f"\nhead-on: reach times {run.reach_time} s, min separation {run.min_separation:.4f} m")
+    assert run.min_separation > 2 * R
+    assert all(r is not None and r < 20.0 for r in run.reach_time)
+    assert run.errors[-1].max() < 0.01
+
+
+@pytest.mark.parametrize("offset_y", [0.0, 0.004])
+def test_head_on_safety_filter_alone_prevents_collision(offset_y: float) -> None:
+    """Without repulsion only the safety filter stands between them: they stop, not collide."""
+    still = (np.array([0.0, 1.0]), np.zeros(2))
+    offsets = [(0.5, -1.0), (-0.5, -1.0)]
+    starts = [(-0.5, 0.0), (0.5, offset_y)]
+    run = simulate(lambda t: still, offsets, starts, 15.0, params=BaselineParams(repulsion_gain=0))
+    print(f"\nhead-on, safety filter only: min separation {run.min_separation:.4f} m")
+    assert run.min_separation > 2 * R
+
+
+# --------------------------------------------------------------------------------------------
+# Sense handling and modes
+# --------------------------------------------------------------------------------------------
+
+
+def test_lost_reference_gives_zero_velocity() -> None:
+    ctl = controller()
+    ctl.observe(sense(T0, [leader_at(0.5, 0.5)]), T0)
+    assert ctl.decide(T0).mode == "reaching"
+    other = entry("f2", 0.0, 0.4)
+    assert ctl.observe(sense(T0 + DT, [other]), T0 + DT)
+    d = ctl.decide(T0 + DT)
+    assert (d.vx, d.vy, d.action, d.mode, d.target_distance) == (0.0, 0.0, None, "lost", None)
+    assert d.source_stamp == T0 + DT
+    assert ctl.counters["lost_ticks"] == 1
+
+
+def test_no_sense_at_all_is_lost() -> None:
+    d = controller().decide(T0)
+    assert (d.vx, d.vy, d.action, d.mode, d.source_stamp) == (0.0, 0.0, None, "lost", None)
+
+
+def test_sense_timeout_makes_it_lost() -> None:
+    ctl = controller(sense_timeout=0.5)
+    ctl.observe(sense(T0, [leader_at(0.5, 0.5)]), T0)
+    assert ctl.decide(T0 + 0.49).mode == "reaching"
+    d = ctl.decide(T0 + 0.51)
+    assert d.mode == "lost" and (d.vx, d.vy) == (0.0, 0.0) and d.action is None
+
+
+def test_hysteresis_and_resume_in_reaching_after_lost() -> None:
+    policy = Recorder()
+    ctl = controller(policy, offset=(0.0, -0.3), reach_in=0.05, reach_out=0.15)
+    modes = []
+    # target distance = |leader + offset| with the leader at (x, 0.3): target at (x, 0)
+    for k, x in enumerate([0.06, 0.049, 0.1, 0.149, 0.151, 0.1, 0.049]):
+        t = T0 + k * DT
+        ctl.observe(sense(t, [leader_at(x, 0.3)]), t)
+        d = ctl.decide(t)
+        assert d.target_distance == pytest.approx(x, abs=1e-9)
+        modes.append(d.mode)
+    assert modes == [
+        "reaching",
+        "keeping",
+        "keeping",
+        "keeping",
+        "reaching",
+        "reaching",
+        "keeping",
+    ]
+    assert [o.mode for o in policy.seen] == modes  # each policy call saw its mode
+    t = T0 + 10 * DT
+    ctl.observe(sense(t, []), t)
+    assert ctl.decide(t).mode == "lost"
+    assert policy.resets >= 1  # policies are reset on losing the reference
+    ctl.observe(sense(t + DT, [leader_at(0.01, 0.3)]), t + DT)
+    assert ctl.decide(t + DT).mode == "reaching"  # even though the target is within reach_in
+    ctl.observe(sense(t + 2 * DT, [leader_at(0.01, 0.3)]), t + 2 * DT)
+    assert ctl.decide(t + 2 * DT).mode == "keeping"
+
+
+def test_messages_for_another_robot_are_ignored() -> None:
+    ctl = controller()
+    assert not ctl.observe(sense(T0, [leader_at(0.2, 0.2)], robot="f2"), T0)
+    assert ctl.counters["foreign"] == 1
+    assert ctl.decide(T0).mode == "lost"
+    assert ctl.observe(sense(T0 + DT, [leader_at(0.2, 0.2)]), T0 + DT)
+    assert ctl.decide(T0 + DT).mode == "reaching"
+
+
+def test_out_of_order_and_stale_stamps_are_ignored() -> None:
+    ctl = controller(sense_timeout=0.5)
+    assert ctl.observe(sense(T0 + 1.0, [leader_at(0.2, 0.2)]), T0 + 1.0)
+    assert not ctl.observe(sense(T0 + 0.9, [leader_at(0.9, 0.9)]), T0 + 1.0)
+    assert not ctl.observe(sense(T0 + 1.0, [leader_at(0.9, 0.9)]), T0 + 1.0)
+    assert ctl.counters["out_of_order"] == 2
+    assert not ctl.observe(sense(T0 + 1.2, [leader_at(0.9, 0.9)]), T0 + 1.8)  # 0.6 s old
+    assert ctl.counters["stale"] == 1
+    d = ctl.decide(T0 + 1.0)
+    assert d.source_stamp == T0 + 1.0
+    assert d.target_distance == pytest.approx(math.hypot(0.2, 0.2 - 0.3))
+
+
+def test_observation_holds_every_sensed_body_with_the_reference_moving() -> None:
+    policy = Recorder()
+    ctl = controller(policy, predict_to_now=False)
+    cyl = entry("pillar", 0.0, 0.5, obstacle=True, radius=0.3)  # surface 0.2 m
+    other = entry("f2", math.pi / 2, 0.4)  # surface 0.3635 m
+    for k in range(3):  # the leader moves +x at 0.1 m/s; the follower is commanded +x
+        t = T0 + k * DT
+        ctl.observe(sense(t, [leader_at(-0.6 + 0.1 * k * DT, 0.0), other, cyl]), t)
+        ctl.decide(t)
+    obs = policy.seen[-1]
+    assert obs.obstacles.shape == (3, 2)
+    assert obs.obstacle_static.tolist() == [True, False, False]
+    assert obs.obstacle_radii.tolist() == [0.3, R, R]
+    ref_row = int(np.argmin(np.linalg.norm(obs.obstacles - obs.reference, axis=1)))
+    assert ref_row == 2
+    assert np.allclose(obs.obstacle_velocities[ref_row], obs.reference_velocity)
+    assert np.allclose(obs.obstacle_velocities[:2], 0.0)
+    assert obs.dt == DT and obs.speed == 0.12 and obs.safety_distance == 0.1
+
+
+# --------------------------------------------------------------------------------------------
+# Estimates
+# --------------------------------------------------------------------------------------------
+
+
+def test_first_order_model_matches_integration_and_answers_past_times() -> None:
+    model = FirstOrderVelocityModel(tau=0.15)
+    assert model.velocity(T0).tolist() == [0.0, 0.0]
+    commands = [(0.12, 0.0), (0.0, 0.12), (-0.12, 0.0)]
+    for k, u in enumerate(commands):
+        model.command(T0 + k * 0.1, u)
+    h, v, p = 1e-5, np.zeros(2), np.zeros(2)
+    samples = {}
+    for i in range(30_000):  # 0.3 s
+        t = i * h
+        now_u = np.array(commands[min(int(t / 0.1 + 1e-9), 2)])
+        new = v + (now_u - v) / 0.15 * h
+        p = p + (v + new) / 2 * h
+        v = new
+        if i + 1 in (5_000, 15_000, 30_000):
+            samples[(i + 1) * h] = (p.copy(), v.copy())
+    for t, (p_true, v_true) in samples.items():
+        assert np.allclose(model.displacement(T0 + t), p_true, atol=1e-6)
+        assert np.allclose(model.velocity(T0 + t), v_true, atol=1e-5)
+
+
+def test_reference_velocity_from_own_stream_while_moving() -> None:
+    """Leader at constant velocity; the follower itself moves (commanded +x by the recorder)."""
+    ctl = controller(Recorder())
+    v_leader = np.array([0.03, 0.08])
+    me, my_v, leader = np.zeros(2), np.zeros(2), np.array([0.5, 0.5])
+    tau = 0.15
+    for k in range(60):  # 3 s at 20 Hz
+        t = T0 + k * DT
+        ctl.observe(sense(t, [leader_at(*(leader - me))]), t)
+        d = ctl.decide(t)
+        u = np.array([d.vx, d.vy])
+        for _ in range(100):  # exact first-order plant
+            h = DT / 100
+            new = my_v + (u - my_v) * (1 - math.exp(-h / tau))
+            me = me + (my_v + new) / 2 * h
+            my_v = new
+        leader = leader + v_leader * DT
+    assert np.linalg.norm(my_v) > 0.1  # it did move
+    assert ctl.reference_velocity == pytest.approx(v_leader, abs=2e-3)
+    assert ctl.own_velocity(T0 + 60 * DT) == pytest.approx(my_v, abs=1e-3)

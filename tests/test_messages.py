@@ -1,0 +1,539 @@
+"""Tests of swarm.messages: a round trip per message and every way a payload can be invalid."""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import math
+from typing import Any
+
+import msgpack
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from swarm.messages import (
+    MAX_COORD_M,
+    MAX_ENTRIES,
+    MAX_LATENCY_SAMPLES,
+    MAX_MESSAGE_BYTES,
+    MAX_SPEED_M_S,
+    MESSAGE_TYPES,
+    MODES,
+    SCHEMA_VERSION,
+    Cmd,
+    Led,
+    Message,
+    MessageError,
+    Pose,
+    Sense,
+    SenseEntry,
+    Status,
+    Truth,
+    decode,
+    encode,
+    entry,
+    field_docs,
+)
+
+T0 = 1_700_000_000.25  # a plausible Unix time [s]
+
+
+def _truth() -> Truth:
+    return Truth(seq=7, t=T0, robot="f1", x=1.25, y=-0.5, vx=0.1, vy=-0.2, sim_time=12.5)
+
+
+def _pose() -> Pose:
+    return Pose(seq=3, t=T0, robot="leader", x=0.3, y=1.7, vx=-0.05, vy=0.0, stamp=T0 - 0.01)
+
+
+def _sense() -> Sense:
+    entries = (
+        entry("leader", 0.5, 0.42, leader=True),
+        entry("f2", -2.5, 0.31),
+        entry("obstacle0", math.pi, 1.1, obstacle=True, radius=0.2),
+    )
+    return Sense(seq=11, t=T0, robot="f1", stamp=T0 - 0.02, entries=entries)
+
+
+def _cmd(source_stamp: float | None = T0 - 0.03) -> Cmd:
+    return Cmd(seq=2**40, t=T0, robot="f3", vx=0.12, vy=-0.07, source_stamp=source_stamp)
+
+
+def _led() -> Led:
+    return Led(seq=0, t=T0, robot="f2", r=255, g=0, b=17, brightness=0.75)
+
+
+def _status() -> Status:
+    return Status(
+        seq=5,
+        t=T0,
+        role="follower",
+        id="f1",
+        state="running",
+        counters={"rx": 120.0, "dropped": 3.0, "missed_ticks": 0.0, "mean_rate.hz": 19.9},
+        mode="keeping",
+        latency_ms=(1.5, 2.25, 0.0),
+    )
+
+
+VALID: dict[str, Message] = {
+    "truth": _truth(),
+    "pose": _pose(),
+    "sense": _sense(),
+    "sense-empty": Sense(seq=0, t=0.0, robot="f1", stamp=0.0, entries=()),
+    "cmd": _cmd(),
+    "cmd-no-source": _cmd(None),
+    "led": _led(),
+    "status": _status(),
+    "status-no-mode": dataclasses.replace(
+        _status(), role="tracker", id="tracker", mode=None, counters={}, latency_ms=()
+    ),
+}
+
+
+def _wire(msg: Message) -> dict[str, Any]:
+    """The decoded msgpack map of a valid message, to be broken by a test."""
+    data = msgpack.unpackb(encode(msg), raw=False)
+    assert isinstance(data, dict)
+    return data
+
+
+def _pack(data: Any) -> bytes:
+    return msgpack.packb(data, use_bin_type=True)
+
+
+# --------------------------------------------------------------------------------------------
+# Round trips
+# --------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("name", list(VALID))
+def test_round_trip(name: str) -> None:
+    msg = VALID[name]
+    payload = encode(msg)
+    assert isinstance(payload, bytes)
+    back = decode(type(msg), payload)
+    assert back == msg
+    assert type(back) is type(msg)
+
+
+def test_every_message_type_has_a_round_trip_case() -> None:
+    assert {type(m) for m in VALID.values()} == set(MESSAGE_TYPES)
+
+
+def test_wire_format_is_a_versioned_map() -> None:
+    data = _wire(_cmd())
+    assert data == {
+        "v": SCHEMA_VERSION,
+        "seq": 2**40,
+        "t": T0,
+        "robot": "f3",
+        "vx": 0.12,
+        "vy": -0.07,
+        "source_stamp": T0 - 0.03,
+    }
+    # Sense entries travel without the unused header.
+    entries = _wire(_sense())["entries"]
+    assert entries[0] == {
+        "id": "leader",
+        "bearing": 0.5,
+        "distance": 0.42,
+        "leader": True,
+        "obstacle": False,
+        "radius": 0.0365,
+    }
+
+
+def test_decode_accepts_bytearray_and_memoryview() -> None:
+    payload = encode(_truth())
+    assert decode(Truth, bytearray(payload)) == _truth()
+    assert decode(Truth, memoryview(payload)) == _truth()
+
+
+def test_decode_converts_integer_floats() -> None:
+    data = _wire(_truth())
+    data.update(x=1, t=5)
+    msg = decode(Truth, _pack(data))
+    assert msg.x == 1.0 and isinstance(msg.x, float)
+    assert msg.t == 5.0 and isinstance(msg.t, float)
+
+
+def test_decode_rejects_a_message_of_another_family() -> None:
+    # A Cmd payload lacks Truth's fields and has one Truth does not know.
+    with pytest.raises(MessageError, match="missing field"):
+        decode(Truth, encode(_cmd()))
+
+
+def test_field_docs_cover_every_field() -> None:
+    for cls in MESSAGE_TYPES:
+        docs = field_docs(cls)
+        assert set(docs) == {f.name for f in dataclasses.fields(cls)}
+        assert all(docs.values())
+    assert "m/s" in field_docs(Cmd)["vx"]
+
+
+def test_entry_helper_zeroes_the_header() -> None:
+    e = entry("f1", 0.1, 0.2)
+    assert (e.seq, e.t, e.leader, e.obstacle, e.radius) == (0, 0.0, False, False, 0.0365)
+
+
+# --------------------------------------------------------------------------------------------
+# Invalid payloads
+# --------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    "payload",
+    [
+        b"",
+        b"\xc1",  # reserved, never valid msgpack
+        b"\xff\xfe\xfd garbage",
+        encode(_truth())[:-3],  # truncated
+        encode(_truth()) + b"\x00",  # trailing data
+        b"\x81\x01\x02",  # {1: 2}: a non-string key
+    ],
+    ids=["empty", "reserved-byte", "garbage", "truncated", "trailing", "int-key"],
+)
+def test_rejects_bytes_that_are_not_a_msgpack_map(payload: bytes) -> None:
+    with pytest.raises(MessageError):
+        decode(Truth, payload)
+
+
+@pytest.mark.parametrize(
+    "data", [[1, 2, 3], 42, "truth", None, 1.5, True], ids=lambda d: type(d).__name__
+)
+def test_rejects_a_top_level_value_other_than_a_map(data: Any) -> None:
+    with pytest.raises(MessageError, match="expected a map"):
+        decode(Truth, _pack(data))
+
+
+@pytest.mark.parametrize("version", [0, 2, SCHEMA_VERSION + 1, "1", None, True, 1.0, -1])
+def test_rejects_a_wrong_schema_version(version: Any) -> None:
+    data = _wire(_truth())
+    data["v"] = version
+    with pytest.raises(MessageError, match="schema version"):
+        decode(Truth, _pack(data))
+
+
+def test_rejects_a_missing_schema_version() -> None:
+    data = _wire(_truth())
+    del data["v"]
+    with pytest.raises(MessageError, match="schema version"):
+        decode(Truth, _pack(data))
+
+
+@pytest.mark.parametrize("name", list(VALID))
+def test_rejects_each_missing_field(name: str) -> None:
+    msg = VALID[name]
+    for f in dataclasses.fields(msg):
+        data = _wire(msg)
+        del data[f.name]
+        with pytest.raises(MessageError, match=f"missing field '{f.name}'"):
+            decode(type(msg), _pack(data))
+
+
+@pytest.mark.parametrize("name", list(VALID))
+def test_rejects_an_unknown_extra_field(name: str) -> None:
+    data = _wire(VALID[name])
+    data["extra"] = 1
+    with pytest.raises(MessageError, match="unknown fields"):
+        decode(type(VALID[name]), _pack(data))
+
+
+def test_oversize_payload_is_rejected_before_unpacking() -> None:
+    with pytest.raises(MessageError, match="too large"):
+        decode(Truth, b"\x00" * (MAX_MESSAGE_BYTES + 1))
+    # A valid map padded to just over the limit (a long unknown string) is rejected for size.
+    data = _wire(_truth())
+    data["pad"] = "x" * MAX_MESSAGE_BYTES
+    with pytest.raises(MessageError, match="too large"):
+        decode(Truth, _pack(data))
+
+
+# (message, field, bad value, part of the error) — each must be rejected on its own.
+BAD_FIELDS: list[tuple[str, str, Any, str]] = [
+    # wrong types
+    ("truth", "x", "1.0", "expected a number"),
+    ("truth", "vx", True, "expected a number"),
+    ("truth", "x", None, "expected a number"),
+    ("truth", "y", [1.0], "expected a number"),
+    ("truth", "seq", False, "expected an integer"),
+    ("truth", "seq", 1.0, "expected an integer"),
+    ("truth", "seq", "1", "expected an integer"),
+    ("led", "r", 1.0, "expected an integer"),
+    ("led", "g", True, "expected an integer"),
+    ("led", "brightness", "0.5", "expected a number"),
+    ("cmd", "source_stamp", "now", "expected a number"),
+    ("truth", "robot", 5, "not a valid id"),
+    ("truth", "robot", None, "not a valid id"),
+    ("sense", "entries", {"id": "f1"}, "expected a list"),
+    ("sense", "entries", "f1", "expected a list"),
+    ("status", "latency_ms", 1.0, "expected a list"),
+    ("status", "counters", [1, 2], "at most 64 counters"),
+    # non-finite numbers
+    ("truth", "x", math.nan, "not finite"),
+    ("truth", "y", math.inf, "not finite"),
+    ("truth", "vx", -math.inf, "not finite"),
+    ("pose", "stamp", math.nan, "not finite"),
+    ("cmd", "vx", math.nan, "not finite"),
+    ("cmd", "source_stamp", math.inf, "not finite"),
+    ("led", "brightness", math.nan, "not finite"),
+    ("status", "latency_ms", [1.0, math.nan], "not finite"),
+    # out of range
+    ("cmd", "vx", MAX_SPEED_M_S + 0.01, "outside"),
+    ("cmd", "vy", -MAX_SPEED_M_S - 0.01, "outside"),
+    ("truth", "vx", 6.0, "outside"),
+    ("pose", "vy", -5.5, "outside"),
+    ("truth", "x", MAX_COORD_M + 1.0, "outside"),
+    ("truth", "sim_time", -0.5, "outside"),
+    ("truth", "t", -1.0, "outside"),
+    ("truth", "seq", -1, "outside"),
+    ("truth", "seq", 2**64 - 1, "outside"),
+    ("led", "r", 256, "outside"),
+    ("led", "b", -1, "outside"),
+    ("led", "brightness", 1.5, "outside"),
+    ("led", "brightness", -0.1, "outside"),
+    ("status", "latency_ms", [-1.0], "outside"),
+    # bad ids
+    ("truth", "robot", "", "not a valid id"),
+    ("cmd", "robot", "a/b", "not a valid id"),
+    ("cmd", "robot", "*", "not a valid id"),
+    ("cmd", "robot", "f1*", "not a valid id"),
+    ("cmd", "robot", "x" * 65, "not a valid id"),
+    ("cmd", "robot", "f1\n", "not a valid id"),
+    ("cmd", "robot", "f 1", "not a valid id"),
+    ("status", "role", "follower/x", "not a valid id"),
+    ("status", "id", "", "not a valid id"),
+    ("sense", "robot", "**", "not a valid id"),
+    # choices
+    ("status", "state", "crashed", "not one of"),
+    ("status", "state", None, "not one of"),
+    ("status", "state", 1, "not one of"),
+    ("status", "mode", "flying", "not one of"),
+    ("status", "mode", "", "not one of"),
+    ("status", "mode", ["keeping"], "not one of"),
+    # counters
+    ("status", "counters", {"a/b": 1.0}, "bad counter name"),
+    ("status", "counters", {"": 1.0}, "bad counter name"),
+    ("status", "counters", {"rx": "many"}, "expected a number"),
+    ("status", "counters", {"rx": None}, "expected a number"),
+    ("status", "counters", {"rx": True}, "expected a number"),
+    ("status", "counters", {"rx": math.nan}, "not finite"),
+    ("status", "counters", {"rx": 1e16}, "outside"),
+    ("status", "counters", {f"c{i}": 1.0 for i in range(65)}, "at most 64 counters"),
+]
+
+
+@pytest.mark.parametrize(
+    ("name", "field", "value", "error"),
+    BAD_FIELDS,
+    ids=[f"{n}.{f}={v!r:.20}" for n, f, v, _ in BAD_FIELDS],
+)
+def test_rejects_a_bad_field(name: str, field: str, value: Any, error: str) -> None:
+    msg = VALID[name]
+    data = _wire(msg)
+    assert field in data
+    data[field] = value
+    with pytest.raises(MessageError, match=error) as info:
+        decode(type(msg), _pack(data))
+    assert field in str(info.value)  # the error names the field
+
+
+@pytest.mark.parametrize(
+    ("field", "value"),
+    [
+        ("seq", 2**63 - 1),
+        ("vx", MAX_SPEED_M_S),
+        ("vy", -MAX_SPEED_M_S),
+        ("robot", "x" * 64),
+        ("robot", "A-z_0.9"),
+        ("source_stamp", 0.0),
+    ],
+)
+def test_accepts_values_at_the_limits(field: str, value: Any) -> None:
+    data = _wire(_cmd())
+    data[field] = value
+    assert getattr(decode(Cmd, _pack(data)), field) == value
+
+
+def test_led_colour_limits() -> None:
+    data = _wire(_led())
+    data.update(r=0, g=255, b=255, brightness=1.0)
+    assert decode(Led, _pack(data)).brightness == 1.0
+    data["brightness"] = 0.0
+    assert decode(Led, _pack(data)).brightness == 0.0
+
+
+def test_every_mode_is_accepted() -> None:
+    for mode in (*MODES, None):
+        data = _wire(_status())
+        data["mode"] = mode
+        assert decode(Status, _pack(data)).mode == mode
+
+
+# (entry field, bad value, part of the error)
+BAD_ENTRY_FIELDS: list[tuple[str, Any, str]] = [
+    ("bearing", math.pi + 1e-9, "outside"),
+    ("bearing", -4.0, "outside"),
+    ("bearing", math.nan, "not finite"),
+    ("distance", -0.001, "outside"),
+    ("distance", MAX_COORD_M + 1, "outside"),
+    ("distance", "near", "expected a number"),
+    ("leader", 1, "expected a boolean"),
+    ("leader", "true", "expected a boolean"),
+    ("obstacle", None, "expected a boolean"),
+    ("radius", -0.1, "outside"),
+    ("radius", math.inf, "not finite"),
+    ("id", "f/1", "not a valid id"),
+    ("id", 3, "not a valid id"),
+]
+
+
+@pytest.mark.parametrize(("field", "value", "error"), BAD_ENTRY_FIELDS)
+def test_rejects_a_sense_entry_with_a_bad_field(field: str, value: Any, error: str) -> None:
+    data = _wire(_sense())
+    data["entries"][1][field] = value
+    with pytest.raises(MessageError, match=error) as info:
+        decode(Sense, _pack(data))
+    assert f"entries[1].{field}" in str(info.value)  # the error points at the entry
+
+
+def test_rejects_a_sense_entry_with_a_missing_or_unknown_field() -> None:
+    data = _wire(_sense())
+    del data["entries"][0]["distance"]
+    with pytest.raises(MessageError, match=r"entries\[0\]: missing field 'distance'"):
+        decode(Sense, _pack(data))
+    data = _wire(_sense())
+    data["entries"][2]["colour"] = "red"
+    with pytest.raises(MessageError, match=r"entries\[2\]: unknown fields \['colour'\]"):
+        decode(Sense, _pack(data))
+
+
+@pytest.mark.parametrize("key", ["seq", "t", "v"])
+def test_rejects_a_header_inside_a_sense_entry(key: str) -> None:
+    # Entries carry no header on the wire (see encode), so one is an unknown field.
+    data = _wire(_sense())
+    data["entries"][0][key] = 1
+    with pytest.raises(MessageError, match=rf"entries\[0\]: unknown fields \['{key}'\]"):
+        decode(Sense, _pack(data))
+
+
+@pytest.mark.parametrize("item", [5, "f1", None, [0.1, 0.2]], ids=repr)
+def test_rejects_a_sense_entry_that_is_not_a_map(item: Any) -> None:
+    data = _wire(_sense())
+    data["entries"][0] = item
+    with pytest.raises(MessageError, match="expected a map"):
+        decode(Sense, _pack(data))
+
+
+def test_sense_entry_count_limit() -> None:
+    one = _wire(_sense())["entries"][1]
+    data = _wire(_sense())
+    data["entries"] = [one] * MAX_ENTRIES
+    assert len(decode(Sense, _pack(data)).entries) == MAX_ENTRIES
+    data["entries"] = [one] * (MAX_ENTRIES + 1)
+    with pytest.raises(MessageError, match=f"{MAX_ENTRIES + 1} items, at most {MAX_ENTRIES}"):
+        decode(Sense, _pack(data))
+
+
+def test_latency_sample_count_limit() -> None:
+    data = _wire(_status())
+    data["latency_ms"] = [1.0] * MAX_LATENCY_SAMPLES
+    assert len(decode(Status, _pack(data)).latency_ms) == MAX_LATENCY_SAMPLES
+    data["latency_ms"] = [1.0] * (MAX_LATENCY_SAMPLES + 1)
+    with pytest.raises(MessageError, match="at most"):
+        decode(Status, _pack(data))
+
+
+def test_counter_limits() -> None:
+    data = _wire(_status())
+    data["counters"] = {f"c{i}": float(i) for i in range(64)}
+    assert len(decode(Status, _pack(data)).counters) == 64
+    data["counters"] = {"rx": 7}
+    counters = decode(Status, _pack(data)).counters
+    assert counters == {"rx": 7.0} and isinstance(counters["rx"], float)
+
+
+def test_message_error_is_a_value_error() -> None:
+    assert issubclass(MessageError, ValueError)
+
+
+# --------------------------------------------------------------------------------------------
+# Properties
+# --------------------------------------------------------------------------------------------
+
+
+@settings(max_examples=400, deadline=None)
+@given(payload=st.binary(max_size=256), cls=st.sampled_from([*MESSAGE_TYPES, SenseEntry]))
+def test_arbitrary_bytes_raise_only_message_error(payload: bytes, cls: type[Message]) -> None:
+    with contextlib.suppress(MessageError):  # anything else fails the test
+        decode(cls, payload)
+
+
+_json = st.recursive(
+    st.none()
+    | st.booleans()
+    | st.integers(min_value=-(2**63), max_value=2**64 - 1)
+    | st.floats()
+    | st.text(max_size=8)
+    | st.binary(max_size=8),
+    lambda children: (
+        st.lists(children, max_size=4) | st.dictionaries(st.text(max_size=8), children, max_size=4)
+    ),
+    max_leaves=12,
+)
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    cls=st.sampled_from(MESSAGE_TYPES),
+    extra=st.dictionaries(st.sampled_from(["v", "seq", "t", "robot", "entries", "x"]), _json),
+)
+def test_arbitrary_maps_raise_only_message_error(cls: type[Message], extra: dict[str, Any]) -> None:
+    # Start from a valid message and overwrite some fields with arbitrary msgpack values.
+    base = _wire(next(m for m in VALID.values() if type(m) is cls))
+    base.update(extra)
+    with contextlib.suppress(MessageError):  # anything else fails the test
+        decode(cls, _pack(base))
+
+
+_ids = st.from_regex(r"\A[A-Za-z0-9_.\-]{1,64}\Z")
+_coords = st.floats(-MAX_COORD_M, MAX_COORD_M, allow_nan=False)
+_speeds = st.floats(-MAX_SPEED_M_S, MAX_SPEED_M_S, allow_nan=False)
+_stamps = st.floats(0.0, 1e11, allow_nan=False)
+_seqs = st.integers(0, 2**63 - 1)
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    seq=_seqs,
+    t=_stamps,
+    robot=_ids,
+    vx=_speeds,
+    vy=_speeds,
+    source_stamp=st.none() | _stamps,
+)
+def test_random_cmd_round_trips(
+    seq: int, t: float, robot: str, vx: float, vy: float, source_stamp: float | None
+) -> None:
+    msg = Cmd(seq=seq, t=t, robot=robot, vx=vx, vy=vy, source_stamp=source_stamp)
+    assert decode(Cmd, encode(msg)) == msg
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    seq=_seqs,
+    t=_stamps,
+    robot=_ids,
+    x=_coords,
+    y=_coords,
+    vx=_speeds,
+    vy=_speeds,
+    sim_time=st.floats(0.0, 1e9, allow_nan=False),
+)
+def test_random_truth_round_trips(
+    seq: int, t: float, robot: str, x: float, y: float, vx: float, vy: float, sim_time: float
+) -> None:
+    msg = Truth(seq=seq, t=t, robot=robot, x=x, y=y, vx=vx, vy=vy, sim_time=sim_time)
+    assert decode(Truth, encode(msg)) == msg
