@@ -50,15 +50,23 @@ def main(bus_cfg: BusConfig, cfg: FollowerConfig, stop: threading.Event | None =
             if elapsed >= 1.0:
                 rate = (loop.ticks - window_ticks) / elapsed
                 window_start, window_ticks = time.monotonic(), loop.ticks
-            status.maybe_publish(counters=_counters(loop, rate, distance), mode=mode)
+            status.maybe_publish(counters=_counters(loop, controller, rate, distance), mode=mode)
         cmd.send(robot=cfg.id, vx=0.0, vy=0.0, source_stamp=None)
-        status.maybe_publish("stopping", _counters(loop, rate, distance), mode=mode, force=True)
+        final = _counters(loop, controller, rate, distance)
+        status.maybe_publish("stopping", final, mode=mode, force=True)
         time.sleep(0.05)
     return 0
 
 
-def _counters(loop: RateLoop, rate: float, distance: float) -> dict[str, float]:
+def _counters(
+    loop: RateLoop, controller: FollowerController, rate: float, distance: float
+) -> dict[str, float]:
+    c = controller.counters
     return {
+        "sense_stale": c["stale"],
+        "sense_out_of_order": c["out_of_order"],
+        "lost_ticks": c["lost_ticks"],
+        "mode_switches": c["mode_switches"],
         "ticks": loop.ticks,
         "missed_ticks": loop.missed,
         "rate_hz": rate,

@@ -323,6 +323,24 @@ def targets(
     return out
 
 
+def nominal_offsets(formation: Formation) -> dict[str, tuple[float, float]]:
+    """Each follower's target offset from the *leader* when every follower sits on its target.
+
+    Chains are resolved: a follower of ``f1`` gets ``f1``'s offset plus its own [m, world].
+    """
+    own = dict(zip(formation.ids, formation.offsets, strict=True))
+    follow = dict(zip(formation.ids, formation.follow, strict=True))
+    out: dict[str, tuple[float, float]] = {}
+    for fid in formation.ids:
+        x = y = 0.0
+        node = fid
+        while node != formation.leader:  # acyclic: checked by Formation
+            x, y = x + own[node][0], y + own[node][1]
+            node = follow[node]
+        out[fid] = (x, y)
+    return out
+
+
 def to_dict(formation: Formation) -> dict[str, Any]:
     """A JSON-ready mapping of a formation, in the file format that :func:`load` reads."""
     return {

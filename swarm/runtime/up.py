@@ -98,9 +98,47 @@ def connect_endpoint(listen: str) -> str:
     return listen.replace("0.0.0.0", "127.0.0.1").replace("[::]", "[::1]")
 
 
+ARENA_MARGIN_M = 0.1
+"""Targets of a fitted path stay this far from the walls [m]."""
+
+
+def fit_leader(cfg: UpConfig, form: formations.Formation) -> LeaderConfig:
+    """The leader's config with a circle/square path that keeps every target in the arena.
+
+    Only what the user left at its default is changed: the centre is placed so that the box of
+    all target points is centred in the arena, and the size shrinks (never grows) to fit. The
+    formation box spans the offsets of followers of the leader, and of chained followers added
+    to their references' offsets. A CSV path is the user's own and is never changed.
+    """
+    leader = cfg.leader
+    if cfg.trajectory not in ("circle", "square"):
+        return leader
+    offsets = formations.nominal_offsets(form).values()
+    xs = [0.0, *(p[0] for p in offsets)]
+    ys = [0.0, *(p[1] for p in offsets)]
+    defaults = LeaderConfig()
+    width, height = cfg.arena.arena_width, cfg.arena.arena_height
+    size = leader.size
+    if leader.size == defaults.size:
+        room_x = (width - 2 * ARENA_MARGIN_M - (max(xs) - min(xs))) / 2
+        room_y = (height - 2 * ARENA_MARGIN_M - (max(ys) - min(ys))) / 2
+        size = min(leader.size, room_x, room_y)
+        if size < 0.15:
+            raise ConfigError(
+                f"--formation {cfg.formation} with {cfg.followers} followers at --spacing "
+                f"{cfg.spacing} does not fit the {width} x {height} m arena around a leader "
+                "path; use a smaller --spacing or another formation"
+            )
+    center = leader.center
+    if leader.center == defaults.center:
+        center = (width / 2 - (max(xs) + min(xs)) / 2, height / 2 - (max(ys) + min(ys)) / 2)
+    return dataclasses.replace(leader, size=size, center=center)
+
+
 def plan(cfg: UpConfig) -> tuple[formations.Formation, list[ProcessPlan]]:
     """The formation and every process of a run, in start order (pure)."""
     form = formations.resolve(cfg.formation, cfg.followers, cfg.spacing, cfg.leader.id)
+    cfg = dataclasses.replace(cfg, leader=fit_leader(cfg, form))
     path = trajectory.make(
         cfg.trajectory, cfg.leader.size, (cfg.leader.center[0], cfg.leader.center[1])
     )
@@ -162,6 +200,7 @@ def run_up(
     out = Path(cfg.out) if cfg.out else Path("runs") / time.strftime("up-%Y%m%d-%H%M%S")
     out.mkdir(parents=True, exist_ok=True)
     form, procs = plan(cfg)
+    cfg = dataclasses.replace(cfg, leader=fit_leader(cfg, form))  # as run, for the report
     sup = Supervisor(out / "logs")
     env = child_env()
     router, others = procs[0], procs[1:]

@@ -1,0 +1,103 @@
+"""Planning a run: the processes, their arguments, and a leader path that fits the arena."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from swarm import formations, trajectory
+from swarm.config import ConfigError, LeaderConfig
+from swarm.runtime.up import ARENA_MARGIN_M, UpConfig, connect_endpoint, fit_leader, plan
+
+
+def _target_box(cfg: UpConfig) -> tuple[float, float, float, float]:
+    form, _ = plan(cfg)
+    leader = fit_leader(cfg, form)
+    path = trajectory.make(cfg.trajectory, leader.size, (leader.center[0], leader.center[1]))
+    offsets = np.array([(0.0, 0.0), *formations.nominal_offsets(form).values()])
+    points = np.array([path.sample(s)[0] for s in np.linspace(0, path.length, 400)])
+    targets = points[:, None, :] + offsets[None, :, :]
+    return (
+        float(targets[..., 0].min()),
+        float(targets[..., 1].min()),
+        float(targets[..., 0].max()),
+        float(targets[..., 1].max()),
+    )
+
+
+@pytest.mark.parametrize("trajectory_name", ["circle", "square"])
+@pytest.mark.parametrize(
+    ("formation", "n"),
+    [("triangle", 3), ("triangle", 6), ("wedge", 8), ("line", 5), ("column", 4), ("grid", 12)],
+)
+def test_default_path_keeps_every_target_in_the_arena(
+    formation: str, n: int, trajectory_name: str
+) -> None:
+    cfg = UpConfig(followers=n, formation=formation, trajectory=trajectory_name)
+    xmin, ymin, xmax, ymax = _target_box(cfg)
+    eps = 1e-9
+    assert xmin >= ARENA_MARGIN_M - eps and ymin >= ARENA_MARGIN_M - eps
+    assert xmax <= cfg.arena.arena_width - ARENA_MARGIN_M + eps
+    assert ymax <= cfg.arena.arena_height - ARENA_MARGIN_M + eps
+
+
+def test_explicit_leader_path_is_left_alone() -> None:
+    cfg = UpConfig(followers=6, leader=LeaderConfig(size=0.4, center=(1.0, 1.2)))
+    form, _ = plan(cfg)
+    assert fit_leader(cfg, form) == cfg.leader
+
+
+def test_chained_followers_count_with_their_chain(tmp_path) -> None:
+    path = tmp_path / "chain.json"
+    path.write_text(
+        '{"offsets": [[0, -0.3], [0, -0.3], [0, -0.3]], "follow": ["leader", "f1", "f2"]}'
+    )
+    cfg = UpConfig(followers=3, formation=str(path))
+    form, _ = plan(cfg)
+    assert formations.nominal_offsets(form)["f3"] == pytest.approx((0.0, -0.9))
+    assert _target_box(cfg)[1] >= ARENA_MARGIN_M - 1e-9
+
+
+def test_a_formation_too_large_for_the_arena_is_a_clear_error() -> None:
+    with pytest.raises(ConfigError, match="does not fit"):
+        plan(UpConfig(followers=12, formation="line", spacing=0.3))
+
+
+def test_processes_and_their_arguments() -> None:
+    cfg = UpConfig(followers=2, listen="tcp/0.0.0.0:7999", fleet="lab")
+    form, procs = plan(cfg)
+    names = [p.name for p in procs]
+    assert names == [
+        "router/router",
+        "simulator/sim",
+        "tracker/tracker",
+        "leader/leader",
+        "follower/f1",
+        "follower/f2",
+    ]
+    router = procs[0].argv
+    assert "--listen=tcp/0.0.0.0:7999" in router and "--mode=router" in router
+    f2 = procs[-1].argv
+    assert "--connect=tcp/127.0.0.1:7999" in f2 and "--fleet=lab" in f2
+    assert "--id=f2" in f2
+    off = dict(zip(form.ids, form.offsets, strict=True))["f2"]
+    assert f"--offset={off[0]!r},{off[1]!r}" in f2
+    # A follower is told only about itself and its reference: no other robot appears.
+    assert not any("f1" in a for a in f2)
+    sim = procs[1].argv
+    assert "--robots=leader,f1,f2" in sim
+
+
+def test_connect_endpoint_maps_wildcard_addresses_to_loopback() -> None:
+    assert connect_endpoint("tcp/0.0.0.0:7447") == "tcp/127.0.0.1:7447"
+    assert connect_endpoint("tcp/[::]:7447") == "tcp/[::1]:7447"
+    assert connect_endpoint("tcp/127.0.0.1:7447") == "tcp/127.0.0.1:7447"
+
+
+def test_leader_start_is_the_trajectory_start() -> None:
+    cfg = UpConfig(followers=3, trajectory="square")
+    form, procs = plan(cfg)
+    leader = fit_leader(cfg, form)
+    start = trajectory.make("square", leader.size, (leader.center[0], leader.center[1]))
+    x, y = (float(v) for v in start.reference(0.0, 0.1)[0])
+    assert f"--leader-start={x!r},{y!r}" in procs[1].argv
