@@ -55,8 +55,17 @@ def _one(cfg: UpConfig, stop: threading.Event) -> dict[str, Any]:
         "missed_ticks": missed,
         "missed_fraction": missed / (ticks + missed) if ticks + missed else None,
         "dropped_messages": m.get("dropped_messages"),
+        "cpu_cores_by_role": _by_role(m.get("cpu_cores") or {}),
         "report": str(result.out),
     }
+
+
+def _by_role(cpu: dict[str, float]) -> dict[str, float]:
+    out: dict[str, float] = {}
+    for name, cores in cpu.items():
+        role = name.split("/", 1)[0]
+        out[role] = out.get(role, 0.0) + cores
+    return out
 
 
 def run_bench(ns: argparse.Namespace) -> int:
@@ -131,15 +140,20 @@ def _table(kind: str, rows: list[dict[str, Any]]) -> str:
             )
         return "\n".join(lines)
     lines = [
-        "| followers | latency p50 [ms] | latency p99 [ms] | ticks | missed | missed [%] |",
-        "|---|---|---|---|---|---|",
+        "| followers | latency p50 [ms] | latency p99 [ms] | ticks | missed | missed [%] "
+        "| CPU followers [cores] | CPU tracker | CPU simulator | CPU router |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         lat = r["latency_ms"] or {}
         frac = r["missed_fraction"]
         pct = None if frac is None else 100 * frac
+        cpu = r["cpu_cores_by_role"]
+        roles = ("follower", "tracker", "simulator", "router")
         lines.append(
             f"| {r['followers']} | {_f(lat.get('p50'), '.1f')} | {_f(lat.get('p99'), '.1f')} "
-            f"| {r['ticks']} | {r['missed_ticks']} | {_f(pct, '.2f')} |"
+            f"| {r['ticks']} | {r['missed_ticks']} | {_f(pct, '.2f')} "
+            + "".join(f"| {_f(cpu.get(role), '.2f')} " for role in roles)
+            + "|"
         )
     return "\n".join(lines)

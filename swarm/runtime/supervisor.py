@@ -72,6 +72,19 @@ class Supervisor:
         self._children[name] = _Child(name, proc, log)
         return proc.pid
 
+    def cpu_seconds(self) -> dict[str, float]:
+        """CPU time (user + system) [s] used so far by each running child (Linux /proc)."""
+        tick = os.sysconf("SC_CLK_TCK")
+        out: dict[str, float] = {}
+        for name, c in self._children.items():
+            try:
+                with open(f"/proc/{c.proc.pid}/stat") as f:
+                    fields = f.read().rsplit(")", 1)[1].split()
+            except OSError:
+                continue
+            out[name] = (int(fields[11]) + int(fields[12])) / tick
+        return out
+
     def dead(self) -> list[tuple[str, int]]:
         """Processes that exited on their own since the last call: ``(name, returncode)``."""
         out = []

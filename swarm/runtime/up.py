@@ -236,8 +236,10 @@ def run_up(
             time.sleep(0.05)
         _write_json(out / "processes.json", sup.pids)
         t_start = monitor.sim_time
+        cpu_start, wall_start = sup.cpu_seconds(), time.monotonic()
         if not message and not stop.is_set():
             message = _run(cfg, monitor, sup, stop, console, out)
+        cpu = _cpu_cores(cpu_start, sup.cpu_seconds(), time.monotonic() - wall_start)
         robots_side = [p.name for p in reversed(others)]
         exits = sup.stop(robots_side)
         settle = time.monotonic() + 0.5
@@ -245,6 +247,7 @@ def run_up(
             monitor.poll()
             time.sleep(0.05)
         metrics = _metrics(cfg, monitor, form, t_start)
+        metrics["cpu_cores"] = cpu
     exits += sup.stop([router.name])
     bad = [e for e in exits if e.unexpected or e.returncode != 0]
     if message or bad:
@@ -307,6 +310,15 @@ def _run(
             console.write(("\x1b[H\x1b[2J" + text) if tty else text)
             console.flush()
     return "; ".join(deaths)
+
+
+def _cpu_cores(
+    before: dict[str, float], after: dict[str, float], elapsed: float
+) -> dict[str, float]:
+    """CPU use of each process over the run [cores: CPU seconds per second]."""
+    if elapsed <= 0:
+        return {}
+    return {k: (after[k] - before[k]) / elapsed for k in after if k in before}
 
 
 def _died(dead: list[tuple[str, int]], out: Path) -> str:

@@ -70,3 +70,18 @@ def test_a_child_that_dies_is_reported_as_unexpected(tmp_path) -> None:
     assert dead == [("t/crash", 3)]
     (exit_,) = sup.stop()
     assert exit_.unexpected and exit_.returncode == 3 and exit_.signal_sent == "none"
+
+
+def test_cpu_seconds_of_a_busy_and_an_idle_child(tmp_path) -> None:
+    sup = Supervisor(tmp_path)
+    busy = "print('READY', flush=True)\nwhile True: pass"
+    _start_ready(sup, "t/busy", busy, tmp_path)
+    _start_ready(sup, "t/idle", POLITE, tmp_path)
+    try:
+        before = sup.cpu_seconds()
+        time.sleep(1.0)
+        after = sup.cpu_seconds()
+        assert after["t/busy"] - before["t/busy"] > 0.3  # most of a core, on a loaded machine
+        assert after["t/idle"] - before["t/idle"] < 0.1
+    finally:
+        sup.stop(sigint_timeout=1.0)
