@@ -152,6 +152,8 @@ class Subscription(Generic[M]):
         self._stats = bus.stats
         self._lock = threading.Lock()
         self._queue: deque[tuple[str, M]] = deque(maxlen=capacity)
+        self.overwritten = 0
+        """Valid messages pushed out of a full queue before a drain (capacity > 1 only)."""
         self._sub = bus.session.declare_subscriber(key, self._on_sample)
 
     def _on_sample(self, sample: zenoh.Sample) -> None:
@@ -167,6 +169,8 @@ class Subscription(Generic[M]):
             return
         self._stats.count_received(family)
         with self._lock:
+            if len(self._queue) == self._queue.maxlen and self._queue.maxlen > 1:
+                self.overwritten += 1
             self._queue.append((key, msg))
 
     def drain(self) -> list[tuple[str, M]]:

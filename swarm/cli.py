@@ -28,6 +28,7 @@ from swarm.config import (
     from_mapping,
     load_file,
 )
+from swarm.learn.config import TrainConfig
 
 
 class _Parser(argparse.ArgumentParser):
@@ -48,6 +49,8 @@ AGENT_SECTIONS: dict[str, tuple[tuple[str, type], ...]] = {
     "tracker": (("arena", ArenaConfig), ("tracker", TrackerConfig)),
     "leader": (("leader", LeaderConfig),),
     "follower": (("follower", FollowerConfig),),
+    "learner": (("train", TrainConfig),),
+    "actor": (("train", TrainConfig),),
 }
 
 UP_SECTIONS: tuple[tuple[str, type, str, tuple[str, ...]], ...] = (
@@ -86,6 +89,22 @@ def build_parser() -> argparse.ArgumentParser:
         add_arguments(p, BusConfig)
         for _, cls in sections:
             add_arguments(p, cls)
+        if role == "actor":
+            p.add_argument("--index", type=int, default=0, help="this actor's index, 0..actors-1")
+
+    train = sub.add_parser("train", help="Ape-X training: a learner and K actor processes")
+    train.add_argument("--config", help="JSON/YAML file of TrainConfig keys (or a model card)")
+    train.add_argument("--listen", default="tcp/127.0.0.1:7448", help="embedded router endpoint")
+    add_arguments(train, TrainConfig)
+
+    ev = sub.add_parser("eval", help="evaluate a model or the baseline on a fixed suite")
+    ev.add_argument("--model", default="", help="a model .safetensors (its card beside it)")
+    ev.add_argument("--policy", default="", help="baseline or heading instead of --model")
+    ev.add_argument("--suite", default="reach", help="reach or keep")
+    ev.add_argument("--episodes", type=int, default=500, help="episodes (reach) or runs (keep)")
+    ev.add_argument("--seed", type=int, default=1, help="seed of the scenario set")
+    ev.add_argument("--env", default="numpy", help="numpy (vector env) or bullet (PyBullet)")
+    ev.add_argument("--json", action="store_true", help="print JSON")
 
     ins = sub.add_parser("inspect", help="list a run's live processes and their subscriptions")
     add_arguments(ins, BusConfig)
@@ -192,11 +211,38 @@ def _agent(ns: argparse.Namespace) -> int:
         from agents import leader
 
         runners["leader"] = lambda: leader.main(bus, sections["leader"])
-    else:
+    elif ns.role == "follower":
         from agents import follower
 
         runners["follower"] = lambda: follower.main(bus, sections["follower"])
+    elif ns.role == "learner":
+        from agents import learner
+
+        runners["learner"] = lambda: learner.main(bus, sections["train"])
+    else:
+        from agents import actor
+
+        if not 0 <= ns.index < sections["train"].actors:
+            raise ConfigError(f"--index must be in 0..{sections['train'].actors - 1}")
+        runners["actor"] = lambda: actor.main(bus, sections["train"], ns.index)
     return runners[ns.role]()
+
+
+def _train(ns: argparse.Namespace) -> int:
+    from swarm.learn.launch import run_train
+    from swarm.runtime.shutdown import install_stop_flag
+
+    data = _sections_from_file(ns.config)
+    data = data.get("train", data)  # a model card holds the config in its "train" section
+    data = {k: v for k, v in data.items() if k != "resume"}
+    cfg = from_args(TrainConfig, ns, base=from_mapping(TrainConfig, data, "--config"))
+    return run_train(cfg, ns.listen, install_stop_flag())
+
+
+def _eval(ns: argparse.Namespace) -> int:
+    from swarm.learn.evaluate import run_eval
+
+    return run_eval(ns)
 
 
 def _inspect(ns: argparse.Namespace) -> int:
@@ -250,6 +296,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         "agent": _agent,
         "inspect": _inspect,
         "bench": _bench,
+        "train": _train,
+        "eval": _eval,
         "plot": _plot,
     }
     prog = f"swarm {ns.command}" + (f" {ns.role}" if ns.command == "agent" else "")

@@ -52,7 +52,8 @@ def angle_between(u: NDArray[np.float64], v: NDArray[np.float64]) -> NDArray[np.
     """
     cross = u[..., 0] * v[..., 1] - u[..., 1] * v[..., 0]
     dot = u[..., 0] * v[..., 0] + u[..., 1] * v[..., 1]
-    return np.abs(np.arctan2(cross, dot))
+    # + 0.0 turns -0.0 into +0.0: arctan2(0, -0.0) would be pi for a zero vector.
+    return np.abs(np.arctan2(cross + 0.0, dot + 0.0))
 
 
 def pairwise_min_distance(points: NDArray[np.float64]) -> float:

@@ -62,6 +62,14 @@ class Keys:
         """Health and counters of one process."""
         return f"{self.root}/status/{self._part(role, 'role')}/{self._part(ident, 'id')}"
 
+    def experience(self, run: str, actor: str = "*") -> str:
+        """Experience batches of one actor of a training run."""
+        return f"{self.root}/train/{_check(run, 'run')}/experience/{self._part(actor, 'actor')}"
+
+    def params(self, run: str) -> str:
+        """The newest network parameters of a training run (latest value)."""
+        return f"{self.root}/train/{_check(run, 'run')}/params"
+
     def all(self) -> str:
         """Every key of the fleet."""
         return f"{self.root}/**"

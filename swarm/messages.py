@@ -271,7 +271,138 @@ class Status(Message):
     family: ClassVar[str] = "status"
 
 
-MESSAGE_TYPES: tuple[type[Message], ...] = (Truth, Pose, Sense, Cmd, Led, Status)
+MAX_TRANSITIONS = 1 << 16
+"""Most transitions in one experience message."""
+
+MAX_OBS_SIZE = 64
+"""Largest observation vector in experience messages."""
+
+MAX_TENSOR_ELEMENTS = 1 << 20
+"""Largest single tensor in a parameter message (elements)."""
+
+
+def _blob(max_bytes: int) -> Check:
+    def check(x: Any, name: str) -> bytes:
+        if not isinstance(x, bytes | bytearray):
+            raise MessageError(f"{name}: expected bytes, got {type(x).__name__}")
+        if len(x) > max_bytes:
+            raise MessageError(f"{name}: {len(x)} bytes, at most {max_bytes}")
+        return bytes(x)
+
+    return check
+
+
+def _shape(x: Any, name: str) -> tuple[int, ...]:
+    if not isinstance(x, list | tuple) or not 1 <= len(x) <= 4:
+        raise MessageError(f"{name}: expected a shape of 1 to 4 dimensions")
+    return tuple(_int(1, MAX_TENSOR_ELEMENTS)(d, f"{name}[{i}]") for i, d in enumerate(x))
+
+
+def _finite_array(blob: bytes, dtype: str, count: int, name: str) -> Any:
+    import numpy as np
+
+    itemsize = np.dtype(dtype).itemsize
+    if len(blob) != count * itemsize:
+        raise MessageError(f"{name}: {len(blob)} bytes, expected {count} x {itemsize}")
+    arr = np.frombuffer(blob, dtype=dtype)
+    if arr.dtype.kind == "f" and not np.isfinite(arr).all():
+        raise MessageError(f"{name}: not finite")
+    return arr
+
+
+@dataclass(frozen=True)
+class Experience(Message):
+    """A batch of n-step transitions from one actor (``train/<run>/experience/<actor>``).
+
+    Arrays are little-endian bytes: ``obs``/``next_obs`` float32 (n, obs_size), ``action``
+    uint8 (n,) in 0..7, ``reward`` float32 (n,) (the n-step return), ``discount`` float32 (n,)
+    (gamma^k, 0 after termination), ``priority`` float32 (n,) (initial priorities, >= 0).
+    """
+
+    actor: str = spec(_ident, "actor id")
+    n: int = spec(_int(1, MAX_TRANSITIONS), "number of transitions")
+    obs_size: int = spec(_int(1, MAX_OBS_SIZE), "length of one observation")
+    obs: bytes = spec(_blob(MAX_MESSAGE_BYTES), "float32 (n, obs_size): states")
+    action: bytes = spec(_blob(MAX_TRANSITIONS), "uint8 (n,): actions")
+    reward: bytes = spec(_blob(4 * MAX_TRANSITIONS), "float32 (n,): n-step returns")
+    next_obs: bytes = spec(_blob(MAX_MESSAGE_BYTES), "float32 (n, obs_size): states k steps on")
+    discount: bytes = spec(_blob(4 * MAX_TRANSITIONS), "float32 (n,): gamma^k, 0 if terminated")
+    priority: bytes = spec(_blob(4 * MAX_TRANSITIONS), "float32 (n,): initial priorities")
+    params_version: int = spec(_int(-1, 2**62), "version of the parameters acting (-1: none)")
+    env_steps: int = spec(_int(0, 2**62), "environment steps of this actor so far")
+    episodes: int = spec(_int(0, 2**62), "episodes this actor has finished so far")
+    epsilon: float = spec(_real(0.0, 1.0), "exploration rate of this actor")
+    success_rate: float = spec(_real(0.0, 1.0), "success rate over its recent episodes")
+
+    family: ClassVar[str] = "experience"
+
+    def arrays(self) -> dict[str, Any]:
+        """The transitions as validated numpy arrays (read-only views of the payload)."""
+        n, d = self.n, self.obs_size
+        out = {
+            "obs": _finite_array(self.obs, "<f4", n * d, "obs").reshape(n, d),
+            "action": _finite_array(self.action, "u1", n, "action"),
+            "reward": _finite_array(self.reward, "<f4", n, "reward"),
+            "next_obs": _finite_array(self.next_obs, "<f4", n * d, "next_obs").reshape(n, d),
+            "discount": _finite_array(self.discount, "<f4", n, "discount"),
+            "priority": _finite_array(self.priority, "<f4", n, "priority"),
+        }
+        if (out["action"] >= 8).any():
+            raise MessageError("action: values outside 0..7")
+        if ((out["discount"] < 0) | (out["discount"] > 1)).any():
+            raise MessageError("discount: values outside [0, 1]")
+        if (out["priority"] < 0).any():
+            raise MessageError("priority: negative values")
+        return out
+
+    def validate(self) -> None:
+        """Cross-field checks, run by :func:`decode`."""
+        self.arrays()
+
+
+@dataclass(frozen=True)
+class Params(Message):
+    """Network parameters from the learner (``train/<run>/params``), newest version wins.
+
+    ``tensors`` maps names (``fc0.weight``, ...) to little-endian float32 bytes of ``shapes``.
+    """
+
+    version: int = spec(_int(0, 2**62), "parameter version (learner updates so far)")
+    names: tuple[str, ...] = spec(_list_of(_ident, 32), "tensor names, in layer order")
+    shapes: tuple[tuple[int, ...], ...] = spec(_list_of(_shape, 32), "tensor shapes")
+    tensors: tuple[bytes, ...] = spec(
+        _list_of(_blob(4 * MAX_TENSOR_ELEMENTS), 32), "float32 tensor bytes"
+    )
+
+    family: ClassVar[str] = "params"
+
+    def arrays(self) -> dict[str, Any]:
+        """The tensors as validated float32 numpy arrays, by name."""
+        import numpy as np
+
+        if not len(self.names) == len(self.shapes) == len(self.tensors):
+            raise MessageError("params: names, shapes and tensors differ in length")
+        out: dict[str, Any] = {}
+        for name, shape, blob in zip(self.names, self.shapes, self.tensors, strict=True):
+            count = int(np.prod(shape))
+            out[name] = _finite_array(blob, "<f4", count, f"params.{name}").reshape(shape)
+        return out
+
+    def validate(self) -> None:
+        """Cross-field checks, run by :func:`decode`."""
+        self.arrays()
+
+
+MESSAGE_TYPES: tuple[type[Message], ...] = (
+    Truth,
+    Pose,
+    Sense,
+    Cmd,
+    Led,
+    Status,
+    Experience,
+    Params,
+)
 """Every top-level message class."""
 
 M = TypeVar("M", bound=Message)
@@ -319,7 +450,11 @@ def _build(cls: type[M], data: dict[Any, Any], where: str) -> M:
     if len(data) > len(known) or not known.issuperset(data):
         extra = set(data) - known
         raise MessageError(f"{where}: unknown fields {sorted(map(str, extra))}")
-    return cls(**values)
+    msg = cls(**values)
+    validate = getattr(msg, "validate", None)
+    if validate is not None:
+        validate()
+    return msg
 
 
 def decode(cls: type[M], payload: bytes | bytearray | memoryview) -> M:

@@ -85,6 +85,8 @@ NON_DEFAULT: list[Any] = [
         safety_distance=0.08,
         velocity_tau=0.2,
         velocity_filter_tau=0.3,
+        reach_model="r.safetensors",
+        keep_model="k.safetensors",
     ),
     BusConfig(
         mode="peer",

@@ -114,3 +114,9 @@ def test_pairwise_min_distance() -> None:
     assert pairwise_min_distance(pts) == pytest.approx(0.5)
     assert pairwise_min_distance(pts[[0, 1, 3]]) == pytest.approx(2.0)
     assert pairwise_min_distance(np.array([[1.0, 1.0], [1.0, 1.0]])) == 0.0
+
+
+def test_angle_between_zero_vector_is_zero_for_every_heading() -> None:
+    for h in HEADINGS:
+        assert angle_between(np.zeros(2), h) == 0.0
+        assert angle_between(h, np.zeros(2)) == 0.0

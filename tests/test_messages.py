@@ -8,6 +8,7 @@ import math
 from typing import Any
 
 import msgpack
+import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -22,9 +23,11 @@ from swarm.messages import (
     MODES,
     SCHEMA_VERSION,
     Cmd,
+    Experience,
     Led,
     Message,
     MessageError,
+    Params,
     Pose,
     Sense,
     SenseEntry,
@@ -77,7 +80,44 @@ def _status() -> Status:
     )
 
 
+def _experience(n: int = 3, d: int = 8) -> Experience:
+    rng = np.random.default_rng(0)
+    f32 = lambda *shape: rng.normal(size=shape).astype("<f4").tobytes()  # noqa: E731
+    return Experience(
+        seq=4,
+        t=1.5,
+        actor="actor1",
+        n=n,
+        obs_size=d,
+        obs=f32(n, d),
+        action=np.array([0, 7, 3][:n], dtype="u1").tobytes(),
+        reward=f32(n),
+        next_obs=f32(n, d),
+        discount=np.array([0.99, 0.0, 0.97][:n], dtype="<f4").tobytes(),
+        priority=np.abs(rng.normal(size=n)).astype("<f4").tobytes(),
+        params_version=50,
+        env_steps=1000,
+        episodes=3,
+        epsilon=0.4,
+        success_rate=0.5,
+    )
+
+
+def _params() -> Params:
+    w = np.arange(6, dtype="<f4").reshape(2, 3)
+    return Params(
+        seq=1,
+        t=2.0,
+        version=50,
+        names=("fc0.weight", "fc0.bias"),
+        shapes=((2, 3), (2,)),
+        tensors=(w.tobytes(), np.zeros(2, dtype="<f4").tobytes()),
+    )
+
+
 VALID: dict[str, Message] = {
+    "experience": _experience(),
+    "params": _params(),
     "truth": _truth(),
     "pose": _pose(),
     "sense": _sense(),
@@ -537,3 +577,39 @@ def test_random_truth_round_trips(
 ) -> None:
     msg = Truth(seq=seq, t=t, robot=robot, x=x, y=y, vx=vx, vy=vy, sim_time=sim_time)
     assert decode(Truth, encode(msg)) == msg
+
+
+@pytest.mark.parametrize(
+    ("change", "error"),
+    [
+        ({"n": 4}, "obs: "),
+        ({"obs_size": 9}, "obs: "),
+        ({"action": np.array([0, 8, 1], dtype="u1").tobytes()}, "action"),
+        ({"discount": np.array([1.5, 0, 0], dtype="<f4").tobytes()}, "discount"),
+        ({"priority": np.array([-1, 0, 0], dtype="<f4").tobytes()}, "priority"),
+        ({"reward": np.array([np.nan, 0, 0], dtype="<f4").tobytes()}, "not finite"),
+        ({"obs": "text"}, "expected bytes"),
+        ({"epsilon": 1.5}, "epsilon"),
+    ],
+)
+def test_experience_cross_field_checks(change: dict[str, Any], error: str) -> None:
+    data = _wire(_experience())
+    data.update(change)
+    with pytest.raises(MessageError, match=error):
+        decode(Experience, _pack(data))
+
+
+@pytest.mark.parametrize(
+    ("change", "error"),
+    [
+        ({"shapes": [[2, 4], [2]]}, "params.fc0.weight"),
+        ({"names": ["fc0.weight"]}, "differ in length"),
+        ({"shapes": [[2, 3], [0]]}, "outside"),
+        ({"tensors": [np.full(6, np.inf, "<f4").tobytes(), bytes(8)]}, "not finite"),
+    ],
+)
+def test_params_cross_field_checks(change: dict[str, Any], error: str) -> None:
+    data = _wire(_params())
+    data.update(change)
+    with pytest.raises(MessageError, match=error):
+        decode(Params, _pack(data))

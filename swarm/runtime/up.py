@@ -206,7 +206,7 @@ def run_up(
     router, others = procs[0], procs[1:]
     sup.start(router.name, router.argv, env)
     monitor_cfg = BusConfig(mode="client", connect=(connect_endpoint(cfg.listen),), fleet=cfg.fleet)
-    bus = _join(monitor_cfg, sup, stop)
+    bus = join_router(monitor_cfg, sup, stop)
     if bus is None:
         exits = sup.stop()
         return _fail(
@@ -266,7 +266,7 @@ def run_up(
     return UpResult(exit_code, out, metrics, message)
 
 
-def _join(cfg: BusConfig, sup: Supervisor, stop: threading.Event) -> Bus | None:
+def join_router(cfg: BusConfig, sup: Supervisor, stop: threading.Event) -> Bus | None:
     """Open the supervisor's session once the router accepts connections (10 s at most)."""
     deadline = time.monotonic() + 10.0
     while time.monotonic() < deadline and not stop.is_set():

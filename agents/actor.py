@@ -1,0 +1,82 @@
+"""An Ape-X actor: steps its own vector env, streams prioritized experience to the learner."""
+
+from __future__ import annotations
+
+import os
+import threading
+
+import numpy as np
+
+from swarm.bus import Bus
+from swarm.config import BusConfig
+from swarm.learn.apex import Actor, ActorConfig
+from swarm.learn.config import TrainConfig, with_preset
+from swarm.learn.setup import make_env
+from swarm.messages import Experience, Params
+from swarm.runtime.shutdown import install_stop_flag
+from swarm.runtime.status import StatusReporter
+
+
+def actor_id(index: int) -> str:
+    """Process id of actor ``index``."""
+    return f"actor{index}"
+
+
+def main(
+    bus_cfg: BusConfig, cfg: TrainConfig, index: int, stop: threading.Event | None = None
+) -> int:
+    """Collect experience until stopped; pick up the newest parameters between batches."""
+    stop = stop if stop is not None else install_stop_flag()
+    cfg = with_preset(cfg)
+    if cfg.actor_nice and threading.current_thread() is threading.main_thread():
+        os.nice(cfg.actor_nice)  # a process of its own: lower its priority below the learner
+    seed = cfg.seed * 1000 + index + 1
+    env = make_env(cfg, cfg.n_envs, seed)
+    actor = Actor(
+        env,
+        ActorConfig(
+            index=index,
+            n_actors=cfg.actors,
+            epsilon=cfg.epsilon,
+            n_step=cfg.n_step,
+            gamma=cfg.gamma,
+            batch_transitions=1024,
+        ),
+        seed=seed,
+    )
+    ident = actor_id(index)
+    with Bus(bus_cfg, "actor", ident) as bus:
+        params = bus.latest(bus.keys.params(cfg.run), Params)
+        out = bus.publisher(bus.keys.experience(cfg.run, ident), Experience, express=False)
+        status = StatusReporter(bus)
+        while not stop.is_set():
+            p = params.poll()
+            if p is not None and p.version != actor.params_version:
+                actor.set_params(p.arrays(), p.version)
+            t = actor.collect()
+            out.send(
+                actor=ident,
+                n=len(t["obs"]),
+                obs_size=t["obs"].shape[1],
+                obs=np.ascontiguousarray(t["obs"], dtype="<f4").tobytes(),
+                action=np.ascontiguousarray(t["action"], dtype="u1").tobytes(),
+                reward=np.ascontiguousarray(t["reward"], dtype="<f4").tobytes(),
+                next_obs=np.ascontiguousarray(t["next_obs"], dtype="<f4").tobytes(),
+                discount=np.ascontiguousarray(t["discount"], dtype="<f4").tobytes(),
+                priority=np.ascontiguousarray(t["priority"], dtype="<f4").tobytes(),
+                params_version=actor.params_version,
+                env_steps=actor.env_steps,
+                episodes=actor.episodes,
+                epsilon=float(np.mean(actor.epsilon())),
+                success_rate=actor.success_rate,
+            )
+            status.maybe_publish(
+                counters={
+                    "env_steps": actor.env_steps,
+                    "episodes": actor.episodes,
+                    "params_version": actor.params_version,
+                    "success_rate": actor.success_rate,
+                }
+            )
+        status.maybe_publish("stopping", {"env_steps": actor.env_steps}, force=True)
+    return 0

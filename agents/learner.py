@@ -1,0 +1,102 @@
+"""The Ape-X learner: experience in, Double-DQN updates, parameters out."""
+
+from __future__ import annotations
+
+import threading
+import time
+
+from swarm.bus import Bus, Publisher
+from swarm.config import BusConfig
+from swarm.learn.config import TrainConfig, with_preset
+from swarm.learn.trainer import TrainingSession, as_arrays
+from swarm.messages import Experience, MessageError, Params
+from swarm.runtime.shutdown import install_stop_flag
+from swarm.runtime.status import StatusReporter
+
+
+def publish_params(pub: Publisher[Params], session: TrainingSession) -> None:
+    """Send the online network's parameters with the learner's current version."""
+    params = as_arrays(session.core.params())
+    pub.send(
+        version=session.core.updates,
+        names=tuple(params),
+        shapes=tuple(tuple(int(d) for d in v.shape) for v in params.values()),
+        tensors=tuple(v.tobytes() for v in params.values()),
+    )
+
+
+def main(bus_cfg: BusConfig, cfg: TrainConfig, stop: threading.Event | None = None) -> int:
+    """Train until ``--minutes``/``--steps`` or a stop signal; export the best model.
+
+    Exits 0 by itself when the run is complete (``swarm train`` then stops the actors).
+    """
+    stop = stop if stop is not None else install_stop_flag()
+    import torch
+
+    torch.set_num_threads(1)  # per-call overhead dominates this small network
+    cfg = with_preset(cfg)
+    session = TrainingSession(cfg)
+    with Bus(bus_cfg, "learner", cfg.run) as bus:
+        experience = bus.subscribe(bus.keys.experience(cfg.run), Experience, capacity=256)
+        params = bus.publisher(bus.keys.params(cfg.run), Params, express=False)
+        status = StatusReporter(bus)
+        publish_params(params, session)
+        published = session.core.updates
+        window = (time.monotonic(), session.core.updates, session.env_steps)
+        rates = (0.0, 0.0)
+        last_val: dict[str, float] = {}
+        while not stop.is_set() and not session.done():
+            for _, msg in experience.drain():
+                try:
+                    arrays = msg.arrays()
+                except MessageError:  # validated on arrival; kept for safety
+                    bus.stats.count_dropped("experience")
+                    continue
+                session.ingest(msg.actor, arrays, msg.env_steps, msg.success_rate)
+            if session.train_for(0.05) == 0:
+                time.sleep(0.01)
+            if session.core.updates - published >= cfg.publish_every:
+                publish_params(params, session)
+                published = session.core.updates
+            evaluate_now, checkpoint_now = session.due()
+            if evaluate_now and session.core.updates > 0:
+                row = session.validate()
+                last_val = {k: float(v) for k, v in row.items() if isinstance(v, int | float)}
+            if checkpoint_now:
+                session.save_checkpoint()
+            now = time.monotonic()
+            if now - window[0] >= 2.0:
+                dt = now - window[0]
+                rates = (
+                    (session.core.updates - window[1]) / dt,
+                    (session.env_steps - window[2]) / dt,
+                )
+                window = (now, session.core.updates, session.env_steps)
+            status.maybe_publish(
+                counters={
+                    "updates": session.core.updates,
+                    "updates_per_s": rates[0],
+                    "env_steps": session.env_steps,
+                    "env_steps_per_s": rates[1],
+                    "replay": len(session.core.replay),
+                    "received": session.core.received,
+                    "overwritten": experience.overwritten,
+                    "loss": session.core.last_loss,
+                    "elapsed_s": session.elapsed,
+                    "actor_success": _mean(session.actor_success.values()),
+                    **{f"val_{k}": v for k, v in last_val.items() if k != "time_s"},
+                }
+            )
+        if session.core.updates:
+            session.validate()
+        session.save_checkpoint()
+        session.write_summary()
+        session.close()
+        status.maybe_publish("stopping", {"updates": session.core.updates}, force=True)
+        time.sleep(0.05)
+    return 0
+
+
+def _mean(values: object) -> float:
+    vals = list(values)  # type: ignore[call-overload]
+    return sum(vals) / len(vals) if vals else float("nan")

@@ -1,0 +1,157 @@
+"""Learner speed: Double-DQN updates per second on one CPU thread (``swarm bench learner``).
+
+Measures, for each batch size, on a prioritized replay filled to 200 000 random transitions of
+the paper's state size (8 -> 64 -> 64 -> 8):
+
+- ``torch_fused``: :class:`~swarm.learn.ddqn.DDQNLearner` with its default fused engine;
+- ``torch_autograd``: the same learner in plain torch (``nn.Module``, autograd,
+  ``torch.optim.Adam(foreach=True)``), i.e. what a straightforward implementation gets;
+- ``numpy``: :class:`~swarm.learn.numpy_mlp.NumpyDDQN`, the plain numpy forward/backward that
+  serves as the reference for this hardware;
+
+each as ``update`` (the update alone, on pre-sampled batches) and ``with_replay`` (sample from
+the replay, update, write the new priorities back: one learner step), plus ``replay`` alone
+(sample + update_priorities per second). Soft target updates, MSE loss, clipping on.
+
+Torch runs single-threaded during the measurement (``torch.set_num_threads(1)``, restored
+afterwards); numpy's BLAS keeps its own thread setting (set ``OMP_NUM_THREADS=1`` for a strict
+single-thread comparison). Figures are wall-clock rates and vary with the machine and its load;
+nothing here asserts a speed.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import platform
+import time
+from collections.abc import Callable, Sequence
+from typing import Any, Protocol
+
+import numpy as np
+import torch
+
+from swarm.learn.ddqn import DDQNConfig, DDQNLearner
+from swarm.learn.numpy_mlp import BatchLike, NumpyDDQN
+from swarm.learn.replay import Batch, PrioritizedReplay
+
+
+class _Learner(Protocol):
+    def update(self, batch: BatchLike) -> Any: ...
+
+
+def _rate(step: Callable[[], Any], seconds: float, warmup: int = 20) -> float:
+    """Calls of ``step`` per second over about ``seconds`` of wall time."""
+    for _ in range(warmup):
+        step()
+    n = 0
+    start = time.perf_counter()
+    end = start + seconds
+    now = start
+    while now < end:
+        step()
+        n += 1
+        now = time.perf_counter()
+    return n / (now - start)
+
+
+def filled_replay(capacity: int, obs_size: int, seed: int = 0) -> PrioritizedReplay:
+    """A replay of ``capacity`` random transitions with random priorities (for benchmarks)."""
+    rng = np.random.default_rng(seed)
+    replay = PrioritizedReplay(capacity, obs_size, seed=seed)
+    replay.add(
+        rng.normal(size=(capacity, obs_size)),
+        rng.integers(0, 8, capacity),
+        rng.normal(size=capacity),
+        rng.normal(size=(capacity, obs_size)),
+        np.where(rng.random(capacity) < 0.05, 0.0, 0.99),
+        rng.random(capacity),
+    )
+    return replay
+
+
+def bench_learner(
+    batch_sizes: Sequence[int] = (64, 256),
+    seconds: float = 3.0,
+    obs_size: int = 8,
+    capacity: int = 200_000,
+    seed: int = 0,
+) -> dict[str, Any]:
+    """Updates per second of the learners (see the module docstring); takes about
+    ``7 * len(batch_sizes) * seconds`` seconds.
+
+    Returns ``{"config": {...}, "batch": {"64": {"torch_fused": {"update": u/s,
+    "with_replay": u/s}, "torch_autograd": {...}, "numpy": {...}, "replay": {"sample_update":
+    per s}}, "256": ...}}``.
+    """
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        replay = filled_replay(capacity, obs_size, seed)
+        out: dict[str, Any] = {
+            "config": {
+                "obs_size": obs_size,
+                "hidden": [64, 64],
+                "n_actions": 8,
+                "replay_capacity": capacity,
+                "seconds": seconds,
+                "torch_threads": 1,
+                "torch": torch.__version__,
+                "numpy": np.__version__,
+                "machine": platform.processor() or platform.machine(),
+            },
+            "batch": {},
+        }
+        for b in batch_sizes:
+            cfg = DDQNConfig(obs_size=obs_size, batch_size=b, target_update="soft", seed=seed)
+            learners: dict[str, _Learner] = {
+                "torch_fused": DDQNLearner(cfg),
+                "torch_autograd": DDQNLearner(dataclasses.replace(cfg, engine="autograd")),
+                "numpy": NumpyDDQN(cfg),
+            }
+            pool = [replay.sample(b, 0.4) for _ in range(32)]
+            row: dict[str, Any] = {}
+            for name, learner in learners.items():
+                row[name] = {
+                    "update": _rate(_cycle(learner, pool), seconds),
+                    "with_replay": _rate(_step(learner, replay, b), seconds),
+                }
+            row["replay"] = {"sample_update": _rate(_replay_only(replay, b), seconds)}
+            out["batch"][str(b)] = row
+        return out
+    finally:
+        torch.set_num_threads(threads)
+
+
+def _cycle(learner: _Learner, pool: list[Batch]) -> Callable[[], Any]:
+    state = {"i": 0}
+
+    def step() -> Any:
+        state["i"] = (state["i"] + 1) % len(pool)
+        return learner.update(pool[state["i"]])
+
+    return step
+
+
+def _step(learner: _Learner, replay: PrioritizedReplay, b: int) -> Callable[[], None]:
+    def step() -> None:
+        batch = replay.sample(b, 0.4)
+        result = learner.update(batch)
+        replay.update_priorities(batch.index, np.abs(result.td_error))
+
+    return step
+
+
+def _replay_only(replay: PrioritizedReplay, b: int) -> Callable[[], None]:
+    rng = np.random.default_rng(1)
+
+    def step() -> None:
+        batch = replay.sample(b, 0.4)
+        replay.update_priorities(batch.index, rng.random(b))
+
+    return step
+
+
+if __name__ == "__main__":
+    import json
+
+    print(json.dumps(bench_learner(), indent=2))

@@ -1,0 +1,146 @@
+"""The configuration of a training run: one frozen dataclass, with the paper's preset.
+
+A trained model carries this whole config in its model card, so that a result can be
+reproduced with ``swarm train --config CARD`` (the card's ``train`` section).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+from swarm.config import ConfigError, opt
+from swarm.messages import ID_PATTERN
+
+
+@dataclass(frozen=True)
+class PaperPreset:
+    """The source paper's hyper-parameters (what ``--preset paper`` selects)."""
+
+    batch_size: int = 64
+    """Transitions per update."""
+    replay_capacity: int = 200_000
+    """Replay size [transitions]."""
+    learning_starts: int = 100_000
+    """Transitions in the replay before the first update."""
+    max_steps: int = 300
+    """Steps per episode (then truncated)."""
+    eps_start: float = 1.0
+    """Initial exploration rate."""
+    eps_end: float = 0.05
+    """Final exploration rate."""
+    eps_decay: float = 0.9975
+    """Factor applied to epsilon after every episode."""
+    gamma: float = 0.99
+    """Discount per step."""
+    lr: float = 3e-4
+    """Adam learning rate."""
+
+    def epsilon(self, episode: int) -> float:
+        """Exploration rate after ``episode`` finished episodes: max(end, start * decay^episode)."""
+        return max(self.eps_end, self.eps_start * self.eps_decay**episode)
+
+
+PAPER_PRESET = PaperPreset()
+"""The paper's values: batch 64, replay 200 000, 100 000 transitions before training, 300 steps
+per episode, epsilon 1 -> 0.05 decaying by 0.9975 per episode, gamma 0.99, lr 3e-4."""
+
+
+MODELS = ("reach", "keep")
+PRESETS = ("default", "paper")
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """One Ape-X training run of the reaching or keeping model."""
+
+    model: str = opt("reach", "which model: reach (formation reaching) or keep (keeping)")
+    preset: str = opt("default", "default (measured defaults) or paper (the paper's values)")
+    run: str = opt("train", "run name: keys live under swarm/<fleet>/train/<run>/")
+    actors: int = opt(2, "number of actor processes")
+    minutes: float = opt(0.0, "stop after this many minutes of training (0: no limit)")
+    steps: int = opt(0, "stop after this many environment steps over all actors (0: none)")
+    seed: int = opt(0, "seed of the learner and (offset per actor) of the actors")
+    state: str = opt("paper", "network input: paper (8 numbers) or extended (adds ref. velocity)")
+    encoding: str = opt("polar", "state encoding: polar or cartesian")
+    reward: str = opt("shaped", "reward: shaped or paper (as the source paper writes it)")
+    n_envs: int = opt(128, "environments stepped together by each actor")
+    n_step: int = opt(3, "n-step returns")
+    gamma: float = opt(0.99, "discount factor")
+    lr: float = opt(3e-4, "Adam learning rate")
+    batch_size: int = opt(64, "minibatch size of an update")
+    loss: str = opt("mse", "loss: mse or huber")
+    target_update: str = opt("soft", "target network update: soft (Polyak) or hard")
+    target_period: int = opt(1000, "updates between hard target updates")
+    tau: float = opt(0.005, "Polyak factor of soft target updates")
+    replay_capacity: int = opt(200_000, "prioritized replay size [transitions]")
+    learning_starts: int = opt(5_000, "transitions in replay before the first update")
+    max_replay_ratio: float = opt(8.0, "at most this many sampled per received transition")
+    epsilon: str = opt("apex", "exploration: apex (eps_i = 0.4^(1+7i/(N-1))) or paper (decay)")
+    max_steps: int = opt(300, "steps per episode (truncation)")
+    velocity_lag: bool = opt(True, "model the robots' velocity loop (tau 0.15 s) in the env")
+    eval_every_s: float = opt(20.0, "seconds between evaluations on the validation set")
+    eval_episodes: int = opt(200, "episodes of one validation evaluation")
+    checkpoint_every_s: float = opt(30.0, "seconds between checkpoints")
+    publish_every: int = opt(50, "updates between parameter publications")
+    actor_nice: int = opt(10, "niceness of actor processes: the learner keeps its core")
+    out: str = opt("", "output directory (default: runs/train-<model>)")
+    resume: bool = opt(False, "continue from the last checkpoint in --out")
+
+    def __post_init__(self) -> None:
+        if self.model not in MODELS:
+            raise ConfigError(f"--model must be reach or keep, got {self.model!r}")
+        if self.preset not in PRESETS:
+            raise ConfigError(f"--preset must be default or paper, got {self.preset!r}")
+        if not ID_PATTERN.match(self.run):
+            raise ConfigError(f"--run must match {ID_PATTERN.pattern}, got {self.run!r}")
+        if not 1 <= self.actors <= 64:
+            raise ConfigError(f"--actors must be in 1..64, got {self.actors}")
+        if self.minutes < 0 or self.steps < 0:
+            raise ConfigError("--minutes and --steps must be >= 0")
+        checks = {
+            "state": ("paper", "extended"),
+            "encoding": ("polar", "cartesian"),
+            "reward": ("shaped", "paper"),
+            "loss": ("mse", "huber"),
+            "target_update": ("soft", "hard"),
+            "epsilon": ("apex", "paper"),
+        }
+        for name, allowed in checks.items():
+            if getattr(self, name) not in allowed:
+                raise ConfigError(f"--{name.replace('_', '-')} must be one of {allowed}")
+        for name in ("n_envs", "n_step", "batch_size", "replay_capacity", "max_steps"):
+            if getattr(self, name) < 1:
+                raise ConfigError(f"--{name.replace('_', '-')} must be >= 1")
+        if not 0 < self.gamma <= 1:
+            raise ConfigError("--gamma must be in (0, 1]")
+
+    @property
+    def out_dir(self) -> str:
+        """The output directory."""
+        return self.out or f"runs/train-{self.model}"
+
+
+def with_preset(cfg: TrainConfig) -> TrainConfig:
+    """Apply ``cfg.preset``: ``paper`` sets the source paper's hyper-parameters.
+
+    Paper: batch 64, replay 200 000, 100 000 transitions before training, 300 steps per
+    episode, epsilon 1 -> 0.05 with decay 0.9975 per episode, gamma 0.99, lr 3e-4, 1-step
+    returns, the paper's reward, hard target updates.
+    """
+    if cfg.preset != "paper":
+        return cfg
+    p = PAPER_PRESET
+    return dataclasses.replace(
+        cfg,
+        batch_size=p.batch_size,
+        replay_capacity=p.replay_capacity,
+        learning_starts=p.learning_starts,
+        max_steps=p.max_steps,
+        epsilon="paper",
+        gamma=p.gamma,
+        lr=p.lr,
+        n_step=1,
+        reward="paper",
+        target_update="hard",
+    )

@@ -1,0 +1,125 @@
+"""``swarm train``: a learner and K actors as separate processes on this machine.
+
+The same roles run on separate machines with ``swarm agent learner|actor --connect ENDPOINT``.
+The learner ends the run by itself (``--minutes``/``--steps``); an actor that dies or joins late
+changes nothing but throughput.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import TextIO
+
+from swarm.config import BusConfig, to_argv
+from swarm.learn.config import TrainConfig
+from swarm.messages import Status
+from swarm.runtime.supervisor import Supervisor
+from swarm.runtime.up import child_env, connect_endpoint, join_router
+
+
+def plan_train(
+    cfg: TrainConfig, listen: str, fleet: str = "default"
+) -> list[tuple[str, list[str]]]:
+    """Process names and command lines of a training run, in start order."""
+    router = BusConfig(mode="router", listen=(listen,), fleet=fleet)
+    client = BusConfig(mode="client", connect=(connect_endpoint(listen),), fleet=fleet)
+    agent = [sys.executable, "-m", "swarm", "agent"]
+    train_args = to_argv(cfg)
+    procs = [
+        ("router/router", [*agent, "router", *to_argv(router)]),
+        (f"learner/{cfg.run}", [*agent, "learner", *to_argv(client), *train_args]),
+    ]
+    for i in range(cfg.actors):
+        procs.append(
+            (f"actor/actor{i}", [*agent, "actor", *to_argv(client), *train_args, f"--index={i}"])
+        )
+    return procs
+
+
+def progress_line(counters: dict[str, float], cfg: TrainConfig) -> str:
+    """One line of figures that matter: steps, rates, epsilon-free success, validation."""
+
+    def g(name: str, fmt: str) -> str:
+        v = counters.get(name)
+        return "-" if v is None or (isinstance(v, float) and math.isnan(v)) else format(v, fmt)
+
+    limit = f"/{cfg.minutes:g} min" if cfg.minutes else (f"/{cfg.steps}" if cfg.steps else "")
+    val = (
+        f"val success {g('val_success_rate', '.3f')} coll {g('val_collision_rate', '.3f')}"
+        if cfg.model == "reach"
+        else f"val keep error {g('val_keep_error_mean_m', '.4f')} m"
+    )
+    return (
+        f"[{g('elapsed_s', '.0f')} s{limit}] env steps {g('env_steps', '.0f')} "
+        f"({g('env_steps_per_s', '.0f')}/s)  updates {g('updates', '.0f')} "
+        f"({g('updates_per_s', '.0f')}/s)  replay {g('replay', '.0f')}  actors' recent success "
+        f"{g('actor_success', '.2f')}  {val}"
+    )
+
+
+def run_train(
+    cfg: TrainConfig,
+    listen: str = "tcp/127.0.0.1:7448",
+    stop: threading.Event | None = None,
+    console: TextIO | None = None,
+) -> int:
+    """Run a whole training; return 0 when the learner finished and exported a model."""
+    stop = stop if stop is not None else threading.Event()
+    console = console if console is not None else sys.stderr
+    out = Path(cfg.out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    procs = plan_train(cfg, listen)
+    sup = Supervisor(out / "logs")
+    env = child_env()
+    sup.start(*procs[0], env=env)
+    bus = join_router(BusConfig(mode="client", connect=(connect_endpoint(listen),)), sup, stop)
+    if bus is None:
+        sup.stop()
+        print(f"swarm train: error: router did not start: see {out / 'logs'}", file=console)
+        return 1
+    learner_name = procs[1][0]
+    result = 1
+    with bus:
+        statuses = bus.subscribe(bus.keys.status("learner", cfg.run), Status, capacity=16)
+        for name, argv in procs[1:]:
+            sup.start(name, argv, env=env)
+        tty = console.isatty()
+        last: dict[str, float] = {}
+        next_line = time.monotonic() + 2.0
+        while not stop.is_set():
+            time.sleep(0.2)
+            for _, st in statuses.drain():
+                last = dict(st.counters)
+            for name, rc in sup.dead():
+                if name == learner_name:
+                    result = 0 if rc == 0 else 1
+                    if rc != 0:
+                        print(
+                            f"\nswarm train: error: the learner died (exit {rc}); see "
+                            f"{out / 'logs' / 'learner_'}{cfg.run}.log",
+                            file=console,
+                        )
+                    stop.set()
+                else:
+                    print(f"\nswarm train: {name} died (exit {rc}); training goes on", file=console)
+            if time.monotonic() >= next_line and last:
+                next_line += 1.0 if tty else 10.0
+                line = progress_line(last, cfg)
+                console.write(("\r\x1b[K" + line) if tty else line + "\n")
+                console.flush()
+        exits = sup.stop([n for n, _ in reversed(procs[1:])])
+    sup.stop([procs[0][0]])
+    learner_exit = next(e for e in exits if e.name == learner_name)
+    if learner_exit.unexpected is False and learner_exit.returncode == 0:
+        result = 0  # stopped by Ctrl-C: the learner still exported and checkpointed
+    model = out / "model.safetensors"
+    print(
+        f"\nswarm train: {'model ' + str(model) if model.exists() else 'no model yet'}; "
+        f"summary in {out / 'summary.json'}",
+        file=console,
+    )
+    return result

@@ -1,0 +1,70 @@
+"""Building the pieces of a training run from its :class:`~swarm.learn.config.TrainConfig`."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from swarm.learn.apex import LearnerConfig
+from swarm.learn.config import TrainConfig
+from swarm.learn.ddqn import DDQNConfig
+from swarm.learn.env import EnvConfig, FormationEnv
+
+
+def env_config(cfg: TrainConfig, n_envs: int, seed: int, **overrides: Any) -> EnvConfig:
+    """The environment of a run (``overrides`` for evaluation suites)."""
+    values: dict[str, Any] = dict(
+        n_envs=n_envs,
+        task=cfg.model,
+        state=cfg.state,
+        encoding=cfg.encoding,
+        reward=cfg.reward,
+        max_steps=cfg.max_steps,
+        velocity_lag=cfg.velocity_lag,
+        seed=seed,
+    )
+    values.update(overrides)
+    return EnvConfig(**values)
+
+
+def make_env(cfg: TrainConfig, n_envs: int, seed: int, **overrides: Any) -> FormationEnv:
+    """A vector env of ``n_envs`` for this run."""
+    return FormationEnv(env_config(cfg, n_envs, seed, **overrides))
+
+
+def ddqn_config(cfg: TrainConfig, obs_size: int) -> DDQNConfig:
+    """The Double-DQN hyper-parameters of a run."""
+    return DDQNConfig(
+        obs_size=obs_size,
+        gamma=cfg.gamma,
+        lr=cfg.lr,
+        batch_size=cfg.batch_size,
+        loss=cfg.loss,
+        target_update=cfg.target_update,
+        target_period=cfg.target_period,
+        tau=cfg.tau,
+        n_step=cfg.n_step,
+        seed=cfg.seed,
+    )
+
+
+def learner_config(cfg: TrainConfig, obs_size: int) -> LearnerConfig:
+    """Replay and schedule of the learner of a run."""
+    return LearnerConfig(
+        replay_capacity=cfg.replay_capacity,
+        learning_starts=cfg.learning_starts,
+        publish_every=cfg.publish_every,
+        max_replay_ratio=cfg.max_replay_ratio,
+        seed=cfg.seed,
+        ddqn=ddqn_config(cfg, obs_size),
+    )
+
+
+def model_card_base(cfg: TrainConfig) -> dict[str, Any]:
+    """What a follower needs to use a model: its task, state and encoding."""
+    return {
+        "model": cfg.model,
+        "state": cfg.state,
+        "encoding": cfg.encoding,
+        "reward": cfg.reward,
+        "n_actions": 8,
+    }

@@ -1,0 +1,225 @@
+"""The learner side of a training run without any network: ingest, update, evaluate, export.
+
+:class:`TrainingSession` owns a :class:`~swarm.learn.apex.LearnerCore` and everything around it:
+the stop criteria (minutes, environment steps), periodic validation that picks the model to
+export (never on the test seeds of ``swarm eval``), checkpoints for ``--resume``, a CSV and
+TensorBoard log of scalars, and the exported model with its card.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import json
+import os
+import subprocess
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from swarm.learn.apex import Arrays, LearnerCore
+from swarm.learn.config import TrainConfig
+from swarm.learn.evaluate import VALIDATION_SEED, evaluate
+from swarm.learn.modelio import save_model
+from swarm.learn.setup import learner_config, make_env, model_card_base
+
+CHECKPOINT = "checkpoint.pt"
+
+
+def git_commit() -> str:
+    """The commit of the working tree (with ``-dirty``), or ``unknown``."""
+    try:
+        rev = subprocess.run(
+            ["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, timeout=5
+        ).stdout.strip()
+        dirty = subprocess.run(
+            ["git", "status", "--porcelain", "--untracked-files=no"],
+            capture_output=True,
+            text=True,
+            timeout=5,
+        ).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+    return (rev + ("-dirty" if dirty else "")) if rev else "unknown"
+
+
+class TrainingSession:
+    """Learner-side state of one run; the process wrapper feeds it and publishes its params."""
+
+    def __init__(self, cfg: TrainConfig, clock: Any = time.monotonic) -> None:
+        self.cfg = cfg
+        self.out = Path(cfg.out_dir)
+        self.out.mkdir(parents=True, exist_ok=True)
+        obs_size = make_env(cfg, 1, 0).observation_size
+        self.core = LearnerCore(learner_config(cfg, obs_size))
+        self.clock = clock
+        self.started = clock()
+        self.wall_before = 0.0  # training seconds of earlier sessions (resume)
+        self.actor_steps: dict[str, int] = {}
+        self.actor_success: dict[str, float] = {}
+        self.best: dict[str, Any] | None = None
+        self.history: list[dict[str, Any]] = []
+        self._next_eval = self.started + cfg.eval_every_s
+        self._next_checkpoint = self.started + cfg.checkpoint_every_s
+        self._log = self.out / "scalars.csv"
+        self._tb: Any = None
+        if cfg.resume and (self.out / CHECKPOINT).exists():
+            self.load_checkpoint()
+
+    # ---------------------------------------------------------------------------------- data
+    def ingest(self, actor: str, arrays: Arrays, env_steps: int, success_rate: float) -> None:
+        """A batch from ``actor``, with that actor's cumulative env steps and success rate."""
+        self.core.ingest(arrays)
+        self.actor_steps[actor] = max(env_steps, self.actor_steps.get(actor, 0))
+        self.actor_success[actor] = success_rate
+
+    @property
+    def env_steps(self) -> int:
+        """Environment steps over all actors (as last reported by each)."""
+        return sum(self.actor_steps.values())
+
+    @property
+    def elapsed(self) -> float:
+        """Training wall time [s], earlier sessions of a resumed run included."""
+        return self.wall_before + self.clock() - self.started
+
+    def done(self) -> bool:
+        """Whether ``--minutes`` or ``--steps`` is reached."""
+        cfg = self.cfg
+        if cfg.minutes and self.elapsed >= 60.0 * cfg.minutes:
+            return True
+        return bool(cfg.steps and self.env_steps >= cfg.steps)
+
+    def train_for(self, seconds: float) -> int:
+        """Run updates for up to ``seconds`` (as the replay ratio allows); return how many."""
+        end = self.clock() + seconds
+        n = 0
+        while self.core.can_update() and self.clock() < end:
+            self.core.update()
+            n += 1
+        return n
+
+    # ---------------------------------------------------------------------------- evaluation
+    def due(self) -> tuple[bool, bool]:
+        """Whether an evaluation, and a checkpoint, are due now."""
+        now = self.clock()
+        return now >= self._next_eval, now >= self._next_checkpoint
+
+    def validate(self) -> dict[str, Any]:
+        """Evaluate the current parameters on the validation set; export if best so far."""
+        self._next_eval = self.clock() + self.cfg.eval_every_s
+        params = self.core.params()
+        figures = evaluate(self.cfg, params, self.cfg.eval_episodes, VALIDATION_SEED)
+        row = {
+            "time_s": round(self.elapsed, 2),
+            "env_steps": self.env_steps,
+            "updates": self.core.updates,
+            **figures,
+        }
+        self.history.append(row)
+        self._write_scalars(row)
+        if self.best is None or _better(self.cfg.model, figures, self.best["figures"]):
+            self.best = {"figures": figures, **{k: row[k] for k in ("time_s", "env_steps")}}
+            self.best["updates"] = self.core.updates
+            self.export(params, figures)
+        return row
+
+    def export(self, params: Arrays, figures: dict[str, Any]) -> Path:
+        """Write ``out/model.safetensors`` and its card ``out/model.json``."""
+        card = {
+            **model_card_base(self.cfg),
+            "train": {k: v for k, v in dataclasses.asdict(self.cfg).items() if k != "resume"},
+            "env_steps": self.env_steps,
+            "updates": self.core.updates,
+            "wall_time_s": round(self.elapsed, 1),
+            "validation": {"seed": VALIDATION_SEED, "episodes": self.cfg.eval_episodes, **figures},
+            "commit": git_commit(),
+        }
+        path = self.out / "model.safetensors"
+        save_model(path, params, card)
+        return path
+
+    def _write_scalars(self, row: dict[str, Any]) -> None:
+        flat = {k: v for k, v in row.items() if isinstance(v, int | float)}
+        new = not self._log.exists()
+        with open(self._log, "a", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=list(flat))
+            if new:
+                w.writeheader()
+            w.writerow(flat)
+        writer = self._tensorboard()
+        if writer is not None:
+            for k, v in flat.items():
+                writer.add_scalar(f"validation/{k}", v, row["env_steps"])
+            writer.flush()
+
+    def _tensorboard(self) -> Any:
+        if self._tb is None:
+            try:
+                from torch.utils.tensorboard import SummaryWriter
+            except ImportError:  # tensorboard not installed: the CSV log remains
+                self._tb = False
+            else:
+                self._tb = SummaryWriter(str(self.out / "tb"))
+        return self._tb or None
+
+    # --------------------------------------------------------------------------- checkpoints
+    def save_checkpoint(self) -> Path:
+        """Write everything needed by ``--resume`` (atomically)."""
+        self._next_checkpoint = self.clock() + self.cfg.checkpoint_every_s
+        state = {
+            "core": self.core.state_dict(),
+            "elapsed": self.elapsed,
+            "actor_steps": self.actor_steps,
+            "best": self.best,
+            "history": self.history,
+        }
+        path = self.out / CHECKPOINT
+        tmp = path.with_suffix(".tmp")
+        torch.save(state, tmp)
+        os.replace(tmp, path)
+        return path
+
+    def load_checkpoint(self) -> None:
+        """Continue from the checkpoint in ``out``."""
+        state = torch.load(self.out / CHECKPOINT, weights_only=False)
+        self.core.load_state_dict(state["core"])
+        self.wall_before = float(state["elapsed"])
+        self.started = self.clock()
+        self.actor_steps = dict(state["actor_steps"])
+        self.best = state["best"]
+        self.history = list(state["history"])
+
+    def summary(self) -> dict[str, Any]:
+        """What the run achieved, for ``out/summary.json`` and the console."""
+        return {
+            "model": self.cfg.model,
+            "env_steps": self.env_steps,
+            "updates": self.core.updates,
+            "wall_time_s": round(self.elapsed, 1),
+            "best": self.best,
+            "history": self.history,
+        }
+
+    def write_summary(self) -> None:
+        (self.out / "summary.json").write_text(json.dumps(self.summary(), indent=2) + "\n")
+
+    def close(self) -> None:
+        if self._tb:
+            self._tb.close()
+
+
+def _better(model: str, new: dict[str, Any], old: dict[str, Any]) -> bool:
+    if model == "reach":
+        key_new = (new["success_rate"], -new["collision_rate"], -new["mean_steps_to_reach"])
+        key_old = (old["success_rate"], -old["collision_rate"], -old["mean_steps_to_reach"])
+        return key_new > key_old
+    return float(new["keep_error_mean_m"]) < float(old["keep_error_mean_m"])
+
+
+def as_arrays(params: Arrays) -> Arrays:
+    """Parameters as contiguous float32 arrays (what goes on the wire)."""
+    return {k: np.ascontiguousarray(v, dtype=np.float32) for k, v in params.items()}

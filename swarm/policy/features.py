@@ -1,0 +1,117 @@
+"""The one state encoding shared by training and the runtime's learned policy.
+
+A learned policy sees an :class:`~swarm.policy.base.Observation` through two steps:
+
+1. :func:`features_of`: the *raw* feature vector of :func:`~swarm.policy.base.paper_features`
+   (``kind="paper"``, 8 numbers) or :func:`~swarm.policy.base.extended_features`
+   (``kind="extended"``, 10 numbers). Layout ``[ref_x, ref_y, target_x, target_y, o1_x, o1_y,
+   o2_x, o2_y(, vref_x, vref_y)]``: four vectors from the follower [m, world frame] and, for
+   ``extended``, the reference robot's estimated velocity [m/s, world frame].
+2. :func:`encode`: a fixed scaling of that vector into roughly [-1, 1], float32, the network's
+   input. Two encodings (same length as the raw vector):
+
+   - ``"polar"``: each of the 4 position vectors becomes ``(angle / pi, min(distance, 2 m) / 2 m)``
+     with ``angle = atan2(y, x)`` in [-pi, pi] (world frame; a zero vector has angle 0), so
+     angles lie in [-1, 1] and distances in [0, 1] (everything beyond 2 m, the far placeholder
+     for a missing obstacle included, reads as 1); the velocity becomes
+     ``clip(v / 0.2 m/s, -1, 1)`` per component. The angle is discontinuous where a vector
+     crosses the -x axis (+1 and -1 are the same direction); the issue's prototype learned well
+     with it all the same.
+   - ``"cartesian"``: positions divided by 2 m, the velocity by 0.2 m/s, not clipped (the far
+     placeholder at 5 m reads as 2.5).
+
+The training environment (:class:`swarm.learn.env.FormationEnv`) computes the raw vector in bulk
+with the same rules and calls the same :func:`encode`, so a policy trained there sees at run time
+exactly what it was trained on. Pure numpy, vectorised over leading dimensions.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Literal
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from swarm.policy.base import Observation, extended_features, paper_features
+
+StateKind = Literal["paper", "extended"]
+Encoding = Literal["cartesian", "polar"]
+
+STATE_KINDS: tuple[StateKind, ...] = ("paper", "extended")
+"""Raw state layouts: the paper's 8 numbers, or those plus the reference velocity (10)."""
+
+ENCODINGS: tuple[Encoding, ...] = ("cartesian", "polar")
+"""Scalings of the raw state into the network input."""
+
+N_POSITION_VECTORS = 4
+"""Position vectors in every raw state: reference, target, two nearest obstacles."""
+
+POSITION_SCALE_M = 2.0
+"""Distances are divided by this [m] (and clipped to it in ``polar``)."""
+
+VELOCITY_SCALE_MPS = 0.2
+"""Velocities are divided by this [m/s] (and clipped to [-1, 1] in ``polar``); the leader moves
+at 0.08 m/s by default, so its estimate stays well inside."""
+
+_SIZES: dict[str, int] = {"paper": 2 * N_POSITION_VECTORS, "extended": 2 * N_POSITION_VECTORS + 2}
+
+
+def state_size(kind: str) -> int:
+    """Length of the raw and encoded state of ``kind``: 8 (``paper``) or 10 (``extended``)."""
+    try:
+        return _SIZES[kind]
+    except KeyError:
+        raise ValueError(f"state kind must be one of {STATE_KINDS}, got {kind!r}") from None
+
+
+def encode(raw: ArrayLike, encoding: str) -> NDArray[np.float32]:
+    """Scale raw states into the network input (see the module docstring).
+
+    Args:
+        raw: raw states, shape (..., 8) or (..., 10), layout of
+            :func:`~swarm.policy.base.paper_features` / :func:`extended_features`
+            [m and m/s, world frame].
+        encoding: ``"polar"`` or ``"cartesian"``.
+
+    Returns:
+        A new float32 array of the same shape.
+
+    Raises:
+        ValueError: on an unknown encoding or a last dimension other than 8 or 10.
+    """
+    x = np.asarray(raw, dtype=np.float64)
+    d = x.shape[-1] if x.ndim else 0
+    if d not in (8, 10):
+        raise ValueError(f"raw state must have last dimension 8 or 10, got shape {x.shape}")
+    n_pos = 2 * N_POSITION_VECTORS
+    out = np.empty(x.shape, dtype=np.float32)
+    if encoding == "polar":
+        px = x[..., 0:n_pos:2]
+        py = x[..., 1:n_pos:2]
+        out[..., 0:n_pos:2] = np.arctan2(py, px) / math.pi
+        out[..., 1:n_pos:2] = np.minimum(np.hypot(px, py), POSITION_SCALE_M) / POSITION_SCALE_M
+        if d > n_pos:
+            out[..., n_pos:] = np.clip(x[..., n_pos:] / VELOCITY_SCALE_MPS, -1.0, 1.0)
+    elif encoding == "cartesian":
+        out[..., :n_pos] = x[..., :n_pos] / POSITION_SCALE_M
+        if d > n_pos:
+            out[..., n_pos:] = x[..., n_pos:] / VELOCITY_SCALE_MPS
+    else:
+        raise ValueError(f"encoding must be one of {ENCODINGS}, got {encoding!r}")
+    return out
+
+
+def features_of(obs: Observation, kind: str) -> NDArray[np.float64]:
+    """The raw state of ``obs``: :func:`paper_features` (8,) or :func:`extended_features` (10,)
+    with their defaults (two nearest obstacles, far placeholder at 5 m) [m, m/s, world frame]."""
+    if kind == "paper":
+        return paper_features(obs)
+    if kind == "extended":
+        return extended_features(obs)
+    raise ValueError(f"state kind must be one of {STATE_KINDS}, got {kind!r}")
+
+
+def encoded_features(obs: Observation, kind: str, encoding: str) -> NDArray[np.float32]:
+    """``encode(features_of(obs, kind), encoding)``: the network input for one observation."""
+    return encode(features_of(obs, kind), encoding)

@@ -1,0 +1,204 @@
+"""The Ape-X exchange: actors and learner in one process, over messages, and over Zenoh."""
+
+from __future__ import annotations
+
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from swarm.learn.apex import Actor, ActorConfig, LearnerConfig, LearnerCore, apex_epsilon
+from swarm.learn.config import TrainConfig
+from swarm.learn.ddqn import DDQNConfig
+from swarm.learn.setup import make_env
+from swarm.messages import Experience, MessageError, Params, decode, encode
+
+
+def test_apex_epsilons() -> None:
+    assert apex_epsilon(0, 1) == pytest.approx(0.4)
+    assert apex_epsilon(0, 8) == pytest.approx(0.4)
+    assert apex_epsilon(7, 8) == pytest.approx(0.4**8)
+    eps = [apex_epsilon(i, 8) for i in range(8)]
+    assert eps == sorted(eps, reverse=True)
+    with pytest.raises(ValueError):
+        apex_epsilon(8, 8)
+
+
+def _experience_msg(actor: Actor, t: dict[str, np.ndarray]) -> bytes:
+    return encode(
+        Experience(
+            seq=0,
+            t=time.time(),
+            actor="actor0",
+            n=len(t["obs"]),
+            obs_size=t["obs"].shape[1],
+            obs=t["obs"].astype("<f4").tobytes(),
+            action=t["action"].astype("u1").tobytes(),
+            reward=t["reward"].astype("<f4").tobytes(),
+            next_obs=t["next_obs"].astype("<f4").tobytes(),
+            discount=t["discount"].astype("<f4").tobytes(),
+            priority=t["priority"].astype("<f4").tobytes(),
+            params_version=actor.params_version,
+            env_steps=actor.env_steps,
+            episodes=actor.episodes,
+            epsilon=float(actor.epsilon().mean()),
+            success_rate=actor.success_rate,
+        )
+    )
+
+
+def _params_msg(core: LearnerCore) -> bytes:
+    p = core.params()
+    return encode(
+        Params(
+            seq=0,
+            t=time.time(),
+            version=core.updates,
+            names=tuple(p),
+            shapes=tuple(tuple(v.shape) for v in p.values()),
+            tensors=tuple(np.ascontiguousarray(v, "<f4").tobytes() for v in p.values()),
+        )
+    )
+
+
+def test_actor_and_learner_exchange_through_messages() -> None:
+    cfg = TrainConfig(n_envs=32)
+    env = make_env(cfg, 32, seed=1)
+    actor = Actor(env, ActorConfig(index=0, n_actors=2, batch_transitions=256), seed=1)
+    core = LearnerCore(
+        LearnerConfig(
+            replay_capacity=10_000,
+            learning_starts=500,
+            publish_every=10,
+            ddqn=DDQNConfig(obs_size=env.observation_size),
+        )
+    )
+    # Before any parameters the actor explores uniformly and sends priority 1.
+    first = actor.collect()
+    assert actor.params_version == -1 and np.all(first["priority"] == 1.0)
+    for _ in range(3):
+        msg = decode(Experience, _experience_msg(actor, actor.collect()))
+        core.ingest(msg.arrays())
+    assert core.received == 768 and len(core.replay) == 768
+    n = 0
+    while core.can_update() and n < 50:
+        core.update()
+        n += 1
+    assert n > 0 and core.updates == n
+    params = decode(Params, _params_msg(core))
+    actor.set_params(params.arrays(), params.version)
+    batch = actor.collect()
+    assert actor.params_version == n
+    # With parameters the priorities are |TD errors| of the actor's own copy.
+    assert batch["priority"].dtype == np.float32 and not np.all(batch["priority"] == 1.0)
+    assert (batch["priority"] >= 0).all()
+    q = core.learner.q_values(batch["obs"][:4])
+    from swarm.policy.dqn import mlp_forward
+
+    assert np.allclose(mlp_forward(params.arrays(), batch["obs"][:4]), q, atol=1e-5)
+
+
+def test_replay_ratio_caps_updates() -> None:
+    env = make_env(TrainConfig(), 8, seed=2)
+    core = LearnerCore(
+        LearnerConfig(
+            replay_capacity=5_000,
+            learning_starts=100,
+            max_replay_ratio=2.0,
+            ddqn=DDQNConfig(obs_size=env.observation_size, batch_size=32),
+        )
+    )
+    actor = Actor(env, ActorConfig(batch_transitions=320), seed=2)
+    core.ingest(actor.collect())
+    n = 0
+    while core.can_update():
+        core.update()
+        n += 1
+    assert n == 320 * 2 // 32
+
+
+def test_malformed_experience_is_rejected() -> None:
+    env = make_env(TrainConfig(), 8, seed=3)
+    actor = Actor(env, ActorConfig(batch_transitions=64), seed=3)
+    t = actor.collect()
+    good = decode(Experience, _experience_msg(actor, t))
+    assert good.n == 64
+    bad = dict(t)
+    bad["reward"] = t["reward"].copy()
+    bad["reward"][0] = np.nan
+    with pytest.raises(MessageError, match="not finite"):
+        decode(Experience, _experience_msg(actor, bad))
+    bad = dict(t)
+    bad["action"] = t["action"].copy()
+    bad["action"][0] = 9
+    with pytest.raises(MessageError, match="action"):
+        decode(Experience, _experience_msg(actor, bad))
+
+
+def test_learner_and_actor_agents_over_loopback_zenoh(router: str, tmp_path: Path) -> None:
+    from agents import actor as actor_agent
+    from agents import learner as learner_agent
+    from swarm.config import BusConfig
+    from swarm.learn.modelio import load_model
+
+    cfg = TrainConfig(
+        n_envs=32,
+        learning_starts=1000,
+        steps=12_000,
+        eval_every_s=1.0,
+        eval_episodes=20,
+        out=str(tmp_path / "run"),
+        actors=2,
+    )
+    bus = BusConfig(connect=(router,))
+    stop = threading.Event()
+    results: dict[str, int] = {}
+
+    def run(name: str, fn: object) -> None:
+        results[name] = fn()  # type: ignore[operator]
+
+    threads = [
+        threading.Thread(target=run, args=("learner", lambda: learner_agent.main(bus, cfg, stop))),
+        *[
+            threading.Thread(
+                target=run, args=(f"a{i}", lambda i=i: actor_agent.main(bus, cfg, i, stop))
+            )
+            for i in range(2)
+        ],
+    ]
+    for t in threads:
+        t.start()
+    threads[0].join(timeout=120)
+    stop.set()
+    for t in threads:
+        t.join(timeout=30)
+    assert results.get("learner") == 0, results
+    params, card = load_model(tmp_path / "run" / "model.safetensors")
+    assert card["model"] == "reach" and card["env_steps"] >= 1000
+    assert (tmp_path / "run" / "checkpoint.pt").exists()
+    assert set(params) and all(np.isfinite(v).all() for v in params.values())
+
+
+def test_paper_preset() -> None:
+    from swarm.learn.config import PAPER_PRESET, with_preset
+
+    p = PAPER_PRESET
+    assert (p.batch_size, p.replay_capacity, p.learning_starts, p.max_steps) == (
+        64,
+        200_000,
+        100_000,
+        300,
+    )
+    assert (p.eps_start, p.eps_end, p.eps_decay, p.gamma, p.lr) == (1.0, 0.05, 0.9975, 0.99, 3e-4)
+    assert p.epsilon(0) == 1.0 and p.epsilon(10) == pytest.approx(0.9975**10)
+    assert p.epsilon(10_000) == 0.05
+    cfg = with_preset(TrainConfig(preset="paper", batch_size=256, reward="shaped"))
+    assert (cfg.batch_size, cfg.learning_starts, cfg.reward, cfg.epsilon) == (
+        64,
+        100_000,
+        "paper",
+        "paper",
+    )
+    assert with_preset(TrainConfig(batch_size=256)).batch_size == 256

@@ -1,0 +1,355 @@
+"""Tests of the sum tree, the prioritized replay, beta annealing and n-step returns."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from swarm.learn.replay import NStepAccumulator, PrioritizedReplay, SumTree, linear_schedule
+
+# ---------------------------------------------------------------------------------- sum tree
+
+
+def reference_find(priorities: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """Leaf i holds [c_{i-1}, c_i) of the cumulative sums c."""
+    return np.searchsorted(np.cumsum(priorities), values, side="right")
+
+
+@pytest.mark.parametrize(("capacity", "fanout"), [(1, 2), (5, 2), (37, 4), (1000, 16), (4096, 16)])
+def test_sum_tree_total_min_and_find_match_a_cumulative_sum(capacity: int, fanout: int) -> None:
+    rng = np.random.default_rng(capacity)
+    tree = SumTree(capacity, fanout)
+    p = rng.random(capacity) + 0.01
+    tree.update(np.arange(capacity), p)
+    assert tree.total == pytest.approx(p.sum(), rel=1e-12)
+    assert tree.min == p.min()
+    values = np.concatenate([[0.0], rng.random(500) * p.sum(), [np.nextafter(p.sum(), 0)]])
+    found = tree.find(values)
+    expected = np.minimum(reference_find(p, values), capacity - 1)
+    assert np.array_equal(found, expected)
+    assert np.array_equal(tree.get(found), p[found])
+
+
+def test_sum_tree_update_is_vectorised_and_last_write_wins() -> None:
+    tree = SumTree(100, fanout=4)
+    tree.update(np.arange(100), np.ones(100))
+    tree.update([3, 7, 3], [5.0, 0.5, 2.0])
+    assert tree.get([3, 7]) == pytest.approx([2.0, 0.5])
+    assert tree.total == pytest.approx(98 + 2.0 + 0.5)
+    assert tree.min == 0.5
+    tree.update([7], [4.0])
+    assert tree.min == 1.0
+    assert tree.total == pytest.approx(98 + 2.0 + 4.0)
+
+
+def test_sum_tree_never_finds_zero_priority_leaves() -> None:
+    tree = SumTree(64, fanout=4)
+    p = np.zeros(64)
+    p[[5, 6, 40]] = [1.0, 2.0, 1.0]
+    tree.update(np.arange(64), p)
+    values = np.linspace(0, 4.0, 1001)  # includes total itself: clipped into range
+    assert set(tree.find(values).tolist()) == {5, 6, 40}
+    assert np.array_equal(tree.find([0.0, 0.999, 1.0, 2.999, 3.0, 3.999]), [5, 5, 6, 6, 40, 40])
+
+
+def test_sum_tree_unwritten_leaves_do_not_count_for_min() -> None:
+    tree = SumTree(10)
+    assert tree.min == np.inf
+    assert tree.total == 0.0
+    with pytest.raises(ValueError, match="empty"):
+        tree.find([0.0])
+    tree.update([2], [0.3])
+    assert tree.min == 0.3
+    assert np.array_equal(tree.find([0.0, 0.29]), [2, 2])
+
+
+def test_sum_tree_rejects_bad_input() -> None:
+    tree = SumTree(10)
+    with pytest.raises(IndexError):
+        tree.update([10], [1.0])
+    with pytest.raises(IndexError):
+        tree.update([-1], [1.0])
+    with pytest.raises(ValueError, match="finite"):
+        tree.update([0], [-1.0])
+    with pytest.raises(ValueError, match="finite"):
+        tree.update([0], [np.nan])
+    with pytest.raises(ValueError):
+        SumTree(0)
+
+
+# ------------------------------------------------------------------------ prioritized replay
+
+
+def fill(
+    replay: PrioritizedReplay, n: int, priority: np.ndarray | None = None, start: int = 0
+) -> None:
+    """n transitions numbered start, start+1, ...: obs[:, 0] = reward = number, action = % 8."""
+    k = np.arange(start, start + n, dtype=np.float64)
+    obs = np.repeat(k[:, None], replay.obs_size, axis=1)
+    replay.add(obs, k.astype(int) % 8, k, obs + 0.5, np.full(n, 0.99), priority)
+
+
+def test_add_stores_rows_and_overwrites_the_oldest_when_full() -> None:
+    replay = PrioritizedReplay(5, 3, seed=0)
+    fill(replay, 3)
+    assert len(replay) == 3
+    fill(replay, 4, start=3)  # 7 in total: slots 0, 1 hold numbers 5, 6
+    assert len(replay) == 5
+    state = replay.state_dict()
+    assert state["obs"][:, 0].tolist() == [5, 6, 2, 3, 4]
+    assert state["next_obs"][:, 0].tolist() == [5.5, 6.5, 2.5, 3.5, 4.5]
+    assert state["reward"].tolist() == [5, 6, 2, 3, 4]
+    assert state["action"].tolist() == [5, 6, 2, 3, 4]
+    assert state["obs"].dtype == np.float32
+
+
+def test_add_more_than_capacity_keeps_the_last() -> None:
+    replay = PrioritizedReplay(4, 2, seed=0)
+    fill(replay, 10)
+    assert sorted(replay.state_dict()["reward"].tolist()) == [6, 7, 8, 9]
+
+
+def test_new_transitions_get_the_largest_priority_seen() -> None:
+    replay = PrioritizedReplay(10, 2, alpha=1.0, seed=0)
+    fill(replay, 2, priority=np.array([0.5, 3.0]))
+    fill(replay, 1, start=2)
+    assert replay.max_priority == 3.0
+    assert replay.tree.get([2])[0] == pytest.approx(3.0 + replay.eps)
+    replay.update_priorities([0], [7.0])
+    fill(replay, 1, start=3)
+    assert replay.tree.get([3])[0] == pytest.approx(7.0 + replay.eps)
+
+
+def test_add_checks_lengths() -> None:
+    replay = PrioritizedReplay(10, 2)
+    with pytest.raises(ValueError, match="reward"):
+        replay.add(np.zeros((3, 2)), [0, 1, 2], [0.0], np.zeros((3, 2)), [1, 1, 1])
+    with pytest.raises(ValueError, match="priority"):
+        replay.add(np.zeros((2, 2)), [0, 1], [0, 0], np.zeros((2, 2)), [1, 1], [1.0])
+    with pytest.raises(ValueError, match="empty"):
+        replay.sample(4)
+
+
+def test_sampling_frequencies_are_proportional_to_priority_to_the_alpha() -> None:
+    n, alpha = 10, 0.6
+    priority = np.array([0.05, 0.1, 0.2, 0.4, 0.8, 1.0, 1.5, 2.0, 3.0, 5.0])
+    replay = PrioritizedReplay(n, 1, alpha=alpha, seed=1234)
+    fill(replay, n, priority)
+    counts = np.zeros(n)
+    draws = 400
+    for _ in range(draws):
+        batch = replay.sample(50, beta=0.4)
+        counts += np.bincount(batch.index, minlength=n)
+    mass = (priority + replay.eps) ** alpha
+    expected = draws * 50 * mass / mass.sum()
+    chi2 = float(((counts - expected) ** 2 / expected).sum())
+    assert chi2 < 27.9  # 99.9 % quantile of chi^2 with 9 degrees of freedom
+    # Uniform sampling would be far off.
+    uniform = np.full(n, draws * 50 / n)
+    assert float(((counts - uniform) ** 2 / uniform).sum()) > 1000
+
+
+def test_importance_weights_are_normalised_by_the_buffer_wide_max() -> None:
+    n, alpha, beta = 6, 0.7, 0.5
+    priority = np.array([0.1, 0.3, 1.0, 2.0, 0.5, 4.0])
+    replay = PrioritizedReplay(8, 2, alpha=alpha, seed=3)
+    fill(replay, n, priority)
+    batch = replay.sample(200, beta=beta)
+    mass = (priority + replay.eps) ** alpha
+    prob = mass / mass.sum()
+    w = (n * prob) ** -beta
+    expected = w / w.max()
+    assert batch.weight == pytest.approx(expected[batch.index], rel=1e-6)
+    assert batch.weight.dtype == np.float32
+    assert batch.weight.max() <= 1.0
+    # The least likely transition (if drawn) has weight 1; beta 0 gives all ones.
+    assert np.all(replay.sample(20, beta=0.0).weight == 1.0)
+
+
+def test_sample_returns_the_stored_rows() -> None:
+    replay = PrioritizedReplay(100, 4, seed=0)
+    fill(replay, 50)
+    batch = replay.sample(32)
+    k = batch.index.astype(np.float32)
+    assert np.array_equal(batch.obs[:, 0], k)
+    assert np.array_equal(batch.next_obs[:, 0], k + 0.5)
+    assert np.array_equal(batch.reward, k)
+    assert np.array_equal(batch.action, batch.index % 8)
+    assert batch.obs.shape == (32, 4)
+    assert np.all(batch.index < 50)
+
+
+def test_update_priorities_moves_the_sampling() -> None:
+    replay = PrioritizedReplay(20, 1, alpha=1.0, seed=0)
+    fill(replay, 20, np.ones(20))
+    replay.update_priorities(np.arange(20), np.r_[np.full(19, 1e-3), 100.0])
+    batch = replay.sample(100)
+    assert np.mean(batch.index == 19) > 0.95
+    with pytest.raises(IndexError):
+        replay.update_priorities([20], [1.0])
+    with pytest.raises(ValueError):
+        replay.update_priorities([0], [np.inf])
+
+
+def test_state_dict_round_trip_continues_identically() -> None:
+    a = PrioritizedReplay(50, 3, seed=7)
+    fill(a, 70, np.linspace(0.1, 2, 70))
+    a.sample(8)
+    b = PrioritizedReplay(50, 3, seed=99)
+    b.load_state_dict(a.state_dict())
+    assert len(b) == len(a)
+    for _ in range(3):
+        x, y = a.sample(16, 0.6), b.sample(16, 0.6)
+        assert np.array_equal(x.index, y.index)
+        assert np.array_equal(x.obs, y.obs)
+        assert np.array_equal(x.weight, y.weight)
+        a.update_priorities(x.index, np.arange(16.0))
+        b.update_priorities(y.index, np.arange(16.0))
+    fill(a, 5, start=70)
+    fill(b, 5, start=70)
+    assert np.array_equal(a.state_dict()["obs"], b.state_dict()["obs"])
+    with pytest.raises(ValueError, match="capacity"):
+        PrioritizedReplay(10, 3).load_state_dict(a.state_dict())
+
+
+def test_linear_schedule() -> None:
+    beta = linear_schedule(0.4, 1.0, 100)
+    assert beta(0) == 0.4
+    assert beta(50) == pytest.approx(0.7)
+    assert beta(100) == 1.0
+    assert beta(1000) == 1.0
+    assert beta(-5) == 0.4
+    assert linear_schedule(0.4, 1.0, 0)(0) == 1.0
+
+
+# ----------------------------------------------------------------------------- n-step returns
+
+
+def rows_of(out: dict[str, np.ndarray]) -> np.ndarray:
+    """Emitted transitions as rows (obs[0], action, R, next_obs[0], discount), sorted by obs."""
+    rows = np.column_stack(
+        [out["obs"][:, 0], out["action"], out["reward"], out["next_obs"][:, 0], out["discount"]]
+    ).astype(np.float64)
+    return rows[np.argsort(rows[:, 0], kind="stable")].reshape(-1, 5)
+
+
+def assert_rows(out: dict[str, np.ndarray] | np.ndarray, expected: list[tuple]) -> None:
+    got = rows_of(out) if isinstance(out, dict) else out
+    want = np.array(sorted(expected), dtype=np.float64).reshape(-1, 5)
+    assert got.shape == want.shape
+    np.testing.assert_allclose(got, want, rtol=1e-6, atol=1e-6)
+
+
+def test_n_step_returns_by_hand() -> None:
+    g = 0.5
+    acc = NStepAccumulator(n_envs=1, n=3, gamma=g)
+    no = np.zeros(1, dtype=bool)
+    # obs numbered 0, 1, 2, ...; rewards 1, 2, 3, 4
+    assert len(acc.push([[0]], [0], [1.0], [[1]], no, no)["obs"]) == 0
+    assert len(acc.push([[1]], [1], [2.0], [[2]], no, no)["obs"]) == 0
+    out = acc.push([[2]], [2], [3.0], [[3]], no, no)
+    assert_rows(out, [(0, 0, 1 + g * 2 + g * g * 3, 3, g**3)])
+    out = acc.push([[3]], [3], [4.0], [[4]], no, no)
+    assert_rows(out, [(1, 1, 2 + g * 3 + g * g * 4, 4, g**3)])
+    assert acc.pending == 2
+
+
+def test_n_step_termination_flushes_without_bootstrap() -> None:
+    g = 0.9
+    acc = NStepAccumulator(n_envs=1, n=3, gamma=g)
+    f, t = np.array([False]), np.array([True])
+    acc.push([[0]], [0], [1.0], [[1]], f, f)
+    out = acc.push([[1]], [1], [2.0], [[99]], t, f)  # terminated; 99 = final obs
+    assert_rows(out, [(0, 0, 1 + g * 2, 99, 0.0), (1, 1, 2, 99, 0.0)])
+    assert acc.pending == 0
+    # The next episode starts fresh from the reset observation.
+    acc.push([[10]], [4], [5.0], [[11]], f, f)
+    acc.push([[11]], [5], [6.0], [[12]], f, f)
+    out = acc.push([[12]], [6], [7.0], [[13]], f, f)
+    assert_rows(out, [(10, 4, 5 + g * 6 + g * g * 7, 13, g**3)])
+
+
+def test_n_step_truncation_flushes_with_bootstrap() -> None:
+    g = 0.9
+    acc = NStepAccumulator(n_envs=1, n=3, gamma=g)
+    f, t = np.array([False]), np.array([True])
+    acc.push([[0]], [0], [1.0], [[1]], f, f)
+    out = acc.push([[1]], [1], [2.0], [[99]], f, t)  # truncated (time limit)
+    assert_rows(out, [(0, 0, 1 + g * 2, 99, g**2), (1, 1, 2, 99, g)])
+    assert acc.pending == 0
+
+
+def test_one_step_is_plain_transitions() -> None:
+    acc = NStepAccumulator(n_envs=3, n=1, gamma=0.99)
+    out = acc.push(
+        [[0], [1], [2]],
+        [0, 1, 2],
+        [1.0, 2.0, 3.0],
+        [[5], [6], [7]],
+        [False, True, False],
+        [False, False, True],
+    )
+    assert_rows(out, [(0, 0, 1.0, 5, 0.99), (1, 1, 2.0, 6, 0.0), (2, 2, 3.0, 7, 0.99)])
+
+
+def reference_n_step(
+    episodes: list[list[tuple[float, int, float, float]]], ends: list[str], n: int, g: float
+) -> list[tuple[float, int, float, float, float]]:
+    """Transitions of whole episodes [(obs, action, reward, next_obs)] ending in 'term',
+    'trunc' or 'open' (still running: its last n-1 steps are not emitted yet)."""
+    out = []
+    for steps, end in zip(episodes, ends, strict=True):
+        for i in range(len(steps)):
+            k = min(n, len(steps) - i)
+            if k < n and end == "open":
+                continue
+            ret = sum(g**j * steps[i + j][2] for j in range(k))
+            last = i + k - 1
+            disc = 0.0 if (end == "term" and last == len(steps) - 1) else g**k
+            out.append((steps[i][0], steps[i][1], ret, steps[last][3], disc))
+    return sorted(out)
+
+
+def test_n_step_vectorised_matches_a_reference_over_random_episodes() -> None:
+    rng = np.random.default_rng(5)
+    n_envs, n, g, T = 4, 3, 0.8, 60
+    acc = NStepAccumulator(n_envs, n, g)
+    emitted: list[np.ndarray] = []
+    episodes: list[list[list[tuple[float, int, float, float]]]] = [[[]] for _ in range(n_envs)]
+    ends: list[list[str]] = [[] for _ in range(n_envs)]
+    obs = np.arange(n_envs, dtype=float)[:, None]
+    counter = float(n_envs)
+    for _ in range(T):
+        action = rng.integers(0, 8, n_envs)
+        reward = rng.normal(size=n_envs).round(2)
+        term = rng.random(n_envs) < 0.08
+        trunc = ~term & (rng.random(n_envs) < 0.05)
+        next_obs = counter + np.arange(n_envs, dtype=float)[:, None]
+        counter += n_envs
+        emitted.append(rows_of(acc.push(obs, action, reward, next_obs, term, trunc)))
+        reset_obs = next_obs.copy()
+        for e in range(n_envs):
+            episodes[e][-1].append((obs[e, 0], int(action[e]), reward[e], next_obs[e, 0]))
+            if term[e] or trunc[e]:
+                ends[e].append("term" if term[e] else "trunc")
+                episodes[e].append([])
+                reset_obs[e, 0] = counter + 1000 + e  # a fresh reset observation
+        counter += 2000
+        obs = reset_obs
+    expected = []
+    for e in range(n_envs):
+        expected += reference_n_step(episodes[e], [*ends[e], "open"], n, g)
+    got = np.concatenate(emitted)
+    assert_rows(got[np.argsort(got[:, 0])], expected)
+
+
+def test_n_step_output_feeds_the_replay_directly() -> None:
+    acc = NStepAccumulator(n_envs=2, n=2, gamma=0.9)
+    replay = PrioritizedReplay(10, 3, seed=0)
+    f = np.zeros(2, dtype=bool)
+    for t in range(4):
+        obs = np.full((2, 3), t, np.float32)
+        replay.add(**acc.push(obs, [1, 2], [1.0, 1.0], obs + 1, f, f))
+    assert len(replay) == 6  # 2 envs x 3 completed 2-step transitions
+    assert np.allclose(replay.state_dict()["discount"], 0.81)
+    assert np.allclose(replay.state_dict()["reward"], 1.9)

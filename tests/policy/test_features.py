@@ -1,0 +1,100 @@
+"""Tests of the state encoding shared by training and the runtime's learned policy."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from swarm.policy.base import build_observation, extended_features, paper_features
+from swarm.policy.features import (
+    ENCODINGS,
+    STATE_KINDS,
+    encode,
+    encoded_features,
+    features_of,
+    state_size,
+)
+
+RAW = np.array([1.0, 0.0, 0.0, 1.0, -1.0, 0.0, 0.0, -3.0, 0.1, -0.3])
+"""Reference +x 1 m, target +y 1 m, obstacle -x 1 m, obstacle -y 3 m, v_ref (0.1, -0.3) m/s."""
+
+
+def test_state_sizes_and_names() -> None:
+    assert STATE_KINDS == ("paper", "extended")
+    assert ENCODINGS == ("cartesian", "polar")
+    assert state_size("paper") == 8
+    assert state_size("extended") == 10
+    with pytest.raises(ValueError):
+        state_size("full")
+
+
+def test_polar_by_hand() -> None:
+    out = encode(RAW, "polar")
+    # (angle/pi, min(d, 2)/2) per vector; velocity / 0.2 clipped to [-1, 1].
+    expected = [0.0, 0.5, 0.5, 0.5, 1.0, 0.5, -0.5, 1.0, 0.5, -1.0]
+    np.testing.assert_allclose(out, expected, atol=1e-7)
+    assert out.dtype == np.float32
+    np.testing.assert_allclose(encode(RAW[:8], "polar"), expected[:8], atol=1e-7)
+
+
+def test_cartesian_by_hand() -> None:
+    out = encode(RAW, "cartesian")
+    expected = [0.5, 0.0, 0.0, 0.5, -0.5, 0.0, 0.0, -1.5, 0.5, -1.5]
+    np.testing.assert_allclose(out, expected, atol=1e-7)
+    assert out.dtype == np.float32
+
+
+@pytest.mark.parametrize("encoding", ENCODINGS)
+@pytest.mark.parametrize("size", [8, 10])
+def test_vectorised_over_leading_dims(encoding: str, size: int) -> None:
+    rng = np.random.default_rng(0)
+    raw = rng.normal(0.0, 1.0, (3, 4, size))
+    out = encode(raw, encoding)
+    assert out.shape == raw.shape
+    for i in range(3):
+        for j in range(4):
+            np.testing.assert_array_equal(out[i, j], encode(raw[i, j], encoding))
+
+
+def test_polar_angles_and_distances_in_range() -> None:
+    rng = np.random.default_rng(1)
+    out = encode(rng.normal(0.0, 3.0, (1000, 10)), "polar")
+    assert np.all(np.abs(out) <= 1.0)
+    assert np.all(out[:, 1:8:2] >= 0.0)
+
+
+def test_rejects_bad_input() -> None:
+    with pytest.raises(ValueError):
+        encode(np.zeros(9), "polar")
+    with pytest.raises(ValueError):
+        encode(np.zeros(8), "spherical")
+
+
+def test_features_of_is_the_runtime_featurisation() -> None:
+    obs = build_observation(
+        (0.3, 0.1),
+        (0.0, -0.3),
+        [(0.3, 0.1), (0.2, -0.5), (-1.0, 0.0)],
+        [0.0365, 0.0365, 0.08],
+        static=[False, False, True],
+        reference_index=0,
+        reference_velocity=(0.05, -0.02),
+    )
+    np.testing.assert_array_equal(features_of(obs, "paper"), paper_features(obs))
+    np.testing.assert_array_equal(features_of(obs, "extended"), extended_features(obs))
+    np.testing.assert_array_equal(
+        encoded_features(obs, "extended", "polar"), encode(extended_features(obs), "polar")
+    )
+    with pytest.raises(ValueError):
+        features_of(obs, "full")
+
+
+def test_far_placeholder_reads_as_far_and_behind() -> None:
+    obs = build_observation((0.5, 0.0), (0.0, 0.5), np.zeros((0, 2)), np.zeros(0))
+    out = encode(features_of(obs, "paper"), "polar")
+    target_angle = math.atan2(0.5, 0.5) / math.pi
+    # Both missing obstacles: 5 m straight behind as seen from the target -> distance 1.
+    np.testing.assert_allclose(out[[5, 7]], [1.0, 1.0])
+    np.testing.assert_allclose(out[[4, 6]], [target_angle - 1.0] * 2, atol=1e-6)
