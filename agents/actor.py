@@ -22,10 +22,28 @@ def actor_id(index: int) -> str:
     return f"actor{index}"
 
 
+def transition_budget(cfg: TrainConfig, learner_updates: int) -> float:
+    """Transitions one actor may have sent when the learner has made ``learner_updates``.
+
+    With ``--replay-ratio R`` > 0 the actors together stay within learning_starts + updates x
+    batch / R transitions (each learner sample then is used about R times); 0: no limit (Ape-X
+    as published, actors run free).
+    """
+    if cfg.replay_ratio <= 0:
+        return float("inf")
+    updates = max(learner_updates, 0)
+    total = cfg.learning_starts + updates * cfg.batch_size / cfg.replay_ratio
+    return total / cfg.actors
+
+
 def main(
     bus_cfg: BusConfig, cfg: TrainConfig, index: int, stop: threading.Event | None = None
 ) -> int:
-    """Collect experience until stopped; pick up the newest parameters between batches."""
+    """Collect experience until stopped; pick up the newest parameters between batches.
+
+    The actor starts once the learner's first parameters arrive (the learner is then
+    subscribed), and with ``--replay-ratio`` waits whenever it is ahead of the learner.
+    """
     stop = stop if stop is not None else install_stop_flag()
     cfg = with_preset(cfg)
     if cfg.actor_nice and threading.current_thread() is threading.main_thread():
@@ -49,11 +67,21 @@ def main(
         params = bus.latest(bus.keys.params(cfg.run), Params)
         out = bus.publisher(bus.keys.experience(cfg.run, ident), Experience, express=False)
         status = StatusReporter(bus)
+        sent = 0
         while not stop.is_set():
             p = params.poll()
             if p is not None and p.version != actor.params_version:
                 actor.set_params(p.arrays(), p.version)
+            if actor.params_version < 0:
+                # The learner publishes its first parameters once it listens for experience:
+                # anything sent before would be lost.
+                stop.wait(0.05)
+                continue
+            if sent > transition_budget(cfg, actor.params_version):
+                stop.wait(0.01)  # ahead of the learner's --replay-ratio: wait for updates
+                continue
             t = actor.collect()
+            sent += len(t["obs"])
             out.send(
                 actor=ident,
                 n=len(t["obs"]),

@@ -72,6 +72,10 @@ def run_bench(ns: argparse.Namespace) -> int:
     """Run the benchmark named by ``ns.bench``; print a table (or JSON); 0 if every run was ok."""
     from swarm.runtime.shutdown import install_stop_flag
 
+    if ns.bench == "learner":
+        return _bench_learner(ns)
+    if ns.bench == "actor":
+        return _bench_actor(ns)
     stop = install_stop_flag()
     counts = _counts(ns.followers, "--followers")
     trajectories = [t for t in ns.trajectory.split(",") if t]
@@ -157,3 +161,70 @@ def _table(kind: str, rows: list[dict[str, Any]]) -> str:
             + "|"
         )
     return "\n".join(lines)
+
+
+def _write(out: Path, name: str, data: dict[str, Any]) -> None:
+    out.mkdir(parents=True, exist_ok=True)
+    (out / f"{name}.json").write_text(json.dumps(data, indent=2) + "\n")
+
+
+def _bench_learner(ns: argparse.Namespace) -> int:
+    from swarm.learn.bench_learner import bench_learner
+
+    sizes = _counts(ns.batch_sizes, "--batch-sizes")
+    data = bench_learner(tuple(sizes), ns.seconds)
+    _write(Path(ns.out), "learner", data)
+    print("| batch | torch (fused) | torch (autograd, Adam foreach) | numpy reference |")
+    print("|---|---|---|---|")
+    for size, row in data["batch"].items():
+        cells = [
+            f"{row[k]['update']:.0f} ({row[k]['with_replay']:.0f})"
+            for k in ("torch_fused", "torch_autograd", "numpy")
+        ]
+        print(f"| {size} | " + " | ".join(cells) + " |")
+    print("updates/s alone (with prioritized replay sampling and priority updates)")
+    return 0
+
+
+def _bench_actor(ns: argparse.Namespace) -> int:
+    import time
+
+    import numpy as np
+
+    from swarm.learn.apex import Actor, ActorConfig
+    from swarm.learn.config import TrainConfig
+    from swarm.learn.setup import make_env
+
+    rows = []
+    for n in _counts(ns.n_envs, "--n-envs"):
+        env = make_env(TrainConfig(), n, seed=0)
+        rng = np.random.default_rng(0)
+        env.reset(seed=0)
+        steps, start = 0, time.perf_counter()
+        while time.perf_counter() - start < ns.seconds:
+            env.step(rng.integers(0, 8, n))
+            steps += n
+        env_rate = steps / (time.perf_counter() - start)
+        actor = Actor(make_env(TrainConfig(), n, seed=1), ActorConfig(batch_transitions=4096))
+        from swarm.learn.numpy_mlp import init_params
+
+        actor.set_params(init_params(env.observation_size, (64, 64), 8, seed=0), 0)
+        done, start = 0, time.perf_counter()
+        while time.perf_counter() - start < ns.seconds:
+            done += len(actor.collect()["obs"])
+        rows.append(
+            {
+                "n_envs": n,
+                "env_random_per_s": env_rate,
+                "actor_per_s": done / (time.perf_counter() - start),
+            }
+        )
+    _write(Path(ns.out), "actor", {"runs": rows})
+    print(
+        "| envs | env steps/s (random actions) | actor transitions/s (eps-greedy, 3-step, "
+        "priorities) |"
+    )
+    print("|---|---|---|")
+    for r in rows:
+        print(f"| {r['n_envs']} | {r['env_random_per_s']:.0f} | {r['actor_per_s']:.0f} |")
+    return 0

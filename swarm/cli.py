@@ -139,6 +139,15 @@ def build_parser() -> argparse.ArgumentParser:
         b.add_argument("--port", type=int, default=7461, help="loopback port of the routers")
         b.add_argument("--json", action="store_true", help="print the summary as JSON")
 
+    lb = kinds.add_parser("learner", help="Double-DQN updates/s: torch vs a numpy reference")
+    lb.add_argument("--batch-sizes", default="64,256", help="comma-separated batch sizes")
+    lb.add_argument("--seconds", type=float, default=3.0, help="seconds per measurement")
+    lb.add_argument("--out", default="runs/bench", help="directory of learner.json")
+    ab = kinds.add_parser("actor", help="environment transitions/s of one actor's vector env")
+    ab.add_argument("--n-envs", default="256,1024", help="comma-separated env counts")
+    ab.add_argument("--seconds", type=float, default=3.0, help="seconds per measurement")
+    ab.add_argument("--out", default="runs/bench", help="directory of actor.json")
+
     plot = sub.add_parser("plot", help="draw a run's paths and formation error from its --out")
     plot.add_argument("run", help="a run directory written by swarm up --out")
     plot.add_argument("--output", default="", help="PNG path (default: RUN/run.png)")

@@ -76,6 +76,9 @@ class TrainConfig:
     replay_capacity: int = opt(200_000, "prioritized replay size [transitions]")
     learning_starts: int = opt(5_000, "transitions in replay before the first update")
     max_replay_ratio: float = opt(8.0, "at most this many sampled per received transition")
+    replay_ratio: float = opt(
+        0.0, "actors wait to keep sampled/collected transitions near this (0: actors run free)"
+    )
     epsilon: str = opt("apex", "exploration: apex (eps_i = 0.4^(1+7i/(N-1))) or paper (decay)")
     max_steps: int = opt(300, "steps per episode (truncation)")
     velocity_lag: bool = opt(True, "model the robots' velocity loop (tau 0.15 s) in the env")

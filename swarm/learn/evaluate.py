@@ -8,8 +8,9 @@ defaults to other seeds (the test set), so the exported model is never chosen on
   collision. Figures: ``success_rate``, ``collision_rate``, ``timeout_rate``,
   ``mean_steps_to_reach`` (over successes).
 - keep: each run starts the follower at its target and follows the leader for 60 s (1 200
-  steps at 20 Hz). Figures: ``keep_error_mean_m``, ``keep_error_p95_m`` (distance to the target
-  over every step of every run), ``collision_rate``.
+  steps at 20 Hz) on a circle, a square or a random path. Figures: ``keep_error_mean_m``,
+  ``keep_error_p95_m`` (distance to the target over every step of every run),
+  ``collision_rate``, and the error per path kind (``keep_error_mean_m_circle``, ...).
 """
 
 from __future__ import annotations
@@ -25,7 +26,7 @@ from numpy.typing import NDArray
 
 from swarm.config import ConfigError
 from swarm.learn.config import TrainConfig
-from swarm.learn.env import FormationEnv, baseline_actions, heading_to_target_actions
+from swarm.learn.env import KEEP_PATHS, FormationEnv, baseline_actions, heading_to_target_actions
 from swarm.learn.setup import make_env
 from swarm.policy.dqn import mlp_forward
 
@@ -107,7 +108,15 @@ def evaluate_act(cfg: TrainConfig, act: ActFn, episodes: int, seed: int) -> dict
     """Figures of any acting function on the task of ``cfg``."""
     if cfg.model == "reach":
         return run_reach(make_env(cfg, episodes, seed), act, seed)
-    return run_keep(make_env(cfg, episodes, seed, max_steps=KEEP_STEPS), act, seed)
+    out = run_keep(make_env(cfg, episodes, seed, max_steps=KEEP_STEPS), act, seed)
+    for path in KEEP_PATHS:
+        env = make_env(
+            cfg, max(1, episodes // len(KEEP_PATHS)), seed, max_steps=KEEP_STEPS, keep_paths=(path,)
+        )
+        figures = run_keep(env, act, seed)
+        out[f"keep_error_mean_m_{path}"] = figures["keep_error_mean_m"]
+        out[f"keep_error_p95_m_{path}"] = figures["keep_error_p95_m"]
+    return out
 
 
 def run_eval(ns: argparse.Namespace) -> int:

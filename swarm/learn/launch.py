@@ -18,7 +18,7 @@ from swarm.config import BusConfig, to_argv
 from swarm.learn.config import TrainConfig
 from swarm.messages import Status
 from swarm.runtime.supervisor import Supervisor
-from swarm.runtime.up import child_env, connect_endpoint, join_router
+from swarm.runtime.up import child_env, connect_endpoint, join_router, write_json
 
 
 def plan_train(
@@ -87,6 +87,7 @@ def run_train(
         statuses = bus.subscribe(bus.keys.status("learner", cfg.run), Status, capacity=16)
         for name, argv in procs[1:]:
             sup.start(name, argv, env=env)
+        write_json(out / "processes.json", sup.pids)
         tty = console.isatty()
         last: dict[str, float] = {}
         next_line = time.monotonic() + 2.0

@@ -61,6 +61,7 @@ def _atomic_write(path: Path, write: Any) -> None:
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     try:
         write(tmp)
+        os.chmod(tmp, 0o644)  # temporary files are created private
         os.replace(tmp, path)
     finally:
         tmp.unlink(missing_ok=True)

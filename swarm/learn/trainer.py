@@ -214,10 +214,16 @@ class TrainingSession:
 
 def _better(model: str, new: dict[str, Any], old: dict[str, Any]) -> bool:
     if model == "reach":
-        key_new = (new["success_rate"], -new["collision_rate"], -new["mean_steps_to_reach"])
-        key_old = (old["success_rate"], -old["collision_rate"], -old["mean_steps_to_reach"])
-        return key_new > key_old
-    return float(new["keep_error_mean_m"]) < float(old["keep_error_mean_m"])
+
+        def key(f: dict[str, Any]) -> tuple[float, float, float]:
+            steps = f["mean_steps_to_reach"]
+            return (f["success_rate"], -f["collision_rate"], -(steps if steps is not None else 1e9))
+
+        return key(new) > key(old)
+    return (new["collision_rate"], new["keep_error_mean_m"]) < (
+        old["collision_rate"],
+        old["keep_error_mean_m"],
+    )
 
 
 def as_arrays(params: Arrays) -> Arrays:

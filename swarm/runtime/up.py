@@ -234,7 +234,7 @@ def run_up(
                 message = f"not every process came up within {timeout:.0f} s: {missing}"
                 break
             time.sleep(0.05)
-        _write_json(out / "processes.json", sup.pids)
+        write_json(out / "processes.json", sup.pids)
         t_start = monitor.sim_time
         cpu_start, wall_start = sup.cpu_seconds(), time.monotonic()
         if not message and not stop.is_set():
@@ -258,10 +258,10 @@ def run_up(
     metrics["ok"] = exit_code == 0
     metrics["message"] = message
     metrics["config"] = _config_dict(cfg)
-    _write_json(out / "metrics.json", metrics)
+    write_json(out / "metrics.json", metrics)
     rec = Recording.from_rows(monitor.rows, (cfg.leader.id, *form.ids))
     rec.save(out / "truth.npz")
-    _write_json(out / "formation.json", formations.to_dict(form))
+    write_json(out / "formation.json", formations.to_dict(form))
     _plot(rec, form, cfg, out / "run.png")
     return UpResult(exit_code, out, metrics, message)
 
@@ -382,11 +382,12 @@ def _fail(out: Path, exits: list[Exit], message: str) -> UpResult:
         "message": message,
         "processes": {e.name: dataclasses.asdict(e) for e in exits},
     }
-    _write_json(out / "metrics.json", metrics)
+    write_json(out / "metrics.json", metrics)
     return UpResult(1, out, metrics, message)
 
 
-def _write_json(path: Path, data: Any) -> None:
+def write_json(path: Path, data: Any) -> None:
+    """Write JSON atomically (a reader never sees half a file)."""
     tmp = path.with_suffix(".tmp")
     tmp.write_text(json.dumps(data, indent=2, sort_keys=True) + "\n")
     tmp.replace(path)

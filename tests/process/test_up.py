@@ -125,3 +125,18 @@ def test_robot_stops_when_its_follower_is_killed(tmp_path: Path, endpoint: str) 
     for name in ("follower/f2", "leader/leader", "simulator/sim", "tracker/tracker"):
         assert m["processes"][name]["returncode"] == 0, m["processes"][name]
     assert stopped_after < 3.0
+
+
+def test_learned_policies_run_without_torch(tmp_path: Path, endpoint: str) -> None:
+    out = tmp_path / "run"
+    proc = start_up(out, endpoint, "--followers", "2", "--duration", "12", "--policy", "dqn")
+    pids = wait_processes(out, proc)
+    time.sleep(2.0)
+    for name in ("follower/f1", "follower/f2"):
+        maps = Path(f"/proc/{pids[name]}/maps").read_text()
+        assert "libtorch" not in maps, f"{name} loaded torch"
+    rc, _, stderr = finish(proc)
+    assert rc == 0, stderr
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["ok"] and m["config"]["policy"] == "dqn"
+    assert m["ticks"] > 0 and m["dropped_messages"] == 0
