@@ -84,14 +84,7 @@ def main(
             sent += len(t["obs"])
             out.send(
                 actor=ident,
-                n=len(t["obs"]),
-                obs_size=t["obs"].shape[1],
-                obs=np.ascontiguousarray(t["obs"], dtype="<f4").tobytes(),
-                action=np.ascontiguousarray(t["action"], dtype="u1").tobytes(),
-                reward=np.ascontiguousarray(t["reward"], dtype="<f4").tobytes(),
-                next_obs=np.ascontiguousarray(t["next_obs"], dtype="<f4").tobytes(),
-                discount=np.ascontiguousarray(t["discount"], dtype="<f4").tobytes(),
-                priority=np.ascontiguousarray(t["priority"], dtype="<f4").tobytes(),
+                **Experience.pack(t),
                 params_version=actor.params_version,
                 env_steps=actor.env_steps,
                 episodes=actor.episodes,

@@ -8,7 +8,7 @@ import time
 from swarm.bus import Bus, Publisher
 from swarm.config import BusConfig
 from swarm.learn.config import TrainConfig, with_preset
-from swarm.learn.trainer import TrainingSession, as_arrays
+from swarm.learn.trainer import TrainingSession
 from swarm.messages import Experience, MessageError, Params
 from swarm.runtime.shutdown import install_stop_flag
 from swarm.runtime.status import StatusReporter
@@ -16,13 +16,7 @@ from swarm.runtime.status import StatusReporter
 
 def publish_params(pub: Publisher[Params], session: TrainingSession) -> None:
     """Send the online network's parameters with the learner's current version."""
-    params = as_arrays(session.core.params())
-    pub.send(
-        version=session.core.updates,
-        names=tuple(params),
-        shapes=tuple(tuple(int(d) for d in v.shape) for v in params.values()),
-        tensors=tuple(v.tobytes() for v in params.values()),
-    )
+    pub.send(version=session.core.updates, **Params.pack(session.core.params()))
 
 
 def main(bus_cfg: BusConfig, cfg: TrainConfig, stop: threading.Event | None = None) -> int:

@@ -336,6 +336,23 @@ class Experience(Message):
 
     family: ClassVar[str] = "experience"
 
+    @staticmethod
+    def pack(arrays: dict[str, Any]) -> dict[str, Any]:
+        """The array fields (n, obs_size, obs, ..., priority) of a batch of transitions."""
+        import numpy as np
+
+        obs = np.ascontiguousarray(arrays["obs"], dtype="<f4")
+        out: dict[str, Any] = {"n": obs.shape[0], "obs_size": obs.shape[1], "obs": obs.tobytes()}
+        for name, dtype in (
+            ("action", "u1"),
+            ("reward", "<f4"),
+            ("next_obs", "<f4"),
+            ("discount", "<f4"),
+            ("priority", "<f4"),
+        ):
+            out[name] = np.ascontiguousarray(arrays[name], dtype=dtype).tobytes()
+        return out
+
     def arrays(self) -> dict[str, Any]:
         """The transitions as validated numpy arrays (read-only views of the payload)."""
         n, d = self.n, self.obs_size
@@ -375,6 +392,18 @@ class Params(Message):
     )
 
     family: ClassVar[str] = "params"
+
+    @staticmethod
+    def pack(tensors: dict[str, Any]) -> dict[str, Any]:
+        """The names, shapes and tensors fields of named float32 arrays (in their order)."""
+        import numpy as np
+
+        arrays = {k: np.ascontiguousarray(v, dtype="<f4") for k, v in tensors.items()}
+        return {
+            "names": tuple(arrays),
+            "shapes": tuple(tuple(int(d) for d in v.shape) for v in arrays.values()),
+            "tensors": tuple(v.tobytes() for v in arrays.values()),
+        }
 
     def arrays(self) -> dict[str, Any]:
         """The tensors as validated float32 numpy arrays, by name."""

@@ -17,7 +17,6 @@ import time
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import torch
 
 from swarm.learn.apex import Arrays, LearnerCore
@@ -224,8 +223,3 @@ def _better(model: str, new: dict[str, Any], old: dict[str, Any]) -> bool:
         old["collision_rate"],
         old["keep_error_mean_m"],
     )
-
-
-def as_arrays(params: Arrays) -> Arrays:
-    """Parameters as contiguous float32 arrays (what goes on the wire)."""
-    return {k: np.ascontiguousarray(v, dtype=np.float32) for k, v in params.items()}

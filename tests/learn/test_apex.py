@@ -32,14 +32,7 @@ def _experience_msg(actor: Actor, t: dict[str, np.ndarray]) -> bytes:
             seq=0,
             t=time.time(),
             actor="actor0",
-            n=len(t["obs"]),
-            obs_size=t["obs"].shape[1],
-            obs=t["obs"].astype("<f4").tobytes(),
-            action=t["action"].astype("u1").tobytes(),
-            reward=t["reward"].astype("<f4").tobytes(),
-            next_obs=t["next_obs"].astype("<f4").tobytes(),
-            discount=t["discount"].astype("<f4").tobytes(),
-            priority=t["priority"].astype("<f4").tobytes(),
+            **Experience.pack(t),
             params_version=actor.params_version,
             env_steps=actor.env_steps,
             episodes=actor.episodes,
@@ -50,17 +43,7 @@ def _experience_msg(actor: Actor, t: dict[str, np.ndarray]) -> bytes:
 
 
 def _params_msg(core: LearnerCore) -> bytes:
-    p = core.params()
-    return encode(
-        Params(
-            seq=0,
-            t=time.time(),
-            version=core.updates,
-            names=tuple(p),
-            shapes=tuple(tuple(v.shape) for v in p.values()),
-            tensors=tuple(np.ascontiguousarray(v, "<f4").tobytes() for v in p.values()),
-        )
-    )
+    return encode(Params(seq=0, t=time.time(), version=core.updates, **Params.pack(core.params())))
 
 
 def test_actor_and_learner_exchange_through_messages() -> None:

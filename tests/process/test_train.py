@@ -93,3 +93,15 @@ def _updates(out: Path) -> int:
         return int(torch.load(out / "checkpoint.pt", weights_only=False)["core"]["updates"])
     except (OSError, EOFError, RuntimeError, KeyError):
         return 0
+
+
+def test_training_writes_tensorboard_scalars(tmp_path: Path) -> None:
+    from swarm.learn.config import TrainConfig
+    from swarm.learn.trainer import TrainingSession
+
+    session = TrainingSession(TrainConfig(out=str(tmp_path), eval_episodes=10))
+    session.validate()
+    session.close()
+    assert (tmp_path / "scalars.csv").read_text().startswith("time_s,")
+    events = list((tmp_path / "tb").glob("events.out.tfevents.*"))
+    assert events and events[0].stat().st_size > 0
