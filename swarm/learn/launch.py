@@ -99,9 +99,9 @@ def run_train(
                 if name == learner_name:
                     result = 0 if rc == 0 else 1
                     if rc != 0:
+                        log = out / "logs" / f"learner_{cfg.run}.log"
                         print(
-                            f"\nswarm train: error: the learner died (exit {rc}); see "
-                            f"{out / 'logs' / 'learner_'}{cfg.run}.log",
+                            f"\nswarm train: error: the learner died (exit {rc}); see {log}",
                             file=console,
                         )
                     stop.set()

@@ -8,6 +8,7 @@ from swarm.learn.apex import LearnerConfig
 from swarm.learn.config import TrainConfig
 from swarm.learn.ddqn import DDQNConfig
 from swarm.learn.env import EnvConfig, FormationEnv
+from swarm.learn.rewards import ShapedReward
 
 
 def env_config(cfg: TrainConfig, n_envs: int, seed: int, **overrides: Any) -> EnvConfig:
@@ -20,6 +21,7 @@ def env_config(cfg: TrainConfig, n_envs: int, seed: int, **overrides: Any) -> En
         reward=cfg.reward,
         max_steps=cfg.max_steps,
         velocity_lag=cfg.velocity_lag,
+        shaped=ShapedReward(collision_penalty=cfg.collision_penalty),
         seed=seed,
     )
     values.update(overrides)
