@@ -64,7 +64,7 @@ class TrainConfig:
     state: str = opt("paper", "network input: paper (8 numbers) or extended (adds ref. velocity)")
     encoding: str = opt("polar", "state encoding: polar or cartesian")
     reward: str = opt("shaped", "reward: shaped or paper (as the source paper writes it)")
-    collision_penalty: float = opt(10.0, "shaped reward: penalty of a collision (x0.1 scale)")
+    collision_penalty: float = opt(50.0, "shaped reward: penalty of a collision (x0.1 scale)")
     n_envs: int = opt(128, "environments stepped together by each actor")
     n_step: int = opt(3, "n-step returns")
     gamma: float = opt(0.99, "discount factor")
