@@ -99,5 +99,5 @@ def main(
                     "success_rate": actor.success_rate,
                 }
             )
-        status.maybe_publish("stopping", {"env_steps": actor.env_steps}, force=True)
+        status.final({"env_steps": actor.env_steps})
     return 0

@@ -53,8 +53,7 @@ def main(bus_cfg: BusConfig, cfg: FollowerConfig, stop: threading.Event | None =
             status.maybe_publish(counters=_counters(loop, controller, rate, distance), mode=mode)
         cmd.send(robot=cfg.id, vx=0.0, vy=0.0, source_stamp=None)
         final = _counters(loop, controller, rate, distance)
-        status.maybe_publish("stopping", final, mode=mode, force=True)
-        time.sleep(0.05)
+        status.final(final, mode=mode)
     return 0
 
 

@@ -64,8 +64,5 @@ def main(bus_cfg: BusConfig, cfg: LeaderConfig, stop: threading.Event | None = N
                 mode=mode,
             )
         cmd.send(robot=cfg.id, vx=0.0, vy=0.0, source_stamp=None)
-        status.maybe_publish(
-            "stopping", {"ticks": loop.ticks, "missed_ticks": loop.missed}, force=True
-        )
-        time.sleep(0.05)
+        status.final({"ticks": loop.ticks, "missed_ticks": loop.missed})
     return 0

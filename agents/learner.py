@@ -86,8 +86,7 @@ def main(bus_cfg: BusConfig, cfg: TrainConfig, stop: threading.Event | None = No
         session.save_checkpoint()
         session.write_summary()
         session.close()
-        status.maybe_publish("stopping", {"updates": session.core.updates}, force=True)
-        time.sleep(0.05)
+        status.final({"updates": session.core.updates})
     return 0
 
 

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import threading
-import time
 
 from swarm.bus import Bus
 from swarm.config import ArenaConfig, BusConfig, SimConfig, parse_obstacles
@@ -48,8 +47,7 @@ def main(
             for robot, s in world.states().items():
                 truth[robot].send(robot=robot, x=s.x, y=s.y, vx=s.vx, vy=s.vy, sim_time=world.time)
             status.maybe_publish(counters=_counters(world, loop, misaddressed))
-        status.maybe_publish("stopping", _counters(world, loop, misaddressed), force=True)
-        time.sleep(0.05)  # let the last status leave before the session closes
+        status.final(_counters(world, loop, misaddressed))
     return 0
 
 

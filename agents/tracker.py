@@ -55,8 +55,7 @@ def main(
             status.maybe_publish(
                 counters={"ticks": loop.ticks, "missed_ticks": loop.missed, "robots": len(states)}
             )
-        status.maybe_publish("stopping", force=True)
-        time.sleep(0.05)
+        status.final()
     return 0
 
 

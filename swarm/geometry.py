@@ -9,7 +9,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 N_ACTIONS = 8
 """Number of discrete headings a follower can choose (j * pi/4, j = 0..7)."""
@@ -18,6 +18,16 @@ HEADINGS = np.array(
     [[math.cos(j * math.pi / 4), math.sin(j * math.pi / 4)] for j in range(N_ACTIONS)]
 )
 """Unit vectors of the 8 action headings, shape (8, 2), world frame."""
+
+
+def as_vector2(value: ArrayLike, name: str) -> NDArray[np.float64]:
+    """``value`` as a new float64 array of shape (2,); ValueError naming ``name`` unless finite."""
+    v = np.array(value, dtype=np.float64)
+    if v.shape != (2,):
+        raise ValueError(f"{name}: expected shape (2,), got {v.shape}")
+    if not np.all(np.isfinite(v)):
+        raise ValueError(f"{name}: not finite: {v}")
+    return v
 
 
 def wrap_angle(a: float) -> float:

@@ -19,16 +19,9 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from swarm.geometry import as_vector2
+
 Vector = NDArray[np.float64]
-
-
-def _vector(value: ArrayLike, what: str) -> Vector:
-    v = np.array(value, dtype=np.float64)
-    if v.shape != (2,):
-        raise ValueError(f"{what} must have shape (2,), got {v.shape}")
-    if not np.all(np.isfinite(v)):
-        raise ValueError(f"{what} must be finite, got {v}")
-    return v
 
 
 def _frozen(v: Vector) -> Vector:
@@ -74,9 +67,9 @@ class PIDState:
     """Whether ``previous_error`` holds a real error (False before the first step)."""
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "integral", _frozen(_vector(self.integral, "integral")))
+        object.__setattr__(self, "integral", _frozen(as_vector2(self.integral, "integral")))
         object.__setattr__(
-            self, "previous_error", _frozen(_vector(self.previous_error, "previous_error"))
+            self, "previous_error", _frozen(as_vector2(self.previous_error, "previous_error"))
         )
 
 
@@ -100,8 +93,8 @@ def pid_step(
     """
     if not (math.isfinite(dt) and dt > 0):
         raise ValueError(f"dt must be a positive number of seconds, got {dt}")
-    e = _vector(error, "error")
-    ff = np.zeros(2) if feedforward is None else _vector(feedforward, "feedforward")
+    e = as_vector2(error, "error")
+    ff = np.zeros(2) if feedforward is None else as_vector2(feedforward, "feedforward")
     derivative = (e - state.previous_error) / dt if state.has_previous else np.zeros(2)
     base = ff + gains.kp * e + gains.kd * derivative
 

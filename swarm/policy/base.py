@@ -21,6 +21,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from swarm import ROBOT_RADIUS_M
+from swarm.geometry import as_vector2
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
@@ -39,11 +40,7 @@ PAPER_N_OBSTACLES = 2
 
 
 def _vec(x: ArrayLike, name: str) -> FloatArray:
-    a = np.array(x, dtype=np.float64)
-    if a.shape != (2,):
-        raise ValueError(f"{name}: expected shape (2,), got {a.shape}")
-    if not np.all(np.isfinite(a)):
-        raise ValueError(f"{name}: not finite")
+    a = as_vector2(x, name)
     a.setflags(write=False)
     return a
 

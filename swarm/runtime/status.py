@@ -9,6 +9,9 @@ from collections.abc import Callable
 from swarm.bus import Bus
 from swarm.messages import MAX_LATENCY_SAMPLES, Status
 
+FINAL_FLUSH_S = 0.05
+"""Time the last status gets to leave before the Zenoh session closes [s]."""
+
 
 class StatusReporter:
     """Publishes a :class:`~swarm.messages.Status` at most every ``period`` seconds.
@@ -64,3 +67,9 @@ class StatusReporter:
         )
         self._latency = []
         return True
+
+    def final(self, counters: dict[str, float] | None = None, mode: str | None = None) -> None:
+        """Publish the last status ("stopping") and give it time to leave before the session
+        closes (every process calls this once, just before leaving its ``with Bus`` block)."""
+        self.maybe_publish("stopping", counters, mode=mode, force=True)
+        time.sleep(FINAL_FLUSH_S)
