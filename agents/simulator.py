@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import threading
+import time
 
 from swarm.bus import Bus
 from swarm.config import ArenaConfig, BusConfig, SimConfig, parse_obstacles
@@ -11,8 +12,11 @@ from swarm.messages import Cmd, Truth
 from swarm.runtime.loop import RateLoop
 from swarm.runtime.shutdown import install_stop_flag
 from swarm.runtime.status import StatusReporter
+from swarm.sim.camera import RenderConfig
+from swarm.sim.camera_feed import CameraFeed
 from swarm.sim.spawn import spawn_positions
 from swarm.sim.world import World
+from swarm.tracking.camera_model import CameraModel
 
 
 def main(
@@ -20,8 +24,14 @@ def main(
     arena: ArenaConfig,
     sim: SimConfig,
     stop: threading.Event | None = None,
+    camera: CameraModel | None = None,
+    render: RenderConfig | None = None,
 ) -> int:
-    """Step the world at ``sim.physics_hz``, publish truth at ``sim.truth_hz``."""
+    """Step the world at ``sim.physics_hz``, publish truth at ``sim.truth_hz``.
+
+    With ``sim.camera`` set, also render the overhead camera (``camera``, ``render``) at
+    ``sim.camera_fps`` on ``camera/<sim.camera>``.
+    """
     stop = stop if stop is not None else install_stop_flag()
     start = (sim.leader_start[0], sim.leader_start[1]) if sim.leader_start else None
     spawn = spawn_positions(
@@ -35,6 +45,17 @@ def main(
         status = StatusReporter(bus)
         loop = RateLoop(sim.truth_hz, stop if sim.realtime else threading.Event())
         misaddressed = 0
+        feed: CameraFeed | None = None
+        if sim.camera:
+            feed = CameraFeed(
+                bus,
+                sim,
+                camera or CameraModel(),
+                render or RenderConfig(seed=sim.seed),
+                arena.robot_radius,
+                stop,
+            )
+            feed.start()
         while not stop.is_set() and loop.wait():
             for key, cmd in cmds.drain():
                 robot = last_part(key)
@@ -44,15 +65,24 @@ def main(
                     continue
                 world.set_command(robot, cmd.vx, cmd.vy, world.time)
             world.step(steps)
-            for robot, s in world.states().items():
+            states = world.states()
+            for robot, s in states.items():
                 truth[robot].send(robot=robot, x=s.x, y=s.y, vx=s.vx, vy=s.vy, sim_time=world.time)
-            status.maybe_publish(counters=_counters(world, loop, misaddressed))
-        status.final(_counters(world, loop, misaddressed))
+            if feed is not None:
+                feed.update({r: (s.x, s.y) for r, s in states.items()}, time.time())
+            status.maybe_publish(counters=_counters(world, loop, misaddressed, feed))
+        stop.set()
+        if feed is not None:
+            feed.join()
+        status.final(_counters(world, loop, misaddressed, feed))
     return 0
 
 
-def _counters(world: World, loop: RateLoop, misaddressed: int) -> dict[str, float]:
-    return {
+def _counters(
+    world: World, loop: RateLoop, misaddressed: int, feed: CameraFeed | None
+) -> dict[str, float]:
+    extra = feed.counters() if feed is not None else {}
+    return extra | {
         "ticks": loop.ticks,
         "missed_ticks": loop.missed,
         "sim_time": world.time,

@@ -1,4 +1,10 @@
-"""The tracker, truth mode: ground truth in, each robot's pose and local measurements out."""
+"""The tracker: each robot's pose and local measurements out, from truth or from a camera.
+
+Truth mode (``--camera truth``) reads the simulator's ``truth/*`` and adds modelled errors.
+Camera mode (``--camera synthetic|FILE|DEVICE``) runs the paper's pipeline on camera frames
+(:class:`~swarm.tracking.pipeline.CameraTracker`) and drives the robots' LEDs on ``led/<id>``
+to identify them.
+"""
 
 from __future__ import annotations
 
@@ -6,16 +12,29 @@ import heapq
 import itertools
 import threading
 import time
+from collections import deque
 
 import numpy as np
 
 from swarm.bus import Bus, Publisher
-from swarm.config import ArenaConfig, BusConfig, TrackerConfig, parse_obstacles
-from swarm.messages import Pose, Sense, Truth
+from swarm.config import ArenaConfig, BusConfig, ConfigError, TrackerConfig, parse_obstacles
+from swarm.messages import Led, Pose, Sense, Truth
 from swarm.runtime.loop import RateLoop
 from swarm.runtime.shutdown import install_stop_flag
 from swarm.runtime.status import StatusReporter
+from swarm.tracking.calibration import Calibration, CalibrationError
+from swarm.tracking.debug import DebugRecorder
+from swarm.tracking.frames import FrameError
+from swarm.tracking.identify import LedState
+from swarm.tracking.pipeline import CameraSettings, CameraTracker
+from swarm.tracking.sources import BusSource, CaptureSource, FrameSource
 from swarm.tracking.truth import BodyState, Measurement, TruthSensor
+
+LED_REFRESH_S = 0.5
+"""Every robot's LED state is sent again this often [s], so a lost LED message heals."""
+
+READ_TIMEOUT_S = 0.05
+"""Longest wait for a frame before the loop checks its stop flag [s]."""
 
 
 def main(
@@ -23,12 +42,15 @@ def main(
     arena: ArenaConfig,
     cfg: TrackerConfig,
     stop: threading.Event | None = None,
+    settings: CameraSettings | None = None,
 ) -> int:
-    """Publish ``pose/<id>`` and ``sense/<id>`` for every robot seen in ``truth/*``."""
+    """Publish ``pose/<id>`` and ``sense/<id>`` of every robot seen (truth or camera mode)."""
     stop = stop if stop is not None else install_stop_flag()
     sensor = TruthSensor(
         cfg, parse_obstacles(arena.obstacles), arena.robot_radius, np.random.default_rng(cfg.seed)
     )
+    if cfg.camera_mode:
+        return _run_camera(bus_cfg, cfg, sensor, settings or CameraSettings(), stop)
     with Bus(bus_cfg, "tracker", "tracker") as bus:
         truths = bus.subscribe(bus.keys.truth(), Truth, capacity=4096)
         poses: dict[str, Publisher[Pose]] = {}
@@ -75,3 +97,90 @@ def _publish(
         if m.robot not in senses:
             senses[m.robot] = bus.publisher(bus.keys.sense(m.robot), Sense)
         senses[m.robot].send(robot=m.robot, stamp=stamp, entries=m.entries)
+
+
+def _run_camera(
+    bus_cfg: BusConfig,
+    cfg: TrackerConfig,
+    sensor: TruthSensor,
+    settings: CameraSettings,
+    stop: threading.Event,
+) -> int:
+    """Camera mode: frames in, LEDs driven for identification, pose and sense out."""
+    try:
+        calibration = Calibration.load(cfg.calibration)
+    except CalibrationError as exc:
+        raise ConfigError(f"--calibration: {exc}") from None
+    tracker = CameraTracker(cfg.robots, calibration, settings)
+    recorder = DebugRecorder(cfg.debug_dir, cfg.debug_every, cfg.debug_video)
+    with Bus(bus_cfg, "tracker", "tracker") as bus:
+        source: FrameSource
+        if cfg.camera == "synthetic":
+            source = BusSource(bus, cfg.cam, calibration.image_size)
+        else:
+            try:
+                source = CaptureSource(cfg.camera, calibration.image_size)
+            except FrameError as exc:
+                raise ConfigError(f"--camera: {exc}") from None
+        led_pubs = {r: bus.publisher(bus.keys.led(r), Led) for r in cfg.robots}
+        leds: dict[str, LedState] = {}
+        poses: dict[str, Publisher[Pose]] = {}
+        senses: dict[str, Publisher[Sense]] = {}
+        status = StatusReporter(bus)
+        health = _Health()
+        next_refresh = time.monotonic() + LED_REFRESH_S
+        try:
+            while not stop.is_set() and not source.finished:
+                cap = source.read(READ_TIMEOUT_S)
+                if cap is not None:
+                    try:
+                        step = tracker.process(cap.image, cap.stamp)
+                    except FrameError:
+                        health.bad_frames += 1
+                    else:
+                        health.frame(step.process_ms)
+                        for robot, led in step.leds.items():
+                            leds[robot] = led
+                            _send_led(led_pubs[robot], robot, led)
+                        for m in sensor.measure(step.estimates):
+                            _publish(bus, m, cap.stamp, poses, senses)
+                        recorder.record(cap.image, step, cap.index)
+                if time.monotonic() >= next_refresh:
+                    next_refresh += LED_REFRESH_S
+                    for robot, led in leds.items():
+                        _send_led(led_pubs[robot], robot, led)
+                status.maybe_publish(counters=health.counters(tracker, source))
+            status.final(health.counters(tracker, source))
+        finally:
+            recorder.close()
+            source.close()
+    return 0
+
+
+def _send_led(pub: Publisher[Led], robot: str, led: LedState) -> None:
+    pub.send(robot=robot, r=led.r, g=led.g, b=led.b, brightness=led.brightness)
+
+
+class _Health:
+    """Frame rate and processing times of the camera loop, for the tracker's status."""
+
+    def __init__(self) -> None:
+        self.bad_frames = 0
+        self._stamps: deque[float] = deque(maxlen=61)
+        self._ms: deque[float] = deque(maxlen=300)
+
+    def frame(self, ms: float) -> None:
+        self._stamps.append(time.monotonic())
+        self._ms.append(ms)
+
+    def counters(self, tracker: CameraTracker, source: FrameSource) -> dict[str, float]:
+        out = tracker.counters()
+        out["bad_frames"] = self.bad_frames + source.bad_frames
+        if len(self._stamps) >= 2:
+            span = self._stamps[-1] - self._stamps[0]
+            out["frame_rate_hz"] = round((len(self._stamps) - 1) / span, 2) if span > 0 else 0.0
+        if self._ms:
+            ms = np.asarray(self._ms)
+            out["process_ms_p50"] = round(float(np.median(ms)), 3)
+            out["process_ms_max"] = round(float(ms.max()), 3)
+        return out

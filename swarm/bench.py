@@ -2,8 +2,10 @@
 
 - ``formation``: formation error (mean, p95 after every follower reached), reach times,
   collisions and separation for each follower count x trajectory.
+  With ``--camera truth,synthetic`` each run is made with both position sources.
 - ``scale``: sense-to-command latency (p50, p99) and missed control ticks against the number of
   followers, and the largest count tested whose missed ticks stay under 1 %.
+- ``tracker``: the camera pipeline on simulated sequences (:mod:`swarm.tracking.bench`).
 
 Every run's full report stays under ``--out``; the summary is ``--out/<kind>.json``.
 """
@@ -43,6 +45,7 @@ def _one(cfg: UpConfig, stop: threading.Event) -> dict[str, Any]:
     return {
         "followers": cfg.followers,
         "trajectory": cfg.trajectory,
+        "camera": cfg.camera,
         "formation": cfg.formation,
         "ok": m.get("ok"),
         "message": m.get("message"),
@@ -76,31 +79,40 @@ def run_bench(ns: argparse.Namespace) -> int:
         return _bench_learner(ns)
     if ns.bench == "actor":
         return _bench_actor(ns)
+    if ns.bench == "tracker":
+        return _bench_tracker(ns)
     stop = install_stop_flag()
     counts = _counts(ns.followers, "--followers")
     trajectories = [t for t in ns.trajectory.split(",") if t]
+    cameras = [c for c in getattr(ns, "camera", "truth").split(",") if c]
     out = Path(ns.out)
     rows: list[dict[str, Any]] = []
-    for traj in trajectories:
-        for n in counts:
-            if stop.is_set():
-                break
-            cfg = UpConfig(
-                followers=n,
-                trajectory=traj,
-                duration=ns.duration,
-                seed=ns.seed,
-                spacing=ns.spacing,
-                formation="triangle" if ns.bench == "formation" else "grid",
-                out=str(out / ns.bench / f"{traj}-{n}"),
-                listen=f"tcp/127.0.0.1:{ns.port}",
-                quiet=True,
-            )
-            if ns.bench == "scale":
-                # Dense formations on a smaller circle so that many followers fit the arena.
-                cfg = dataclasses.replace(cfg, leader=LeaderConfig(size=0.3))
-            print(f"swarm bench {ns.bench}: {traj}, {n} followers ...", file=sys.stderr)
-            rows.append(_one(cfg, stop))
+    for camera in cameras:
+        for traj in trajectories:
+            for n in counts:
+                if stop.is_set():
+                    break
+                name = f"{traj}-{n}" if camera == "truth" else f"{traj}-{n}-{camera}"
+                cfg = UpConfig(
+                    followers=n,
+                    trajectory=traj,
+                    camera=camera,
+                    duration=ns.duration,
+                    seed=ns.seed,
+                    spacing=ns.spacing,
+                    formation="triangle" if ns.bench == "formation" else "grid",
+                    out=str(out / ns.bench / name),
+                    listen=f"tcp/127.0.0.1:{ns.port}",
+                    quiet=True,
+                )
+                if ns.bench == "scale":
+                    # Dense formations on a smaller circle so that many followers fit the arena.
+                    cfg = dataclasses.replace(cfg, leader=LeaderConfig(size=0.3))
+                print(
+                    f"swarm bench {ns.bench}: {traj}, {n} followers, {camera} ...",
+                    file=sys.stderr,
+                )
+                rows.append(_one(cfg, stop))
     summary: dict[str, Any] = {"bench": ns.bench, "duration_s": ns.duration, "runs": rows}
     if ns.bench == "scale":
         held = [
@@ -129,16 +141,17 @@ def _f(x: float | None, fmt: str) -> str:
 def _table(kind: str, rows: list[dict[str, Any]]) -> str:
     if kind == "formation":
         lines = [
-            "| trajectory | followers | error mean [m] | error p95 [m] | last reach [s] "
+            "| camera | trajectory | followers | error mean [m] | error p95 [m] | last reach [s] "
             "| collisions | min separation [m] |",
-            "|---|---|---|---|---|---|---|",
+            "|---|---|---|---|---|---|---|---|",
         ]
         for r in rows:
             err = r["formation_error_m"] or {}
             reach = [v for v in (r["reach_time_s"] or {}).values() if v is not None]
             last = max(reach) if reach and len(reach) == r["followers"] else None
             lines.append(
-                f"| {r['trajectory']} | {r['followers']} | {_f(err.get('mean'), '.4f')} "
+                f"| {r['camera']} | {r['trajectory']} | {r['followers']} "
+                f"| {_f(err.get('mean'), '.4f')} "
                 f"| {_f(err.get('p95'), '.4f')} | {_f(last, '.1f')} | {r['collisions']} "
                 f"| {_f(r['min_separation_m'], '.3f')} |"
             )
@@ -166,6 +179,42 @@ def _table(kind: str, rows: list[dict[str, Any]]) -> str:
 def _write(out: Path, name: str, data: dict[str, Any]) -> None:
     out.mkdir(parents=True, exist_ok=True)
     (out / f"{name}.json").write_text(json.dumps(data, indent=2) + "\n")
+
+
+def _bench_tracker(ns: argparse.Namespace) -> int:
+    try:
+        from swarm.tracking.bench import run_tracker_bench
+    except ImportError as exc:
+        raise ConfigError(
+            f"swarm bench tracker needs py-motmetrics: pip install -e '.[bench]' ({exc})"
+        ) from None
+    names = [n for n in ns.sequences.split(",") if n] if ns.sequences else None
+    if not ns.seconds > 0:
+        raise ConfigError(f"--seconds must be positive, got {ns.seconds}")
+    try:
+        report = run_tracker_bench(names, ns.seconds, ns.seed, Path(ns.out), ns.debug_dir)
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from None
+    if ns.json:
+        print(json.dumps(report, indent=2))
+        return 0
+    print(
+        "| sequence | robots | identify [s] | MOTA | IDF1 | ID switches | RMSE [mm] | p95 [mm] "
+        "| frame median [ms] | frame p99 [ms] |"
+    )
+    print("|---|---|---|---|---|---|---|---|---|---|")
+    rows = {**report["sequences"], "overall": report["overall"]}
+    for name, r in rows.items():
+        ms = r["frame_ms"]
+        rmse = None if r.get("rmse_m") is None else 1e3 * r["rmse_m"]
+        p95 = None if r.get("p95_m") is None else 1e3 * r["p95_m"]
+        print(
+            f"| {name} | {r.get('robots', '')} | {_f(r.get('identify_s'), '.2f')} "
+            f"| {_f(r.get('mota'), '.3f')} | {_f(r.get('idf1'), '.3f')} | {r.get('id_switches')} "
+            f"| {_f(rmse, '.1f')} | {_f(p95, '.1f')} | {ms['median']:.2f} | {ms['p99']:.2f} |"
+        )
+    print(f"report: {Path(ns.out) / 'tracker.json'}")
+    return 0
 
 
 def _bench_learner(ns: argparse.Namespace) -> int:

@@ -25,7 +25,7 @@ import zenoh
 
 from swarm.config import BusConfig
 from swarm.keys import Keys
-from swarm.messages import Message, MessageError, Status, decode, encode
+from swarm.messages import Frame, Message, MessageError, Status, decode, encode
 
 log = logging.getLogger(__name__)
 
@@ -126,10 +126,12 @@ def check_addressing(key: str, msg: Message) -> None:
     """Raise :class:`MessageError` unless the message belongs to the key it arrived on.
 
     A robot-keyed message (``.../<family>/<robot>``) must name that robot; a status message
-    (``.../status/<role>/<id>``) that role and id.
+    (``.../status/<role>/<id>``) that role and id; a frame (``.../camera/<cam>``) that camera.
     """
     parts = key.split("/")
     robot = getattr(msg, "robot", None)
+    if isinstance(msg, Frame) and parts[-1] != msg.cam:
+        raise MessageError(f"{key}: frame of camera {msg.cam!r} on another camera's key")
     if isinstance(msg, Status):
         if parts[-2:] != [msg.role, msg.id]:
             raise MessageError(f"{key}: status of {msg.role}/{msg.id} on another key")

@@ -19,9 +19,14 @@ from swarm.config import (
     ArenaConfig,
     BusConfig,
     ConfigError,
+    DetectorConfig,
     FollowerConfig,
+    IdentifyConfig,
     LeaderConfig,
+    RenderConfig,
+    RobotFilterConfig,
     SimConfig,
+    SortConfig,
     TrackerConfig,
     add_arguments,
     from_args,
@@ -29,6 +34,7 @@ from swarm.config import (
     load_file,
 )
 from swarm.learn.config import TrainConfig
+from swarm.tracking.camera_model import CameraModel
 
 
 class _Parser(argparse.ArgumentParser):
@@ -42,23 +48,36 @@ class UsageError(Exception):
     """A one-line error for the user (exit status 2)."""
 
 
-# Sections of a config file and the options of each agent role.
-AGENT_SECTIONS: dict[str, tuple[tuple[str, type], ...]] = {
+# The camera's sections (config-file section, class, option prefix), shared by agents and up.
+CAMERA_SECTIONS: tuple[tuple[str, type, str], ...] = (
+    ("camera_model", CameraModel, "camera-"),
+    ("render", RenderConfig, "render-"),
+)
+PIPELINE_SECTIONS: tuple[tuple[str, type, str], ...] = (
+    ("detect", DetectorConfig, "detect-"),
+    ("sort", SortConfig, "sort-"),
+    ("kf", RobotFilterConfig, "kf-"),
+    ("identify", IdentifyConfig, "identify-"),
+)
+
+# Sections of a config file and the options of each agent role: (section, class, prefix).
+AGENT_SECTIONS: dict[str, tuple[tuple[str, type, str], ...]] = {
     "router": (),
-    "simulator": (("arena", ArenaConfig), ("sim", SimConfig)),
-    "tracker": (("arena", ArenaConfig), ("tracker", TrackerConfig)),
-    "leader": (("leader", LeaderConfig),),
-    "follower": (("follower", FollowerConfig),),
-    "learner": (("train", TrainConfig),),
-    "actor": (("train", TrainConfig),),
+    "simulator": (("arena", ArenaConfig, ""), ("sim", SimConfig, ""), *CAMERA_SECTIONS),
+    "tracker": (("arena", ArenaConfig, ""), ("tracker", TrackerConfig, ""), *PIPELINE_SECTIONS),
+    "leader": (("leader", LeaderConfig, ""),),
+    "follower": (("follower", FollowerConfig, ""),),
+    "learner": (("train", TrainConfig, ""),),
+    "actor": (("train", TrainConfig, ""),),
 }
 
 UP_SECTIONS: tuple[tuple[str, type, str, tuple[str, ...]], ...] = (
     ("arena", ArenaConfig, "", ()),
-    ("sim", SimConfig, "sim-", ("robots", "leader", "leader_start", "seed")),
-    ("tracker", TrackerConfig, "tracker-", ("leader", "seed")),
+    ("sim", SimConfig, "sim-", ("robots", "leader", "leader_start", "seed", "camera")),
+    ("tracker", TrackerConfig, "tracker-", ("leader", "seed", "camera", "robots", "cam")),
     ("leader", LeaderConfig, "leader-", ("trajectory",)),
     ("follower", FollowerConfig, "follower-", ("id", "offset", "follow", "policy")),
+    *((name, cls, prefix, ()) for name, cls, prefix in CAMERA_SECTIONS + PIPELINE_SECTIONS),
 )
 
 
@@ -82,13 +101,13 @@ def build_parser() -> argparse.ArgumentParser:
         p = roles.add_parser(role, help=f"run the {role} process")
         p.add_argument(
             "--config",
-            help="JSON/YAML file with sections bus, " + ", ".join(name for name, _ in sections)
+            help="JSON/YAML file with sections bus, " + ", ".join(name for name, _, _ in sections)
             if sections
             else "JSON/YAML file with section bus",
         )
         add_arguments(p, BusConfig)
-        for _, cls in sections:
-            add_arguments(p, cls)
+        for _, cls, prefix in sections:
+            add_arguments(p, cls, prefix)
         if role == "actor":
             p.add_argument("--index", type=int, default=0, help="this actor's index, 0..actors-1")
 
@@ -104,7 +123,26 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--episodes", type=int, default=500, help="episodes (reach) or runs (keep)")
     ev.add_argument("--seed", type=int, default=1, help="seed of the scenario set")
     ev.add_argument("--env", default="numpy", help="numpy (vector env) or bullet (PyBullet)")
+    ev.add_argument(
+        "--polyline",
+        default="",
+        help="keep suite: also follow this closed path (CSV, header x,y, metres)",
+    )
     ev.add_argument("--json", action="store_true", help="print JSON")
+
+    cal = sub.add_parser("calibrate", help="fit and save the camera calibration (pixels -> world)")
+    cal.add_argument(
+        "--camera", default="synthetic", help="synthetic, a video FILE, or a camera DEVICE index"
+    )
+    cal.add_argument("--pairs", default="", help="CSV u,v,x,y [px, m]: fit these, no camera")
+    cal.add_argument(
+        "--points", default="", help="CSV x,y [m]: where to place a lit robot (default: a grid)"
+    )
+    cal.add_argument("--out", default="calibration.json", help="calibration file to write")
+    cal.add_argument("--yes", action="store_true", help="don't wait for Enter at each point")
+    add_arguments(cal, ArenaConfig)
+    for _, cls, prefix in (*CAMERA_SECTIONS, PIPELINE_SECTIONS[0]):
+        add_arguments(cal, cls, prefix)
 
     ins = sub.add_parser("inspect", help="list a run's live processes and their subscriptions")
     add_arguments(ins, BusConfig)
@@ -134,10 +172,21 @@ def build_parser() -> argparse.ArgumentParser:
             help="seconds of each run after start-up",
         )
         b.add_argument("--seed", type=int, default=0, help="seed of every run")
+        b.add_argument(
+            "--camera", default="truth", help="comma-separated position sources: truth, synthetic"
+        )
         b.add_argument("--spacing", type=float, default=0.3, help="formation spacing [m]")
         b.add_argument("--out", default="runs/bench", help="directory of the runs and the summary")
         b.add_argument("--port", type=int, default=7461, help="loopback port of the routers")
         b.add_argument("--json", action="store_true", help="print the summary as JSON")
+
+    tb = kinds.add_parser("tracker", help="camera pipeline: MOTA, IDF1, error, ms per frame")
+    tb.add_argument("--sequences", default="", help="comma-separated sequence names (all)")
+    tb.add_argument("--seconds", type=float, default=20.0, help="length of each sequence [s]")
+    tb.add_argument("--seed", type=int, default=0, help="seed of paths and image noise")
+    tb.add_argument("--out", default="runs/bench", help="directory of tracker.json")
+    tb.add_argument("--debug-dir", default="", help="save annotated frames per sequence here")
+    tb.add_argument("--json", action="store_true", help="print the report as JSON")
 
     lb = kinds.add_parser("learner", help="Double-DQN updates/s: torch vs a numpy reference")
     lb.add_argument("--batch-sizes", default="64,256", help="comma-separated batch sizes")
@@ -202,7 +251,9 @@ def _fmt(x: float | None, digits: int = 3) -> str:
 def _agent(ns: argparse.Namespace) -> int:
     data = _sections_from_file(ns.config)
     bus = _section(BusConfig, data, ns, "bus")
-    sections = {name: _section(cls, data, ns, name) for name, cls in AGENT_SECTIONS[ns.role]}
+    sections = {
+        name: _section(cls, data, ns, name, prefix) for name, cls, prefix in AGENT_SECTIONS[ns.role]
+    }
     runners: dict[str, Callable[[], int]] = {}
     if ns.role == "router":
         from agents import router
@@ -211,11 +262,23 @@ def _agent(ns: argparse.Namespace) -> int:
     elif ns.role == "simulator":
         from agents import simulator
 
-        runners["simulator"] = lambda: simulator.main(bus, sections["arena"], sections["sim"])
+        runners["simulator"] = lambda: simulator.main(
+            bus,
+            sections["arena"],
+            sections["sim"],
+            camera=sections["camera_model"],
+            render=sections["render"],
+        )
     elif ns.role == "tracker":
         from agents import tracker
+        from swarm.tracking.pipeline import CameraSettings
 
-        runners["tracker"] = lambda: tracker.main(bus, sections["arena"], sections["tracker"])
+        settings = CameraSettings(
+            sections["detect"], sections["sort"], sections["kf"], sections["identify"]
+        )
+        runners["tracker"] = lambda: tracker.main(
+            bus, sections["arena"], sections["tracker"], settings=settings
+        )
     elif ns.role == "leader":
         from agents import leader
 
@@ -252,6 +315,58 @@ def _eval(ns: argparse.Namespace) -> int:
     from swarm.learn.evaluate import run_eval
 
     return run_eval(ns)
+
+
+def _calibrate(ns: argparse.Namespace) -> int:
+    from swarm.tracking import calibrate
+    from swarm.tracking.calibration import CalibrationError, fit_homography, read_pairs
+    from swarm.tracking.frames import FrameError
+    from swarm.tracking.sources import CaptureSource
+
+    arena = from_args(ArenaConfig, ns)
+    model = from_args(CameraModel, ns, "camera-")
+    detector = from_args(DetectorConfig, ns, "detect-")
+    try:
+        if ns.pairs:
+            pixels, world = read_pairs(ns.pairs)
+            calib = fit_homography(pixels, world, (model.width, model.height))
+        elif ns.camera == "synthetic":
+            render = from_args(RenderConfig, ns, "render-")
+            points = calibrate.read_points(ns.points) if ns.points else None
+            calib = calibrate.calibrate_synthetic(model, render, detector, arena, points)
+        else:
+            points = (
+                calibrate.read_points(ns.points)
+                if ns.points
+                else calibrate.grid_points(arena, 3, 3)
+            )
+            try:
+                source = CaptureSource(ns.camera, (model.width, model.height), pace=False)
+            except FrameError as exc:
+                raise UsageError(f"--camera: {exc}") from None
+
+            def confirm(i: int, point: tuple[float, float]) -> bool:
+                where = f"({point[0]:.3f}, {point[1]:.3f}) m"
+                if ns.yes:
+                    print(f"point {i + 1}/{len(points)}: {where}", file=sys.stderr)
+                    return True
+                answer = input(f"place one lit robot at {where}, then Enter (s: skip) ")
+                return answer.strip().lower() != "s"
+
+            try:
+                calib = calibrate.calibrate_source(
+                    source, [(float(x), float(y)) for x, y in points], detector, model, confirm
+                )
+            finally:
+                source.close()
+    except CalibrationError as exc:
+        raise UsageError(str(exc)) from None
+    calib.save(ns.out)
+    print(
+        f"{ns.out}: {calib.points} points, {calib.image_size[0]}x{calib.image_size[1]} px, "
+        f"rms error {1e3 * calib.rms_error_m:.2f} mm"
+    )
+    return 0
 
 
 def _inspect(ns: argparse.Namespace) -> int:
@@ -304,6 +419,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         "up": _up,
         "agent": _agent,
         "inspect": _inspect,
+        "calibrate": _calibrate,
         "bench": _bench,
         "train": _train,
         "eval": _eval,

@@ -24,6 +24,7 @@ from typing import Any, TypeVar
 import yaml
 
 from swarm import ROBOT_RADIUS_M
+from swarm.messages import ID_PATTERN
 
 T = TypeVar("T")
 
@@ -96,6 +97,10 @@ class SimConfig:
     max_speed: float = opt(1.0, "commanded speeds are clipped to this [m/s]")
     cmd_timeout: float = opt(0.5, "a robot with no valid command for this long stops [s]")
     realtime: bool = opt(True, "pace the physics to wall-clock time")
+    camera: str = opt("", "id of the overhead camera to render on camera/<cam>; empty: none")
+    camera_fps: float = opt(30.0, "frame rate of the rendered camera [Hz]")
+    camera_encoding: str = opt("raw", "frame encoding on the bus: raw, jpeg or png")
+    jpeg_quality: int = opt(90, "JPEG quality of camera frames [1..100]")
 
     def __post_init__(self) -> None:
         if not self.robots:
@@ -111,15 +116,30 @@ class SimConfig:
         _positive(self.cmd_timeout, "--cmd-timeout")
         if self.leader_start and len(self.leader_start) != 2:
             raise ConfigError("--leader-start must be x,y")
+        _positive(self.camera_fps, "--camera-fps")
+        if self.camera_encoding not in ("raw", "jpeg", "png"):
+            raise ConfigError(
+                f"--camera-encoding must be raw, jpeg or png: {self.camera_encoding!r}"
+            )
+        if not 1 <= self.jpeg_quality <= 100:
+            raise ConfigError(f"--jpeg-quality must be in 1..100, got {self.jpeg_quality}")
+        if self.camera and not ID_PATTERN.match(self.camera):
+            raise ConfigError(f"--camera must match {ID_PATTERN.pattern}: {self.camera!r}")
+
+
+CAMERA_HELP = (
+    "input: truth (simulator ground truth), synthetic (the simulator's rendered camera on "
+    "camera/<cam>), a video FILE, or a camera DEVICE index such as 0"
+)
 
 
 @dataclass(frozen=True)
 class TrackerConfig:
-    """The tracker process (truth mode: ground truth plus modelled sensing errors)."""
+    """The tracker process: truth mode (ground truth plus modelled errors) or camera mode."""
 
-    camera: str = opt("truth", "input: truth (simulator ground truth)")
+    camera: str = opt("truth", CAMERA_HELP)
     leader: str = opt("leader", "id of the leader, marked as such in sense messages")
-    rate_hz: float = opt(30.0, "pose/sense publish rate [Hz] (a camera's frame rate)")
+    rate_hz: float = opt(30.0, "truth mode: pose/sense publish rate [Hz] (a camera's frame rate)")
     sense_range: float = opt(3.0, "robots and obstacles within this distance are sensed [m]")
     bearing_noise: float = opt(0.0, "std of Gaussian noise on each bearing [rad]")
     distance_noise: float = opt(0.0, "std of Gaussian noise on each distance [m]")
@@ -129,21 +149,48 @@ class TrackerConfig:
     delay: float = opt(0.0, "sensing latency added before publishing [s]")
     truth_timeout: float = opt(0.5, "a robot whose truth is older than this is not seen [s]")
     seed: int = opt(0, "seed of the sensing noise")
+    robots: tuple[str, ...] = opt((), "camera mode: ids of the robots to identify and track")
+    cam: str = opt("cam0", "camera mode: camera id (frames on camera/<cam>, status id)")
+    calibration: str = opt("", "camera mode: calibration JSON file (swarm calibrate)")
+    frame_timeout: float = opt(0.5, "camera mode: with no frame for this long, stop publishing [s]")
+    debug_dir: str = opt("", "camera mode: save annotated frames (PNG) into this directory")
+    debug_every: int = opt(30, "camera mode: save every N-th frame as PNG")
+    debug_video: str = opt("", "camera mode: also write every annotated frame to this .avi file")
 
     def __post_init__(self) -> None:
-        if self.camera != "truth":
-            raise ConfigError(
-                f"--camera must be 'truth' (camera mode comes later): {self.camera!r}"
-            )
+        if not self.camera:
+            raise ConfigError("--camera must be truth, synthetic, a video file or a device index")
         _positive(self.rate_hz, "--rate-hz")
         _positive(self.sense_range, "--sense-range")
         _positive(self.truth_timeout, "--truth-timeout")
+        _positive(self.frame_timeout, "--frame-timeout")
         for name in ("bearing_noise", "distance_noise", "position_noise", "delay"):
             if not (math.isfinite(getattr(self, name)) and getattr(self, name) >= 0):
                 raise ConfigError(f"--{_kebab(name)} must be >= 0")
         for name in ("dropout", "message_dropout"):
             if not 0 <= getattr(self, name) < 1:
                 raise ConfigError(f"--{_kebab(name)} must be in [0, 1)")
+        if self.debug_every < 1:
+            raise ConfigError(f"--debug-every must be >= 1, got {self.debug_every}")
+        if len(set(self.robots)) != len(self.robots):
+            raise ConfigError(f"--robots has duplicate ids: {','.join(self.robots)}")
+        if not ID_PATTERN.match(self.cam):
+            raise ConfigError(f"--cam must match {ID_PATTERN.pattern}: {self.cam!r}")
+        if self.camera_mode:
+            if not self.robots:
+                raise ConfigError(
+                    f"--robots must name the robots to track with --camera {self.camera}"
+                )
+            if not self.calibration:
+                raise ConfigError(
+                    f"--calibration must name a calibration file with --camera {self.camera} "
+                    "(make one with swarm calibrate)"
+                )
+
+    @property
+    def camera_mode(self) -> bool:
+        """Whether positions come from camera images rather than from ground truth."""
+        return self.camera != "truth"
 
 
 @dataclass(frozen=True)
@@ -206,6 +253,161 @@ class FollowerConfig:
         _positive(self.velocity_filter_tau, "--velocity-filter-tau")
         if self.follow == self.id:
             raise ConfigError("--follow must name another robot than --id")
+
+
+# --------------------------------------------------------------------------------------------
+# The camera: the synthetic camera's rendering and each stage of the tracker's camera pipeline
+# (the camera's geometry is swarm.tracking.camera_model.CameraModel)
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class RenderConfig:
+    """How the synthetic overhead camera renders a frame."""
+
+    colour: bool = opt(False, "render BGR uint8 (H,W,3); off: mono uint8 (H,W)")
+    floor_level: float = opt(35.0, "mean floor brightness [DN, 0..255]")
+    lighting: float = opt(
+        0.35,
+        "uneven lighting: relative floor brightness fall-off toward the corners "
+        "(vignette + a linear gradient) [0..1)",
+    )
+    noise_std: float = opt(3.0, "sensor noise std [DN]")
+    blur_px: float = opt(1.2, "Gaussian blur sigma [px]")
+    led_gain: float = opt(255.0, "peak brightness of a fully lit LED [DN] (saturates at 255)")
+    glow_px: float = opt(4.0, "width (sigma) of the halo around each lit ball [px]")
+    reflections: int = opt(0, "static false blobs (floor reflections), dimmer/smaller than a robot")
+    flicker: float = opt(0.0, "expected number of transient false blobs per frame (Poisson)")
+    led_dropout: float = opt(0.0, "probability that a lit LED is not visible in one frame")
+    seed: int = opt(0, "seed of the reflections, the lighting gradient, noise, flicker, dropout")
+
+    def __post_init__(self) -> None:
+        _in_range(self.floor_level, "--floor-level", 0.0, 255.0)
+        if not (math.isfinite(self.lighting) and 0.0 <= self.lighting < 1.0):
+            raise ConfigError(f"--lighting must be in [0, 1), got {self.lighting}")
+        _in_range(self.noise_std, "--noise-std", 0.0, 40.0)
+        _in_range(self.blur_px, "--blur-px", 0.0, 10.0)
+        if not (math.isfinite(self.led_gain) and 0.0 < self.led_gain <= 2550.0):
+            raise ConfigError(f"--led-gain must be in (0, 2550], got {self.led_gain}")
+        _in_range(self.glow_px, "--glow-px", 0.0, 50.0)
+        if isinstance(self.reflections, bool) or not 0 <= self.reflections <= 1000:
+            raise ConfigError(
+                f"--reflections must be an integer in 0..1000, got {self.reflections}"
+            )
+        _in_range(self.flicker, "--flicker", 0.0, 100.0)
+        _in_range(self.led_dropout, "--led-dropout", 0.0, 1.0)
+        if isinstance(self.seed, bool) or self.seed < 0:
+            raise ConfigError(f"--seed must be an integer >= 0, got {self.seed}")
+
+
+@dataclass(frozen=True)
+class DetectorConfig:
+    """Parameters of the LED blob detector."""
+
+    threshold: int = opt(180, "brightness threshold: pixels above it are LED [DN, 0..254]")
+    erode: int = opt(1, "erosion iterations with a 3x3 ellipse kernel (removes specks) [count]")
+    dilate: int = opt(1, "dilation iterations with a 3x3 ellipse kernel, after erosion [count]")
+    min_area: float = opt(30.0, "smallest blob kept: contour area [px^2]")
+    max_area: float = opt(4000.0, "largest blob kept: contour area [px^2]")
+    min_circularity: float = opt(
+        0.55, "smallest circularity 4*pi*area/perimeter^2 of a kept contour [0..1]"
+    )
+    max_detections: int = opt(32, "only this many of the largest kept contours are reported")
+
+    def __post_init__(self) -> None:
+        _int_in(self.threshold, 0, 254, "--threshold")
+        _int_in(self.erode, 0, 100, "--erode")
+        _int_in(self.dilate, 0, 100, "--dilate")
+        _int_in(self.max_detections, 1, 1_000_000, "--max-detections")
+        if not (math.isfinite(self.min_area) and self.min_area >= 0):
+            raise ConfigError(f"--min-area must be a finite number >= 0, got {self.min_area}")
+        if not (math.isfinite(self.max_area) and self.max_area > self.min_area):
+            raise ConfigError(
+                f"--max-area must be finite and above --min-area ({self.min_area}), "
+                f"got {self.max_area}"
+            )
+        if not (math.isfinite(self.min_circularity) and 0 <= self.min_circularity <= 1):
+            raise ConfigError(f"--min-circularity must be in [0, 1], got {self.min_circularity}")
+
+
+@dataclass(frozen=True)
+class SortConfig:
+    """Parameters of the SORT tracker (pixel frame)."""
+
+    max_misses: int = opt(10, "a track missed in this many consecutive frames is deleted [frames]")
+    min_hits: int = opt(3, "a track is confirmed after this many matched frames [frames]")
+    gate_px: float = opt(40.0, "no association farther than this from the prediction [px]")
+    accel_noise: float = opt(2000.0, "process noise: std of the acceleration [px/s^2]")
+    measurement_noise: float = opt(1.0, "std of a detection's position [px]")
+    velocity_std: float = opt(500.0, "std of a new track's (zero) velocity [px/s]")
+
+    def __post_init__(self) -> None:
+        for name in ("max_misses", "min_hits"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ConfigError(f"--{name.replace('_', '-')} must be an integer >= 1: {value!r}")
+        for name in ("gate_px", "accel_noise", "measurement_noise", "velocity_std"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise ConfigError(
+                    f"--{name.replace('_', '-')} must be a positive number, got {value}"
+                )
+
+
+@dataclass(frozen=True)
+class RobotFilterConfig:
+    """Parameters of the per-robot world-frame filter."""
+
+    accel_noise: float = opt(1.0, "process noise: std of the robot's acceleration [m/s^2]")
+    measurement_noise: float = opt(0.002, "std of one camera position measurement [m]")
+    max_coast: float = opt(
+        0.5, "predict through missing detections for at most this long, then lost [s]"
+    )
+    velocity_std: float = opt(1.0, "std of the initial (zero) velocity estimate [m/s]")
+
+    def __post_init__(self) -> None:
+        for name in ("accel_noise", "measurement_noise", "max_coast", "velocity_std"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise ConfigError(
+                    f"--{name.replace('_', '-')} must be a positive number, got {value}"
+                )
+
+
+@dataclass(frozen=True)
+class IdentifyConfig:
+    """Parameters of LED identification (all waits in processed frames)."""
+
+    settle_frames: int = opt(4, "frames to wait after an LED change before judging [frames]")
+    attempts: int = opt(3, "tries of one robot (or one blink) before it is given up [count]")
+    blink_distance_px: float = opt(
+        30.0, "two bound tracks closer than this become ambiguous; 0 disables [px]"
+    )
+    retry_frames: int = opt(
+        90, "frames spent tracking before a robot that was not found is tried again [frames]"
+    )
+
+    def __post_init__(self) -> None:
+        for name, low in (("settle_frames", 1), ("attempts", 1), ("retry_frames", 0)):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < low:
+                raise ConfigError(
+                    f"--{name.replace('_', '-')} must be an integer >= {low}, got {value!r}"
+                )
+        if not (math.isfinite(self.blink_distance_px) and self.blink_distance_px >= 0):
+            raise ConfigError(
+                f"--blink-distance-px must be a finite number >= 0, got {self.blink_distance_px}"
+            )
+
+
+def _in_range(value: float, name: str, low: float, high: float) -> None:
+    if not (math.isfinite(value) and low <= value <= high):
+        raise ConfigError(f"{name} must be in [{low:g}, {high:g}], got {value}")
+
+
+def _int_in(value: int, low: int, high: int, name: str) -> None:
+    if isinstance(value, bool) or not isinstance(value, int) or not low <= value <= high:
+        raise ConfigError(f"{name} must be an integer in [{low}, {high}], got {value!r}")
 
 
 # --------------------------------------------------------------------------------------------

@@ -28,6 +28,12 @@ SCHEMA_VERSION = 1
 MAX_MESSAGE_BYTES = 1 << 20
 """Larger payloads are rejected before unpacking [bytes]."""
 
+MAX_FRAME_BYTES = 16 << 20
+"""Larger camera frames are rejected before unpacking [bytes] (a raw 1920x1080 BGR frame: 6 MiB)."""
+
+MAX_IMAGE_SIDE_PX = 8192
+"""Widest and tallest camera image accepted [px]."""
+
 MAX_SPEED_M_S = 5.0
 """Velocities beyond this are rejected as implausible for a Sphero [m/s]."""
 
@@ -165,6 +171,8 @@ class Message:
     t: float = field(metadata={"check": _STAMP, "doc": "send time [s, Unix epoch]"})
 
     family: ClassVar[str] = ""
+    max_bytes: ClassVar[int] = MAX_MESSAGE_BYTES
+    """Larger payloads of this type are rejected before unpacking [bytes]."""
 
 
 @dataclass(frozen=True)
@@ -422,12 +430,54 @@ class Params(Message):
         self.arrays()
 
 
+FRAME_ENCODINGS = ("raw", "jpeg", "png")
+"""How a frame's pixels travel: raw row-major uint8, or a JPEG/PNG file's bytes."""
+
+
+@dataclass(frozen=True)
+class Frame(Message):
+    """One image of an overhead camera (``camera/<cam>``).
+
+    ``data`` holds the pixels: with ``raw`` encoding ``height * width * channels`` uint8 bytes,
+    row-major, channels in BGR order (OpenCV's); with ``jpeg``/``png`` the compressed file,
+    decoded (and checked against the stated size) by the receiver, not on the bus's thread.
+    Pixel frame: u to the right, v down, (0, 0) the top-left pixel's centre.
+    """
+
+    cam: str = spec(_ident, "camera id")
+    index: int = spec(_int(0, 2**62), "frame number since the camera started")
+    stamp: float = spec(_STAMP, "capture time [s, Unix epoch]")
+    width: int = spec(_int(1, MAX_IMAGE_SIDE_PX), "image width [px]")
+    height: int = spec(_int(1, MAX_IMAGE_SIDE_PX), "image height [px]")
+    channels: int = spec(_int(1, 3), "1 (mono) or 3 (BGR)")
+    encoding: str = spec(_choice(FRAME_ENCODINGS), "raw, jpeg or png")
+    data: bytes = spec(_blob(MAX_FRAME_BYTES), "the pixels (see the class documentation)")
+
+    family: ClassVar[str] = "camera"
+    max_bytes: ClassVar[int] = MAX_FRAME_BYTES
+
+    def validate(self) -> None:
+        """Cross-field checks, run by :func:`decode` (compressed data is checked on decoding)."""
+        if self.channels == 2:
+            raise MessageError("camera.channels: must be 1 or 3")
+        if self.encoding == "raw":
+            expected = self.width * self.height * self.channels
+            if len(self.data) != expected:
+                raise MessageError(
+                    f"camera.data: {len(self.data)} bytes, expected {self.width}x{self.height}"
+                    f"x{self.channels} = {expected}"
+                )
+        elif not self.data:
+            raise MessageError(f"camera.data: empty {self.encoding} image")
+
+
 MESSAGE_TYPES: tuple[type[Message], ...] = (
     Truth,
     Pose,
     Sense,
     Cmd,
     Led,
+    Frame,
     Status,
     Experience,
     Params,
@@ -488,7 +538,7 @@ def _build(cls: type[M], data: dict[Any, Any], where: str) -> M:
 
 def decode(cls: type[M], payload: bytes | bytearray | memoryview) -> M:
     """Parse and validate a payload as message type ``cls``; raise :class:`MessageError`."""
-    if len(payload) > MAX_MESSAGE_BYTES:
+    if len(payload) > cls.max_bytes:
         raise MessageError(f"{cls.family}: payload of {len(payload)} bytes is too large")
     try:
         data = msgpack.unpackb(bytes(payload), raw=False, strict_map_key=True)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import math
+import re
 from typing import Any
 
 import msgpack
@@ -16,6 +17,7 @@ from hypothesis import strategies as st
 from swarm.messages import (
     MAX_COORD_M,
     MAX_ENTRIES,
+    MAX_FRAME_BYTES,
     MAX_LATENCY_SAMPLES,
     MAX_MESSAGE_BYTES,
     MAX_SPEED_M_S,
@@ -24,6 +26,7 @@ from swarm.messages import (
     SCHEMA_VERSION,
     Cmd,
     Experience,
+    Frame,
     Led,
     Message,
     MessageError,
@@ -115,7 +118,26 @@ def _params() -> Params:
     )
 
 
+def _frame(width: int = 4, height: int = 3, channels: int = 1) -> Frame:
+    pixels = np.arange(width * height * channels, dtype=np.uint8).tobytes()
+    return Frame(
+        seq=7,
+        t=T0,
+        cam="cam0",
+        index=41,
+        stamp=T0 - 0.01,
+        width=width,
+        height=height,
+        channels=channels,
+        encoding="raw",
+        data=pixels,
+    )
+
+
 VALID: dict[str, Message] = {
+    "frame-mono": _frame(),
+    "frame-bgr": _frame(channels=3),
+    "frame-jpeg": dataclasses.replace(_frame(), encoding="jpeg", data=b"\xff\xd8 not checked here"),
     "experience": _experience(),
     "params": _params(),
     "truth": _truth(),
@@ -613,3 +635,44 @@ def test_params_cross_field_checks(change: dict[str, Any], error: str) -> None:
     data.update(change)
     with pytest.raises(MessageError, match=error):
         decode(Params, _pack(data))
+
+
+# --------------------------------------------------------------------------------------------
+# Camera frames
+# --------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("change", "error"),
+    [
+        ({"data": b"\x00" * 11}, "11 bytes, expected 4x3x1 = 12"),
+        ({"channels": 2}, "must be 1 or 3"),
+        ({"channels": 4}, "channels"),
+        ({"width": 0}, "width"),
+        ({"encoding": "bmp"}, "encoding"),
+        ({"cam": "cam/0"}, "cam"),
+    ],
+)
+def test_malformed_frames_are_rejected(change: dict[str, Any], error: str) -> None:
+    data = _wire(_frame())
+    data.update(change)
+    with pytest.raises(MessageError, match=re.escape(error)):
+        decode(Frame, _pack(data))
+
+
+def test_an_empty_compressed_frame_is_rejected() -> None:
+    data = _wire(_frame())
+    data.update(encoding="jpeg", data=b"")
+    with pytest.raises(MessageError, match="empty jpeg"):
+        decode(Frame, _pack(data))
+
+
+def test_frames_may_exceed_the_general_size_limit_but_not_their_own() -> None:
+    big = _frame(width=1280, height=960)
+    payload = encode(big)
+    assert MAX_MESSAGE_BYTES < len(payload) < MAX_FRAME_BYTES
+    assert decode(Frame, payload) == big
+    with pytest.raises(MessageError, match="too large"):
+        decode(Truth, payload)
+    with pytest.raises(MessageError, match="too large"):
+        decode(Frame, b"\x00" * (MAX_FRAME_BYTES + 1))

@@ -24,9 +24,14 @@ from swarm.config import (
     ArenaConfig,
     BusConfig,
     ConfigError,
+    DetectorConfig,
     FollowerConfig,
+    IdentifyConfig,
     LeaderConfig,
+    RenderConfig,
+    RobotFilterConfig,
     SimConfig,
+    SortConfig,
     TrackerConfig,
     opt,
     parse_obstacles,
@@ -36,6 +41,11 @@ from swarm.config import (
 from swarm.metrics import Recording, formation_metrics, latency_summary, sum_counter
 from swarm.runtime.monitor import RunMonitor
 from swarm.runtime.supervisor import Exit, Supervisor
+from swarm.tracking.calibrate import calibrate_synthetic
+from swarm.tracking.camera_model import CameraModel
+
+CAMERA_ID = "cam0"
+"""Id of the simulated overhead camera in a ``swarm up --camera synthetic`` run."""
 
 ROLES = ("router", "simulator", "tracker", "leader", "follower")
 
@@ -49,6 +59,11 @@ class UpConfig:
     spacing: float = opt(0.3, "spacing of built-in formations [m]")
     trajectory: str = opt("circle", "leader path: circle, square, or a CSV file with header x,y")
     policy: str = opt("baseline", "follower policy")
+    camera: str = opt(
+        "truth",
+        "positions from: truth (simulator ground truth plus modelled errors) or synthetic "
+        "(the simulator renders the overhead camera and the tracker runs the camera pipeline)",
+    )
     duration: float = opt(30.0, "run time after every process is up [s]")
     seed: int = opt(0, "seed of start positions and sensing noise")
     out: str = opt("", "report directory (default: runs/up-<time>)")
@@ -63,12 +78,20 @@ class UpConfig:
     leader: LeaderConfig = field(default_factory=LeaderConfig)
     follower: FollowerConfig = field(default_factory=FollowerConfig)
     """Template for every follower: id, offset, follow and policy are set per follower."""
+    camera_model: CameraModel = field(default_factory=CameraModel)
+    render: RenderConfig = field(default_factory=RenderConfig)
+    detect: DetectorConfig = field(default_factory=DetectorConfig)
+    sort: SortConfig = field(default_factory=SortConfig)
+    kf: RobotFilterConfig = field(default_factory=RobotFilterConfig)
+    identify: IdentifyConfig = field(default_factory=IdentifyConfig)
 
     def __post_init__(self) -> None:
         if not 1 <= self.followers <= 200:
             raise ConfigError(f"--followers must be in 1..200, got {self.followers}")
         if not self.duration > 0:
             raise ConfigError(f"--duration must be positive, got {self.duration}")
+        if self.camera not in ("truth", "synthetic"):
+            raise ConfigError(f"--camera must be truth or synthetic, got {self.camera!r}")
         if not self.listen.startswith(("tcp/", "udp/", "quic/", "tls/", "unixsock-stream/")):
             raise ConfigError(
                 f"--listen must be a Zenoh endpoint like tcp/127.0.0.1:7447: {self.listen!r}"
@@ -135,8 +158,14 @@ def fit_leader(cfg: UpConfig, form: formations.Formation) -> LeaderConfig:
     return dataclasses.replace(leader, size=size, center=center)
 
 
-def plan(cfg: UpConfig) -> tuple[formations.Formation, list[ProcessPlan]]:
-    """The formation and every process of a run, in start order (pure)."""
+def plan(
+    cfg: UpConfig, calibration: str = "calibration.json"
+) -> tuple[formations.Formation, list[ProcessPlan]]:
+    """The formation and every process of a run, in start order (pure).
+
+    ``calibration``: the camera calibration file the tracker loads with ``--camera synthetic``
+    (unless ``cfg.tracker.calibration`` names one).
+    """
     form = formations.resolve(cfg.formation, cfg.followers, cfg.spacing, cfg.leader.id)
     cfg = dataclasses.replace(cfg, leader=fit_leader(cfg, form))
     path = trajectory.make(
@@ -152,19 +181,49 @@ def plan(cfg: UpConfig) -> tuple[formations.Formation, list[ProcessPlan]]:
         leader=cfg.leader.id,
         leader_start=(float(start[0]), float(start[1])),
         seed=cfg.seed,
+        camera=CAMERA_ID if cfg.camera == "synthetic" else "",
     )
     tracker = dataclasses.replace(cfg.tracker, leader=cfg.leader.id, seed=cfg.seed)
+    if cfg.camera == "synthetic":
+        tracker = dataclasses.replace(
+            tracker,
+            camera="synthetic",
+            cam=CAMERA_ID,
+            robots=robots,
+            calibration=tracker.calibration or calibration,
+        )
+    camera_argv = (*to_argv(camera_model(cfg), "camera-"), *to_argv(render_config(cfg), "render-"))
+    pipeline_argv = (
+        *to_argv(cfg.detect, "detect-"),
+        *to_argv(cfg.sort, "sort-"),
+        *to_argv(cfg.kf, "kf-"),
+        *to_argv(cfg.identify, "identify-"),
+    )
     leader = dataclasses.replace(cfg.leader, trajectory=cfg.trajectory)
     agent = [sys.executable, "-m", "swarm", "agent"]
     procs = [
         ProcessPlan("router/router", (*agent, "router", *to_argv(router))),
         ProcessPlan(
             "simulator/sim",
-            (*agent, "simulator", *to_argv(client), *to_argv(cfg.arena), *to_argv(sim)),
+            (
+                *agent,
+                "simulator",
+                *to_argv(client),
+                *to_argv(cfg.arena),
+                *to_argv(sim),
+                *camera_argv,
+            ),
         ),
         ProcessPlan(
             "tracker/tracker",
-            (*agent, "tracker", *to_argv(client), *to_argv(cfg.arena), *to_argv(tracker)),
+            (
+                *agent,
+                "tracker",
+                *to_argv(client),
+                *to_argv(cfg.arena),
+                *to_argv(tracker),
+                *pipeline_argv,
+            ),
         ),
         ProcessPlan(f"leader/{leader.id}", (*agent, "leader", *to_argv(client), *to_argv(leader))),
     ]
@@ -180,6 +239,22 @@ def plan(cfg: UpConfig) -> tuple[formations.Formation, list[ProcessPlan]]:
             ProcessPlan(f"follower/{fid}", (*agent, "follower", *to_argv(client), *to_argv(fcfg)))
         )
     return form, procs
+
+
+def camera_model(cfg: UpConfig) -> CameraModel:
+    """The simulated camera, centred on the arena unless its centre was set."""
+    model = cfg.camera_model
+    if model.center == CameraModel().center:
+        arena = cfg.arena
+        model = dataclasses.replace(model, center=(arena.arena_width / 2, arena.arena_height / 2))
+    return model
+
+
+def render_config(cfg: UpConfig) -> RenderConfig:
+    """The renderer's settings, seeded by the run's seed unless its seed was set."""
+    if cfg.render.seed == RenderConfig().seed:
+        return dataclasses.replace(cfg.render, seed=cfg.seed)
+    return cfg.render
 
 
 def child_env() -> dict[str, str]:
@@ -199,7 +274,12 @@ def run_up(
     console = console if console is not None else sys.stderr
     out = Path(cfg.out) if cfg.out else Path("runs") / time.strftime("up-%Y%m%d-%H%M%S")
     out.mkdir(parents=True, exist_ok=True)
-    form, procs = plan(cfg)
+    calibration = out / "calibration.json"
+    if cfg.camera == "synthetic" and not cfg.tracker.calibration:
+        calibrate_synthetic(camera_model(cfg), render_config(cfg), cfg.detect, cfg.arena).save(
+            calibration
+        )
+    form, procs = plan(cfg, str(calibration))
     cfg = dataclasses.replace(cfg, leader=fit_leader(cfg, form))  # as run, for the report
     sup = Supervisor(out / "logs")
     env = child_env()
@@ -347,6 +427,7 @@ def _metrics(
         leader_latency_ms=latency_summary(monitor.latencies("leader")),
         dropped_messages=sum_counter(counters, "dropped"),
         dropped_by_process={k: int(v.get("dropped", 0)) for k, v in counters.items()},
+        tracker=counters.get("tracker/tracker", {}),
         control_processes=sorted(k for k in counters if k.split("/", 1)[0] in control),
         duration_s=cfg.duration,
         sim_time_s=monitor.sim_time - t_start,

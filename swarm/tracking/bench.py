@@ -1,0 +1,266 @@
+"""``swarm bench tracker``: the camera pipeline on simulated sequences, scored against truth.
+
+Each sequence moves robots through the arena (toward random waypoints, keeping a minimum
+distance, so that paths cross and robots pass close by), renders every frame with the
+synthetic camera (noise, blur, uneven light, and per sequence LED dropouts, reflections,
+flickering false blobs or lens distortion), and runs :class:`CameraTracker` on it exactly as
+the tracker process does, LED identification included: the LEDs the identifier switches take
+effect ``led_latency`` frames later, as over Bluetooth.
+
+Scores (from the frame on which every robot is first identified; the start-up time is
+reported as ``identify_s``):
+
+- py-motmetrics with ground-truth objects = robots and hypotheses = the robot ids the tracker
+  publishes, matched within ``match_m``: ``mota``, ``idf1``, ``id_switches``;
+- position error of each published robot against its own truth: ``rmse_m``, ``p95_m``;
+- processing time per frame (:meth:`CameraTracker.process`, one thread): ``frame_ms``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from swarm.config import ArenaConfig
+from swarm.sim.camera import LedBlob, RenderConfig, SyntheticCamera
+from swarm.tracking.calibrate import calibrate_synthetic
+from swarm.tracking.camera_model import CameraModel
+from swarm.tracking.debug import DebugRecorder
+from swarm.tracking.identify import LedState
+from swarm.tracking.pipeline import CameraSettings, CameraTracker
+
+
+@dataclass(frozen=True)
+class Sequence_:
+    """One benchmark sequence."""
+
+    name: str
+    robots: int
+    seconds: float
+    render: RenderConfig
+    model: CameraModel = dataclasses.field(default_factory=CameraModel)
+    speed: float = 0.15
+    """Robot speed toward its waypoint [m/s]."""
+    min_gap: float = 0.085
+    """Centre distance the robots keep from each other [m] (2 radii = 0.073)."""
+
+
+def sequences(seconds: float = 20.0, seed: int = 0) -> list[Sequence_]:
+    """The standard set: crossings and close passes with 4 and 10 robots, LED dropouts, false
+    blobs, lens distortion."""
+    base = RenderConfig(seed=seed)
+    return [
+        Sequence_("crossing-4", 4, seconds, base),
+        Sequence_("close-passes-4", 4, seconds, base, speed=0.2, min_gap=0.078),
+        Sequence_("led-dropout-4", 4, seconds, dataclasses.replace(base, led_dropout=0.1)),
+        Sequence_(
+            "false-blobs-4", 4, seconds, dataclasses.replace(base, reflections=3, flicker=0.5)
+        ),
+        Sequence_("lens-4", 4, seconds, base, model=CameraModel(k1=-0.12, k2=0.02)),
+        Sequence_("crowd-10", 10, seconds, base),
+        Sequence_(
+            "crowd-10-hard",
+            10,
+            seconds,
+            dataclasses.replace(base, led_dropout=0.05, reflections=2, flicker=0.3),
+        ),
+    ]
+
+
+class Walkers:
+    """Robots driving toward random waypoints at a fixed speed, keeping ``min_gap`` apart."""
+
+    def __init__(self, n: int, arena: ArenaConfig, speed: float, min_gap: float, seed: int):
+        self._rng = np.random.default_rng(seed)
+        self._arena = arena
+        self._speed = speed
+        self._gap = min_gap
+        self.pos = self._spread(n)
+        self._goal = self._waypoints(n)
+
+    def _box(self) -> tuple[float, float, float, float]:
+        m = 0.15
+        return m, self._arena.arena_width - m, m, self._arena.arena_height - m
+
+    def _waypoints(self, n: int) -> NDArray:
+        x0, x1, y0, y1 = self._box()
+        return np.column_stack([self._rng.uniform(x0, x1, n), self._rng.uniform(y0, y1, n)])
+
+    def _spread(self, n: int) -> NDArray:
+        x0, x1, y0, y1 = self._box()
+        pts: list[NDArray] = []
+        while len(pts) < n:
+            p = np.array([self._rng.uniform(x0, x1), self._rng.uniform(y0, y1)])
+            if all(np.linalg.norm(p - q) > 3 * self._gap for q in pts):
+                pts.append(p)
+        return np.array(pts)
+
+    def step(self, dt: float) -> NDArray:
+        """Advance by ``dt`` [s]; the new positions [m, world frame]."""
+        to_goal = self._goal - self.pos
+        dist = np.linalg.norm(to_goal, axis=1)
+        arrived = dist < 0.05
+        if arrived.any():
+            self._goal[arrived] = self._waypoints(int(arrived.sum()))
+        vel = self._speed * to_goal / np.maximum(dist, 1e-9)[:, None]
+        new = self.pos + vel * dt
+        for _ in range(3):  # push apart any pair closer than the gap (robots can't overlap)
+            d = new[:, None, :] - new[None, :, :]
+            r = np.linalg.norm(d, axis=2) + np.eye(len(new))
+            close = r < self._gap
+            if not close.any():
+                break
+            push = (d / r[:, :, None]) * ((self._gap - r) * close)[:, :, None] * 0.5
+            new = new + push.sum(axis=1)
+        x0, x1, y0, y1 = self._box()
+        new[:, 0] = np.clip(new[:, 0], x0, x1)
+        new[:, 1] = np.clip(new[:, 1], y0, y1)
+        self.pos = new
+        return new
+
+
+def run_sequence(
+    seq: Sequence_,
+    settings: CameraSettings | None = None,
+    fps: float = 30.0,
+    led_latency: int = 2,
+    match_m: float = 0.1,
+    seed: int = 0,
+    debug: DebugRecorder | None = None,
+) -> tuple[dict[str, Any], list[float]]:
+    """Run one sequence; its scores (see the module documentation) and each frame's time [ms]."""
+    import motmetrics as mm
+
+    settings = settings if settings is not None else CameraSettings()
+    arena = ArenaConfig()
+    ids = [f"r{i}" for i in range(seq.robots)]
+    camera = SyntheticCamera(seq.model, seq.render, arena.robot_radius)
+    calibration = calibrate_synthetic(seq.model, seq.render, settings.detector, arena)
+    tracker = CameraTracker(ids, calibration, settings)
+    walkers = Walkers(seq.robots, arena, seq.speed, seq.min_gap, seed)
+    on = LedState(255, 255, 255, 1.0)
+    leds = dict.fromkeys(ids, on)
+    pending: list[tuple[int, dict[str, LedState]]] = []
+    acc = mm.MOTAccumulator(auto_id=True)
+    errors: list[float] = []
+    times: list[float] = []
+    identified_at: int | None = None
+    frames = round(seq.seconds * fps)
+    dt = 1.0 / fps
+    for k in range(frames):
+        truth = walkers.step(dt) if k else walkers.pos
+        while pending and pending[0][0] <= k:
+            leds.update(pending.pop(0)[1])
+        image = camera.render(
+            [
+                LedBlob(float(x), float(y), leds[r].r, leds[r].g, leds[r].b, leds[r].brightness)
+                for r, (x, y) in zip(ids, truth, strict=True)
+            ]
+        )
+        step = tracker.process(image, k * dt)
+        times.append(step.process_ms)
+        if step.leds:
+            pending.append((k + led_latency, dict(step.leds)))
+        if debug is not None:
+            debug.record(image, step, k)
+        if identified_at is None and len(step.bindings) == len(ids):
+            identified_at = k
+        if identified_at is None:
+            continue
+        hyp_ids = [i for i, r in enumerate(ids) if r in step.estimates]
+        hyp = np.array([[step.estimates[ids[i]].x, step.estimates[ids[i]].y] for i in hyp_ids])
+        dist = mm.distances.norm2squared_matrix(truth, hyp.reshape(-1, 2), max_d2=match_m**2)
+        acc.update(list(range(len(ids))), hyp_ids, dist)
+        errors.extend(float(np.hypot(*(hyp[j] - truth[i]))) for j, i in enumerate(hyp_ids))
+    out: dict[str, Any] = {
+        "robots": seq.robots,
+        "frames": frames,
+        "identify_s": None if identified_at is None else identified_at * dt,
+    }
+    if identified_at is not None:
+        mh = mm.metrics.create()
+        summary = mh.compute(acc, metrics=["mota", "idf1", "num_switches"], name=seq.name)
+        out.update(
+            mota=float(summary.loc[seq.name, "mota"]),
+            idf1=float(summary.loc[seq.name, "idf1"]),
+            id_switches=int(summary.loc[seq.name, "num_switches"]),
+        )
+    err = np.asarray(errors)
+    out.update(
+        rmse_m=float(np.sqrt(np.mean(err**2))) if len(err) else None,
+        p95_m=float(np.percentile(err, 95)) if len(err) else None,
+        frame_ms=_ms(times),
+        lost_tracks=tracker.lost_tracks,
+        identify=dict(tracker.identifier.counters),
+        image=f"{seq.model.width}x{seq.model.height}",
+    )
+    return out, times
+
+
+def _ms(times: Sequence[float]) -> dict[str, float]:
+    t = np.asarray(times)
+    return {
+        "median": round(float(np.median(t)), 3),
+        "p99": round(float(np.percentile(t, 99)), 3),
+        "max": round(float(t.max()), 3),
+    }
+
+
+def run_tracker_bench(
+    names: Sequence[str] | None = None,
+    seconds: float = 20.0,
+    seed: int = 0,
+    out: Path | None = None,
+    debug_dir: str = "",
+) -> dict[str, Any]:
+    """Every (or the named) sequence and the overall figures; written to ``out/tracker.json``."""
+    cv2.setNumThreads(1)  # figures are for one core
+    chosen = sequences(seconds, seed)
+    if names:
+        known = {s.name for s in chosen}
+        unknown = [n for n in names if n not in known]
+        if unknown:
+            raise ValueError(
+                f"--sequences: unknown {', '.join(unknown)} (known: {', '.join(sorted(known))})"
+            )
+        chosen = [s for s in chosen if s.name in names]
+    results: dict[str, Any] = {}
+    all_times: list[float] = []
+    started = time.perf_counter()
+    for seq in chosen:
+        debug = DebugRecorder(str(Path(debug_dir) / seq.name), every=30) if debug_dir else None
+        results[seq.name], times = run_sequence(seq, seed=seed, debug=debug)
+        all_times.extend(times)
+        if debug is not None:
+            debug.close()
+    scored = [r for r in results.values() if "mota" in r]
+    overall: dict[str, Any] = {
+        "sequences": len(results),
+        "identified": len(scored),
+        "mota": _mean(r["mota"] for r in scored),
+        "idf1": _mean(r["idf1"] for r in scored),
+        "id_switches": sum(r["id_switches"] for r in scored),
+        "rmse_m": _mean(r["rmse_m"] for r in results.values() if r["rmse_m"] is not None),
+        "p95_m": _mean(r["p95_m"] for r in results.values() if r["p95_m"] is not None),
+        "frame_ms": _ms(all_times),
+        "wall_s": round(time.perf_counter() - started, 1),
+    }
+    report = {"sequences": results, "overall": overall, "seed": seed, "seconds": seconds}
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "tracker.json").write_text(json.dumps(report, indent=2) + "\n")
+    return report
+
+
+def _mean(values: Any) -> float | None:
+    v = [float(x) for x in values]
+    return round(float(np.mean(v)), 6) if v else None
