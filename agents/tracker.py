@@ -111,7 +111,8 @@ def _run_camera(
         calibration = Calibration.load(cfg.calibration)
     except CalibrationError as exc:
         raise ConfigError(f"--calibration: {exc}") from None
-    tracker = CameraTracker(cfg.robots, calibration, settings)
+    recording = cfg.camera != "synthetic" and not cfg.camera.isdigit()
+    tracker = CameraTracker(cfg.robots, calibration, settings, leds=not recording)
     recorder = DebugRecorder(cfg.debug_dir, cfg.debug_every, cfg.debug_video)
     with Bus(bus_cfg, "tracker", "tracker") as bus:
         source: FrameSource

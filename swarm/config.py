@@ -129,7 +129,8 @@ class SimConfig:
 
 CAMERA_HELP = (
     "input: truth (simulator ground truth), synthetic (the simulator's rendered camera on "
-    "camera/<cam>), a video FILE, or a camera DEVICE index such as 0"
+    "camera/<cam>), a video FILE (LEDs cannot be switched: tracks are bound to --robots in "
+    "order of appearance), or a camera DEVICE index such as 0"
 )
 
 

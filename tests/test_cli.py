@@ -8,6 +8,7 @@ import subprocess
 import sys
 import time
 
+import numpy as np
 import pytest
 
 from swarm.bus import Bus
@@ -31,6 +32,31 @@ from swarm.messages import Sense
         (["agent", "follower", "--rate-hz", "nan"], "--rate-hz"),
         (["agent", "follower", "--mode", "satellite"], "--mode"),
         (["agent", "follower", "--policy", "magic"], "--policy"),
+        (["up", "--camera", "usb"], "--camera"),
+        (["up", "--detect-threshold", "300"], "--detect-threshold"),
+        (["up", "--render-noise-std", "-1"], "--render-noise-std"),
+        (["up", "--camera-px-per-m", "0"], "--camera-px-per-m"),
+        (["up", "--sort-gate-px", "0"], "--sort-gate-px"),
+        (["agent", "tracker", "--camera", "synthetic"], "--robots"),
+        (["agent", "tracker", "--camera", "synthetic", "--robots", "a"], "--calibration"),
+        (
+            [
+                "agent",
+                "tracker",
+                "--camera",
+                "synthetic",
+                "--robots",
+                "a",
+                "--calibration",
+                "no.json",
+            ],
+            "--calibration",
+        ),
+        (["agent", "simulator", "--camera-fps", "0"], "--camera-fps"),
+        (["calibrate", "--camera", "no-such-video.avi"], "--camera"),
+        (["calibrate", "--pairs", "no-such-pairs.csv"], "no-such-pairs.csv"),
+        (["bench", "tracker", "--sequences", "nope"], "--sequences"),
+        (["bench", "tracker", "--seconds", "0"], "--seconds"),
     ],
 )
 def test_bad_arguments_are_one_line_naming_them(
@@ -118,3 +144,27 @@ def test_inspect_json(router: str, capsys: pytest.CaptureFixture[str]) -> None:
         assert main(["inspect", "--connect", router, "--json"]) == 0
     data = json.loads(capsys.readouterr().out)
     assert data["follower/f9"] == ["swarm/default/sense/f9"]
+
+
+def test_calibrate_synthetic_and_from_pairs(tmp_path, capsys: pytest.CaptureFixture[str]) -> None:
+    from swarm.tracking.calibration import Calibration
+    from swarm.tracking.camera_model import CameraModel
+
+    out = tmp_path / "calib.json"
+    assert main(["calibrate", "--out", str(out), "--render-reflections", "2"]) == 0
+    assert "20 points" in capsys.readouterr().out
+    calib = Calibration.load(out)
+    model = CameraModel()
+    np.testing.assert_allclose(
+        calib.pixel_to_world(model.project([[1.0, 0.5]])), [[1.0, 0.5]], atol=2e-3
+    )
+    pairs = tmp_path / "pairs.csv"
+    world = [(0.2, 0.2), (2.3, 0.2), (2.3, 1.8), (0.2, 1.8), (1.2, 1.0)]
+    rows = [f"{u},{v},{x},{y}" for (x, y), (u, v) in zip(world, model.project(world), strict=True)]
+    pairs.write_text("u,v,x,y\n" + "\n".join(rows) + "\n")
+    out2 = tmp_path / "calib2.json"
+    assert main(["calibrate", "--pairs", str(pairs), "--out", str(out2)]) == 0
+    assert "5 points" in capsys.readouterr().out
+    np.testing.assert_allclose(
+        Calibration.load(out2).pixel_to_world(model.project([[1.0, 0.5]])), [[1.0, 0.5]], atol=1e-6
+    )

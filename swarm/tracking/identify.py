@@ -382,3 +382,51 @@ class Identifier:
         self._blink = None
         self._marks.discard(pair)
         self._start_round(pair)
+
+
+class OrderIdentifier:
+    """Binds confirmed tracks to robots in order of appearance, without touching any LED.
+
+    For inputs whose LEDs the tracker cannot switch (a recorded video): the first confirmed
+    track is ``robots[0]``, the next ``robots[1]``, and so on; a robot whose track dies is free
+    again and takes the next new confirmed track. Identities are only as good as that order, so
+    this is for checking detection and tracking on recordings, not for running robots.
+    """
+
+    def __init__(self, robots: Sequence[str]) -> None:
+        if not robots:
+            raise ValueError("robots must name at least one robot")
+        self._robots = tuple(robots)
+        self._bind: dict[str, int] = {}
+        self._counts = {"identified": 0, "lost": 0}
+
+    @property
+    def robots(self) -> tuple[str, ...]:
+        return self._robots
+
+    @property
+    def counters(self) -> dict[str, int]:
+        return dict(self._counts)
+
+    @property
+    def bindings(self) -> dict[str, int]:
+        return dict(self._bind)
+
+    @property
+    def phase(self) -> str:
+        return "tracking" if len(self._bind) == len(self._robots) else "identifying"
+
+    def step(self, tracks: Sequence[Track]) -> dict[str, LedState]:
+        """Update the bindings from this frame's tracks; never asks for an LED change."""
+        live = {tr.id for tr in tracks}
+        for robot, tid in list(self._bind.items()):
+            if tid not in live:
+                del self._bind[robot]
+                self._counts["lost"] += 1
+        bound = set(self._bind.values())
+        free = [r for r in self._robots if r not in self._bind]
+        for tr in sorted(tracks, key=lambda tr: tr.id):
+            if free and tr.confirmed and tr.id not in bound:
+                self._bind[free.pop(0)] = tr.id
+                self._counts["identified"] += 1
+        return {}

@@ -27,7 +27,7 @@ from numpy.typing import NDArray
 from swarm.tracking.calibration import Calibration
 from swarm.tracking.detect import Detections, DetectorConfig, detect
 from swarm.tracking.frames import check_image
-from swarm.tracking.identify import Identifier, IdentifyConfig, LedState
+from swarm.tracking.identify import Identifier, IdentifyConfig, LedState, OrderIdentifier
 from swarm.tracking.robot_filter import RobotFilter, RobotFilterConfig
 from swarm.tracking.sort import Sort, SortConfig, Track
 from swarm.tracking.truth import BodyState
@@ -71,14 +71,22 @@ class CameraTracker:
         robots: Sequence[str],
         calibration: Calibration,
         settings: CameraSettings | None = None,
+        leds: bool = True,
     ) -> None:
+        """``leds``: whether the robots' LEDs can be switched to identify them (False for a
+        recording: tracks are then bound in order of appearance, see
+        :class:`~swarm.tracking.identify.OrderIdentifier`)."""
         if not robots:
             raise ValueError("robots must name at least one robot")
         self.robots = tuple(robots)
         self.calibration = calibration
         self.settings = settings if settings is not None else CameraSettings()
         self.sort = Sort(self.settings.sort)
-        self.identifier = Identifier(self.robots, self.settings.identify)
+        self.identifier: Identifier | OrderIdentifier = (
+            Identifier(self.robots, self.settings.identify)
+            if leds
+            else OrderIdentifier(self.robots)
+        )
         self._filters = {r: RobotFilter(self.settings.robot_filter) for r in self.robots}
         self._bound_before: dict[str, int] = {}
         self.frames = 0

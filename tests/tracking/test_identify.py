@@ -401,3 +401,22 @@ def test_track_lost_during_a_probe_restarts_it() -> None:
     assert loop.ident.bindings == {"a": 1, "b": 7}
     counters = loop.ident.counters
     assert counters["failures"] == 1 and counters["reidentifications"] == 1
+
+
+def test_order_identifier_binds_confirmed_tracks_in_order_and_frees_lost_robots() -> None:
+    from swarm.tracking.identify import OrderIdentifier
+    from swarm.tracking.sort import Track
+
+    def track(tid: int, confirmed: bool = True) -> Track:
+        return Track(tid, 0.0, 0.0, 0.0, 0.0, 3, 0, confirmed, 0)
+
+    ident = OrderIdentifier(["a", "b"])
+    assert ident.step([track(5, confirmed=False)]) == {}
+    assert ident.bindings == {} and ident.phase == "identifying"
+    ident.step([track(5), track(3)])
+    assert ident.bindings == {"a": 3, "b": 5} and ident.phase == "tracking"
+    ident.step([track(5)])  # a's track died
+    assert ident.bindings == {"b": 5}
+    ident.step([track(5), track(9)])
+    assert ident.bindings == {"a": 9, "b": 5}
+    assert ident.counters == {"identified": 3, "lost": 1}
