@@ -314,6 +314,10 @@ class DetectorConfig:
         0.55, "smallest circularity 4*pi*area/perimeter^2 of a kept contour [0..1]"
     )
     max_detections: int = opt(32, "only this many of the largest kept contours are reported")
+    split: bool = opt(True, "split a blob of touching LEDs at the cores of its distance transform")
+    split_core: float = opt(
+        0.6, "a split blob's cores: farther from its edge than this x the largest distance [0..1]"
+    )
 
     def __post_init__(self) -> None:
         _int_in(self.threshold, 0, 254, "--threshold")
@@ -329,6 +333,8 @@ class DetectorConfig:
             )
         if not (math.isfinite(self.min_circularity) and 0 <= self.min_circularity <= 1):
             raise ConfigError(f"--min-circularity must be in [0, 1], got {self.min_circularity}")
+        if not (math.isfinite(self.split_core) and 0 < self.split_core < 1):
+            raise ConfigError(f"--split-core must be in (0, 1), got {self.split_core}")
 
 
 @dataclass(frozen=True)

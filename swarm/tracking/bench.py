@@ -13,7 +13,9 @@ reported as ``identify_s``):
 - py-motmetrics with ground-truth objects = robots and hypotheses = the robot ids the tracker
   publishes, matched within ``match_m``: ``mota``, ``idf1``, ``id_switches``;
 - position error of each published robot against its own truth: ``rmse_m``, ``p95_m``;
-- processing time per frame (:meth:`CameraTracker.process`, one thread): ``frame_ms``.
+- processing time per frame (:meth:`CameraTracker.process`, one thread): ``frame_ms`` (wall
+  clock) and ``frame_cpu_ms`` (the thread's CPU time, which other processes on a loaded machine
+  do not inflate).
 """
 
 from __future__ import annotations
@@ -56,7 +58,7 @@ class Sequence_:
 
 def sequences(seconds: float = 20.0, seed: int = 0) -> list[Sequence_]:
     """The standard set: crossings and close passes with 4 and 10 robots, LED dropouts, false
-    blobs, lens distortion."""
+    blobs, lens distortion, and all of them at once at twice the speed (``stress-10``)."""
     base = RenderConfig(seed=seed)
     return [
         Sequence_("crossing-4", 4, seconds, base),
@@ -72,6 +74,17 @@ def sequences(seconds: float = 20.0, seed: int = 0) -> list[Sequence_]:
             10,
             seconds,
             dataclasses.replace(base, led_dropout=0.05, reflections=2, flicker=0.3),
+        ),
+        Sequence_(
+            "stress-10",
+            10,
+            seconds,
+            dataclasses.replace(
+                base, led_dropout=0.2, reflections=4, flicker=2.0, noise_std=8.0, lighting=0.5
+            ),
+            model=CameraModel(k1=-0.12, k2=0.02),
+            speed=0.3,
+            min_gap=0.075,
         ),
     ]
 
@@ -136,8 +149,9 @@ def run_sequence(
     match_m: float = 0.1,
     seed: int = 0,
     debug: DebugRecorder | None = None,
-) -> tuple[dict[str, Any], list[float]]:
-    """Run one sequence; its scores (see the module documentation) and each frame's time [ms]."""
+) -> tuple[dict[str, Any], list[float], list[float]]:
+    """Run one sequence: its scores (see the module documentation), and each frame's wall-clock
+    and CPU time [ms]."""
     import motmetrics as mm
 
     settings = settings if settings is not None else CameraSettings()
@@ -153,6 +167,7 @@ def run_sequence(
     acc = mm.MOTAccumulator(auto_id=True)
     errors: list[float] = []
     times: list[float] = []
+    cpu_times: list[float] = []
     identified_at: int | None = None
     frames = round(seq.seconds * fps)
     dt = 1.0 / fps
@@ -168,6 +183,7 @@ def run_sequence(
         )
         step = tracker.process(image, k * dt)
         times.append(step.process_ms)
+        cpu_times.append(step.cpu_ms)
         if step.leds:
             pending.append((k + led_latency, dict(step.leds)))
         if debug is not None:
@@ -199,11 +215,12 @@ def run_sequence(
         rmse_m=float(np.sqrt(np.mean(err**2))) if len(err) else None,
         p95_m=float(np.percentile(err, 95)) if len(err) else None,
         frame_ms=_ms(times),
+        frame_cpu_ms=_ms(cpu_times),
         lost_tracks=tracker.lost_tracks,
         identify=dict(tracker.identifier.counters),
         image=f"{seq.model.width}x{seq.model.height}",
     )
-    return out, times
+    return out, times, cpu_times
 
 
 def _ms(times: Sequence[float]) -> dict[str, float]:
@@ -235,11 +252,13 @@ def run_tracker_bench(
         chosen = [s for s in chosen if s.name in names]
     results: dict[str, Any] = {}
     all_times: list[float] = []
+    all_cpu: list[float] = []
     started = time.perf_counter()
     for seq in chosen:
         debug = DebugRecorder(str(Path(debug_dir) / seq.name), every=30) if debug_dir else None
-        results[seq.name], times = run_sequence(seq, seed=seed, debug=debug)
+        results[seq.name], times, cpu = run_sequence(seq, seed=seed, debug=debug)
         all_times.extend(times)
+        all_cpu.extend(cpu)
         if debug is not None:
             debug.close()
     scored = [r for r in results.values() if "mota" in r]
@@ -252,6 +271,7 @@ def run_tracker_bench(
         "rmse_m": _mean(r["rmse_m"] for r in results.values() if r["rmse_m"] is not None),
         "p95_m": _mean(r["p95_m"] for r in results.values() if r["p95_m"] is not None),
         "frame_ms": _ms(all_times),
+        "frame_cpu_ms": _ms(all_cpu),
         "wall_s": round(time.perf_counter() - started, 1),
     }
     report = {"sequences": results, "overall": overall, "seed": seed, "seconds": seconds}

@@ -61,6 +61,8 @@ class TrackerStep:
     """LED changes the identifier asks for (robot -> state), to publish on ``led/<robot>``."""
     process_ms: float
     """Processing time of this frame [ms, wall clock]."""
+    cpu_ms: float
+    """CPU time of this thread spent on this frame [ms] (unaffected by other processes)."""
 
 
 class CameraTracker:
@@ -100,6 +102,7 @@ class CameraTracker:
         of the calibration's size; the tracker's state is then unchanged.
         """
         started = time.perf_counter()
+        cpu_started = time.thread_time()
         check_image(image, self.calibration.image_size)
         det = detect(image, self.settings.detector)
         tracks = tuple(self.sort.update(det.centers, t))
@@ -136,6 +139,7 @@ class CameraTracker:
             measured=frozenset(measured),
             leds=leds,
             process_ms=(time.perf_counter() - started) * 1e3,
+            cpu_ms=(time.thread_time() - cpu_started) * 1e3,
         )
 
     def counters(self) -> dict[str, float]:

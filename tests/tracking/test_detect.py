@@ -182,3 +182,23 @@ def test_fast_enough_for_a_camera_frame() -> None:
         detect(frame, cfg)
         times.append(time.perf_counter() - start)
     assert float(np.median(times)) < 0.010
+
+
+@pytest.mark.parametrize("gap", [14.5, 15.5, 16.0])
+def test_touching_leds_are_split_into_one_detection_each(gap: float) -> None:
+    # Two balls of radius 16 px, 2 x gap apart: their blurred images overlap, then touch.
+    a, b = (300.0 - gap, 200.0), (300.0 + gap, 200.0)
+    frame = render([(*a, 16.0), (*b, 16.0)], blur=1.2)
+    found = detect(frame, DetectorConfig())
+    assert len(found) == 2
+    assert nearest(found, *a) < 1.5 and nearest(found, *b) < 1.5
+    whole = detect(frame, DetectorConfig(split=False, min_circularity=0.0))
+    assert len(whole) == 1 and np.hypot(*(whole.centers[0] - (300.0, 200.0))) < 1.0
+
+
+def test_one_disc_and_an_elongated_blob_are_not_split() -> None:
+    frame = render([(200.0, 200.0, 12.0)])
+    cv2.ellipse(frame, (420, 240), (30, 10), 20.0, 0.0, 360.0, 255, -1)  # a smear, one core
+    found = detect(frame, DetectorConfig(min_circularity=0.0))
+    assert len(found) == 2
+    assert nearest(found, 200.0, 200.0) < 0.3 and nearest(found, 420.0, 240.0) < 1.0
