@@ -200,18 +200,19 @@ def _bench_tracker(ns: argparse.Namespace) -> int:
         return 0
     print(
         "| sequence | robots | identify [s] | MOTA | IDF1 | ID switches | RMSE [mm] | p95 [mm] "
-        "| frame median [ms] | frame p99 [ms] |"
+        "| frame median [ms] | frame p99 [ms] | CPU median [ms] | CPU p99 [ms] |"
     )
-    print("|---|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     rows = {**report["sequences"], "overall": report["overall"]}
     for name, r in rows.items():
-        ms = r["frame_ms"]
+        ms, cpu = r["frame_ms"], r["frame_cpu_ms"]
         rmse = None if r.get("rmse_m") is None else 1e3 * r["rmse_m"]
         p95 = None if r.get("p95_m") is None else 1e3 * r["p95_m"]
         print(
             f"| {name} | {r.get('robots', '')} | {_f(r.get('identify_s'), '.2f')} "
             f"| {_f(r.get('mota'), '.3f')} | {_f(r.get('idf1'), '.3f')} | {r.get('id_switches')} "
-            f"| {_f(rmse, '.1f')} | {_f(p95, '.1f')} | {ms['median']:.2f} | {ms['p99']:.2f} |"
+            f"| {_f(rmse, '.1f')} | {_f(p95, '.1f')} | {ms['median']:.2f} | {ms['p99']:.2f} "
+            f"| {cpu['median']:.2f} | {cpu['p99']:.2f} |"
         )
     print(f"report: {Path(ns.out) / 'tracker.json'}")
     return 0

@@ -349,16 +349,10 @@ class SortConfig:
     velocity_std: float = opt(500.0, "std of a new track's (zero) velocity [px/s]")
 
     def __post_init__(self) -> None:
-        for name in ("max_misses", "min_hits"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                raise ConfigError(f"--{name.replace('_', '-')} must be an integer >= 1: {value!r}")
+        _int_in(self.max_misses, 1, 1_000_000, "--max-misses")
+        _int_in(self.min_hits, 1, 1_000_000, "--min-hits")
         for name in ("gate_px", "accel_noise", "measurement_noise", "velocity_std"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0):
-                raise ConfigError(
-                    f"--{name.replace('_', '-')} must be a positive number, got {value}"
-                )
+            _positive(getattr(self, name), f"--{_kebab(name)}")
 
 
 @dataclass(frozen=True)
@@ -374,11 +368,7 @@ class RobotFilterConfig:
 
     def __post_init__(self) -> None:
         for name in ("accel_noise", "measurement_noise", "max_coast", "velocity_std"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0):
-                raise ConfigError(
-                    f"--{name.replace('_', '-')} must be a positive number, got {value}"
-                )
+            _positive(getattr(self, name), f"--{_kebab(name)}")
 
 
 @dataclass(frozen=True)
@@ -395,12 +385,9 @@ class IdentifyConfig:
     )
 
     def __post_init__(self) -> None:
-        for name, low in (("settle_frames", 1), ("attempts", 1), ("retry_frames", 0)):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < low:
-                raise ConfigError(
-                    f"--{name.replace('_', '-')} must be an integer >= {low}, got {value!r}"
-                )
+        _int_in(self.settle_frames, 1, 1_000_000, "--settle-frames")
+        _int_in(self.attempts, 1, 1_000_000, "--attempts")
+        _int_in(self.retry_frames, 0, 1_000_000, "--retry-frames")
         if not (math.isfinite(self.blink_distance_px) and self.blink_distance_px >= 0):
             raise ConfigError(
                 f"--blink-distance-px must be a finite number >= 0, got {self.blink_distance_px}"

@@ -231,14 +231,7 @@ class Calibration:
     def load(cls, path: str | Path) -> Calibration:
         """Read a calibration saved by :meth:`save`; CalibrationError naming the file on defects."""
         p = Path(path)
-        try:
-            text = p.read_text()
-        except FileNotFoundError:
-            raise CalibrationError(f"{p}: no such calibration file") from None
-        except OSError as exc:
-            raise CalibrationError(f"{p}: cannot read: {exc.strerror}") from None
-        except UnicodeDecodeError:
-            raise CalibrationError(f"{p}: not a text file") from None
+        text = _read_text(p, "calibration file")
         try:
             # Python's json accepts NaN and Infinity; the finiteness checks reject them.
             data = json.loads(text)
@@ -248,6 +241,18 @@ class Calibration:
 
 
 # --------------------------------------------------------------------------------------------
+
+
+def _read_text(p: Path, what: str) -> str:
+    """The text of ``p``; CalibrationError naming the file when it cannot be read."""
+    try:
+        return p.read_text()
+    except FileNotFoundError:
+        raise CalibrationError(f"{p}: no such {what}") from None
+    except OSError as exc:
+        raise CalibrationError(f"{p}: cannot read: {exc.strerror}") from None
+    except UnicodeDecodeError:
+        raise CalibrationError(f"{p}: not a text file") from None
 
 
 def _check_spread(pts: NDArray[np.float64], name: str) -> None:
@@ -350,14 +355,7 @@ def read_pairs(path: str | Path) -> tuple[NDArray[np.float64], NDArray[np.float6
     Returns (pixels (N, 2), world (N, 2)). CalibrationError naming the line of a bad row.
     """
     p = Path(path)
-    try:
-        text = p.read_text()
-    except FileNotFoundError:
-        raise CalibrationError(f"{p}: no such file") from None
-    except OSError as exc:
-        raise CalibrationError(f"{p}: cannot read: {exc.strerror}") from None
-    except UnicodeDecodeError:
-        raise CalibrationError(f"{p}: not a text file") from None
+    text = _read_text(p, "file")
     header: list[str] | None = None
     rows: list[list[float]] = []
     for number, line in enumerate(text.splitlines(), start=1):
