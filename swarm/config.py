@@ -383,11 +383,15 @@ class IdentifyConfig:
     retry_frames: int = opt(
         90, "frames spent tracking before a robot that was not found is tried again [frames]"
     )
+    jump_px: float = opt(
+        60.0, "a new track this close to an identified robot gone dark may be it: judge again [px]"
+    )
 
     def __post_init__(self) -> None:
         _int_in(self.settle_frames, 1, 1_000_000, "--settle-frames")
         _int_in(self.attempts, 1, 1_000_000, "--attempts")
         _int_in(self.retry_frames, 0, 1_000_000, "--retry-frames")
+        _positive(self.jump_px, "--jump-px")
         if not (math.isfinite(self.blink_distance_px) and self.blink_distance_px >= 0):
             raise ConfigError(
                 f"--blink-distance-px must be a finite number >= 0, got {self.blink_distance_px}"

@@ -92,6 +92,10 @@ class _Blink:
     tries: int = 0
 
 
+HISTORY = 64
+"""Frames of detection history kept per track, for judging a probe."""
+
+
 class Identifier:
     """Binds SORT tracks to robots by their LEDs (see the module docstring)."""
 
@@ -118,7 +122,8 @@ class Identifier:
         self._probe: str | None = None  # the robot lit alone, or None while settling off
         self._wait = 0
         self._tries: dict[str, int] = {}
-        self._baseline: set[int] = set()
+        self._lit_frame = 0  # the frame on which the probe's LED was lit
+        self._seen: dict[int, deque[int]] = {}  # live track id -> frames it had a detection
         self._blink: _Blink | None = None
         self._changes: dict[str, LedState] = {}
 
@@ -161,6 +166,10 @@ class Identifier:
         self._changes = {}
         by_id = {t.id: t for t in tracks}
         self._born = {tid: self._born.get(tid, self._frame) for tid in by_id}
+        self._seen = {tid: self._seen.get(tid, deque(maxlen=HISTORY)) for tid in by_id}
+        for t in tracks:
+            if t.detection is not None:
+                self._seen[t.id].append(self._frame)
         if self._frame == 1:
             self._start_round(self._robots)
 
@@ -285,7 +294,7 @@ class Identifier:
             return
         self._probe = self._queue.popleft()
         self._set_led(self._probe, LED_ON)
-        self._baseline = {t.id for t in tracks if t.detection is not None}
+        self._lit_frame = self._frame
         self._wait = 0
 
     def _advance_round(self, tracks: Sequence[Track]) -> None:
@@ -297,14 +306,30 @@ class Identifier:
         if robot is None:  # the off state has settled
             self._light_next(tracks)
             return
-        new = [t for t in self._unbound_detected(tracks) if t.id not in self._baseline]
-        # a lit, bound robot whose track went dark may have jumped to a new track: that new
-        # track would pass for the probe's, so the probe counts as inconclusive
+        # candidates: unbound tracks dark in the two frames up to the lighting and seen at
+        # least twice since (a transient glint is seen once; one dropped frame is tolerated)
+        bound = set(self._bind.values())
+        lit = self._lit_frame
+        before = lit - 2
+        new = [
+            t
+            for t in tracks
+            if t.id not in bound
+            and not any(before < f <= lit for f in self._seen[t.id])
+            and sum(f > lit for f in self._seen[t.id]) >= 2
+            and t.misses <= 1
+        ]
+        # a lit, bound robot whose track went dark near the candidate may have jumped to it:
+        # that new track would pass for the probe's, so the probe counts as inconclusive
         by_id = {t.id: t for t in tracks}
         dark = [
             r
             for r, tid in self._bind.items()
-            if by_id[tid].detection is None and self._led.get(r) == LED_ON
+            if by_id[tid].detection is None
+            and self._led.get(r) == LED_ON
+            and any(
+                math.hypot(by_id[tid].u - c.u, by_id[tid].v - c.v) < self.cfg.jump_px for c in new
+            )
         ]
         if len(new) == 1 and not dark:
             if robot in self._ever_bound:

@@ -355,6 +355,7 @@ def test_lost_partner_of_an_ambiguous_pair_is_reidentified_with_it() -> None:
         ({"attempts": 0}, "--attempts"),
         ({"blink_distance_px": -1.0}, "--blink-distance-px"),
         ({"retry_frames": -1}, "--retry-frames"),
+        ({"jump_px": 0.0}, "--jump-px"),
     ],
 )
 def test_config_errors_name_the_option(kwargs: dict[str, float], option: str) -> None:
@@ -375,7 +376,9 @@ def test_bound_robot_jumping_during_a_probe_is_not_taken_for_it() -> None:
     while loop.ident.leds["f1"] != LED_ON or loop.ident.phase != "identifying":
         loop.run(1)
         assert loop.world.frame < 100
-    loop.world.robots["f2"].u += 200.0  # f2's blob becomes a new track just after the lighting
+    # f2's blob moves beyond SORT's 40 px gate just after the lighting: a new track, within
+    # --jump-px of f2's old one
+    loop.world.robots["f2"].u += 45.0
     loop.run(60)
     assert "f1" not in loop.ident.bindings  # never bound to f2's new track
     assert set(loop.ident.bindings) == {"leader", "f2"}
@@ -420,3 +423,16 @@ def test_order_identifier_binds_confirmed_tracks_in_order_and_frees_lost_robots(
     ident.step([track(5), track(9)])
     assert ident.bindings == {"a": 9, "b": 5}
     assert ident.counters == {"identified": 3, "lost": 1}
+
+
+def test_a_robot_dark_far_from_the_new_track_does_not_block_the_probe() -> None:
+    # With LED dropouts some lit robot is dark in most frames: only one near the candidate
+    # track could have jumped to it, so a far one does not make the probe inconclusive.
+    world = World({"a": Robot(100.0, 100.0), "b": Robot(500.0, 100.0)}, lit=False)
+    loop = HandLoop(world, {"a": 1, "b": 2}, retry_frames=1000)
+    while loop.ident.leds.get("b") != LED_ON:
+        loop.run(1)
+    world.robots["a"].visible = False  # a drops out while b is judged, 400 px away
+    loop.run(8)
+    assert loop.ident.bindings == {"a": 1, "b": 2}
+    assert loop.ident.counters["failures"] == 0
