@@ -214,6 +214,12 @@ def _bench_tracker(ns: argparse.Namespace) -> int:
             f"| {_f(rmse, '.1f')} | {_f(p95, '.1f')} | {ms['median']:.2f} | {ms['p99']:.2f} "
             f"| {cpu['median']:.2f} | {cpu['p99']:.2f} |"
         )
+    print("\n| encoding | bytes per frame | encode CPU [ms] | decode CPU [ms] |")
+    print("|---|---|---|---|")
+    for name, e in report["encodings"].items():
+        print(f"| {name} | {e['bytes']} | {e['encode_cpu_ms']:.2f} | {e['decode_cpu_ms']:.2f} |")
+    render = {k: r["render_cpu_ms"]["median"] for k, r in report["sequences"].items()}
+    print(f"\nrendering, CPU median per frame [ms]: {render}")
     print(f"report: {Path(ns.out) / 'tracker.json'}")
     return 0
 

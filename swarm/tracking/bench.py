@@ -15,7 +15,8 @@ reported as ``identify_s``):
 - position error of each published robot against its own truth: ``rmse_m``, ``p95_m``;
 - processing time per frame (:meth:`CameraTracker.process`, one thread): ``frame_ms`` (wall
   clock) and ``frame_cpu_ms`` (the thread's CPU time, which other processes on a loaded machine
-  do not inflate).
+  do not inflate); the synthetic camera's rendering time ``render_cpu_ms``;
+- ``encodings``: bytes, encode and decode time of one frame in each bus encoding.
 """
 
 from __future__ import annotations
@@ -168,6 +169,7 @@ def run_sequence(
     errors: list[float] = []
     times: list[float] = []
     cpu_times: list[float] = []
+    render_cpu: list[float] = []
     identified_at: int | None = None
     frames = round(seq.seconds * fps)
     dt = 1.0 / fps
@@ -175,12 +177,14 @@ def run_sequence(
         truth = walkers.step(dt) if k else walkers.pos
         while pending and pending[0][0] <= k:
             leds.update(pending.pop(0)[1])
+        started = time.thread_time()
         image = camera.render(
             [
                 LedBlob(float(x), float(y), leds[r].r, leds[r].g, leds[r].b, leds[r].brightness)
                 for r, (x, y) in zip(ids, truth, strict=True)
             ]
         )
+        render_cpu.append((time.thread_time() - started) * 1e3)
         step = tracker.process(image, k * dt)
         times.append(step.process_ms)
         cpu_times.append(step.cpu_ms)
@@ -216,11 +220,39 @@ def run_sequence(
         p95_m=float(np.percentile(err, 95)) if len(err) else None,
         frame_ms=_ms(times),
         frame_cpu_ms=_ms(cpu_times),
+        render_cpu_ms=_ms(render_cpu),
         lost_tracks=tracker.lost_tracks,
         identify=dict(tracker.identifier.counters),
         image=f"{seq.model.width}x{seq.model.height}",
     )
     return out, times, cpu_times
+
+
+def bench_encodings(robots: int = 10, frames: int = 30) -> dict[str, dict[str, float]]:
+    """Bytes, encode and decode CPU time [ms] of one rendered frame in each bus encoding."""
+    from swarm.messages import FRAME_ENCODINGS, Frame
+    from swarm.tracking.frames import frame_fields, frame_image
+
+    camera = SyntheticCamera(CameraModel(), RenderConfig(seed=1))
+    walkers = Walkers(robots, ArenaConfig(), 0.15, 0.085, seed=0)
+    image = camera.render([LedBlob(float(x), float(y)) for x, y in walkers.pos])
+    out: dict[str, dict[str, float]] = {}
+    for encoding in FRAME_ENCODINGS:
+        started = time.thread_time()
+        for _ in range(frames):
+            fields = frame_fields(image, encoding)
+        encode = (time.thread_time() - started) / frames * 1e3
+        msg = Frame(seq=0, t=0.0, cam="bench", index=0, stamp=0.0, **fields)
+        started = time.thread_time()
+        for _ in range(frames):
+            frame_image(msg)
+        decode = (time.thread_time() - started) / frames * 1e3
+        out[encoding] = {
+            "bytes": len(fields["data"]),
+            "encode_cpu_ms": round(encode, 3),
+            "decode_cpu_ms": round(decode, 3),
+        }
+    return out
 
 
 def _ms(times: Sequence[float]) -> dict[str, float]:
@@ -274,7 +306,13 @@ def run_tracker_bench(
         "frame_cpu_ms": _ms(all_cpu),
         "wall_s": round(time.perf_counter() - started, 1),
     }
-    report = {"sequences": results, "overall": overall, "seed": seed, "seconds": seconds}
+    report = {
+        "sequences": results,
+        "overall": overall,
+        "encodings": bench_encodings(),
+        "seed": seed,
+        "seconds": seconds,
+    }
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
         (out / "tracker.json").write_text(json.dumps(report, indent=2) + "\n")
