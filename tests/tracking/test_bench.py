@@ -53,4 +53,7 @@ def test_cli_report(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     overall = report["overall"]
     assert {"mota", "idf1", "id_switches", "rmse_m", "p95_m", "frame_ms"} <= set(overall)
     assert set(overall["frame_ms"]) >= {"median", "p99"}
+    assert report["encodings"]["raw"]["bytes"] == 1280 * 960
+    assert report["encodings"]["jpeg"]["bytes"] < report["encodings"]["raw"]["bytes"]
+    assert report["sequences"]["lens-4"]["render_cpu_ms"]["median"] > 0
     assert json.loads((tmp_path / "tracker.json").read_text()) == report
