@@ -13,6 +13,9 @@ from swarm.messages import Experience, MessageError, Params
 from swarm.runtime.shutdown import install_stop_flag
 from swarm.runtime.status import StatusReporter
 
+PARAMS_REFRESH_S = 1.0
+"""The parameters are published again at least this often [s], updates or not."""
+
 
 def publish_params(pub: Publisher[Params], session: TrainingSession) -> None:
     """Send the online network's parameters with the learner's current version."""
@@ -36,6 +39,7 @@ def main(bus_cfg: BusConfig, cfg: TrainConfig, stop: threading.Event | None = No
         status = StatusReporter(bus)
         publish_params(params, session)
         published = session.core.updates
+        published_at = time.monotonic()
         window = (time.monotonic(), session.core.updates, session.env_steps)
         rates = (0.0, 0.0)
         last_val: dict[str, float] = {}
@@ -49,9 +53,13 @@ def main(bus_cfg: BusConfig, cfg: TrainConfig, stop: threading.Event | None = No
                 session.ingest(msg.actor, arrays, msg.env_steps, msg.success_rate)
             if session.train_for(0.05) == 0:
                 time.sleep(0.01)
-            if session.core.updates - published >= cfg.publish_every:
+            # Every publish_every updates, and at least every PARAMS_REFRESH_S: an actor that
+            # joined after the last publication (before the first updates, none come) gets them.
+            stale = time.monotonic() - published_at >= PARAMS_REFRESH_S
+            if session.core.updates - published >= cfg.publish_every or stale:
                 publish_params(params, session)
                 published = session.core.updates
+                published_at = time.monotonic()
             evaluate_now, checkpoint_now = session.due()
             if evaluate_now and session.core.updates > 0:
                 row = session.validate()

@@ -118,9 +118,14 @@ def build_parser() -> argparse.ArgumentParser:
 
     ev = sub.add_parser("eval", help="evaluate a model or the baseline on a fixed suite")
     ev.add_argument("--model", default="", help="a model .safetensors (its card beside it)")
-    ev.add_argument("--policy", default="", help="baseline or heading instead of --model")
+    ev.add_argument("--policy", default="", help="baseline, pursuit or heading instead of --model")
     ev.add_argument("--suite", default="reach", help="reach or keep")
-    ev.add_argument("--episodes", type=int, default=500, help="episodes (reach) or runs (keep)")
+    ev.add_argument(
+        "--episodes",
+        type=int,
+        default=0,
+        help="episodes (reach) or runs (keep); 0: 500, or 20 with --env bullet",
+    )
     ev.add_argument("--seed", type=int, default=1, help="seed of the scenario set")
     ev.add_argument("--env", default="numpy", help="numpy (vector env) or bullet (PyBullet)")
     ev.add_argument(
@@ -172,6 +177,7 @@ def build_parser() -> argparse.ArgumentParser:
             help="seconds of each run after start-up",
         )
         b.add_argument("--seed", type=int, default=0, help="seed of every run")
+        b.add_argument("--policy", default="dqn", help="follower policy: dqn or baseline")
         b.add_argument(
             "--camera", default="truth", help="comma-separated position sources: truth, synthetic"
         )

@@ -229,7 +229,7 @@ class FollowerConfig:
     follow: str = opt("leader", "id of the robot whose position + offset is the target")
     speed: float = opt(0.12, "constant speed of every action [m/s]")
     rate_hz: float = opt(20.0, "control rate [Hz]")
-    policy: str = opt("baseline", "policy: baseline (classical) or dqn (the trained models)")
+    policy: str = opt("dqn", "policy: dqn (the trained models) or baseline (classical)")
     reach_model: str = opt("", "reaching model for --policy dqn (default models/reach.safetensors)")
     keep_model: str = opt("", "keeping model for --policy dqn (default models/keep.safetensors)")
     reach_in: float = opt(0.05, "switch reaching -> keeping within this target distance [m]")

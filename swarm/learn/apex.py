@@ -13,6 +13,7 @@ process. Design after Horgan et al., *Distributed Prioritized Experience Replay*
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections import deque
 from dataclasses import dataclass, field
@@ -24,8 +25,10 @@ from numpy.typing import NDArray
 from swarm.learn.config import PAPER_PRESET
 from swarm.learn.ddqn import DDQNConfig, DDQNLearner
 from swarm.learn.env import FormationEnv
-from swarm.learn.replay import NStepAccumulator, PrioritizedReplay, linear_schedule
+from swarm.learn.replay import Batch, NStepAccumulator, PrioritizedReplay, linear_schedule
+from swarm.learn.symmetry import Augmenter
 from swarm.policy.dqn import mlp_forward
+from swarm.policy.shield import mask_of_obs, masked_argmax
 
 Arrays = dict[str, NDArray[Any]]
 
@@ -91,12 +94,21 @@ class Actor:
         return mlp_forward(self.params, obs)
 
     def act(self, obs: NDArray[np.float32]) -> NDArray[np.int64]:
-        """Epsilon-greedy actions for a batch of observations."""
+        """Epsilon-greedy actions for a batch of observations.
+
+        With the env's shield both the random and the greedy action are among the safe ones
+        (uniform among them; the masked argmax).
+        """
         n = len(obs)
-        random = self.rng.integers(0, 8, n)
+        if self.env.cfg.shield:
+            mask = mask_of_obs(obs)
+            random = np.argmax(np.where(mask, self.rng.random((n, 8)), -1.0), axis=-1)
+        else:
+            random = self.rng.integers(0, 8, n)
         if self.params is None:
             return random
-        greedy = np.argmax(self._q(obs), axis=-1)
+        q = self._q(obs)
+        greedy = masked_argmax(q, mask) if self.env.cfg.shield else np.argmax(q, axis=-1)
         explore = self.rng.random(n) < self.epsilon()
         return np.where(explore, random, greedy)
 
@@ -128,7 +140,10 @@ class Actor:
             return np.ones(n, dtype=np.float32)
         q = self._q(t["obs"])
         q_next = self._q(t["next_obs"])
-        best = np.argmax(q_next, axis=-1)
+        if self.env.cfg.shield:
+            best = masked_argmax(q_next, mask_of_obs(t["next_obs"]))
+        else:
+            best = np.argmax(q_next, axis=-1)
         target = t["reward"] + t["discount"] * q_next[np.arange(n), best]
         return np.abs(target - q[np.arange(n), t["action"]]).astype(np.float32)
 
@@ -169,6 +184,15 @@ class LearnerConfig:
     overfitting a small replay when actors are slow)."""
     seed: int = 0
     ddqn: DDQNConfig = field(default_factory=lambda: DDQNConfig(obs_size=8))
+    augment: bool = False
+    """Train on a random element of the tasks' symmetry group D8 of every sampled transition
+    (:mod:`swarm.learn.symmetry`); needs the state layout below."""
+    state: str = "paper"
+    """State kind of the experience (for ``augment``)."""
+    encoding: str = "polar"
+    """Encoding of the experience (for ``augment``)."""
+    shield: bool = False
+    """Whether the states end with the shield's mask (for ``augment``)."""
 
 
 class LearnerCore:
@@ -181,6 +205,11 @@ class LearnerCore:
             cfg.replay_capacity, cfg.ddqn.obs_size, alpha=cfg.alpha, seed=cfg.seed
         )
         self.beta = linear_schedule(cfg.beta_start, cfg.beta_end, cfg.beta_steps)
+        self._augmenter = (
+            Augmenter(cfg.state, cfg.encoding, cfg.shield, seed=cfg.seed + 7919)
+            if cfg.augment
+            else None
+        )
         self.updates = 0
         self.received = 0
         self.version = 0
@@ -203,13 +232,19 @@ class LearnerCore:
     def update(self) -> float:
         """One prioritized DDQN update; returns the loss."""
         batch = self.replay.sample(self.cfg.ddqn.batch_size, self.beta(self.updates))
-        result = self.learner.update(batch)
+        result = self.learner.update(self._augment(batch) if self.cfg.augment else batch)
         self.replay.update_priorities(batch.index, np.abs(result.td_error))
         self.updates += 1
         self.last_loss = float(result.loss)
         if self.updates % self.cfg.publish_every == 0:
             self.version = self.updates
         return self.last_loss
+
+    def _augment(self, batch: Batch) -> Batch:
+        """``batch`` under one random symmetry per transition (states, next states, actions)."""
+        assert self._augmenter is not None
+        obs, next_obs, action = self._augmenter(batch.obs, batch.next_obs, batch.action)
+        return dataclasses.replace(batch, obs=obs, next_obs=next_obs, action=action)
 
     def params(self) -> Arrays:
         """The online network's parameters (float32 numpy)."""

@@ -62,9 +62,15 @@ class TrainConfig:
     steps: int = opt(0, "stop after this many environment steps over all actors (0: none)")
     seed: int = opt(0, "seed of the learner and (offset per actor) of the actors")
     state: str = opt("paper", "network input: paper (8 numbers) or extended (adds ref. velocity)")
-    encoding: str = opt("polar", "state encoding: polar or cartesian")
+    encoding: str = opt("unit", "state encoding: unit (direction + distance), polar or cartesian")
     reward: str = opt("shaped", "reward: shaped or paper (as the source paper writes it)")
     collision_penalty: float = opt(50.0, "shaped reward: penalty of a collision (x0.1 scale)")
+    shield: bool = opt(
+        True, "safety shield: act by the best safe heading, mask in the state and DDQN target"
+    )
+    augment: bool = opt(
+        True, "learn from a random rotation/reflection (D8) of every sampled transition"
+    )
     n_envs: int = opt(128, "environments stepped together by each actor")
     n_step: int = opt(3, "n-step returns")
     gamma: float = opt(0.99, "discount factor")
@@ -104,7 +110,7 @@ class TrainConfig:
             raise ConfigError("--minutes and --steps must be >= 0")
         checks = {
             "state": ("paper", "extended"),
-            "encoding": ("polar", "cartesian"),
+            "encoding": ("polar", "cartesian", "unit"),
             "reward": ("shaped", "paper"),
             "loss": ("mse", "huber"),
             "target_update": ("soft", "hard"),
@@ -130,7 +136,8 @@ def with_preset(cfg: TrainConfig) -> TrainConfig:
 
     Paper: batch 64, replay 200 000, 100 000 transitions before training, 300 steps per
     episode, epsilon 1 -> 0.05 with decay 0.9975 per episode, gamma 0.99, lr 3e-4, 1-step
-    returns, the paper's reward, hard target updates.
+    returns, the paper's reward, hard target updates, the 8-number polar state (bearing and
+    distance of each vector), no safety shield, no augmentation.
     """
     if cfg.preset != "paper":
         return cfg
@@ -147,4 +154,7 @@ def with_preset(cfg: TrainConfig) -> TrainConfig:
         n_step=1,
         reward="paper",
         target_update="hard",
+        encoding="polar",
+        shield=False,
+        augment=False,
     )

@@ -6,6 +6,9 @@ Double DQN (van Hasselt et al., 2016): the target of a transition (s, a, R, s', 
 
 (the online network *chooses* the next action, the target network *values* it; ``discount`` is
 ``gamma^k`` for a k-step return and 0 when the episode terminated), see :func:`ddqn_targets`.
+With a safety shield (``DDQNConfig.masked``: the last ``n_actions`` entries of every state are
+the shield's mask of allowed actions, :mod:`swarm.policy.shield`) the argmax runs over the
+actions the shield allows in s', the action the shielded policy would take there.
 The loss is the importance-weighted MSE or Huber loss of ``y - Q_online(s, a)``, the gradient is
 clipped by its global norm, Adam steps, and the target network follows the online one either
 hard (a copy every ``target_period`` updates) or soft (Polyak, ``tau`` per update).
@@ -87,6 +90,9 @@ class DDQNConfig:
     """Seed of the initial weights (numpy generator; torch's global RNG is not used)."""
     engine: str = "fused"
     """fused: hand-written forward/backward and flat Adam (fast); autograd: plain torch."""
+    masked: bool = False
+    """The last ``n_actions`` entries of every state are the shield's mask (1.0 allowed): the
+    target's argmax runs over the allowed next actions."""
 
     def __post_init__(self) -> None:
         if self.obs_size < 1 or self.n_actions < 1 or not self.hidden:
@@ -99,6 +105,8 @@ class DDQNConfig:
             raise ValueError(f"target_update must be hard or soft, got {self.target_update!r}")
         if self.engine not in ("fused", "autograd"):
             raise ValueError(f"engine must be fused or autograd, got {self.engine!r}")
+        if self.masked and self.obs_size <= self.n_actions:
+            raise ValueError("a masked state holds the state and then n_actions mask entries")
         if self.target_period < 1 or self.batch_size < 1 or self.n_step < 1:
             raise ValueError("target_period, batch_size and n_step must be >= 1")
         if not (0 < self.tau <= 1 and 0 < self.gamma <= 1):
@@ -141,7 +149,11 @@ class QNetwork(nn.Module):
 
 @overload
 def ddqn_targets(
-    q_next_online: Tensor, q_next_target: Tensor, reward: Tensor, discount: Tensor
+    q_next_online: Tensor,
+    q_next_target: Tensor,
+    reward: Tensor,
+    discount: Tensor,
+    next_mask: Tensor | None = None,
 ) -> Tensor: ...
 @overload
 def ddqn_targets(
@@ -149,24 +161,29 @@ def ddqn_targets(
     q_next_target: NDArray[Any],
     reward: NDArray[Any],
     discount: NDArray[Any],
+    next_mask: NDArray[Any] | None = None,
 ) -> NDArray[Any]: ...
 def ddqn_targets(
     q_next_online: Tensor | NDArray[Any],
     q_next_target: Tensor | NDArray[Any],
     reward: Tensor | NDArray[Any],
     discount: Tensor | NDArray[Any],
+    next_mask: Tensor | NDArray[Any] | None = None,
 ) -> Tensor | NDArray[Any]:
     """Double-DQN targets ``reward + discount * q_next_target[argmax q_next_online]``.
 
     Shapes: ``q_next_online``, ``q_next_target`` (n, n_actions) Q-values of the next states by
     the online and the target network; ``reward``, ``discount`` (n,) with ``discount = gamma^k``
-    (0 on terminated transitions: no bootstrap). Returns (n,). Works on torch tensors and on
-    numpy arrays (then it is :func:`swarm.learn.numpy_mlp.ddqn_targets_np`); ties go to the
-    lowest action in both.
+    (0 on terminated transitions: no bootstrap); ``next_mask`` (n, n_actions) bool, optional:
+    the argmax runs over the allowed actions only (at least one per row; the shield's mask of
+    s'). Returns (n,). Works on torch tensors and on numpy arrays (then it is
+    :func:`swarm.learn.numpy_mlp.ddqn_targets_np`); ties go to the lowest action in both.
     """
     if isinstance(q_next_online, np.ndarray):
-        return ddqn_targets_np(q_next_online, q_next_target, reward, discount)
+        return ddqn_targets_np(q_next_online, q_next_target, reward, discount, next_mask)
     assert isinstance(q_next_target, Tensor)
+    if next_mask is not None:
+        q_next_online = q_next_online.masked_fill(~torch.as_tensor(next_mask), -math.inf)
     best = q_next_online.argmax(dim=-1, keepdim=True)
     value = q_next_target.gather(-1, best).squeeze(-1)
     return torch.addcmul(torch.as_tensor(reward), torch.as_tensor(discount), value)
@@ -366,6 +383,7 @@ class DDQNLearner:
                 self.target(next_obs),
                 _f32(batch.reward),
                 _f32(batch.discount),
+                self._next_mask(batch),
             )
         q_sa = self.online(obs).gather(1, action[:, None]).squeeze(1)
         weight = _f32(batch.weight)
@@ -386,6 +404,13 @@ class DDQNLearner:
             q_mean=float(q_sa.detach().mean().item()),
             grad_norm=float(norm.item()),
         )
+
+    def _next_mask(self, batch: BatchLike) -> Tensor | None:
+        """The shield's mask of the next states (the last n_actions entries), if masked."""
+        if not self.cfg.masked:
+            return None
+        k = self.cfg.n_actions
+        return torch.from_numpy(np.asarray(batch.next_obs)[:, -k:] > 0.5)
 
     def _buffers(self, n: int) -> _Work:
         work = self._work.get(n)
@@ -410,7 +435,9 @@ class DDQNLearner:
             if i < last:
                 h.relu_()
                 ht.relu_()
-        y = ddqn_targets(w.h_next[last], ht, _f32(batch.reward), _f32(batch.discount))
+        y = ddqn_targets(
+            w.h_next[last], ht, _f32(batch.reward), _f32(batch.discount), self._next_mask(batch)
+        )
         action = torch.from_numpy(np.asarray(batch.action, dtype=np.int64)).unsqueeze(1)
         q_sa = w.h_obs[last].gather(1, action).squeeze(1)
         td = y.sub_(q_sa)  # y is a fresh tensor: reuse it as td = y - Q(s, a)

@@ -24,14 +24,17 @@ sees the measurement of ``delay_steps`` control steps ago. The measured vectors 
 raw state of :func:`~swarm.policy.base.paper_features` / :func:`extended_features` (reference,
 target = reference + offset, the two nearest bodies by surface distance, the reference
 included, the far placeholder for missing ones, and for ``extended`` the reference velocity),
-then :func:`swarm.policy.features.encode`. The reference velocity is estimated as the runtime's
-:class:`~swarm.follower.FollowerController` does: from consecutive measurements,
-``(r1 - r0 + own displacement) / dt``, low-pass filtered with ``velocity_filter_tau`` (zero until
-the second measurement in reaching; keeping starts with the true velocity, as a follower that
-has just reached its target has a settled estimate). :meth:`FormationEnv.observations` builds
-the same measurements into :class:`~swarm.policy.base.Observation` objects through
-:func:`~swarm.policy.base.build_observation` (the slow path, for the classical baseline and for
-the test that both paths agree).
+then :func:`swarm.policy.features.encode`; with ``shield`` the safety shield's mask of safe
+headings (:func:`swarm.policy.shield.shield_masks` of the same measurements, the follower's
+true velocity as its own velocity estimate) follows as 8 more entries. The reference velocity
+is estimated as the runtime's :class:`~swarm.follower.FollowerController` does: from
+consecutive measurements, ``(r1 - r0 + own displacement) / dt``, low-pass filtered with
+``velocity_filter_tau`` (zero until the second measurement in reaching; keeping starts with
+the true velocity, as a follower that has just reached its target has a settled estimate).
+:meth:`FormationEnv.observations` builds the same measurements into
+:class:`~swarm.policy.base.Observation` objects through
+:func:`~swarm.policy.base.build_observation` (the slow path, for the classical baseline, the
+shield's per-observation twin and for the test that both paths agree).
 
 **Collisions** (they terminate the episode): the follower's centre closer than
 ``2 * robot_radius`` to a robot's centre, closer than ``robot_radius + r`` to a cylinder of
@@ -54,9 +57,11 @@ the arena border).
   Success (it terminates the episode): target distance below ``reach_tolerance``.
 - *keep*: the follower starts at its target, moving with the leader; the leader follows one of
   ``keep_paths``: a circle (radius in ``keep_size``), a square (half side in ``keep_size``),
-  both at a random phase and direction, or the random walk of *reach*. No cylinders. A keeping
-  episode ends only by the step limit or a collision; ``info["success"]`` marks an episode
-  that ended without collision.
+  both at a random phase and direction, the random walk of *reach*, or a given closed polyline
+  (``keep_polyline``, world coordinates, its own direction, a random start point; formation
+  offsets are drawn again until the target stays ``wall_margin`` inside the arena all along
+  the path). No cylinders. A keeping episode ends only by the step limit or a collision;
+  ``info["success"]`` marks an episode that ended without collision.
 - *Other robots* (0..``n_others`` per episode; in *keep* all hold their slots): each either
   holds a formation slot of its own (commanded ``v_leader + others_gain * slot error``, clipped
   to ``speed``: it heads for its slot like a follower, then tracks it) or, with probability
@@ -103,8 +108,10 @@ from swarm.policy.features import (
     Encoding,
     StateKind,
     encode,
+    encoded_size,
     state_size,
 )
+from swarm.policy.shield import ShieldParams, shield_masks, with_mask
 from swarm.sim.dynamics import velocity_loop_step
 
 FloatArray = NDArray[np.float64]
@@ -116,7 +123,9 @@ TASKS: tuple[Task, ...] = ("reach", "keep")
 RewardKind = Literal["paper", "shaped"]
 REWARDS: tuple[RewardKind, ...] = ("paper", "shaped")
 KEEP_PATHS = ("circle", "square", "random")
-"""Leader paths of the keeping scenario."""
+"""Leader paths of the keeping scenario (the default mix)."""
+PATH_KINDS = (*KEEP_PATHS, "polyline")
+"""Every leader path of the keeping scenario: ``polyline`` follows ``EnvConfig.keep_polyline``."""
 
 _SPAWN_TRIES = 32
 _SPAWN_GAP = 0.05  # free space between spawned bodies [m]
@@ -193,7 +202,11 @@ class EnvConfig:
     wall_margin: float = 0.15
     """The leader and the target point turn back this close to a wall [m]."""
     keep_paths: tuple[str, ...] = KEEP_PATHS
-    """Leader paths of the keeping scenario, drawn uniformly."""
+    """Leader paths of the keeping scenario, drawn uniformly (any of :data:`PATH_KINDS`)."""
+    keep_polyline: tuple[tuple[float, float], ...] = ()
+    """Vertices of the closed polyline of path ``polyline`` [m, world frame], used as they are:
+    the leader runs it in the given order at ``leader_speed`` from a random point (the points
+    of :func:`swarm.trajectory.load_csv`, the runtime's trajectory file format)."""
     keep_size: tuple[float, float] = (0.3, 0.6)
     """Range of the keeping circle's radius / square's half side [m] (shrunk to fit)."""
     velocity_lag: bool = True
@@ -218,7 +231,13 @@ class EnvConfig:
     velocity_filter_tau: float = 0.5
     """Low-pass time constant of the reference-velocity estimate [s] (as the runtime's)."""
     safety_distance: float = 0.1
-    """Safety distance put into the :class:`Observation` objects (the baseline uses it) [m]."""
+    """Safety distance put into the :class:`Observation` objects (the baseline and the shield
+    use it) [m]."""
+    shield: bool = False
+    """Append the safety shield's mask of safe headings (:mod:`swarm.policy.shield`, 8 entries,
+    1.0 safe) to every observation; :attr:`FormationEnv.action_mask` holds it as bools."""
+    shield_params: ShieldParams = field(default_factory=ShieldParams)
+    """Prediction of the shield."""
     seed: int = 0
     """Seed of every random draw of the environment (three streams: episode starts, motion
     noise, per-step sensing noise; see :meth:`FormationEnv.reset`)."""
@@ -290,8 +309,15 @@ class EnvConfig:
             probability(name)
         if not 0.0 <= self.dropout < 1.0:
             raise ValueError("EnvConfig.dropout must be in [0, 1)")
-        if not self.keep_paths or any(p not in KEEP_PATHS for p in self.keep_paths):
-            raise ValueError(f"EnvConfig.keep_paths must be a non-empty subset of {KEEP_PATHS}")
+        if not self.keep_paths or any(p not in PATH_KINDS for p in self.keep_paths):
+            raise ValueError(f"EnvConfig.keep_paths must be a non-empty subset of {PATH_KINDS}")
+        if "polyline" in self.keep_paths:
+            pts = np.asarray(self.keep_polyline, dtype=np.float64).reshape(-1, 2)
+            if len(pts) < 3 or not np.all(np.isfinite(pts)):
+                raise ValueError("EnvConfig.keep_polyline needs >= 3 finite vertices (x, y)")
+            seg = np.roll(pts, -1, axis=0) - pts
+            if np.any(np.hypot(seg[:, 0], seg[:, 1]) <= 0):
+                raise ValueError("EnvConfig.keep_polyline has repeated consecutive vertices")
         if not all(math.isfinite(s) and s > 0 for s in self.formation_spacings):
             raise ValueError("EnvConfig.formation_spacings must be positive")
         if self.wall_margin < self.robot_radius:
@@ -369,7 +395,8 @@ class FormationEnv:
     Attributes:
         cfg: the configuration.
         n_envs, num_envs: number of parallel episodes.
-        observation_size: length of one observation (8 or 10).
+        observation_size: length of one observation (8 or 10, 12 or 14 in the ``unit``
+            encoding; 8 more with ``cfg.shield``).
         n_actions: number of actions (8).
     """
 
@@ -377,7 +404,8 @@ class FormationEnv:
         self.cfg = cfg
         self.n_envs = cfg.n_envs
         self.num_envs = cfg.n_envs
-        self.observation_size = state_size(cfg.state)
+        size = encoded_size(cfg.state, cfg.encoding)
+        self.observation_size = size + (N_ACTIONS if cfg.shield else 0)
         self.n_actions = N_ACTIONS
         self.mode: PolicyMode = "reaching" if cfg.task == "reach" else "keeping"
         self._seed(cfg.seed)
@@ -400,7 +428,8 @@ class FormationEnv:
         self._leader_heading = np.zeros(n)
         self._leader_lo = np.zeros((n, 2))
         self._leader_hi = np.zeros((n, 2))
-        self._path_kind = np.zeros(n, dtype=np.int64)  # index into KEEP_PATHS
+        self._path_kind = np.zeros(n, dtype=np.int64)  # index into PATH_KINDS
+        self._poly = _PolylinePath(cfg.keep_polyline if "polyline" in cfg.keep_paths else ())
         self._path_center = np.zeros((n, 2))
         self._path_size = np.ones(n)
         self._path_dir = np.ones(n)
@@ -430,7 +459,8 @@ class FormationEnv:
         self._cur_rel = np.zeros((n, b, 2))
         self._cur_vis = np.zeros((n, b), dtype=bool)
         self._cur_vel = np.zeros((n, 2))
-        self._raw = np.zeros((n, self.observation_size))
+        self._raw = np.zeros((n, state_size(cfg.state)))
+        self._mask = np.ones((n, N_ACTIONS), dtype=bool)
         self._obs = np.zeros((n, self.observation_size), dtype=np.float32)
         self._started = False
 
@@ -485,6 +515,23 @@ class FormationEnv:
     def raw_features(self) -> FloatArray:
         """The current raw states (before :func:`encode`), (n, 8 | 10) [m, m/s, world frame]."""
         return self._raw.copy()
+
+    @property
+    def others_velocity(self) -> FloatArray:
+        """Velocities of the other robots, (n, n_others, 2) [m/s, world frame]."""
+        return self._vel[:, 1:].copy()
+
+    def place_follower(self, i: int, position: ArrayLike, velocity: ArrayLike) -> None:
+        """Put follower ``i`` at ``position`` [m] with ``velocity`` [m/s] (world frame) before
+        the next step: the env then scripts the other bodies around a follower simulated
+        elsewhere (:mod:`swarm.learn.bullet_eval`). Its observation is not recomputed."""
+        self._follower[i] = np.asarray(position, dtype=np.float64).reshape(2)
+        self._vel[i, 0] = np.asarray(velocity, dtype=np.float64).reshape(2)
+
+    @property
+    def action_mask(self) -> BoolArray:
+        """The shield's safe headings now, (n, 8) bool (all True without ``cfg.shield``)."""
+        return self._mask.copy()
 
     @property
     def last_obs(self) -> NDArray[np.float32]:
@@ -681,7 +728,7 @@ class FormationEnv:
         lo = cfg.wall_margin + np.maximum(0.0, -off)
         self._leader_lo[i] = lo
         self._leader_hi[i] = np.maximum(arena - cfg.wall_margin - np.maximum(0.0, off), lo)
-        self._path_kind[i] = KEEP_PATHS.index("random")
+        self._path_kind[i] = PATH_KINDS.index("random")
         self._steps[i] = 0
         self._return[i] = 0.0
         keep = cfg.task == "keep"
@@ -778,21 +825,34 @@ class FormationEnv:
             size = self._path_size
             step = self.cfg.leader_speed * self.cfg.dt * self._path_dir
             perimeter = np.where(self._path_kind == 0, 2.0 * math.pi, 8.0 * size)
+            perimeter = np.where(self._path_kind == 3, self._poly.length, perimeter)
             ds = np.where(self._path_kind == 0, step / size, step)
             self._path_s = np.where(walk, self._path_s, np.mod(self._path_s + ds, perimeter))
-            ppos, pvel = _path_rows(
-                self._path_kind,
-                self._path_center,
-                size,
-                self._path_dir,
-                self._path_s,
-                self.cfg.leader_speed,
+            ppos, pvel = self._path_state(
+                self._path_kind, self._path_center, size, self._path_dir, self._path_s
             )
             pos = np.where(walk[:, None], pos, ppos)
             vel = np.where(walk[:, None], vel, pvel)
         self._leader_heading = heading
         self._leader_vel = vel
         self._bodies[:, 0] = pos
+
+    def _path_state(
+        self,
+        kind: IntArray,
+        center: FloatArray,
+        size: FloatArray,
+        direction: FloatArray,
+        s: FloatArray,
+    ) -> tuple[FloatArray, FloatArray]:
+        """Leader position and velocity on circle / square / polyline paths (see _path_rows)."""
+        pos, vel = _path_rows(kind, center, size, direction, s, self.cfg.leader_speed)
+        poly = kind == 3
+        if poly.any():
+            ppos, tangent = self._poly.sample(s[poly])
+            pos[poly] = ppos
+            vel[poly] = self.cfg.leader_speed * direction[poly, None] * tangent
+        return pos, vel
 
     def _others_command(self) -> FloatArray:
         """Velocity commands of the other robots, (n, n_others, 2) [m/s, world frame]."""
@@ -922,7 +982,25 @@ class FormationEnv:
         self._cur_vel[idx] = vel
         raw = _raw_features(rel, vis, self._radii[idx], self._offset[idx], vel, self.cfg.state)
         self._raw[idx] = raw
-        self._obs[idx] = encode(raw, self.cfg.encoding)
+        cfg = self.cfg
+        if cfg.shield:
+            mask = shield_masks(
+                rel,
+                self._radii[idx],
+                vis,
+                self._static[idx],
+                vel,
+                self._vel[idx, 0],
+                dt=cfg.dt,
+                speed=cfg.speed,
+                safety_distance=cfg.safety_distance,
+                robot_radius=cfg.robot_radius,
+                params=cfg.shield_params,
+            )
+            self._mask[idx] = mask
+            self._obs[idx] = with_mask(encode(raw, cfg.encoding), mask)
+        else:
+            self._obs[idx] = encode(raw, cfg.encoding)
 
     # -------------------------------------------------------------------------------------------
     # Episode starts
@@ -971,6 +1049,30 @@ class FormationEnv:
                     placed[todo[ok]] = True
         return offset, slots, has_slot, n_others
 
+    def _fit_offsets(
+        self, offset: FloatArray, slots: FloatArray, has_slot: BoolArray, n_others: IntArray
+    ) -> tuple[FloatArray, FloatArray, BoolArray, IntArray]:
+        """Offsets of polyline episodes whose target stays ``wall_margin`` inside the arena
+        along the whole given path: infeasible rows are drawn again (up to ``_SPAWN_TRIES``
+        times), and what still does not fit is moved to the nearest offset that does."""
+        cfg = self.cfg
+        arena = np.array([cfg.arena_width, cfg.arena_height])
+        lo = cfg.wall_margin - self._poly.points.min(axis=0)
+        hi = arena - cfg.wall_margin - self._poly.points.max(axis=0)
+
+        def bad(o: FloatArray) -> BoolArray:
+            out: BoolArray = np.any((o < lo) | (o > hi), axis=1)
+            return out
+
+        for _ in range(_SPAWN_TRIES):
+            redo = np.flatnonzero(bad(offset))
+            if not len(redo):
+                break
+            o, sl, hs, no = self._draw_offsets(len(redo))
+            offset[redo], slots[redo], has_slot[redo], n_others[redo] = o, sl, hs, no
+        offset = np.clip(offset, lo, np.maximum(hi, lo))
+        return offset, slots, has_slot, n_others
+
     def _uniform_offsets(self, count: int) -> FloatArray:
         lo, hi = self.cfg.offset_range
         rho = self._rng.uniform(lo, hi, size=count)
@@ -996,7 +1098,7 @@ class FormationEnv:
         direction = np.ones(count)
         s = np.zeros(count)
         if cfg.task == "keep":
-            kinds = np.array([KEEP_PATHS.index(p) for p in cfg.keep_paths])
+            kinds = np.array([PATH_KINDS.index(p) for p in cfg.keep_paths])
             kind = kinds[rng.integers(0, len(kinds), size=count)]
             room = (arena - 2.0 * margin - np.abs(offset)) / 2.0
             size = np.minimum(rng.uniform(*cfg.keep_size, size=count), room.min(axis=1))
@@ -1010,6 +1112,13 @@ class FormationEnv:
                 rng.uniform(0.0, 2.0 * math.pi, size=count),
                 rng.uniform(0.0, 8.0, size=count) * size,
             )
+            poly = kind == 3  # the given polyline: its own place, in its own direction
+            s = np.where(poly, rng.uniform(0.0, self._poly.length, size=count), s)
+            direction = np.where(poly, 1.0, direction)
+            if poly.any():
+                rows = np.flatnonzero(poly)
+                drawn = self._fit_offsets(offset[rows], slots[rows], has_slot[rows], n_others[rows])
+                offset[rows], slots[rows], has_slot[rows], n_others[rows] = drawn
         bodies = np.full((count, self._b, 2), _OUTSIDE)
         radii = np.full((count, self._b), r)
         active = np.zeros((count, self._b), dtype=bool)
@@ -1026,7 +1135,7 @@ class FormationEnv:
             )
         else:
             # Kinematic start on the path (random-walk rows keep the drawn leader).
-            ppos, pvel = _path_rows(kind, center, size, direction, s, cfg.leader_speed)
+            ppos, pvel = self._path_state(kind, center, size, direction, s)
             walk = (kind == 2)[:, None]
             leader = np.where(walk, leader, ppos)
             lvel = np.where(walk, lvel, pvel)
@@ -1185,6 +1294,30 @@ class FormationEnv:
             & (rng.random((count, self._m)) < cfg.others_slot_prob)
         )
         return slot_mode
+
+
+class _PolylinePath:
+    """A closed polyline parametrised by arc length, sampled in bulk (as
+    :meth:`swarm.trajectory.Polyline.sample`: from the first vertex, wrapping, the closing
+    segment last)."""
+
+    def __init__(self, points: ArrayLike) -> None:
+        pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+        if len(pts) < 2:
+            pts = np.array([[0.0, 0.0], [1.0, 0.0]])  # unused placeholder
+        self.points = pts
+        seg = np.roll(pts, -1, axis=0) - pts
+        self.seg_len = np.hypot(seg[:, 0], seg[:, 1])
+        self.dirs = seg / np.maximum(self.seg_len, 1e-12)[:, None]
+        self.cum = np.concatenate(([0.0], np.cumsum(self.seg_len)))
+        self.length = float(self.cum[-1])
+
+    def sample(self, s: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """Points (n, 2) [m] and unit tangents (n, 2) at arc lengths ``s`` (n,) [m]."""
+        u = np.mod(s, self.length)
+        i = np.clip(np.searchsorted(self.cum, u, side="right") - 1, 0, len(self.points) - 1)
+        along = np.clip(u - self.cum[i], 0.0, self.seg_len[i])
+        return self.points[i] + along[:, None] * self.dirs[i], self.dirs[i].copy()
 
 
 def _path_rows(

@@ -8,14 +8,19 @@ defaults to other seeds (the test set), so the exported model is never chosen on
   collision. Figures: ``success_rate``, ``collision_rate``, ``timeout_rate``,
   ``mean_steps_to_reach`` (over successes).
 - keep: each run starts the follower at its target and follows the leader for 60 s (1 200
-  steps at 20 Hz) on a circle, a square or a random path. Figures: ``keep_error_mean_m``,
-  ``keep_error_p95_m`` (distance to the target over every step of every run),
-  ``collision_rate``, and the error per path kind (``keep_error_mean_m_circle``, ...).
+  steps at 20 Hz) on a circle, a square or a random path, and with ``--polyline FILE.csv``
+  (header ``x,y``, metres, world frame: the runtime's trajectory file,
+  :func:`swarm.trajectory.load_csv`) also along that closed polyline, from a random point of it.
+  Figures: ``keep_error_mean_m``, ``keep_error_p95_m`` (distance to the target over every step
+  of every run), ``collision_rate``, and per path kind (``keep_error_mean_m_circle``,
+  ``keep_error_p95_m_circle``, ``collision_rate_circle``, ..., ``..._polyline``), each path on
+  ``episodes // (number of paths)`` runs of its own.
 """
 
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 from collections.abc import Callable
 from pathlib import Path
@@ -25,13 +30,22 @@ import numpy as np
 from numpy.typing import NDArray
 
 from swarm.config import ConfigError
+from swarm.geometry import HEADINGS
 from swarm.learn.config import TrainConfig
 from swarm.learn.env import KEEP_PATHS, FormationEnv, baseline_actions, heading_to_target_actions
 from swarm.learn.setup import make_env
+from swarm.policy.baseline import BaselineParams, BaselinePolicy
 from swarm.policy.dqn import mlp_forward
+from swarm.policy.shield import mask_of_obs, masked_argmax
+
+Polyline = tuple[tuple[float, float], ...]
+"""Vertices of a closed polyline path [m, world frame]."""
 
 VALIDATION_SEED = 987_654
 """Seed of the validation scenarios (never the default test seed of ``swarm eval``)."""
+
+BULLET_EPISODES = 20
+"""Default episodes (runs) of ``--env bullet``, about a second per reach episode."""
 
 KEEP_STEPS = 1200
 """Length of a keeping evaluation run: 60 s at 20 Hz."""
@@ -39,23 +53,64 @@ KEEP_STEPS = 1200
 ActFn = Callable[[FormationEnv, NDArray[np.float32]], NDArray[np.int64]]
 
 
-def greedy(params: dict[str, NDArray[Any]]) -> ActFn:
-    """Acting function of a Q-network: argmax of its Q-values (numpy inference)."""
+def greedy(params: dict[str, NDArray[Any]], shield: bool = False) -> ActFn:
+    """Acting function of a Q-network: argmax of its Q-values (numpy inference); with
+    ``shield`` the best action the shield allows (the mask at the end of each observation)."""
 
     def act(env: FormationEnv, obs: NDArray[np.float32]) -> NDArray[np.int64]:
-        return np.argmax(mlp_forward(params, obs), axis=-1)
+        q = mlp_forward(params, obs)
+        return masked_argmax(q, mask_of_obs(obs)) if shield else np.argmax(q, axis=-1)
 
     return act
 
 
+START_BINS_M = (0.3, 0.6, 0.9, 1.2, 1.5)
+"""Edges of the start-distance bins of ``timeout_rate_by_start_m`` [m]."""
+
+FREE_CLEARANCE_M = 0.3
+"""A step is in free space when every body's surface is farther than this [m] (and the target
+farther than 0.1 m): the best heading there is the one best aligned with the target."""
+
+
 def run_reach(env: FormationEnv, act: ActFn, seed: int) -> dict[str, Any]:
-    """Run the first episode of every env of a reach env; its outcome figures."""
+    """Run the first episode of every env of a reach env; its outcome figures.
+
+    Besides the outcome rates: ``timeout_rate_by_start_m`` (time-outs per bin of the initial
+    target distance, :data:`START_BINS_M`) and ``free_space_best_heading_rate`` (how often, in
+    free space, the action is the heading best aligned with the sensed target vector),
+    ``heading_change_rate`` (steps whose action differs from the previous one) and
+    ``timeout_closest_median_m`` (median closest approach to the target of the timed-out
+    episodes), which show whether failures come from slow approaches or from hovering.
+    """
     n = env.cfg.n_envs
-    obs, _ = env.reset(seed=seed)
+    obs, info = env.reset(seed=seed)
+    start = np.asarray(info["target_distance"], dtype=np.float64)
     outcome = np.zeros(n, dtype=np.int8)  # 0 running, 1 success, 2 collision, 3 timeout
     steps = np.zeros(n, dtype=np.int64)
+    free_steps = free_best = 0
+    closest = np.full(n, np.inf)
+    prev = np.full(n, -1, dtype=np.int64)
+    live_steps = changes = 0
     for _ in range(env.cfg.max_steps + 1):
-        obs, _, terminated, truncated, info = env.step(act(env, obs))
+        action = act(env, obs)
+        live = outcome == 0
+        live_steps += int((live & (prev >= 0)).sum())
+        changes += int((live & (prev >= 0) & (action != prev)).sum())
+        prev = np.asarray(action, dtype=np.int64)
+        target = env.raw_features[:, 2:4]
+        pos, radii, present, _ = env.bodies
+        rel = pos - env.follower_position[:, None, :]
+        surface = np.where(present, np.hypot(rel[..., 0], rel[..., 1]) - radii, np.inf)
+        free = (
+            (outcome == 0)
+            & (surface.min(axis=1) > FREE_CLEARANCE_M)
+            & (np.hypot(target[:, 0], target[:, 1]) > 0.1)
+        )
+        best = np.argmax(target @ HEADINGS.T, axis=1)
+        free_steps += int(free.sum())
+        free_best += int((free & (action == best)).sum())
+        obs, _, terminated, truncated, info = env.step(action)
+        closest = np.where(live, np.minimum(closest, info["target_distance"]), closest)
         ended = (terminated | truncated) & (outcome == 0)
         if ended.any():
             kind = np.where(info["success"], 1, np.where(info["collision"], 2, 3))
@@ -65,12 +120,23 @@ def run_reach(env: FormationEnv, act: ActFn, seed: int) -> dict[str, Any]:
             break
     outcome[outcome == 0] = 3
     success = outcome == 1
+    by_start: dict[str, float | None] = {}
+    for lo, hi in itertools.pairwise(START_BINS_M):
+        rows = (start >= lo) & (start < hi) if hi < START_BINS_M[-1] else (start >= lo)
+        key = f"{lo:g}-{hi:g}"
+        by_start[key] = float((outcome[rows] == 3).mean()) if rows.any() else None
     return {
         "episodes": n,
         "success_rate": float(success.mean()),
         "collision_rate": float((outcome == 2).mean()),
         "timeout_rate": float((outcome == 3).mean()),
         "mean_steps_to_reach": float(steps[success].mean()) if success.any() else None,
+        "timeout_rate_by_start_m": by_start,
+        "free_space_best_heading_rate": free_best / free_steps if free_steps else None,
+        "heading_change_rate": changes / live_steps if live_steps else None,
+        "timeout_closest_median_m": (
+            float(np.median(closest[outcome == 3])) if (outcome == 3).any() else None
+        ),
     }
 
 
@@ -101,22 +167,47 @@ def evaluate(
     cfg: TrainConfig, params: dict[str, NDArray[Any]], episodes: int, seed: int
 ) -> dict[str, Any]:
     """Figures of a Q-network on the task of ``cfg`` over a seeded scenario set."""
-    return evaluate_act(cfg, greedy(params), episodes, seed)
+    return evaluate_act(cfg, greedy(params, cfg.shield), episodes, seed)
 
 
-def evaluate_act(cfg: TrainConfig, act: ActFn, episodes: int, seed: int) -> dict[str, Any]:
-    """Figures of any acting function on the task of ``cfg``."""
+def evaluate_act(
+    cfg: TrainConfig, act: ActFn, episodes: int, seed: int, polyline: Polyline = ()
+) -> dict[str, Any]:
+    """Figures of any acting function on the task of ``cfg``.
+
+    ``polyline``: vertices [m, world frame] of a closed path that the keep suite adds to its
+    circle, square and random paths (ignored by reach).
+    """
     if cfg.model == "reach":
         return run_reach(make_env(cfg, episodes, seed), act, seed)
-    out = run_keep(make_env(cfg, episodes, seed, max_steps=KEEP_STEPS), act, seed)
-    for path in KEEP_PATHS:
-        env = make_env(
-            cfg, max(1, episodes // len(KEEP_PATHS)), seed, max_steps=KEEP_STEPS, keep_paths=(path,)
-        )
+    paths = (*KEEP_PATHS, "polyline") if polyline else KEEP_PATHS
+    keep: dict[str, Any] = dict(
+        max_steps=KEEP_STEPS, keep_paths=paths, keep_polyline=tuple(polyline)
+    )
+    out = run_keep(make_env(cfg, episodes, seed, **keep), act, seed)
+    for path in paths:
+        keep["keep_paths"] = (path,)
+        env = make_env(cfg, max(1, episodes // len(paths)), seed, **keep)
         figures = run_keep(env, act, seed)
         out[f"keep_error_mean_m_{path}"] = figures["keep_error_mean_m"]
         out[f"keep_error_p95_m_{path}"] = figures["keep_error_p95_m"]
+        out[f"collision_rate_{path}"] = figures["collision_rate"]
     return out
+
+
+def load_polyline(path: str, width: float, height: float) -> Polyline:
+    """The vertices of a polyline file (:func:`swarm.trajectory.load_csv`), checked to lie in
+    the ``width`` x ``height`` arena [m] of the suite."""
+    from swarm.trajectory import load_csv
+
+    points = load_csv(path).points
+    lo, hi = points.min(axis=0), points.max(axis=0)
+    if lo.min() < 0 or hi[0] > width or hi[1] > height:
+        raise ConfigError(
+            f"--polyline {path}: the path spans x {lo[0]:.3f}..{hi[0]:.3f} m, y {lo[1]:.3f}.."
+            f"{hi[1]:.3f} m, outside the {width:g} x {height:g} m arena of the suite"
+        )
+    return tuple((float(x), float(y)) for x, y in points)
 
 
 def run_eval(ns: argparse.Namespace) -> int:
@@ -125,36 +216,75 @@ def run_eval(ns: argparse.Namespace) -> int:
 
     if ns.suite not in ("reach", "keep"):
         raise ConfigError(f"--suite must be reach or keep, got {ns.suite!r}")
-    if ns.episodes < 1:
+    if ns.env not in ("numpy", "bullet"):
+        raise ConfigError(f"--env must be numpy or bullet, got {ns.env!r}")
+    episodes = ns.episodes if ns.episodes else (BULLET_EPISODES if ns.env == "bullet" else 500)
+    if episodes < 1:
         raise ConfigError(f"--episodes must be >= 1, got {ns.episodes}")
-    if ns.env != "numpy":
-        raise ConfigError("--env: only numpy is implemented so far")
     if bool(ns.model) == bool(ns.policy):
-        raise ConfigError("give exactly one of --model PATH or --policy baseline|heading")
+        raise ConfigError("give exactly one of --model PATH or --policy baseline|pursuit|heading")
     act: ActFn
+    runtime: Callable[[], Any]  # the policy as a follower runs it, for --env bullet
     if ns.model:
         try:
             params, card = load_model(Path(ns.model))
         except (ModelError, OSError) as exc:
             raise ConfigError(f"--model: {exc}") from None
-        cfg = TrainConfig(model=ns.suite, state=card["state"], encoding=card["encoding"])
-        act = greedy(params)
+
+        def runtime() -> Any:
+            from swarm.policy.dqn import DQNPolicy
+
+            return DQNPolicy((params, card))
+
+        shield = bool(card.get("shield"))
+        cfg = TrainConfig(
+            model=ns.suite, state=card["state"], encoding=card["encoding"], shield=shield
+        )
+        act = greedy(params, shield)
         name = ns.model
     else:
+        pursuit = BaselinePolicy(BaselineParams(intercept=False))
         policies: dict[str, ActFn] = {
             "baseline": lambda env, obs: baseline_actions(env),
+            "pursuit": lambda env, obs: baseline_actions(env, pursuit),
             "heading": lambda env, obs: heading_to_target_actions(env),
         }
         if ns.policy not in policies:
-            raise ConfigError(f"--policy must be baseline or heading, got {ns.policy!r}")
+            raise ConfigError(f"--policy must be baseline, pursuit or heading, got {ns.policy!r}")
         cfg = TrainConfig(model=ns.suite)
         act = policies[ns.policy]
         name = ns.policy
+        if ns.policy == "heading" and ns.env == "bullet":
+            raise ConfigError("--env bullet runs --model, --policy baseline or pursuit")
+        params_b = BaselineParams(intercept=ns.policy != "pursuit")
+
+        def runtime() -> Any:
+            return BaselinePolicy(params_b)
+
+    polyline: Polyline = ()
+    if getattr(ns, "polyline", ""):
+        if ns.suite != "keep":
+            raise ConfigError("--polyline applies to --suite keep")
+        arena = make_env(cfg, 1, 0).cfg
+        polyline = load_polyline(ns.polyline, arena.arena_width, arena.arena_height)
+    if ns.env == "bullet":
+        from swarm.learn.bullet_eval import run_bullet
+
+        keep_kw: dict[str, Any] = {}
+        if ns.suite == "keep":
+            paths = (*KEEP_PATHS, "polyline") if polyline else KEEP_PATHS
+            keep_kw = dict(max_steps=KEEP_STEPS, keep_paths=paths, keep_polyline=polyline)
+        env = make_env(cfg, episodes, ns.seed, reach_tolerance=1e-9, **keep_kw)
+        tolerance = make_env(cfg, 1, 0).cfg.reach_tolerance
+        result = run_bullet(env, [runtime() for _ in range(episodes)], ns.seed, tolerance)
+    else:
+        result = evaluate_act(cfg, act, episodes, ns.seed, polyline)
     figures = {
         "policy": name,
         "suite": ns.suite,
         "seed": ns.seed,
-        **evaluate_act(cfg, act, ns.episodes, ns.seed),
+        **({"polyline": ns.polyline} if polyline else {}),
+        **result,
     }
     if ns.json:
         print(json.dumps(figures, indent=2))

@@ -156,16 +156,24 @@ def weighted_loss(
 
 
 def ddqn_targets_np(
-    q_next_online: ArrayLike, q_next_target: ArrayLike, reward: ArrayLike, discount: ArrayLike
+    q_next_online: ArrayLike,
+    q_next_target: ArrayLike,
+    reward: ArrayLike,
+    discount: ArrayLike,
+    next_mask: ArrayLike | None = None,
 ) -> NDArray[Any]:
     """Double-DQN targets ``reward + discount * Q_target(s', argmax_a Q_online(s', a))``.
 
     Shapes: ``q_next_*`` (..., n_actions), ``reward`` and ``discount`` (...). ``discount`` is
-    ``gamma^k``, already 0 on terminated transitions (no bootstrap). Ties go to the lowest
-    action index, as in torch.
+    ``gamma^k``, already 0 on terminated transitions (no bootstrap). With ``next_mask``
+    (..., n_actions) bool, at least one True per row, the argmax runs over the allowed next
+    actions only (a shielded policy's next action). Ties go to the lowest action index, as in
+    torch.
     """
     qo = np.asarray(q_next_online)
     qt = np.asarray(q_next_target)
+    if next_mask is not None:
+        qo = np.where(np.asarray(next_mask, dtype=bool), qo, -np.inf)
     best = np.argmax(qo, axis=-1)
     value = np.take_along_axis(qt, best[..., None], axis=-1)[..., 0]
     return np.asarray(reward) + np.asarray(discount) * value
@@ -251,7 +259,8 @@ class NumpyDDQN:
         cfg = self.cfg
         q_next_target, _ = forward(self.target, batch.next_obs)
         q_next_online, _ = forward(self.params, batch.next_obs)
-        target = ddqn_targets_np(q_next_online, q_next_target, batch.reward, batch.discount)
+        mask = batch.next_obs[:, -cfg.n_actions :] > 0.5 if cfg.masked else None
+        target = ddqn_targets_np(q_next_online, q_next_target, batch.reward, batch.discount, mask)
         q, inputs = forward(self.params, batch.obs)
         loss, td, dq = weighted_loss(
             q, batch.action, target, batch.weight, cfg.loss, cfg.huber_delta

@@ -9,6 +9,7 @@ from swarm.learn.config import TrainConfig
 from swarm.learn.ddqn import DDQNConfig
 from swarm.learn.env import EnvConfig, FormationEnv
 from swarm.learn.rewards import ShapedReward
+from swarm.policy.shield import ShieldParams
 
 
 def env_config(cfg: TrainConfig, n_envs: int, seed: int, **overrides: Any) -> EnvConfig:
@@ -22,6 +23,7 @@ def env_config(cfg: TrainConfig, n_envs: int, seed: int, **overrides: Any) -> En
         max_steps=cfg.max_steps,
         velocity_lag=cfg.velocity_lag,
         shaped=ShapedReward(collision_penalty=cfg.collision_penalty),
+        shield=cfg.shield,
         seed=seed,
     )
     values.update(overrides)
@@ -46,6 +48,7 @@ def ddqn_config(cfg: TrainConfig, obs_size: int) -> DDQNConfig:
         tau=cfg.tau,
         n_step=cfg.n_step,
         seed=cfg.seed,
+        masked=cfg.shield,
     )
 
 
@@ -58,15 +61,25 @@ def learner_config(cfg: TrainConfig, obs_size: int) -> LearnerConfig:
         max_replay_ratio=cfg.max_replay_ratio,
         seed=cfg.seed,
         ddqn=ddqn_config(cfg, obs_size),
+        augment=cfg.augment,
+        state=cfg.state,
+        encoding=cfg.encoding,
+        shield=cfg.shield,
     )
 
 
 def model_card_base(cfg: TrainConfig) -> dict[str, Any]:
-    """What a follower needs to use a model: its task, state and encoding."""
+    """What a follower needs to use a model: its task, state, encoding and shield.
+
+    ``shield`` is the safety shield's prediction (:meth:`ShieldParams.card`) when the model was
+    trained with it (its input then ends with the shield's 8 mask entries and it acts by the
+    best safe heading), else ``False``.
+    """
     return {
         "model": cfg.model,
         "state": cfg.state,
         "encoding": cfg.encoding,
         "reward": cfg.reward,
+        "shield": ShieldParams().card() if cfg.shield else False,
         "n_actions": 8,
     }

@@ -108,10 +108,17 @@ class TrainingSession:
         return now >= self._next_eval, now >= self._next_checkpoint
 
     def validate(self) -> dict[str, Any]:
-        """Evaluate the current parameters on the validation set; export if best so far."""
-        self._next_eval = self.clock() + self.cfg.eval_every_s
+        """Evaluate the current parameters on the validation set; export if best so far.
+
+        The next evaluation is due ``eval_every_s`` after this one ends, or as long as this
+        one took if that is longer, so that validation never takes more than half of the
+        learner's time (a long keeping suite would otherwise starve the training).
+        """
+        started = self.clock()
         params = self.core.params()
         figures = evaluate(self.cfg, params, self.cfg.eval_episodes, VALIDATION_SEED)
+        took = self.clock() - started
+        self._next_eval = self.clock() + max(self.cfg.eval_every_s, took)
         row = {
             "time_s": round(self.elapsed, 2),
             "env_steps": self.env_steps,
@@ -144,8 +151,12 @@ class TrainingSession:
     def _write_scalars(self, row: dict[str, Any]) -> None:
         flat = {k: v for k, v in row.items() if isinstance(v, int | float)}
         new = not self._log.exists()
+        fields = list(flat)
+        if not new:  # keep the file's columns (a missing figure stays empty, a new one is left out)
+            with open(self._log, newline="") as f:
+                fields = next(csv.reader(f), fields)
         with open(self._log, "a", newline="") as f:
-            w = csv.DictWriter(f, fieldnames=list(flat))
+            w = csv.DictWriter(f, fieldnames=fields, extrasaction="ignore")
             if new:
                 w.writeheader()
             w.writerow(flat)

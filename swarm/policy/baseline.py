@@ -29,9 +29,10 @@ safe, the heading with the largest minimum clearance over its path wins (brake a
 attraction + repulsion. The attraction has magnitude ``speed`` and points along the intercept
 course: the velocity ``w`` with ``|w| = speed`` for which ``w - v_ref`` points at the target
 (constant-bearing pursuit of a moving target; plain pursuit when the reference is faster than
-``speed``). The repulsion of each body whose clearance is below ``influence_radius`` points away
-from it with magnitude ``repulsion_gain * speed * (1 - clearance / influence_radius)^2`` (clearance
-clipped at 0), plus, for bodies ahead, a tangential part ``tangential_gain`` times as large that
+``speed``, or with ``intercept=False``: ``swarm eval --policy pursuit``). The repulsion of
+each body whose clearance is below ``influence_radius`` points away from it with magnitude
+``repulsion_gain * speed * (1 - clearance / influence_radius)^2`` (clearance clipped at 0),
+plus, for bodies ahead, a tangential part ``tangential_gain`` times as large that
 steers round the side the attraction already lies on (to the right when dead ahead: two
 followers meeting head-on both keep right and pass).
 
@@ -77,6 +78,9 @@ class BaselineParams:
     """Tangential (steer-round) part of the repulsion of a body ahead, relative to it [-]."""
     keeping_gain: float = 5.0
     """Target-error feedback gain of keeping [1/s]."""
+    intercept: bool = True
+    """Reaching attraction along the intercept course of the moving target (else plain pursuit:
+    straight at the target's current position)."""
     keeping_max_speed_fraction: float = 0.95
     """The keeping desired velocity is clipped to this fraction of ``speed * cos(pi/8)`` (the
     largest speed the 8 headings can realise in every direction) [-]."""
@@ -244,7 +248,8 @@ class BaselinePolicy:
         if obs.mode == "keeping":
             cost = keeping_cost(obs, self.params)
             return int(np.argmin(np.where(safe, cost, np.inf)))
-        attraction = intercept_direction(obs.target, obs.reference_velocity, obs.speed)
+        velocity = obs.reference_velocity if self.params.intercept else np.zeros(2)
+        attraction = intercept_direction(obs.target, velocity, obs.speed)
         force = attraction + repulsion(obs, attraction, self.params)
         score = HEADINGS @ force
         return int(np.argmax(np.where(safe, score, -np.inf)))

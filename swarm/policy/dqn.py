@@ -6,7 +6,9 @@ A model is the pair written by :func:`swarm.learn.modelio.save_model`: float32 w
 an :class:`~swarm.policy.base.Observation` becomes the network input (through
 :func:`swarm.policy.features.features_of` and :func:`~swarm.policy.features.encode`, the same
 code the training environment uses). The action is the argmax of the Q-values (ties to the lowest
-index, as in training).
+index, as in training). A card with a ``shield`` entry (a model trained with the safety shield,
+:mod:`swarm.policy.shield`) makes the input the encoded state followed by the shield's mask of
+the observation, and the action the best *safe* one (the masked argmax), as in training.
 
 Importing this module does not import torch (a test checks it): robot processes stay light.
 """
@@ -23,7 +25,8 @@ from numpy.typing import ArrayLike, NDArray
 from swarm.geometry import N_ACTIONS
 from swarm.learn.modelio import ModelError, load_model
 from swarm.policy.base import Observation
-from swarm.policy.features import ENCODINGS, STATE_KINDS, encode, features_of, state_size
+from swarm.policy.features import ENCODINGS, STATE_KINDS, encode, encoded_size, features_of
+from swarm.policy.shield import ShieldParams, masked_argmax, shield_mask, with_mask
 
 F32 = NDArray[np.float32]
 Layers = list[tuple[F32, F32]]
@@ -80,8 +83,9 @@ class DQNPolicy:
 
     ``DQNPolicy(path)`` loads ``<name>.safetensors`` and ``<name>.json``;
     ``DQNPolicy((params, card))`` uses them as given. The card must name ``state`` and
-    ``encoding``; the network's input must be ``state_size(state)`` wide and its output
-    :data:`~swarm.geometry.N_ACTIONS` (8). Every problem is a :class:`ModelError`.
+    ``encoding``; the network's input must be ``encoded_size(state, encoding)`` wide (8
+    more with a shield) and its output :data:`~swarm.geometry.N_ACTIONS` (8). Every problem
+    is a :class:`ModelError`.
     """
 
     def __init__(
@@ -103,15 +107,23 @@ class DQNPolicy:
             raise ModelError(
                 f"{source}: card 'encoding' must be one of {ENCODINGS}, got {encoding!r}"
             )
+        shield = card.get("shield")
+        try:
+            self.shield: ShieldParams | None = (
+                None if shield in (None, False) else ShieldParams.from_card(shield)
+            )
+            """The shield the model was trained with (None: none)."""
+        except (TypeError, ValueError) as exc:
+            raise ModelError(f"{source}: card 'shield': {exc}") from None
         layers = mlp_layers(params)
         for i, (w, b) in enumerate(layers):
             if not (np.all(np.isfinite(w)) and np.all(np.isfinite(b))):
                 raise ModelError(f"{source}: fc{i} has non-finite values")
         d_in, d_out = layers[0][0].shape[1], layers[-1][0].shape[0]
-        if d_in != state_size(state):
-            raise ModelError(
-                f"{source}: input size {d_in}, state {state!r} has {state_size(state)}"
-            )
+        want = encoded_size(state, encoding) + (N_ACTIONS if self.shield is not None else 0)
+        if d_in != want:
+            what = f"state {state!r}" + (" with the shield" if self.shield is not None else "")
+            raise ModelError(f"{source}: input size {d_in}, {what} has {want}")
         if d_out != N_ACTIONS:
             raise ModelError(f"{source}: {d_out} outputs, expected {N_ACTIONS} actions")
         self.state: str = state
@@ -123,17 +135,28 @@ class DQNPolicy:
         self._layers = layers
         self.name = name or str(card.get("name") or "dqn")
 
+    def safe_actions(self, obs: Observation) -> NDArray[np.bool_]:
+        """The shield's safe headings in ``obs``, (8,) bool (all True without a shield)."""
+        if self.shield is None:
+            return np.ones(N_ACTIONS, dtype=bool)
+        return shield_mask(obs, self.shield)
+
     def features(self, obs: Observation) -> F32:
-        """The network input for ``obs``, shape (state_size,), float32."""
-        return encode(features_of(obs, self.state), self.encoding)
+        """The network input for ``obs``, shape (input size,), float32."""
+        x = encode(features_of(obs, self.state), self.encoding)
+        return x if self.shield is None else with_mask(x, self.safe_actions(obs))
 
     def q_values(self, obs: Observation) -> F32:
         """Q-values of the 8 actions in ``obs``, shape (8,)."""
         return _forward(self._layers, self.features(obs))
 
     def act(self, obs: Observation) -> int:
-        """Greedy action 0..7 (heading ``index * pi/4``)."""
-        return int(np.argmax(self.q_values(obs)))
+        """Greedy action 0..7 (heading ``index * pi/4``); with a shield the best safe one."""
+        if self.shield is None:
+            return int(np.argmax(self.q_values(obs)))
+        mask = self.safe_actions(obs)
+        x = with_mask(encode(features_of(obs, self.state), self.encoding), mask)
+        return int(masked_argmax(_forward(self._layers, x), mask))
 
     def reset(self) -> None:
         """Nothing to forget: the policy is stateless."""

@@ -8,7 +8,7 @@ A learned policy sees an :class:`~swarm.policy.base.Observation` through two ste
    o2_x, o2_y(, vref_x, vref_y)]``: four vectors from the follower [m, world frame] and, for
    ``extended``, the reference robot's estimated velocity [m/s, world frame].
 2. :func:`encode`: a fixed scaling of that vector into roughly [-1, 1], float32, the network's
-   input. Two encodings (same length as the raw vector):
+   input. Three encodings (:func:`encoded_size` long):
 
    - ``"polar"``: each of the 4 position vectors becomes ``(angle / pi, min(distance, 2 m) / 2 m)``
      with ``angle = atan2(y, x)`` in [-pi, pi] (world frame; a zero vector has angle 0), so
@@ -19,6 +19,11 @@ A learned policy sees an :class:`~swarm.policy.base.Observation` through two ste
      with it all the same.
    - ``"cartesian"``: positions divided by 2 m, the velocity by 0.2 m/s, not clipped (the far
      placeholder at 5 m reads as 2.5).
+   - ``"unit"``: each position vector becomes three numbers, its direction ``(cos angle,
+     sin angle)`` (``(1, 0)`` for a zero vector) and ``min(distance, 2 m) / 2 m``; the velocity
+     as in ``polar``. 12 numbers for ``paper``, 14 for ``extended``. The direction is continuous
+     (no jump at the -x axis) and a heading's alignment with it, ``cos(angle - heading)``, is
+     linear in the input, while the distance stays apart from it as in ``polar``.
 
 The training environment (:class:`swarm.learn.env.FormationEnv`) computes the raw vector in bulk
 with the same rules and calls the same :func:`encode`, so a policy trained there sees at run time
@@ -36,12 +41,12 @@ from numpy.typing import ArrayLike, NDArray
 from swarm.policy.base import Observation, extended_features, paper_features
 
 StateKind = Literal["paper", "extended"]
-Encoding = Literal["cartesian", "polar"]
+Encoding = Literal["cartesian", "polar", "unit"]
 
 STATE_KINDS: tuple[StateKind, ...] = ("paper", "extended")
 """Raw state layouts: the paper's 8 numbers, or those plus the reference velocity (10)."""
 
-ENCODINGS: tuple[Encoding, ...] = ("cartesian", "polar")
+ENCODINGS: tuple[Encoding, ...] = ("cartesian", "polar", "unit")
 """Scalings of the raw state into the network input."""
 
 N_POSITION_VECTORS = 4
@@ -65,6 +70,14 @@ def state_size(kind: str) -> int:
         raise ValueError(f"state kind must be one of {STATE_KINDS}, got {kind!r}") from None
 
 
+def encoded_size(kind: str, encoding: str) -> int:
+    """Length of the network input of ``kind`` under ``encoding``: :func:`state_size`, or for
+    ``unit`` one more number per position vector (12 and 14)."""
+    if encoding not in ENCODINGS:
+        raise ValueError(f"encoding must be one of {ENCODINGS}, got {encoding!r}")
+    return state_size(kind) + (N_POSITION_VECTORS if encoding == "unit" else 0)
+
+
 def encode(raw: ArrayLike, encoding: str) -> NDArray[np.float32]:
     """Scale raw states into the network input (see the module docstring).
 
@@ -75,7 +88,7 @@ def encode(raw: ArrayLike, encoding: str) -> NDArray[np.float32]:
         encoding: ``"polar"`` or ``"cartesian"``.
 
     Returns:
-        A new float32 array of the same shape.
+        A new float32 array, shape (..., :func:`encoded_size`).
 
     Raises:
         ValueError: on an unknown encoding or a last dimension other than 8 or 10.
@@ -85,6 +98,23 @@ def encode(raw: ArrayLike, encoding: str) -> NDArray[np.float32]:
     if d not in (8, 10):
         raise ValueError(f"raw state must have last dimension 8 or 10, got shape {x.shape}")
     n_pos = 2 * N_POSITION_VECTORS
+    if encoding == "unit":
+        px = x[..., 0:n_pos:2]
+        py = x[..., 1:n_pos:2]
+        dist = np.hypot(px, py)
+        zero = dist < 1e-12
+        safe = np.where(zero, 1.0, dist)
+        unit = np.empty((*x.shape[:-1], 3 * N_POSITION_VECTORS + d - n_pos), dtype=np.float32)
+        unit[..., 0 : 3 * N_POSITION_VECTORS : 3] = np.where(zero, 1.0, px / safe)
+        unit[..., 1 : 3 * N_POSITION_VECTORS : 3] = np.where(zero, 0.0, py / safe)
+        unit[..., 2 : 3 * N_POSITION_VECTORS : 3] = (
+            np.minimum(dist, POSITION_SCALE_M) / POSITION_SCALE_M
+        )
+        if d > n_pos:
+            unit[..., 3 * N_POSITION_VECTORS :] = np.clip(
+                x[..., n_pos:] / VELOCITY_SCALE_MPS, -1.0, 1.0
+            )
+        return unit
     out = np.empty(x.shape, dtype=np.float32)
     if encoding == "polar":
         px = x[..., 0:n_pos:2]

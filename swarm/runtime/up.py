@@ -58,7 +58,7 @@ class UpConfig:
     formation: str = opt("triangle", "triangle, line, column, wedge, grid, or a JSON/YAML file")
     spacing: float = opt(0.3, "spacing of built-in formations [m]")
     trajectory: str = opt("circle", "leader path: circle, square, or a CSV file with header x,y")
-    policy: str = opt("baseline", "follower policy")
+    policy: str = opt("dqn", "follower policy: dqn (the models in models/) or baseline")
     camera: str = opt(
         "truth",
         "positions from: truth (simulator ground truth plus modelled errors) or synthetic "

@@ -46,6 +46,33 @@ def _params_msg(core: LearnerCore) -> bytes:
     return encode(Params(seq=0, t=time.time(), version=core.updates, **Params.pack(core.params())))
 
 
+def test_a_shielded_actor_takes_only_safe_actions_and_the_learner_masks() -> None:
+    from swarm.learn.setup import learner_config
+    from swarm.policy.shield import mask_of_obs
+
+    cfg = TrainConfig(n_envs=64, shield=True, encoding="polar", learning_starts=256)
+    env = make_env(cfg, 64, seed=2)
+    assert env.observation_size == 16
+    actor = Actor(env, ActorConfig(index=0, n_actors=1, batch_transitions=256), seed=2)
+    core = LearnerCore(learner_config(cfg, env.observation_size))
+    assert core.learner.cfg.masked
+    for with_params in (False, True):
+        if with_params:
+            actor.set_params(core.params(), 0)
+        for _ in range(30):
+            obs = env.last_obs
+            for _ in range(4):  # epsilon 0.4: random and greedy actions both
+                a = actor.act(obs)
+                assert mask_of_obs(obs)[np.arange(64), a].all()
+            actor.step()
+    batch = actor.collect()
+    assert batch["obs"].shape == (256, 16)
+    assert mask_of_obs(batch["obs"])[np.arange(256), batch["action"]].all()
+    core.ingest(batch)
+    assert core.can_update()
+    assert np.isfinite(core.update())
+
+
 def test_actor_and_learner_exchange_through_messages() -> None:
     cfg = TrainConfig(n_envs=32)
     env = make_env(cfg, 32, seed=1)
@@ -164,6 +191,39 @@ def test_learner_and_actor_agents_over_loopback_zenoh(router: str, tmp_path: Pat
     assert set(params) and all(np.isfinite(v).all() for v in params.values())
 
 
+def test_an_actor_that_joins_after_the_first_parameters_still_gets_them(
+    router: str, tmp_path: Path
+) -> None:
+    # Before its first updates the learner has only its initial parameters to publish; an actor
+    # that subscribes after that publication must not wait for ever (nor the learner for it).
+    from agents import actor as actor_agent
+    from agents import learner as learner_agent
+    from swarm.config import BusConfig
+
+    cfg = TrainConfig(
+        n_envs=32, learning_starts=500, steps=4_000, eval_every_s=60.0, eval_episodes=5,
+        out=str(tmp_path / "run"), actors=1,
+    )  # fmt: skip
+    bus = BusConfig(connect=(router,))
+    stop = threading.Event()
+    results: dict[str, int] = {}
+    learner = threading.Thread(
+        target=lambda: results.update(learner=learner_agent.main(bus, cfg, stop))
+    )
+    learner.start()
+    time.sleep(2.0)  # the learner's first publication has long gone
+    actor = threading.Thread(
+        target=lambda: results.update(actor=actor_agent.main(bus, cfg, 0, stop))
+    )
+    actor.start()
+    learner.join(timeout=60)
+    finished = not learner.is_alive()
+    stop.set()
+    learner.join(timeout=30)
+    actor.join(timeout=30)
+    assert finished and results.get("learner") == 0, results
+
+
 def test_paper_preset() -> None:
     from swarm.learn.config import PAPER_PRESET, with_preset
 
@@ -185,3 +245,6 @@ def test_paper_preset() -> None:
         "paper",
     )
     assert with_preset(TrainConfig(batch_size=256)).batch_size == 256
+    paper = with_preset(TrainConfig(preset="paper", shield=True, augment=True, encoding="unit"))
+    assert not paper.shield and not paper.augment  # the paper had neither
+    assert paper.encoding == "polar"  # its 8-number state: bearing and distance of 4 vectors

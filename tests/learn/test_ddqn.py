@@ -17,6 +17,7 @@ from swarm.learn.ddqn import (
 )
 from swarm.learn.numpy_mlp import ddqn_targets_np, init_params, param_names
 from swarm.learn.replay import Batch, PrioritizedReplay
+from swarm.policy.dqn import mlp_forward
 
 ENGINES = ("fused", "autograd")
 
@@ -64,6 +65,54 @@ def test_torch_and_numpy_twins_agree_on_random_inputs() -> None:
     )
     assert y_t.numpy() == pytest.approx(y_np, abs=1e-6)
     assert y_np[:10] == pytest.approx(r[:10] + d[:10] * qt[:10, 3], abs=1e-6)
+
+
+def test_masked_ddqn_target_chooses_among_the_allowed_next_actions() -> None:
+    q_online = np.array([[1.0, 5.0, 2.0], [0.0, -1.0, 3.0]])
+    q_target = np.array([[10.0, 0.5, 3.0], [7.0, 8.0, -2.0]])
+    reward = np.array([1.0, 2.0])
+    discount = np.array([0.9, 0.5])
+    # The online favourites (1 and 2) are unsafe: the argmax falls to 2 and 0.
+    mask = np.array([[True, False, True], [True, True, False]])
+    y = ddqn_targets(q_online, q_target, reward, discount, mask)
+    assert y == pytest.approx([1.0 + 0.9 * 3.0, 2.0 + 0.5 * 7.0])
+    yt = ddqn_targets(
+        torch.tensor(q_online),
+        torch.tensor(q_target),
+        torch.tensor(reward),
+        torch.tensor(discount),
+        torch.tensor(mask),
+    )
+    assert yt.numpy() == pytest.approx(y)
+    # An all-allowed mask is the plain target; no bootstrap on termination either way.
+    assert ddqn_targets(q_online, q_target, reward, discount, np.ones((2, 3), bool)) == (
+        pytest.approx(ddqn_targets(q_online, q_target, reward, discount))
+    )
+    assert ddqn_targets(q_online, q_target, reward, 0 * discount, mask) == pytest.approx(reward)
+
+
+@pytest.mark.parametrize("engine", ENGINES)
+def test_a_masked_learner_reads_the_mask_from_the_next_states(engine: str) -> None:
+    from swarm.learn.numpy_mlp import NumpyDDQN
+
+    rng = np.random.default_rng(7)
+    cfg = DDQNConfig(obs_size=16, masked=True, engine=engine, target_update="soft", lr=1e-3)
+    learner = DDQNLearner(cfg)
+    reference = NumpyDDQN(cfg)
+    for _ in range(5):
+        batch = random_batch(rng, obs_size=16)
+        mask = rng.random((64, 8)) < 0.5
+        mask[np.arange(64), rng.integers(0, 8, 64)] = True
+        batch.next_obs[:, 8:] = mask
+        q_next_online = learner.q_values(batch.next_obs)
+        q_next_target = mlp_forward(learner.target_params(), batch.next_obs)
+        want = ddqn_targets_np(q_next_online, q_next_target, batch.reward, batch.discount, mask)
+        q_sa = learner.q_values(batch.obs)[np.arange(64), batch.action]
+        result = learner.update(batch)
+        assert result.td_error == pytest.approx(want - q_sa, abs=1e-4)
+        assert reference.update(batch).td_error == pytest.approx(result.td_error, abs=1e-4)
+    with pytest.raises(ValueError, match="mask"):
+        DDQNConfig(obs_size=8, masked=True)
 
 
 # --------------------------------------------------------------------------- the network

@@ -13,6 +13,7 @@ from swarm.policy.features import (
     STATE_KINDS,
     encode,
     encoded_features,
+    encoded_size,
     features_of,
     state_size,
 )
@@ -23,9 +24,13 @@ RAW = np.array([1.0, 0.0, 0.0, 1.0, -1.0, 0.0, 0.0, -3.0, 0.1, -0.3])
 
 def test_state_sizes_and_names() -> None:
     assert STATE_KINDS == ("paper", "extended")
-    assert ENCODINGS == ("cartesian", "polar")
+    assert ENCODINGS == ("cartesian", "polar", "unit")
     assert state_size("paper") == 8
     assert state_size("extended") == 10
+    assert [encoded_size(k, "unit") for k in STATE_KINDS] == [12, 14]
+    assert encoded_size("extended", "polar") == 10
+    with pytest.raises(ValueError):
+        encoded_size("paper", "log")
     with pytest.raises(ValueError):
         state_size("full")
 
@@ -46,13 +51,23 @@ def test_cartesian_by_hand() -> None:
     assert out.dtype == np.float32
 
 
+def test_unit_by_hand() -> None:
+    out = encode(RAW, "unit")
+    # (cos, sin, min(d, 2)/2) per vector; velocity / 0.2 clipped to [-1, 1].
+    expected = [1, 0, 0.5, 0, 1, 0.5, -1, 0, 0.5, 0, -1, 1.0, 0.5, -1.0]
+    np.testing.assert_allclose(out, expected, atol=1e-7)
+    assert out.dtype == np.float32
+    np.testing.assert_allclose(encode(np.zeros(8), "unit")[:3], [1.0, 0.0, 0.0])  # zero vector
+
+
 @pytest.mark.parametrize("encoding", ENCODINGS)
 @pytest.mark.parametrize("size", [8, 10])
 def test_vectorised_over_leading_dims(encoding: str, size: int) -> None:
     rng = np.random.default_rng(0)
     raw = rng.normal(0.0, 1.0, (3, 4, size))
     out = encode(raw, encoding)
-    assert out.shape == raw.shape
+    kind = "paper" if size == 8 else "extended"
+    assert out.shape == (*raw.shape[:-1], encoded_size(kind, encoding))
     for i in range(3):
         for j in range(4):
             np.testing.assert_array_equal(out[i, j], encode(raw[i, j], encoding))

@@ -22,6 +22,9 @@ from swarm.tracking.frames import frame_fields
 
 pytestmark = pytest.mark.slow
 
+WRONG_FRAMES = 5
+"""Valid frames of the wrong size that the test publishes among the simulator's."""
+
 sys.path.insert(0, str(Path(__file__).parent))
 from test_up import finish, start_up, wait_for, wait_processes  # noqa: E402
 
@@ -44,7 +47,9 @@ def test_formation_runs_through_the_camera_pipeline(tmp_path: Path, endpoint: st
             bus.session.put(key, payload)
         wrong = bus.publisher(key, Frame)
         small = np.zeros((480, 640), dtype=np.uint8)
-        wrong.send(cam="cam0", index=0, stamp=time.time(), **frame_fields(small))
+        for i in range(WRONG_FRAMES):
+            wrong.send(cam="cam0", index=i, stamp=time.time(), **frame_fields(small))
+            time.sleep(0.2)
     rc, _, stderr = finish(proc)
     assert rc == 0, stderr
     m = json.loads((out / "metrics.json").read_text())
@@ -54,7 +59,8 @@ def test_formation_runs_through_the_camera_pipeline(tmp_path: Path, endpoint: st
     assert m["formation_error_m"]["mean"] < 0.05  # generous: measured ~0.004 m
     tracker = m["tracker"]
     assert tracker["identified"] == 3 and tracker["frames"] > 300, tracker
-    assert tracker["bad_frames"] == 1, tracker
+    # Frames are latest-value: a newer frame may replace a bad one before it is read.
+    assert 1 <= tracker["bad_frames"] <= WRONG_FRAMES, tracker
     assert m["dropped_by_process"]["tracker/tracker"] == len(garbage)
     assert (out / "calibration.json").exists()
     pngs = sorted(debug.glob("frame-*.png"))

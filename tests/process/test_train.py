@@ -53,12 +53,14 @@ def test_tiny_training_run_gives_a_loadable_model(tmp_path: Path, endpoint: str)
     assert proc.returncode == 0, err.decode()[-3000:]
     params, card = load_model(out / "model.safetensors")
     assert card["model"] == "reach" and card["state"] == "paper"
+    assert card["encoding"] == "unit" and card["shield"]  # the measured defaults
     assert card["train"]["actors"] == 2 and card["env_steps"] >= 2000
     assert "validation" in card and 0.0 <= card["validation"]["success_rate"] <= 1.0
     summary = json.loads((out / "summary.json").read_text())
     assert summary["env_steps"] >= 60000 and summary["updates"] > 0
     # A follower can use it with numpy alone.
-    assert mlp_forward(params, np.zeros((3, 8), dtype=np.float32)).shape == (3, 8)
+    width = 12 + 8  # unit-encoded paper state, then the shield's mask
+    assert mlp_forward(params, np.zeros((3, width), dtype=np.float32)).shape == (3, 8)
     obs = build_observation((0.5, 0.0), (0.0, -0.3), np.zeros((0, 2)), np.zeros(0))
     assert 0 <= DQNPolicy(out / "model.safetensors").act(obs) < 8
 

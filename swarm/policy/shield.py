@@ -1,0 +1,168 @@
+"""The safety shield of the learned policies: which of the 8 headings are safe right now.
+
+The shield is the baseline's lag-aware safety filter (:func:`swarm.policy.baseline.
+predicted_clearance`) turned into an *action mask*: heading ``a`` is safe when its predicted path
+over the next ``lookahead_steps`` control periods keeps every sensed body at its safe distance
+(robots ``safety_distance`` centre to centre, a cylinder of radius r ``r + robot_radius +
+margin``), the follower's velocity lagging its command through the first-order loop (``tau``)
+from its estimated own velocity, the reference moving with its estimated velocity, every other
+body at rest. When no heading is safe, the one with the largest smallest clearance is the only
+one allowed (brake and back off, as the baseline does), so a mask always allows one action.
+
+A shielded Q-network acts by the *masked argmax* (the best safe action) and learns with the mask
+of the next state in its Double-DQN target (:func:`swarm.learn.ddqn.ddqn_targets`), so it
+learns the values of the shielded policy it runs as. The mask travels with the state: a shielded
+observation is the encoded state followed by the 8 mask entries (1.0 safe, 0.0 unsafe), which
+the network also reads (it tells of bodies beyond the two nearest and of the follower's lag).
+
+Two implementations that agree (a test checks it): :func:`shield_mask` on one runtime
+:class:`~swarm.policy.base.Observation` (the follower process), :func:`shield_masks` on arrays
+of many (the training environment). Pure numpy.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from swarm.geometry import HEADINGS, N_ACTIONS
+from swarm.policy.base import Observation
+from swarm.policy.baseline import BaselineParams, predicted_clearance
+
+BoolArray = NDArray[np.bool_]
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class ShieldParams:
+    """Prediction of the shield; the defaults are the baseline's (20 Hz, tau 0.15 s)."""
+
+    tau: float = 0.15
+    """Assumed time constant of the follower's velocity loop [s]."""
+    lookahead_steps: int = 4
+    """Control periods of predicted path checked [-]."""
+    substeps: int = 2
+    """Path samples per control period [-]."""
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.tau) and self.tau > 0):
+            raise ValueError(f"ShieldParams.tau must be positive, got {self.tau}")
+        if self.lookahead_steps < 1 or self.substeps < 1:
+            raise ValueError("ShieldParams.lookahead_steps and substeps must be >= 1")
+
+    def card(self) -> dict[str, Any]:
+        """The shield's entry of a model card."""
+        return {"tau": self.tau, "lookahead_steps": self.lookahead_steps, "substeps": self.substeps}
+
+    @classmethod
+    def from_card(cls, entry: Any) -> ShieldParams:
+        """Inverse of :meth:`card` (``True`` means the defaults)."""
+        if entry is True:
+            return cls()
+        if not isinstance(entry, dict):
+            raise ValueError(f"shield entry must be true or a mapping, got {entry!r}")
+        return cls(
+            tau=float(entry.get("tau", 0.15)),
+            lookahead_steps=int(entry.get("lookahead_steps", 4)),
+            substeps=int(entry.get("substeps", 2)),
+        )
+
+
+def _mask_of(clearance: FloatArray) -> BoolArray:
+    """Safe where clearance >= 0; where none is, only the argmax (ties to the lowest index)."""
+    safe = clearance >= 0.0
+    none = ~safe.any(axis=-1)
+    if none.any():
+        best = np.argmax(clearance[none], axis=-1)
+        fallback = np.zeros((int(none.sum()), clearance.shape[-1]), dtype=bool)
+        fallback[np.arange(len(best)), best] = True
+        safe[none] = fallback
+    out: BoolArray = safe
+    return out
+
+
+def shield_mask(obs: Observation, params: ShieldParams | None = None) -> BoolArray:
+    """Safe headings of one observation, shape (8,) bool (at least one True)."""
+    p = params if params is not None else ShieldParams()
+    bp = BaselineParams(tau=p.tau, lookahead_steps=p.lookahead_steps, substeps=p.substeps)
+    return _mask_of(predicted_clearance(obs, bp))
+
+
+def shield_masks(
+    rel: ArrayLike,
+    radii: ArrayLike,
+    present: ArrayLike,
+    static: ArrayLike,
+    reference_velocity: ArrayLike,
+    own_velocity: ArrayLike,
+    *,
+    dt: float,
+    speed: float,
+    safety_distance: float,
+    robot_radius: float,
+    params: ShieldParams | None = None,
+) -> BoolArray:
+    """Safe headings of n followers at once, shape (n, 8) bool: :func:`shield_mask` in bulk.
+
+    Args:
+        rel: vectors follower -> bodies, (n, B, 2) [m, world frame]; body 0 is the reference
+            (it moves with ``reference_velocity``, the others are assumed at rest).
+        radii: body radii, (n, B) [m].
+        present: which bodies are sensed, (n, B) bool.
+        static: which bodies are cylinders (else robots), (n, B) bool.
+        reference_velocity: estimated reference velocities, (n, 2) [m/s, world frame].
+        own_velocity: estimated own velocities, (n, 2) [m/s, world frame].
+        dt, speed, safety_distance, robot_radius: as in :class:`Observation`.
+        params: the prediction (default :class:`ShieldParams`).
+    """
+    p = params if params is not None else ShieldParams()
+    r = np.asarray(rel, dtype=np.float64)
+    n, b = r.shape[:2]
+    rad = np.asarray(radii, dtype=np.float64)
+    vis = np.asarray(present, dtype=bool)
+    stat = np.asarray(static, dtype=bool)
+    v0 = np.asarray(own_velocity, dtype=np.float64).reshape(n, 1, 1, 2)
+    m = p.lookahead_steps * p.substeps
+    t = dt / p.substeps * np.arange(1, m + 1)  # (m,)
+    decay = np.exp(-t / p.tau)[None, None, :, None]
+    u = (HEADINGS * speed)[None, :, None, :]  # (1, 8, 1, 2)
+    tt = t[None, None, :, None]
+    path = u * tt + (v0 - u) * p.tau * (1.0 - decay)  # (n, 8, m, 2)
+    vel = np.zeros((n, b, 2))
+    vel[:, 0] = np.asarray(reference_velocity, dtype=np.float64)
+    bodies = r[:, :, None, :] + vel[:, :, None, :] * t[None, None, :, None]  # (n, B, m, 2)
+    diff = bodies[:, None] - path[:, :, None]  # (n, 8, B, m, 2)
+    dist = np.sqrt(diff[..., 0] ** 2 + diff[..., 1] ** 2)
+    margin = max(safety_distance - 2.0 * robot_radius, 0.0)
+    safe_d = np.where(stat, rad + robot_radius + margin, safety_distance)  # (n, B)
+    clearance = dist.min(axis=-1) - safe_d[:, None, :]  # (n, 8, B)
+    clearance = np.where(vis[:, None, :], clearance, np.inf).min(axis=-1)  # (n, 8)
+    return _mask_of(clearance)
+
+
+def masked_argmax(q: ArrayLike, mask: ArrayLike) -> NDArray[np.int64]:
+    """Index of the largest ``q`` among the ``mask``-allowed actions, (...,) int.
+
+    Shapes: ``q`` (..., 8), ``mask`` (..., 8) bool with at least one True per row (ties to the
+    lowest index, as :func:`numpy.argmax`).
+    """
+    qq = np.asarray(q)
+    out: NDArray[np.int64] = np.argmax(np.where(np.asarray(mask, dtype=bool), qq, -np.inf), axis=-1)
+    return out
+
+
+def mask_of_obs(obs: ArrayLike) -> BoolArray:
+    """The mask carried in the last 8 entries of shielded observations, (..., 8) bool."""
+    out: BoolArray = np.asarray(obs)[..., -N_ACTIONS:] > 0.5
+    return out
+
+
+def with_mask(features: ArrayLike, mask: ArrayLike) -> NDArray[np.float32]:
+    """A shielded observation: ``features`` (..., d) followed by ``mask`` (..., 8) as 1.0/0.0."""
+    f = np.asarray(features, dtype=np.float32)
+    mk = np.asarray(mask, dtype=np.float32)
+    return np.concatenate([f, mk], axis=-1)

@@ -1,0 +1,88 @@
+"""The evaluation suites in the PyBullet world (``swarm eval --env bullet``)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+import pytest
+
+from swarm.learn.bullet_eval import run_bullet
+from swarm.learn.env import EnvConfig, FormationEnv
+from swarm.learn.evaluate import run_eval
+from swarm.policy.base import Observation
+from swarm.policy.baseline import BaselinePolicy
+
+pytest.importorskip("pybullet")
+
+
+class East:
+    """Always heading 0 (east)."""
+
+    name = "east"
+
+    def act(self, obs: Observation) -> int:
+        return 0
+
+    def reset(self) -> None:
+        """Stateless."""
+
+
+def test_reach_in_the_world_succeeds_like_the_numpy_suite() -> None:
+    env = FormationEnv(EnvConfig(n_envs=6, seed=2, reach_tolerance=1e-9))
+    figures = run_bullet(env, [BaselinePolicy() for _ in range(6)], 2)
+    assert figures["env"] == "bullet" and figures["episodes"] == 6
+    rates = figures["success_rate"] + figures["collision_rate"] + figures["timeout_rate"]
+    assert rates == pytest.approx(1.0)
+    assert figures["success_rate"] >= 0.5
+
+
+def test_contacts_in_the_world_are_collisions() -> None:
+    # A small empty arena: heading east, every follower reaches its target or the east wall.
+    cfg = EnvConfig(
+        n_envs=6,
+        seed=1,
+        arena_width=1.0,
+        arena_height=1.0,
+        reach_distance=(0.3, 0.4),
+        offset_range=(0.2, 0.25),
+        formation_offset_prob=0.0,
+        n_others=0,
+        n_obstacles=0,
+        reach_tolerance=1e-9,
+    )
+    figures = run_bullet(FormationEnv(cfg), [East() for _ in range(6)], 1)
+    assert figures["timeout_rate"] == 0.0
+    assert figures["collision_rate"] > 0.0
+
+
+def test_keep_in_the_world_along_a_polyline() -> None:
+    points = ((0.8, 0.6), (1.7, 0.7), (1.2, 1.4))
+    cfg = EnvConfig(
+        n_envs=2,
+        task="keep",
+        keep_paths=("polyline",),
+        keep_polyline=points,
+        max_steps=100,
+        seed=4,
+        reach_tolerance=1e-9,
+    )
+    figures = run_bullet(FormationEnv(cfg), [BaselinePolicy(), BaselinePolicy()], 4)
+    assert figures["runs"] == 2 and figures["collision_rate"] == 0.0
+    assert 0.0 <= figures["keep_error_mean_m"] < 0.03
+
+
+def test_eval_bullet_prints_clean_json(capsys: pytest.CaptureFixture[str]) -> None:
+    ns = argparse.Namespace(
+        model="",
+        policy="pursuit",
+        suite="reach",
+        episodes=2,
+        seed=3,
+        env="bullet",
+        json=True,
+        polyline="",
+    )
+    assert run_eval(ns) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["env"] == "bullet" and out["episodes"] == 2 and out["policy"] == "pursuit"

@@ -1,0 +1,118 @@
+"""Evaluation suites: the keep suite along a polyline file, the eval command's checks."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from swarm.config import ConfigError
+from swarm.learn.config import TrainConfig
+from swarm.learn.env import EnvConfig, FormationEnv, baseline_actions, heading_to_target_actions
+from swarm.learn.evaluate import evaluate_act, load_polyline, run_eval
+from swarm.trajectory import load_csv
+
+TRIANGLE = "x,y\n0.8,0.6\n1.7,0.7\n1.2,1.4\n"
+
+
+def test_the_leader_runs_the_polyline_as_the_runtime_samples_it(tmp_path: Path) -> None:
+    path = tmp_path / "tri.csv"
+    path.write_text(TRIANGLE)
+    poly = load_csv(path)
+    points = tuple((float(x), float(y)) for x, y in poly.points)
+    cfg = EnvConfig(
+        n_envs=6, task="keep", keep_paths=("polyline",), keep_polyline=points, n_others=0, seed=2
+    )
+    env = FormationEnv(cfg)
+    env.reset()
+    lead0 = env.leader_position
+    # The start is on the path: find each leader's arc length on it.
+    s = np.linspace(0.0, poly.length, 20001)
+    on_path = np.array([poly.sample(float(v))[0] for v in s])
+    d = np.linalg.norm(lead0[:, None, :] - on_path[None], axis=-1)
+    assert d.min(axis=1).max() < 1e-3
+    s0 = s[np.argmin(d, axis=1)]
+    for step in range(1, 120):
+        _, _, terminated, _, _ = env.step(baseline_actions(env))
+        assert not terminated.any()  # no reset moved a leader
+        want = np.array([poly.sample(float(v) + step * 0.08 * 0.05)[0] for v in s0])
+        np.testing.assert_allclose(env.leader_position, want, atol=2e-3)
+        speed = np.linalg.norm(env.leader_velocity, axis=1)
+        np.testing.assert_allclose(speed, 0.08, rtol=1e-9)
+
+
+def test_polyline_targets_stay_inside_the_arena_all_along_the_path() -> None:
+    points = ((0.4, 0.3), (2.1, 0.3), (2.1, 1.7), (0.4, 1.7))  # a wide rectangle
+    cfg = EnvConfig(n_envs=200, task="keep", keep_paths=("polyline",), keep_polyline=points, seed=5)
+    env = FormationEnv(cfg)
+    env.reset()
+    pts = np.array(points)
+    lo = pts.min(axis=0) + env.offset
+    hi = pts.max(axis=0) + env.offset
+    assert (lo >= cfg.wall_margin - 1e-9).all()
+    assert (hi <= np.array([cfg.arena_width, cfg.arena_height]) - cfg.wall_margin + 1e-9).all()
+    assert (np.linalg.norm(env.offset, axis=1) >= cfg.offset_range[0] - 1e-9).mean() > 0.5
+
+
+def test_keep_suite_adds_the_polyline_with_per_path_figures(tmp_path: Path) -> None:
+    path = tmp_path / "tri.csv"
+    path.write_text(TRIANGLE)
+    polyline = load_polyline(str(path), 2.5, 2.0)
+    cfg = TrainConfig(model="keep")
+    figures = evaluate_act(cfg, lambda env, obs: heading_to_target_actions(env), 8, 3, polyline)
+    for p in ("circle", "square", "random", "polyline"):
+        assert 0.0 <= figures[f"keep_error_mean_m_{p}"] < 0.05
+        assert figures[f"keep_error_p95_m_{p}"] >= figures[f"keep_error_mean_m_{p}"]
+        assert 0.0 <= figures[f"collision_rate_{p}"] <= 1.0
+    plain = evaluate_act(cfg, lambda env, obs: heading_to_target_actions(env), 6, 3)
+    assert "keep_error_mean_m_polyline" not in plain
+
+
+def _ns(**kw: object) -> argparse.Namespace:
+    base: dict[str, object] = dict(
+        model="",
+        policy="baseline",
+        suite="keep",
+        episodes=3,
+        seed=1,
+        env="numpy",
+        json=True,
+        polyline="",
+    )
+    base.update(kw)
+    return argparse.Namespace(**base)
+
+
+def test_eval_checks_the_polyline(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    outside = tmp_path / "big.csv"
+    outside.write_text("x,y\n0,0\n3,0\n3,1\n")
+    with pytest.raises(ConfigError, match="outside"):
+        run_eval(_ns(polyline=str(outside)))
+    with pytest.raises(ConfigError, match="header"):
+        bad = tmp_path / "bad.csv"
+        bad.write_text("a,b\n1,1\n")
+        run_eval(_ns(polyline=str(bad)))
+    good = tmp_path / "tri.csv"
+    good.write_text(TRIANGLE)
+    with pytest.raises(ConfigError, match="keep"):
+        run_eval(_ns(suite="reach", polyline=str(good)))
+    assert run_eval(_ns(polyline=str(good), episodes=4)) == 0
+    out = capsys.readouterr().out
+    assert '"keep_error_mean_m_polyline"' in out and str(good) in out
+
+
+def test_reach_figures_break_the_failures_down() -> None:
+    from swarm.learn.evaluate import run_reach
+
+    env = FormationEnv(EnvConfig(n_envs=64, seed=3))
+    figures = run_reach(env, lambda env, obs: heading_to_target_actions(env), 3)
+    bins = figures["timeout_rate_by_start_m"]
+    assert list(bins) == ["0.3-0.6", "0.6-0.9", "0.9-1.2", "1.2-1.5"]
+    assert all(v is None or 0.0 <= v <= 1.0 for v in bins.values())
+    # Heading straight for the target: in free space it always takes the best-aligned heading.
+    assert figures["free_space_best_heading_rate"] == 1.0
+    assert 0.0 <= figures["heading_change_rate"] <= 1.0
+    rates = figures["success_rate"] + figures["collision_rate"] + figures["timeout_rate"]
+    assert rates == pytest.approx(1.0)
