@@ -28,7 +28,7 @@ import cv2
 import numpy as np
 
 from swarm.config import DetectorConfig
-from swarm.tracking.frames import FrameError
+from swarm.tracking.frames import check_image
 
 
 @dataclass(frozen=True)
@@ -52,22 +52,10 @@ def to_grey(frame: np.ndarray) -> np.ndarray:
     """Validate ``frame`` and return it as one contiguous uint8 grey channel.
 
     Accepts mono (H, W) or BGR (H, W, 3) uint8; colour is reduced by the per-pixel maximum over
-    the channels. Raises :class:`FrameError` otherwise.
+    the channels. Raises :class:`~swarm.tracking.frames.FrameError` otherwise (the checks of
+    :func:`~swarm.tracking.frames.check_image`).
     """
-    if not isinstance(frame, np.ndarray):
-        raise FrameError(f"frame must be a numpy array, got {type(frame).__name__}")
-    if frame.ndim not in (2, 3):
-        raise FrameError(
-            f"frame must be mono (H, W) or BGR (H, W, 3), got {frame.ndim} dimensions {frame.shape}"
-        )
-    if frame.ndim == 3 and frame.shape[2] != 3:
-        raise FrameError(
-            f"a colour frame must have 3 channels (BGR), got {frame.shape[2]} {frame.shape}"
-        )
-    if frame.size == 0:
-        raise FrameError(f"frame is empty: shape {frame.shape}")
-    if frame.dtype != np.uint8:
-        raise FrameError(f"frame must be uint8, got {frame.dtype}")
+    frame = check_image(frame)
     if frame.ndim == 2:
         return np.ascontiguousarray(frame)
     bgr = np.ascontiguousarray(frame)

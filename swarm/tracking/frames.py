@@ -26,13 +26,20 @@ def check_image(image: Any, size: tuple[int, int] | None = None) -> NDArray[np.u
     ``size``: the expected ``(width, height)`` [px], checked when given.
     """
     if not isinstance(image, np.ndarray):
-        raise FrameError(f"expected a numpy image, got {type(image).__name__}")
+        raise FrameError(f"expected a numpy image (numpy array), got {type(image).__name__}")
+    if image.ndim not in (2, 3):
+        raise FrameError(
+            f"expected mono (H, W) or BGR (H, W, 3), got {image.ndim} dimensions, "
+            f"shape {image.shape}"
+        )
+    if image.ndim == 3 and image.shape[2] != 3:
+        raise FrameError(
+            f"a colour image must have 3 channels (BGR), got {image.shape[2]}: shape {image.shape}"
+        )
+    if image.size == 0:
+        raise FrameError(f"empty image: shape {image.shape}")
     if image.dtype != np.uint8:
         raise FrameError(f"expected a uint8 image, got {image.dtype}")
-    if image.ndim not in (2, 3) or (image.ndim == 3 and image.shape[2] not in (1, 3)):
-        raise FrameError(f"expected an (H, W) or (H, W, 3) image, got shape {image.shape}")
-    if image.size == 0:
-        raise FrameError("empty image")
     if size is not None and (image.shape[1], image.shape[0]) != size:
         raise FrameError(
             f"image is {image.shape[1]}x{image.shape[0]} px, expected {size[0]}x{size[1]}"
