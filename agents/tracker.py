@@ -111,8 +111,6 @@ def _run_camera(
         calibration = Calibration.load(cfg.calibration)
     except CalibrationError as exc:
         raise ConfigError(f"--calibration: {exc}") from None
-    recording = cfg.camera != "synthetic" and not cfg.camera.isdigit()
-    tracker = CameraTracker(cfg.robots, calibration, settings, leds=not recording)
     recorder = DebugRecorder(cfg.debug_dir, cfg.debug_every, cfg.debug_video)
     with Bus(bus_cfg, "tracker", "tracker") as bus:
         source: FrameSource
@@ -123,6 +121,7 @@ def _run_camera(
                 source = CaptureSource(cfg.camera, calibration.image_size)
             except FrameError as exc:
                 raise ConfigError(f"--camera: {exc}") from None
+        tracker = CameraTracker(cfg.robots, calibration, settings, leds=source.live)
         led_pubs = {r: bus.publisher(bus.keys.led(r), Led) for r in cfg.robots}
         leds: dict[str, LedState] = {}
         poses: dict[str, Publisher[Pose]] = {}

@@ -85,7 +85,7 @@ def run_bench(ns: argparse.Namespace) -> int:
     stop = install_stop_flag()
     counts = _counts(ns.followers, "--followers")
     trajectories = [t for t in ns.trajectory.split(",") if t]
-    cameras = [c for c in getattr(ns, "camera", "truth").split(",") if c]
+    cameras = [c for c in ns.camera.split(",") if c]
     out = Path(ns.out)
     rows: list[dict[str, Any]] = []
     for camera in cameras:

@@ -43,7 +43,7 @@ class CameraFeed:
         self._lock = threading.Lock()
         self._positions: dict[str, tuple[float, float]] = {}
         self._stamp = 0.0
-        self._leds: dict[str, LedBlob] = {}
+        self._leds: dict[str, Led] = {}  # newest LED message per robot (absent: lit white)
         self._leds_sub = bus.subscribe(bus.keys.led(), Led, capacity=16 * len(sim.robots) + 64)
         self._pub = bus.publisher(bus.keys.camera(sim.camera), Frame, express=False)
         self._robots = set(sim.robots)
@@ -84,7 +84,7 @@ class CameraFeed:
                     self.unknown_robot_led += 1
                     self._bus.stats.count_dropped("led", f"{key}: no such robot in this world")
                     continue
-                self._leds[robot] = LedBlob(0.0, 0.0, msg.r, msg.g, msg.b, msg.brightness)
+                self._leds[robot] = msg
             with self._lock:
                 positions, stamp = self._positions, self._stamp
             if not positions:
@@ -93,10 +93,8 @@ class CameraFeed:
             blobs = []
             for robot, (x, y) in positions.items():
                 led = self._leds.get(robot)
-                if led is None:
-                    blobs.append(LedBlob(x, y))
-                else:
-                    blobs.append(LedBlob(x, y, led.r, led.g, led.b, led.brightness))
+                lit = (255, 255, 255, 1.0) if led is None else (led.r, led.g, led.b, led.brightness)
+                blobs.append(LedBlob(x, y, *lit))
             image = self._camera.render(blobs)
             fields = frame_fields(image, self._sim.camera_encoding, self._sim.jpeg_quality)
             self._pub.send(cam=self._sim.camera, index=self.frames, stamp=stamp, **fields)

@@ -44,6 +44,9 @@ class FrameSource(Protocol):
     bad_frames: int
     finished: bool
     """True once the source can give no more frames (the end of a video file)."""
+    live: bool
+    """True for a live scene (the robots' LEDs, switched now, show in the next frames); False
+    for a recording."""
 
     def read(self, timeout: float) -> Captured | None:
         """The newest unread frame, waiting at most ``timeout`` [s]; None if none came."""
@@ -67,6 +70,7 @@ class BusSource:
         """``size``: the expected ``(width, height)`` [px]; other sizes are bad frames."""
         self.bad_frames = 0
         self.finished = False
+        self.live = True
         self._size = size
         self._cam = cam
         self._sub = bus.latest(bus.keys.camera(cam), Frame)
@@ -104,15 +108,15 @@ class CaptureSource:
         self.finished = False
         self._spec = spec
         self._size = size
-        self._device = spec.isdigit()
-        self._cap = cv2.VideoCapture(int(spec) if self._device else spec)
+        self.live = spec.isdigit()
+        self._cap = cv2.VideoCapture(int(spec) if self.live else spec)
         if not self._cap.isOpened():
             raise FrameError(f"cannot open camera {spec!r} (no such file or device)")
-        if self._device and size is not None:
+        if self.live and size is not None:
             self._cap.set(cv2.CAP_PROP_FRAME_WIDTH, size[0])
             self._cap.set(cv2.CAP_PROP_FRAME_HEIGHT, size[1])
         fps = self._cap.get(cv2.CAP_PROP_FPS)
-        self._period = 1.0 / fps if pace and not self._device and fps and fps > 0 else 0.0
+        self._period = 1.0 / fps if pace and not self.live and fps and fps > 0 else 0.0
         self._next = time.monotonic()
         self._index = 0
 
@@ -128,8 +132,8 @@ class CaptureSource:
         self._next = max(self._next + self._period, time.monotonic() - self._period)
         ok, image = self._cap.read()
         if not ok:
-            self.finished = not self._device
-            if self._device:
+            self.finished = not self.live
+            if self.live:
                 _count_bad(self, self._spec, FrameError("the device gave no frame"))
             return None
         self._index += 1
