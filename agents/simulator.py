@@ -6,17 +6,17 @@ import threading
 import time
 
 from swarm.bus import Bus
+from swarm.camera.model import CameraModel
+from swarm.camera.synthetic import RenderConfig
 from swarm.config import ArenaConfig, BusConfig, SimConfig, parse_obstacles
 from swarm.keys import last_part
 from swarm.messages import Cmd, Truth
 from swarm.runtime.loop import RateLoop
 from swarm.runtime.shutdown import install_stop_flag
 from swarm.runtime.status import StatusReporter
-from swarm.sim.camera import RenderConfig
 from swarm.sim.camera_feed import CameraFeed
 from swarm.sim.spawn import spawn_positions
 from swarm.sim.world import World
-from swarm.tracking.camera_model import CameraModel
 
 
 def main(

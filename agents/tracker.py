@@ -17,6 +17,7 @@ from collections import deque
 import numpy as np
 
 from swarm.bus import Bus, Publisher
+from swarm.camera.frames import FrameError
 from swarm.config import ArenaConfig, BusConfig, ConfigError, TrackerConfig, parse_obstacles
 from swarm.messages import Led, Pose, Sense, Truth
 from swarm.runtime.loop import RateLoop
@@ -24,7 +25,6 @@ from swarm.runtime.shutdown import install_stop_flag
 from swarm.runtime.status import StatusReporter
 from swarm.tracking.calibration import Calibration, CalibrationError
 from swarm.tracking.debug import DebugRecorder
-from swarm.tracking.frames import FrameError
 from swarm.tracking.identify import LedState
 from swarm.tracking.pipeline import CameraSettings, CameraTracker
 from swarm.tracking.sources import BusSource, CaptureSource, FrameSource

@@ -21,7 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from swarm.config import ConfigError, LeaderConfig
-from swarm.runtime.up import UpConfig, run_up
+from swarm.launch.up import UpConfig, run_up
 
 MISSED_TICKS_LIMIT = 0.01
 """Fraction of missed control ticks under which a follower count is 'held'."""

@@ -15,6 +15,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any, NoReturn
 
+from swarm.camera.model import CameraModel
 from swarm.config import (
     ArenaConfig,
     BusConfig,
@@ -34,7 +35,6 @@ from swarm.config import (
     load_file,
 )
 from swarm.learn.config import TrainConfig
-from swarm.tracking.camera_model import CameraModel
 
 
 class _Parser(argparse.ArgumentParser):
@@ -83,7 +83,7 @@ UP_SECTIONS: tuple[tuple[str, type, str, tuple[str, ...]], ...] = (
 
 def build_parser() -> argparse.ArgumentParser:
     """The whole command-line surface."""
-    from swarm.runtime.up import UpConfig
+    from swarm.launch.up import UpConfig
 
     root = _Parser(prog="swarm", description=__doc__.splitlines()[0])
     root.add_argument("--log-level", default="WARNING", help="Python logging level")
@@ -224,8 +224,8 @@ def _section(
 
 
 def _up(ns: argparse.Namespace) -> int:
+    from swarm.launch.up import UpConfig, run_up
     from swarm.runtime.shutdown import install_stop_flag
-    from swarm.runtime.up import UpConfig, run_up
 
     data = _sections_from_file(ns.config)
     nested = {name: _section(cls, data, ns, name, prefix) for name, cls, prefix, _ in UP_SECTIONS}
@@ -307,7 +307,7 @@ def _agent(ns: argparse.Namespace) -> int:
 
 
 def _train(ns: argparse.Namespace) -> int:
-    from swarm.learn.launch import run_train
+    from swarm.launch.train import run_train
     from swarm.runtime.shutdown import install_stop_flag
 
     data = _sections_from_file(ns.config)
@@ -324,9 +324,9 @@ def _eval(ns: argparse.Namespace) -> int:
 
 
 def _calibrate(ns: argparse.Namespace) -> int:
+    from swarm.camera.frames import FrameError
     from swarm.tracking import calibrate
     from swarm.tracking.calibration import CalibrationError, fit_homography, read_pairs
-    from swarm.tracking.frames import FrameError
     from swarm.tracking.sources import CaptureSource
 
     arena = from_args(ArenaConfig, ns)

@@ -258,7 +258,7 @@ class FollowerConfig:
 
 # --------------------------------------------------------------------------------------------
 # The camera: the synthetic camera's rendering and each stage of the tracker's camera pipeline
-# (the camera's geometry is swarm.tracking.camera_model.CameraModel)
+# (the camera's geometry is swarm.camera.model.CameraModel)
 # --------------------------------------------------------------------------------------------
 
 

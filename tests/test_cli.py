@@ -78,7 +78,7 @@ def test_unknown_option_is_one_line(capsys: pytest.CaptureFixture[str]) -> None:
 
 def test_config_file_sections_and_command_line_override(tmp_path) -> None:
     from swarm.cli import UP_SECTIONS, _section
-    from swarm.runtime.up import UpConfig
+    from swarm.launch.up import UpConfig
 
     path = tmp_path / "run.yaml"
     path.write_text("followers: 5\nleader:\n  speed: 0.05\nfollower:\n  speed: 0.1\n")
@@ -147,8 +147,8 @@ def test_inspect_json(router: str, capsys: pytest.CaptureFixture[str]) -> None:
 
 
 def test_calibrate_synthetic_and_from_pairs(tmp_path, capsys: pytest.CaptureFixture[str]) -> None:
+    from swarm.camera.model import CameraModel
     from swarm.tracking.calibration import Calibration
-    from swarm.tracking.camera_model import CameraModel
 
     out = tmp_path / "calib.json"
     assert main(["calibrate", "--out", str(out), "--render-reflections", "2"]) == 0

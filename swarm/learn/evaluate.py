@@ -212,7 +212,7 @@ def load_polyline(path: str, width: float, height: float) -> Polyline:
 
 def run_eval(ns: argparse.Namespace) -> int:
     """``swarm eval``: a model (with its card) or a named policy on a suite."""
-    from swarm.learn.modelio import ModelError, load_model
+    from swarm.policy.modelio import ModelError, load_model
 
     if ns.suite not in ("reach", "keep"):
         raise ConfigError(f"--suite must be reach or keep, got {ns.suite!r}")

@@ -22,8 +22,8 @@ import torch
 from swarm.learn.apex import Arrays, LearnerCore
 from swarm.learn.config import TrainConfig
 from swarm.learn.evaluate import VALIDATION_SEED, evaluate
-from swarm.learn.modelio import save_model
 from swarm.learn.setup import learner_config, make_env, model_card_base
+from swarm.policy.modelio import save_model
 
 CHECKPOINT = "checkpoint.pt"
 

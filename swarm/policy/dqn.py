@@ -1,6 +1,6 @@
 """The learned follower policy: a trained Q-network evaluated with numpy (no torch).
 
-A model is the pair written by :func:`swarm.learn.modelio.save_model`: float32 weights
+A model is the pair written by :func:`swarm.policy.modelio.save_model`: float32 weights
 ``fc0.weight`` (h0, d), ``fc0.bias`` (h0,), ``fc1.weight`` (h1, h0), ... and a card whose
 ``state`` (``"paper"`` | ``"extended"``) and ``encoding`` (``"polar"`` | ``"cartesian"``) say how
 an :class:`~swarm.policy.base.Observation` becomes the network input (through
@@ -23,9 +23,9 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from swarm.geometry import N_ACTIONS
-from swarm.learn.modelio import ModelError, load_model
 from swarm.policy.base import Observation
 from swarm.policy.features import ENCODINGS, STATE_KINDS, encode, encoded_size, features_of
+from swarm.policy.modelio import ModelError, load_model
 from swarm.policy.shield import ShieldParams, masked_argmax, shield_mask, with_mask
 
 F32 = NDArray[np.float32]

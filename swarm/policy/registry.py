@@ -29,8 +29,8 @@ def make_policies(cfg: FollowerConfig) -> tuple[Policy, Policy]:
         policy = BaselinePolicy()
         return policy, policy
     if cfg.policy == "dqn":
-        from swarm.learn.modelio import ModelError
         from swarm.policy.dqn import DQNPolicy
+        from swarm.policy.modelio import ModelError
 
         paths = (model_path(cfg.reach_model, "reach"), model_path(cfg.keep_model, "keep"))
         try:

@@ -13,13 +13,13 @@ import time
 from collections.abc import Mapping
 
 from swarm.bus import Bus
+from swarm.camera.frames import frame_fields
+from swarm.camera.model import CameraModel
+from swarm.camera.synthetic import LedBlob, RenderConfig, SyntheticCamera
 from swarm.config import SimConfig
 from swarm.keys import last_part
 from swarm.messages import Frame, Led
 from swarm.runtime.loop import RateLoop
-from swarm.sim.camera import LedBlob, RenderConfig, SyntheticCamera
-from swarm.tracking.camera_model import CameraModel
-from swarm.tracking.frames import frame_fields
 
 log = logging.getLogger(__name__)
 

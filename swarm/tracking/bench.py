@@ -33,10 +33,10 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from swarm.camera.model import CameraModel
+from swarm.camera.synthetic import LedBlob, RenderConfig, SyntheticCamera
 from swarm.config import ArenaConfig
-from swarm.sim.camera import LedBlob, RenderConfig, SyntheticCamera
 from swarm.tracking.calibrate import calibrate_synthetic
-from swarm.tracking.camera_model import CameraModel
 from swarm.tracking.debug import DebugRecorder
 from swarm.tracking.identify import LedState
 from swarm.tracking.pipeline import CameraSettings, CameraTracker
@@ -230,8 +230,8 @@ def run_sequence(
 
 def bench_encodings(robots: int = 10, frames: int = 30) -> dict[str, dict[str, float]]:
     """Bytes, encode and decode CPU time [ms] of one rendered frame in each bus encoding."""
+    from swarm.camera.frames import frame_fields, frame_image
     from swarm.messages import FRAME_ENCODINGS, Frame
-    from swarm.tracking.frames import frame_fields, frame_image
 
     camera = SyntheticCamera(CameraModel(), RenderConfig(seed=1))
     walkers = Walkers(robots, ArenaConfig(), 0.15, 0.085, seed=0)

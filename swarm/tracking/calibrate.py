@@ -19,10 +19,10 @@ from collections.abc import Callable, Sequence
 import numpy as np
 from numpy.typing import NDArray
 
+from swarm.camera.model import CameraModel
+from swarm.camera.synthetic import LedBlob, RenderConfig, SyntheticCamera
 from swarm.config import ArenaConfig
-from swarm.sim.camera import LedBlob, RenderConfig, SyntheticCamera
 from swarm.tracking.calibration import Calibration, CalibrationError, fit_homography
-from swarm.tracking.camera_model import CameraModel
 from swarm.tracking.detect import DetectorConfig, detect
 from swarm.tracking.sources import FrameSource
 

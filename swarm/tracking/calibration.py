@@ -24,7 +24,7 @@ import cv2
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from swarm.tracking.camera_model import CameraModel
+from swarm.camera.model import CameraModel
 
 FORMAT_VERSION = 1
 """Version of the JSON calibration file."""

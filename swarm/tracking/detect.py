@@ -27,8 +27,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from swarm.camera.frames import check_image
 from swarm.config import DetectorConfig
-from swarm.tracking.frames import check_image
 
 
 @dataclass(frozen=True)
@@ -52,8 +52,8 @@ def to_grey(frame: np.ndarray) -> np.ndarray:
     """Validate ``frame`` and return it as one contiguous uint8 grey channel.
 
     Accepts mono (H, W) or BGR (H, W, 3) uint8; colour is reduced by the per-pixel maximum over
-    the channels. Raises :class:`~swarm.tracking.frames.FrameError` otherwise (the checks of
-    :func:`~swarm.tracking.frames.check_image`).
+    the channels. Raises :class:`~swarm.camera.frames.FrameError` otherwise (the checks of
+    :func:`~swarm.camera.frames.check_image`).
     """
     frame = check_image(frame)
     if frame.ndim == 2:

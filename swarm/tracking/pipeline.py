@@ -24,9 +24,9 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
+from swarm.camera.frames import check_image
 from swarm.tracking.calibration import Calibration
 from swarm.tracking.detect import Detections, DetectorConfig, detect
-from swarm.tracking.frames import check_image
 from swarm.tracking.identify import Identifier, IdentifyConfig, LedState, OrderIdentifier
 from swarm.tracking.robot_filter import RobotFilter, RobotFilterConfig
 from swarm.tracking.sort import Sort, SortConfig, Track
@@ -98,7 +98,7 @@ class CameraTracker:
     def process(self, image: NDArray[np.uint8], t: float) -> TrackerStep:
         """Run the pipeline on one frame captured at ``t`` [s].
 
-        Raises :class:`~swarm.tracking.frames.FrameError` for an image that is not a uint8 image
+        Raises :class:`~swarm.camera.frames.FrameError` for an image that is not a uint8 image
         of the calibration's size; the tracker's state is then unchanged.
         """
         started = time.perf_counter()

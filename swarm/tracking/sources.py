@@ -18,8 +18,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from swarm.bus import Bus
+from swarm.camera.frames import FrameError, check_image, frame_image
 from swarm.messages import Frame
-from swarm.tracking.frames import FrameError, check_image, frame_image
 
 log = logging.getLogger(__name__)
 

@@ -151,7 +151,7 @@ def test_learner_and_actor_agents_over_loopback_zenoh(router: str, tmp_path: Pat
     from agents import actor as actor_agent
     from agents import learner as learner_agent
     from swarm.config import BusConfig
-    from swarm.learn.modelio import load_model
+    from swarm.policy.modelio import load_model
 
     cfg = TrainConfig(
         n_envs=32,

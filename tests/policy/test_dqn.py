@@ -11,11 +11,11 @@ import numpy as np
 import pytest
 
 from swarm.geometry import HEADINGS
-from swarm.learn.modelio import ModelError, save_model
 from swarm.learn.numpy_mlp import init_params
 from swarm.policy.base import Observation, Policy, build_observation
 from swarm.policy.dqn import DQNPolicy, mlp_forward, mlp_layers
 from swarm.policy.features import encode, features_of
+from swarm.policy.modelio import ModelError, save_model
 
 
 def test_importing_the_policy_does_not_import_torch() -> None:

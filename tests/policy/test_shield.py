@@ -146,7 +146,7 @@ def test_a_shielded_model_acts_as_the_env_masked_greedy() -> None:
 
 
 def test_a_shielded_card_needs_the_mask_inputs() -> None:
-    from swarm.learn.modelio import ModelError
+    from swarm.policy.modelio import ModelError
 
     with pytest.raises(ModelError, match="with the shield"):
         DQNPolicy(

@@ -13,12 +13,12 @@ import numpy as np
 import pytest
 
 from swarm.bus import Bus
+from swarm.camera.frames import frame_fields
+from swarm.camera.model import CameraModel
+from swarm.camera.synthetic import LedBlob, SyntheticCamera
 from swarm.config import ArenaConfig, BusConfig, DetectorConfig, RenderConfig
 from swarm.messages import Frame, Pose
-from swarm.sim.camera import LedBlob, SyntheticCamera
 from swarm.tracking.calibrate import calibrate_synthetic
-from swarm.tracking.camera_model import CameraModel
-from swarm.tracking.frames import frame_fields
 
 pytestmark = pytest.mark.slow
 

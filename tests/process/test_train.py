@@ -13,9 +13,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from swarm.learn.modelio import load_model
 from swarm.policy.base import build_observation
 from swarm.policy.dqn import DQNPolicy, mlp_forward
+from swarm.policy.modelio import load_model
 
 pytestmark = pytest.mark.slow
 

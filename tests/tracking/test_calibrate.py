@@ -8,11 +8,11 @@ import cv2
 import numpy as np
 import pytest
 
+from swarm.camera.model import CameraModel
+from swarm.camera.synthetic import LedBlob, RenderConfig, SyntheticCamera
 from swarm.config import ArenaConfig
-from swarm.sim.camera import LedBlob, RenderConfig, SyntheticCamera
 from swarm.tracking.calibrate import calibrate_source, calibrate_synthetic, grid_points
 from swarm.tracking.calibration import CalibrationError
-from swarm.tracking.camera_model import CameraModel
 from swarm.tracking.detect import DetectorConfig
 from swarm.tracking.sources import CaptureSource
 

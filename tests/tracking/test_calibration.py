@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from swarm.camera.model import CameraModel
 from swarm.tracking.calibration import (
     Calibration,
     CalibrationError,
@@ -15,7 +16,6 @@ from swarm.tracking.calibration import (
     from_camera_model,
     read_pairs,
 )
-from swarm.tracking.camera_model import CameraModel
 
 PLAIN = CameraModel(yaw=0.2, tilt=(0.03, -0.02))
 LENS = CameraModel(yaw=-0.1, tilt=(0.01, 0.02), k1=-0.18, k2=0.05)

@@ -10,9 +10,9 @@ import cv2
 import numpy as np
 import pytest
 
+from swarm.camera.frames import FrameError
 from swarm.config import ConfigError
 from swarm.tracking.detect import Detections, DetectorConfig, detect
-from swarm.tracking.frames import FrameError
 
 SHIFT = 4  # cv2.circle fixed-point bits: centres and radii in 1/16 px
 

@@ -5,11 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from swarm.camera.frames import FrameError
+from swarm.camera.model import CameraModel
+from swarm.camera.synthetic import LedBlob, RenderConfig, SyntheticCamera
 from swarm.config import ArenaConfig
-from swarm.sim.camera import LedBlob, RenderConfig, SyntheticCamera
 from swarm.tracking.calibrate import calibrate_synthetic
-from swarm.tracking.camera_model import CameraModel
-from swarm.tracking.frames import FrameError
 from swarm.tracking.identify import LedState
 from swarm.tracking.pipeline import CameraSettings, CameraTracker, TrackerStep
 

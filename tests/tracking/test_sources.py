@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 
 from swarm.bus import Bus
+from swarm.camera.frames import FrameError, frame_fields
 from swarm.config import BusConfig
 from swarm.messages import Frame
-from swarm.tracking.frames import FrameError, frame_fields
 from swarm.tracking.sources import BusSource, CaptureSource
 
 

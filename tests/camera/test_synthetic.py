@@ -9,9 +9,9 @@ import cv2
 import numpy as np
 import pytest
 
+from swarm.camera.model import CameraModel
+from swarm.camera.synthetic import LedBlob, RenderConfig, SyntheticCamera
 from swarm.config import ConfigError
-from swarm.sim.camera import LedBlob, RenderConfig, SyntheticCamera
-from swarm.tracking.camera_model import CameraModel
 
 MODEL = CameraModel()
 # A quarter-size camera over the same arena, for the tests that need no detail (fast).

@@ -20,6 +20,7 @@ from typing import Any, TextIO
 
 from swarm import formations, trajectory
 from swarm.bus import Bus, BusError
+from swarm.camera.model import CameraModel
 from swarm.config import (
     ArenaConfig,
     BusConfig,
@@ -38,11 +39,10 @@ from swarm.config import (
     to_argv,
     to_dict,
 )
+from swarm.launch.monitor import RunMonitor
+from swarm.launch.supervisor import Exit, Supervisor
 from swarm.metrics import Recording, formation_metrics, latency_summary, sum_counter
-from swarm.runtime.monitor import RunMonitor
-from swarm.runtime.supervisor import Exit, Supervisor
 from swarm.tracking.calibrate import calibrate_synthetic
-from swarm.tracking.camera_model import CameraModel
 
 CAMERA_ID = "cam0"
 """Id of the simulated overhead camera in a ``swarm up --camera synthetic`` run."""

@@ -9,8 +9,8 @@ import cv2
 import numpy as np
 import pytest
 
+from swarm.camera.model import CameraModel
 from swarm.config import ConfigError, add_arguments, from_args
-from swarm.tracking.camera_model import CameraModel
 
 TILTED = CameraModel(yaw=0.3, tilt=(0.04, -0.03), center=(1.2, 0.9))
 DISTORTED = CameraModel(yaw=-0.2, tilt=(0.02, 0.01), k1=-0.15, k2=0.04)

@@ -7,7 +7,7 @@ import pytest
 
 from swarm import formations, trajectory
 from swarm.config import ConfigError, LeaderConfig
-from swarm.runtime.up import ARENA_MARGIN_M, UpConfig, connect_endpoint, fit_leader, plan
+from swarm.launch.up import ARENA_MARGIN_M, UpConfig, connect_endpoint, fit_leader, plan
 
 
 def _target_box(cfg: UpConfig) -> tuple[float, float, float, float]:

@@ -15,10 +15,10 @@ from pathlib import Path
 from typing import TextIO
 
 from swarm.config import BusConfig, to_argv
+from swarm.launch.supervisor import Supervisor
+from swarm.launch.up import child_env, connect_endpoint, join_router, write_json
 from swarm.learn.config import TrainConfig
 from swarm.messages import Status
-from swarm.runtime.supervisor import Supervisor
-from swarm.runtime.up import child_env, connect_endpoint, join_router, write_json
 
 
 def plan_train(

@@ -7,8 +7,8 @@ import dataclasses
 import numpy as np
 import pytest
 
+from swarm.camera.frames import FrameError, check_image, frame_fields, frame_image
 from swarm.messages import Frame, decode, encode
-from swarm.tracking.frames import FrameError, check_image, frame_fields, frame_image
 
 
 def _image(channels: int = 1, width: int = 64, height: int = 48) -> np.ndarray:

@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 from safetensors.numpy import save_file
 
-from swarm.learn.modelio import (
+from swarm.learn.numpy_mlp import init_params, param_names
+from swarm.policy.modelio import (
     FORMAT_VERSION,
     ModelError,
     load_card,
@@ -17,7 +18,6 @@ from swarm.learn.modelio import (
     model_paths,
     save_model,
 )
-from swarm.learn.numpy_mlp import init_params, param_names
 
 CARD = {"name": "reach", "state": "paper", "encoding": "polar", "train": {"lr": 3e-4}, "steps": 7}
 

@@ -24,8 +24,8 @@ from numpy.typing import NDArray
 from scipy.special import ndtri
 
 from swarm import ROBOT_RADIUS_M
+from swarm.camera.model import CameraModel
 from swarm.config import RenderConfig
-from swarm.tracking.camera_model import CameraModel
 
 SHELL_LEVEL = 0.3
 """Brightness of a dark shell above the floor, as a fraction of ``floor_level``."""

@@ -6,7 +6,7 @@ import os
 import sys
 import time
 
-from swarm.runtime.supervisor import Supervisor
+from swarm.launch.supervisor import Supervisor
 
 # Each child prints READY once its handlers are installed, then idles.
 POLITE = "import time; print('READY', flush=True); time.sleep(60)"
