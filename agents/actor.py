@@ -3,41 +3,31 @@
 from __future__ import annotations
 
 import os
+import sys
 import threading
 
 import numpy as np
 
 from swarm.bus import Bus
-from swarm.config import BusConfig
-from swarm.learn.apex import Actor, ActorConfig
-from swarm.learn.config import TrainConfig, with_preset
+from swarm.config import BusConfig, ConfigError
+from swarm.launch.roles import run_role
+from swarm.learn.apex import Actor, ActorConfig, actor_id
+from swarm.learn.config import ActorSlot, TrainConfig, with_preset
+from swarm.learn.schedule import transition_budget
 from swarm.learn.setup import make_env
 from swarm.messages import Experience, Params
+from swarm.robot import RobotSpec
 from swarm.runtime.shutdown import install_stop_flag
 from swarm.runtime.status import StatusReporter
 
 
-def actor_id(index: int) -> str:
-    """Process id of actor ``index``."""
-    return f"actor{index}"
-
-
-def transition_budget(cfg: TrainConfig, learner_updates: int) -> float:
-    """Transitions one actor may have sent when the learner has made ``learner_updates``.
-
-    With ``--replay-ratio R`` > 0 the actors together stay within learning_starts + updates x
-    batch / R transitions (each learner sample then is used about R times); 0: no limit (Ape-X
-    as published, actors run free).
-    """
-    if cfg.replay_ratio <= 0:
-        return float("inf")
-    updates = max(learner_updates, 0)
-    total = cfg.learning_starts + updates * cfg.batch_size / cfg.replay_ratio
-    return total / cfg.actors
-
-
 def main(
-    bus_cfg: BusConfig, cfg: TrainConfig, index: int, stop: threading.Event | None = None
+    bus_cfg: BusConfig,
+    *,
+    robot: RobotSpec,
+    train: TrainConfig,
+    slot: ActorSlot,
+    stop: threading.Event | None = None,
 ) -> int:
     """Collect experience until stopped; pick up the newest parameters between batches.
 
@@ -45,11 +35,13 @@ def main(
     subscribed), and with ``--replay-ratio`` waits whenever it is ahead of the learner.
     """
     stop = stop if stop is not None else install_stop_flag()
-    cfg = with_preset(cfg)
+    cfg, index = with_preset(train), slot.index
+    if index >= cfg.actors:
+        raise ConfigError(f"--index must be in 0..{cfg.actors - 1}, got {index}")
     if cfg.actor_nice and threading.current_thread() is threading.main_thread():
         os.nice(cfg.actor_nice)  # a process of its own: lower its priority below the learner
     seed = cfg.seed * 1000 + index + 1
-    env = make_env(cfg, cfg.n_envs, seed)
+    env = make_env(cfg, cfg.n_envs, seed, robot=robot)
     actor = Actor(
         env,
         ActorConfig(
@@ -101,3 +93,7 @@ def main(
             )
         status.final({"env_steps": actor.env_steps})
     return 0
+
+
+if __name__ == "__main__":
+    sys.exit(run_role("actor", main))

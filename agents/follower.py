@@ -2,35 +2,47 @@
 
 from __future__ import annotations
 
+import sys
 import threading
 import time
 
 from swarm.bus import Bus
 from swarm.config import BusConfig, FollowerConfig
 from swarm.follower import FollowerController
+from swarm.launch.roles import run_role
 from swarm.messages import Cmd, Sense
 from swarm.policy.registry import make_policies
+from swarm.robot import RobotSpec
 from swarm.runtime.loop import RateLoop
 from swarm.runtime.shutdown import install_stop_flag
 from swarm.runtime.status import StatusReporter
 
 
-def main(bus_cfg: BusConfig, cfg: FollowerConfig, stop: threading.Event | None = None) -> int:
-    """Run the follower's control loop at ``cfg.rate_hz``.
+def main(
+    bus_cfg: BusConfig,
+    *,
+    robot: RobotSpec,
+    follower: FollowerConfig,
+    stop: threading.Event | None = None,
+) -> int:
+    """Run the follower's control loop at ``robot.control_hz``.
+
+    Refuses to start (ConfigError) when a learned model was trained for another robot spec.
 
     The only subscription is ``sense/<own id>`` (decentralisation invariant, tested). Every tick
     publishes a command; a follower that has lost sight of its reference commands zero.
     """
+    cfg = follower
+    reach, keep = make_policies(cfg, robot)
     stop = stop if stop is not None else install_stop_flag()
-    reach, keep = make_policies(cfg)
     controller = FollowerController(
-        cfg, reach, keep, tau=cfg.velocity_tau, velocity_filter_tau=cfg.velocity_filter_tau
+        cfg, reach, keep, robot=robot, velocity_filter_tau=cfg.velocity_filter_tau
     )
     with Bus(bus_cfg, "follower", cfg.id) as bus:
         sense = bus.latest(bus.keys.sense(cfg.id), Sense)
         cmd = bus.publisher(bus.keys.cmd(cfg.id), Cmd)
         status = StatusReporter(bus)
-        loop = RateLoop(cfg.rate_hz, stop)
+        loop = RateLoop(robot.control_hz, stop)
         window_start, window_ticks = time.monotonic(), 0
         rate = 0.0
         mode = "idle"
@@ -71,3 +83,7 @@ def _counters(
         "rate_hz": rate,
         "target_distance_m": distance,
     }
+
+
+if __name__ == "__main__":
+    sys.exit(run_role("follower", main))

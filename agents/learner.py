@@ -2,19 +2,20 @@
 
 from __future__ import annotations
 
+import sys
 import threading
 import time
 
 from swarm.bus import Bus, Publisher
 from swarm.config import BusConfig
+from swarm.launch.roles import run_role
 from swarm.learn.config import TrainConfig, with_preset
+from swarm.learn.schedule import ParamsSchedule, RateWindow
 from swarm.learn.trainer import TrainingSession
 from swarm.messages import Experience, MessageError, Params
+from swarm.robot import RobotSpec
 from swarm.runtime.shutdown import install_stop_flag
 from swarm.runtime.status import StatusReporter
-
-PARAMS_REFRESH_S = 1.0
-"""The parameters are published again at least this often [s], updates or not."""
 
 
 def publish_params(pub: Publisher[Params], session: TrainingSession) -> None:
@@ -22,26 +23,32 @@ def publish_params(pub: Publisher[Params], session: TrainingSession) -> None:
     pub.send(version=session.core.updates, **Params.pack(session.core.params()))
 
 
-def main(bus_cfg: BusConfig, cfg: TrainConfig, stop: threading.Event | None = None) -> int:
+def main(
+    bus_cfg: BusConfig,
+    *,
+    robot: RobotSpec,
+    train: TrainConfig,
+    stop: threading.Event | None = None,
+) -> int:
     """Train until ``--minutes``/``--steps`` or a stop signal; export the best model.
 
     Exits 0 by itself when the run is complete (``swarm train`` then stops the actors).
     """
+    cfg = train
     stop = stop if stop is not None else install_stop_flag()
     import torch
 
     torch.set_num_threads(1)  # per-call overhead dominates this small network
     cfg = with_preset(cfg)
-    session = TrainingSession(cfg)
+    session = TrainingSession(cfg, robot)
     with Bus(bus_cfg, "learner", cfg.run) as bus:
         experience = bus.subscribe(bus.keys.experience(cfg.run), Experience, capacity=256)
         params = bus.publisher(bus.keys.params(cfg.run), Params, express=False)
         status = StatusReporter(bus)
+        schedule = ParamsSchedule(cfg.publish_every)
         publish_params(params, session)
-        published = session.core.updates
-        published_at = time.monotonic()
-        window = (time.monotonic(), session.core.updates, session.env_steps)
-        rates = (0.0, 0.0)
+        schedule.published(session.core.updates, time.monotonic())
+        window = RateWindow(time.monotonic(), (session.core.updates, session.env_steps))
         last_val: dict[str, float] = {}
         while not stop.is_set() and not session.done():
             for _, msg in experience.drain():
@@ -53,27 +60,16 @@ def main(bus_cfg: BusConfig, cfg: TrainConfig, stop: threading.Event | None = No
                 session.ingest(msg.actor, arrays, msg.env_steps, msg.success_rate)
             if session.train_for(0.05) == 0:
                 time.sleep(0.01)
-            # Every publish_every updates, and at least every PARAMS_REFRESH_S: an actor that
-            # joined after the last publication (before the first updates, none come) gets them.
-            stale = time.monotonic() - published_at >= PARAMS_REFRESH_S
-            if session.core.updates - published >= cfg.publish_every or stale:
+            if schedule.due(session.core.updates, time.monotonic()):
                 publish_params(params, session)
-                published = session.core.updates
-                published_at = time.monotonic()
+                schedule.published(session.core.updates, time.monotonic())
             evaluate_now, checkpoint_now = session.due()
             if evaluate_now and session.core.updates > 0:
                 row = session.validate()
                 last_val = {k: float(v) for k, v in row.items() if isinstance(v, int | float)}
             if checkpoint_now:
                 session.save_checkpoint()
-            now = time.monotonic()
-            if now - window[0] >= 2.0:
-                dt = now - window[0]
-                rates = (
-                    (session.core.updates - window[1]) / dt,
-                    (session.env_steps - window[2]) / dt,
-                )
-                window = (now, session.core.updates, session.env_steps)
+            rates = window.update(time.monotonic(), (session.core.updates, session.env_steps))
             status.maybe_publish(
                 counters={
                     "updates": session.core.updates,
@@ -101,3 +97,7 @@ def main(bus_cfg: BusConfig, cfg: TrainConfig, stop: threading.Event | None = No
 def _mean(values: object) -> float:
     vals = list(values)  # type: ignore[call-overload]
     return sum(vals) / len(vals) if vals else float("nan")
+
+
+if __name__ == "__main__":
+    sys.exit(run_role("learner", main))

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import sys
 import threading
 import time
 
@@ -10,7 +11,9 @@ from swarm.camera.model import CameraModel
 from swarm.camera.synthetic import RenderConfig
 from swarm.config import ArenaConfig, BusConfig, SimConfig, parse_obstacles
 from swarm.keys import last_part
+from swarm.launch.roles import run_role
 from swarm.messages import Cmd, Truth
+from swarm.robot import RobotSpec
 from swarm.runtime.loop import RateLoop
 from swarm.runtime.shutdown import install_stop_flag
 from swarm.runtime.status import StatusReporter
@@ -21,25 +24,33 @@ from swarm.sim.world import World
 
 def main(
     bus_cfg: BusConfig,
+    *,
     arena: ArenaConfig,
+    robot: RobotSpec,
     sim: SimConfig,
-    stop: threading.Event | None = None,
-    camera: CameraModel | None = None,
+    camera_model: CameraModel | None = None,
     render: RenderConfig | None = None,
+    stop: threading.Event | None = None,
 ) -> int:
     """Step the world at ``sim.physics_hz``, publish truth at ``sim.truth_hz``.
 
-    With ``sim.camera`` set, also render the overhead camera (``camera``, ``render``) at
-    ``sim.camera_fps`` on ``camera/<sim.camera>``.
+    Every robot is ``robot`` (radius, velocity loop). With ``sim.camera`` set, also render the
+    overhead camera (``camera_model``, ``render``) at ``sim.camera_fps`` on ``camera/<sim.camera>``.
     """
     stop = stop if stop is not None else install_stop_flag()
     start = (sim.leader_start[0], sim.leader_start[1]) if sim.leader_start else None
     spawn = spawn_positions(
-        sim.robots, sim.leader, arena, start, sim.seed, parse_obstacles(arena.obstacles)
+        sim.robots,
+        sim.leader,
+        arena,
+        start,
+        sim.seed,
+        parse_obstacles(arena.obstacles),
+        robot_radius=robot.radius,
     )
     steps = max(1, round(sim.physics_hz / sim.truth_hz))
     robots = set(sim.robots)
-    with World(arena, sim, spawn) as world, Bus(bus_cfg, "simulator", "sim") as bus:
+    with World(arena, sim, spawn, robot) as world, Bus(bus_cfg, "simulator", "sim") as bus:
         cmds = bus.subscribe(bus.keys.cmd(), Cmd, capacity=8 * len(robots) + 64)
         truth = {r: bus.publisher(bus.keys.truth(r), Truth) for r in sim.robots}
         status = StatusReporter(bus)
@@ -50,9 +61,9 @@ def main(
             feed = CameraFeed(
                 bus,
                 sim,
-                camera or CameraModel(),
+                camera_model or CameraModel(),
                 render or RenderConfig(seed=sim.seed),
-                arena.robot_radius,
+                robot.radius,
                 stop,
             )
             feed.start()
@@ -90,3 +101,7 @@ def _counters(
         "wall_contacts": world.wall_contacts,
         "unknown_robot_cmd": misaddressed,
     }
+
+
+if __name__ == "__main__":
+    sys.exit(run_role("simulator", main))

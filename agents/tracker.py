@@ -8,8 +8,7 @@ to identify them.
 
 from __future__ import annotations
 
-import heapq
-import itertools
+import sys
 import threading
 import time
 from collections import deque
@@ -18,8 +17,20 @@ import numpy as np
 
 from swarm.bus import Bus, Publisher
 from swarm.camera.frames import FrameError
-from swarm.config import ArenaConfig, BusConfig, ConfigError, TrackerConfig, parse_obstacles
+from swarm.config import (
+    ArenaConfig,
+    BusConfig,
+    ConfigError,
+    DetectorConfig,
+    IdentifyConfig,
+    RobotFilterConfig,
+    SortConfig,
+    TrackerConfig,
+    parse_obstacles,
+)
+from swarm.launch.roles import run_role
 from swarm.messages import Led, Pose, Sense, Truth
+from swarm.robot import RobotSpec
 from swarm.runtime.loop import RateLoop
 from swarm.runtime.shutdown import install_stop_flag
 from swarm.runtime.status import StatusReporter
@@ -28,7 +39,7 @@ from swarm.tracking.debug import DebugRecorder
 from swarm.tracking.identify import LedState
 from swarm.tracking.pipeline import CameraSettings, CameraTracker
 from swarm.tracking.sources import BusSource, CaptureSource, FrameSource
-from swarm.tracking.truth import BodyState, Measurement, TruthSensor
+from swarm.tracking.truth import BodyState, DelayLine, Measurement, TruthSensor
 
 LED_REFRESH_S = 0.5
 """Every robot's LED state is sent again this often [s], so a lost LED message heals."""
@@ -39,25 +50,40 @@ READ_TIMEOUT_S = 0.05
 
 def main(
     bus_cfg: BusConfig,
+    *,
     arena: ArenaConfig,
-    cfg: TrackerConfig,
+    robot: RobotSpec,
+    tracker: TrackerConfig,
+    detect: DetectorConfig | None = None,
+    sort: SortConfig | None = None,
+    kf: RobotFilterConfig | None = None,
+    identify: IdentifyConfig | None = None,
     stop: threading.Event | None = None,
-    settings: CameraSettings | None = None,
 ) -> int:
-    """Publish ``pose/<id>`` and ``sense/<id>`` of every robot seen (truth or camera mode)."""
+    """Publish ``pose/<id>`` and ``sense/<id>`` of every robot seen (truth or camera mode).
+
+    Every robot has ``robot.radius``; camera mode runs the pipeline stages ``detect``, ``sort``,
+    ``kf`` and ``identify`` (defaults where None).
+    """
+    cfg = tracker
+    settings = CameraSettings(
+        detect or DetectorConfig(),
+        sort or SortConfig(),
+        kf or RobotFilterConfig(),
+        identify or IdentifyConfig(),
+    )
     stop = stop if stop is not None else install_stop_flag()
     sensor = TruthSensor(
-        cfg, parse_obstacles(arena.obstacles), arena.robot_radius, np.random.default_rng(cfg.seed)
+        cfg, parse_obstacles(arena.obstacles), robot.radius, np.random.default_rng(cfg.seed)
     )
     if cfg.camera_mode:
-        return _run_camera(bus_cfg, cfg, sensor, settings or CameraSettings(), stop)
+        return _run_camera(bus_cfg, cfg, sensor, settings, stop)
     with Bus(bus_cfg, "tracker", "tracker") as bus:
         truths = bus.subscribe(bus.keys.truth(), Truth, capacity=4096)
         poses: dict[str, Publisher[Pose]] = {}
         senses: dict[str, Publisher[Sense]] = {}
         latest: dict[str, tuple[Truth, float]] = {}
-        pending: list[tuple[float, int, float, Measurement]] = []  # (release, n, stamp, m)
-        order = itertools.count()
+        delay = DelayLine(cfg.delay)
         status = StatusReporter(bus)
         loop = RateLoop(cfg.rate_hz, stop)
         while loop.wait():
@@ -69,10 +95,8 @@ def main(
                 for r, (m, seen) in latest.items()
                 if now - seen <= cfg.truth_timeout
             }
-            for m in sensor.measure(states):
-                heapq.heappush(pending, (now + cfg.delay, next(order), now, m))
-            while pending and pending[0][0] <= now + 1e-4:
-                _, _, stamp, m = heapq.heappop(pending)
+            delay.push(sensor.measure(states), now)
+            for stamp, m in delay.pop_due(now):
                 _publish(bus, m, stamp, poses, senses)
             status.maybe_publish(
                 counters={"ticks": loop.ticks, "missed_ticks": loop.missed, "robots": len(states)}
@@ -184,3 +208,7 @@ class _Health:
             out["process_ms_p50"] = round(float(np.median(ms)), 3)
             out["process_ms_max"] = round(float(ms.max()), 3)
         return out
+
+
+if __name__ == "__main__":
+    sys.exit(run_role("tracker", main))

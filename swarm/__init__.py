@@ -4,6 +4,3 @@ Importing this package starts nothing: no session, no thread, no global state.
 """
 
 __version__ = "0.1.0"
-
-ROBOT_RADIUS_M = 0.0365
-"""Radius of a Sphero SPRK+ [m]."""

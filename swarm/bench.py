@@ -6,35 +6,122 @@
 - ``scale``: sense-to-command latency (p50, p99) and missed control ticks against the number of
   followers, and the largest count tested whose missed ticks stay under 1 %.
 - ``tracker``: the camera pipeline on simulated sequences (:mod:`swarm.tracking.bench`).
+- ``learner``, ``actor``: Double-DQN updates/s (:mod:`swarm.learn.bench_learner`) and one
+  actor's environment transitions/s.
 
-Every run's full report stays under ``--out``; the summary is ``--out/<kind>.json``.
+Each kind has its typed config and a function that runs it and returns its figures (written to
+``--out/<kind>.json``; every ``formation``/``scale`` run's full report stays under ``--out``);
+the ``*_table`` functions render the figures as the Markdown tables of docs/.
 """
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import json
+import math
 import sys
 import threading
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
-from swarm.config import ConfigError, LeaderConfig
+from swarm.config import ConfigError, LeaderConfig, opt
 from swarm.launch.up import UpConfig, run_up
 
 MISSED_TICKS_LIMIT = 0.01
 """Fraction of missed control ticks under which a follower count is 'held'."""
 
 
-def _counts(text: str, name: str) -> list[int]:
-    try:
-        values = [int(v) for v in text.split(",") if v.strip()]
-    except ValueError:
-        raise ConfigError(f"{name}: expected comma-separated integers, got {text!r}") from None
+def _counts(values: tuple[int, ...], option: str) -> None:
     if not values or min(values) < 1:
-        raise ConfigError(f"{name}: expected positive integers, got {text!r}")
-    return values
+        raise ConfigError(f"{option} must be positive integers, got {','.join(map(str, values))}")
+
+
+def _seconds(value: float, option: str) -> None:
+    if not (math.isfinite(value) and value > 0):
+        raise ConfigError(f"{option} must be positive, got {value}")
+
+
+@dataclass(frozen=True)
+class _UpRunsConfig:
+    """Benchmarks made of swarm up runs: one run per camera x trajectory x follower count."""
+
+    kind: ClassVar[str]
+    """The benchmark's name: its subcommand, the summary's file name and its ``bench`` key."""
+
+    followers: tuple[int, ...] = opt((3, 6), "follower counts, comma-separated")
+    trajectory: tuple[str, ...] = opt(
+        ("circle", "square"), "leader trajectories, comma-separated: circle, square, CSV files"
+    )
+    duration: float = opt(60.0, "length of each run after start-up [s]")
+    seed: int = opt(0, "seed of every run")
+    policy: str = opt("dqn", "follower policy: dqn or baseline")
+    camera: tuple[str, ...] = opt(
+        ("truth",), "position sources, comma-separated: truth, synthetic (each makes every run)"
+    )
+    spacing: float = opt(0.3, "formation spacing [m]")
+    out: str = opt("runs/bench", "directory of the runs and the summary")
+    port: int = opt(7461, "loopback port of the routers")
+
+    def __post_init__(self) -> None:
+        _counts(self.followers, "--followers")
+        if not self.trajectory:
+            raise ConfigError("--trajectory must name at least one trajectory")
+        if not self.camera or not set(self.camera) <= {"truth", "synthetic"}:
+            raise ConfigError(
+                f"--camera must be truth and/or synthetic, got {','.join(self.camera)!r}"
+            )
+        _seconds(self.duration, "--duration")
+        if not 1 <= self.port <= 65535:
+            raise ConfigError(f"--port must be in 1..65535, got {self.port}")
+
+
+@dataclass(frozen=True)
+class FormationBenchConfig(_UpRunsConfig):
+    """swarm bench formation: formation error for follower counts x trajectories (triangle
+    formations)."""
+
+    kind: ClassVar[str] = "formation"
+
+
+@dataclass(frozen=True)
+class ScaleBenchConfig(_UpRunsConfig):
+    """swarm bench scale: latency and missed ticks against the number of followers (grid
+    formations, the leader on a 0.3 m circle so that many followers fit the arena)."""
+
+    kind: ClassVar[str] = "scale"
+
+    followers: tuple[int, ...] = opt((3, 20, 50), "follower counts, comma-separated")
+    trajectory: tuple[str, ...] = opt(
+        ("circle",), "leader trajectories, comma-separated: circle, square, CSV files"
+    )
+    duration: float = opt(30.0, "length of each run after start-up [s]")
+
+
+@dataclass(frozen=True)
+class LearnerBenchConfig:
+    """swarm bench learner: Double-DQN updates/s, torch against a numpy reference."""
+
+    batch_sizes: tuple[int, ...] = opt((64, 256), "batch sizes, comma-separated")
+    seconds: float = opt(3.0, "length of each measurement [s]")
+    out: str = opt("runs/bench", "directory of learner.json")
+
+    def __post_init__(self) -> None:
+        _counts(self.batch_sizes, "--batch-sizes")
+        _seconds(self.seconds, "--seconds")
+
+
+@dataclass(frozen=True)
+class ActorBenchConfig:
+    """swarm bench actor: environment transitions/s of one actor's vector env."""
+
+    n_envs: tuple[int, ...] = opt((256, 1024), "env counts, comma-separated")
+    seconds: float = opt(3.0, "length of each measurement [s]")
+    out: str = opt("runs/bench", "directory of actor.json")
+
+    def __post_init__(self) -> None:
+        _counts(self.n_envs, "--n-envs")
+        _seconds(self.seconds, "--seconds")
 
 
 def _one(cfg: UpConfig, stop: threading.Event) -> dict[str, Any]:
@@ -72,51 +159,54 @@ def _by_role(cpu: dict[str, float]) -> dict[str, float]:
     return out
 
 
-def run_bench(ns: argparse.Namespace) -> int:
-    """Run the benchmark named by ``ns.bench``; print a table (or JSON); 0 if every run was ok."""
-    from swarm.runtime.shutdown import install_stop_flag
+def run_formation_bench(
+    cfg: FormationBenchConfig, stop: threading.Event | None = None
+) -> dict[str, Any]:
+    """Every run of ``cfg`` (until ``stop`` is set); the summary, also in ``cfg.out``."""
+    return _run_up_bench(cfg, stop)
 
-    if ns.bench == "learner":
-        return _bench_learner(ns)
-    if ns.bench == "actor":
-        return _bench_actor(ns)
-    if ns.bench == "tracker":
-        return _bench_tracker(ns)
-    stop = install_stop_flag()
-    counts = _counts(ns.followers, "--followers")
-    trajectories = [t for t in ns.trajectory.split(",") if t]
-    cameras = [c for c in ns.camera.split(",") if c]
-    out = Path(ns.out)
+
+def run_scale_bench(cfg: ScaleBenchConfig, stop: threading.Event | None = None) -> dict[str, Any]:
+    """Every run of ``cfg`` (until ``stop`` is set) and the largest follower count held (missed
+    ticks under :data:`MISSED_TICKS_LIMIT`); the summary, also in ``cfg.out``."""
+    return _run_up_bench(cfg, stop)
+
+
+def _run_up_bench(cfg: _UpRunsConfig, stop: threading.Event | None) -> dict[str, Any]:
+    """The summary ``{"bench", "duration_s", "runs": [...]}`` (``scale``: also
+    ``max_followers_under_1pct_missed``), written to ``cfg.out/<kind>.json``."""
+    stop = stop if stop is not None else threading.Event()
+    out = Path(cfg.out)
     rows: list[dict[str, Any]] = []
-    for camera in cameras:
-        for traj in trajectories:
-            for n in counts:
+    for camera in cfg.camera:
+        for traj in cfg.trajectory:
+            for n in cfg.followers:
                 if stop.is_set():
                     break
                 name = f"{traj}-{n}" if camera == "truth" else f"{traj}-{n}-{camera}"
-                cfg = UpConfig(
+                up = UpConfig(
                     followers=n,
                     trajectory=traj,
                     camera=camera,
-                    policy=ns.policy,
-                    duration=ns.duration,
-                    seed=ns.seed,
-                    spacing=ns.spacing,
-                    formation="triangle" if ns.bench == "formation" else "grid",
-                    out=str(out / ns.bench / name),
-                    listen=f"tcp/127.0.0.1:{ns.port}",
+                    policy=cfg.policy,
+                    duration=cfg.duration,
+                    seed=cfg.seed,
+                    spacing=cfg.spacing,
+                    formation="triangle" if cfg.kind == "formation" else "grid",
+                    out=str(out / cfg.kind / name),
+                    listen=f"tcp/127.0.0.1:{cfg.port}",
                     quiet=True,
                 )
-                if ns.bench == "scale":
+                if cfg.kind == "scale":
                     # Dense formations on a smaller circle so that many followers fit the arena.
-                    cfg = dataclasses.replace(cfg, leader=LeaderConfig(size=0.3))
+                    up = dataclasses.replace(up, leader=LeaderConfig(size=0.3))
                 print(
-                    f"swarm bench {ns.bench}: {traj}, {n} followers, {camera} ...",
+                    f"swarm bench {cfg.kind}: {traj}, {n} followers, {camera} ...",
                     file=sys.stderr,
                 )
-                rows.append(_one(cfg, stop))
-    summary: dict[str, Any] = {"bench": ns.bench, "duration_s": ns.duration, "runs": rows}
-    if ns.bench == "scale":
+                rows.append(_one(up, stop))
+    summary: dict[str, Any] = {"bench": cfg.kind, "duration_s": cfg.duration, "runs": rows}
+    if cfg.kind == "scale":
         held = [
             r["followers"]
             for r in rows
@@ -125,15 +215,18 @@ def run_bench(ns: argparse.Namespace) -> int:
             and r["missed_fraction"] < MISSED_TICKS_LIMIT
         ]
         summary["max_followers_under_1pct_missed"] = max(held) if held else None
-    out.mkdir(parents=True, exist_ok=True)
-    (out / f"{ns.bench}.json").write_text(json.dumps(summary, indent=2) + "\n")
-    if ns.json:
-        print(json.dumps(summary, indent=2))
-    else:
-        print(_table(ns.bench, rows))
-        if ns.bench == "scale":
-            print(f"largest count held (< 1% missed): {summary['max_followers_under_1pct_missed']}")
-    return 0 if all(r["ok"] for r in rows) else 1
+    _write(out, cfg.kind, summary)
+    return summary
+
+
+def runs_table(summary: dict[str, Any]) -> str:
+    """A ``formation`` or ``scale`` summary as a Markdown table (``scale``: and the largest
+    count held)."""
+    kind = summary["bench"]
+    text = _table(kind, summary["runs"])
+    if kind == "scale":
+        text += f"\nlargest count held (< 1% missed): {summary['max_followers_under_1pct_missed']}"
+    return text
 
 
 def _f(x: float | None, fmt: str) -> str:
@@ -183,92 +276,90 @@ def _write(out: Path, name: str, data: dict[str, Any]) -> None:
     (out / f"{name}.json").write_text(json.dumps(data, indent=2) + "\n")
 
 
-def _bench_tracker(ns: argparse.Namespace) -> int:
-    try:
-        from swarm.tracking.bench import run_tracker_bench
-    except ImportError as exc:
-        raise ConfigError(
-            f"swarm bench tracker needs py-motmetrics: pip install -e '.[bench]' ({exc})"
-        ) from None
-    names = [n for n in ns.sequences.split(",") if n] if ns.sequences else None
-    if not ns.seconds > 0:
-        raise ConfigError(f"--seconds must be positive, got {ns.seconds}")
-    try:
-        report = run_tracker_bench(names, ns.seconds, ns.seed, Path(ns.out), ns.debug_dir)
-    except ValueError as exc:
-        raise ConfigError(str(exc)) from None
-    if ns.json:
-        print(json.dumps(report, indent=2))
-        return 0
-    print(
+def tracker_table(report: dict[str, Any]) -> str:
+    """A :func:`swarm.tracking.bench.run_tracker_bench` report as Markdown tables."""
+    lines = [
         "| sequence | robots | identify [s] | MOTA | IDF1 | ID switches | RMSE [mm] | p95 [mm] "
-        "| frame median [ms] | frame p99 [ms] | CPU median [ms] | CPU p99 [ms] |"
-    )
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
+        "| frame median [ms] | frame p99 [ms] | CPU median [ms] | CPU p99 [ms] |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
     rows = {**report["sequences"], "overall": report["overall"]}
     for name, r in rows.items():
         ms, cpu = r["frame_ms"], r["frame_cpu_ms"]
         rmse = None if r.get("rmse_m") is None else 1e3 * r["rmse_m"]
         p95 = None if r.get("p95_m") is None else 1e3 * r["p95_m"]
-        print(
+        lines.append(
             f"| {name} | {r.get('robots', '')} | {_f(r.get('identify_s'), '.2f')} "
             f"| {_f(r.get('mota'), '.3f')} | {_f(r.get('idf1'), '.3f')} | {r.get('id_switches')} "
             f"| {_f(rmse, '.1f')} | {_f(p95, '.1f')} | {ms['median']:.2f} | {ms['p99']:.2f} "
             f"| {cpu['median']:.2f} | {cpu['p99']:.2f} |"
         )
-    print("\n| encoding | bytes per frame | encode CPU [ms] | decode CPU [ms] |")
-    print("|---|---|---|---|")
+    lines += [
+        "\n| encoding | bytes per frame | encode CPU [ms] | decode CPU [ms] |",
+        "|---|---|---|---|",
+    ]
     for name, e in report["encodings"].items():
-        print(f"| {name} | {e['bytes']} | {e['encode_cpu_ms']:.2f} | {e['decode_cpu_ms']:.2f} |")
+        lines.append(
+            f"| {name} | {e['bytes']} | {e['encode_cpu_ms']:.2f} | {e['decode_cpu_ms']:.2f} |"
+        )
     render = {k: r["render_cpu_ms"]["median"] for k, r in report["sequences"].items()}
-    print(f"\nrendering, CPU median per frame [ms]: {render}")
-    print(f"report: {Path(ns.out) / 'tracker.json'}")
-    return 0
+    lines.append(f"\nrendering, CPU median per frame [ms]: {render}")
+    return "\n".join(lines)
 
 
-def _bench_learner(ns: argparse.Namespace) -> int:
+def run_learner_bench(cfg: LearnerBenchConfig) -> dict[str, Any]:
+    """Updates/s of the learners (:func:`swarm.learn.bench_learner.bench_learner`), also written
+    to ``cfg.out/learner.json``."""
     from swarm.learn.bench_learner import bench_learner
 
-    sizes = _counts(ns.batch_sizes, "--batch-sizes")
-    data = bench_learner(tuple(sizes), ns.seconds)
-    _write(Path(ns.out), "learner", data)
-    print("| batch | torch (fused) | torch (autograd, Adam foreach) | numpy reference |")
-    print("|---|---|---|---|")
+    data = bench_learner(cfg.batch_sizes, cfg.seconds)
+    _write(Path(cfg.out), "learner", data)
+    return data
+
+
+def learner_table(data: dict[str, Any]) -> str:
+    """A :func:`run_learner_bench` result as a Markdown table."""
+    lines = [
+        "| batch | torch (fused) | torch (autograd, Adam foreach) | numpy reference |",
+        "|---|---|---|---|",
+    ]
     for size, row in data["batch"].items():
         cells = [
             f"{row[k]['update']:.0f} ({row[k]['with_replay']:.0f})"
             for k in ("torch_fused", "torch_autograd", "numpy")
         ]
-        print(f"| {size} | " + " | ".join(cells) + " |")
-    print("updates/s alone (with prioritized replay sampling and priority updates)")
-    return 0
+        lines.append(f"| {size} | " + " | ".join(cells) + " |")
+    lines.append("updates/s alone (with prioritized replay sampling and priority updates)")
+    return "\n".join(lines)
 
 
-def _bench_actor(ns: argparse.Namespace) -> int:
+def run_actor_bench(cfg: ActorBenchConfig) -> dict[str, Any]:
+    """Transitions/s of a vector env with random actions and of an actor (eps-greedy, n-step,
+    priorities) for each env count, ``{"runs": [...]}``; also written to
+    ``cfg.out/actor.json``."""
     import time
 
     import numpy as np
 
     from swarm.learn.apex import Actor, ActorConfig
     from swarm.learn.config import TrainConfig
+    from swarm.learn.numpy_mlp import init_params
     from swarm.learn.setup import make_env
 
     rows = []
-    for n in _counts(ns.n_envs, "--n-envs"):
+    for n in cfg.n_envs:
         env = make_env(TrainConfig(), n, seed=0)
         rng = np.random.default_rng(0)
         env.reset(seed=0)
         steps, start = 0, time.perf_counter()
-        while time.perf_counter() - start < ns.seconds:
+        while time.perf_counter() - start < cfg.seconds:
             env.step(rng.integers(0, 8, n))
             steps += n
         env_rate = steps / (time.perf_counter() - start)
         actor = Actor(make_env(TrainConfig(), n, seed=1), ActorConfig(batch_transitions=4096))
-        from swarm.learn.numpy_mlp import init_params
-
         actor.set_params(init_params(env.observation_size, (64, 64), 8, seed=0), 0)
         done, start = 0, time.perf_counter()
-        while time.perf_counter() - start < ns.seconds:
+        while time.perf_counter() - start < cfg.seconds:
             done += len(actor.collect()["obs"])
         rows.append(
             {
@@ -277,12 +368,18 @@ def _bench_actor(ns: argparse.Namespace) -> int:
                 "actor_per_s": done / (time.perf_counter() - start),
             }
         )
-    _write(Path(ns.out), "actor", {"runs": rows})
-    print(
+    data = {"runs": rows}
+    _write(Path(cfg.out), "actor", data)
+    return data
+
+
+def actor_table(data: dict[str, Any]) -> str:
+    """A :func:`run_actor_bench` result as a Markdown table."""
+    lines = [
         "| envs | env steps/s (random actions) | actor transitions/s (eps-greedy, 3-step, "
-        "priorities) |"
-    )
-    print("|---|---|---|")
-    for r in rows:
-        print(f"| {r['n_envs']} | {r['env_random_per_s']:.0f} | {r['actor_per_s']:.0f} |")
-    return 0
+        "priorities) |",
+        "|---|---|---|",
+    ]
+    for r in data["runs"]:
+        lines.append(f"| {r['n_envs']} | {r['env_random_per_s']:.0f} | {r['actor_per_s']:.0f} |")
+    return "\n".join(lines)

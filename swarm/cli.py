@@ -10,6 +10,7 @@ import argparse
 import dataclasses
 import json
 import logging
+import os
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -21,20 +22,14 @@ from swarm.config import (
     BusConfig,
     ConfigError,
     DetectorConfig,
-    FollowerConfig,
-    IdentifyConfig,
-    LeaderConfig,
     RenderConfig,
-    RobotFilterConfig,
-    SimConfig,
-    SortConfig,
-    TrackerConfig,
     add_arguments,
     from_args,
     from_mapping,
     load_file,
 )
 from swarm.learn.config import TrainConfig
+from swarm.robot import RobotSpec
 
 
 class _Parser(argparse.ArgumentParser):
@@ -48,42 +43,10 @@ class UsageError(Exception):
     """A one-line error for the user (exit status 2)."""
 
 
-# The camera's sections (config-file section, class, option prefix), shared by agents and up.
-CAMERA_SECTIONS: tuple[tuple[str, type, str], ...] = (
-    ("camera_model", CameraModel, "camera-"),
-    ("render", RenderConfig, "render-"),
-)
-PIPELINE_SECTIONS: tuple[tuple[str, type, str], ...] = (
-    ("detect", DetectorConfig, "detect-"),
-    ("sort", SortConfig, "sort-"),
-    ("kf", RobotFilterConfig, "kf-"),
-    ("identify", IdentifyConfig, "identify-"),
-)
-
-# Sections of a config file and the options of each agent role: (section, class, prefix).
-AGENT_SECTIONS: dict[str, tuple[tuple[str, type, str], ...]] = {
-    "router": (),
-    "simulator": (("arena", ArenaConfig, ""), ("sim", SimConfig, ""), *CAMERA_SECTIONS),
-    "tracker": (("arena", ArenaConfig, ""), ("tracker", TrackerConfig, ""), *PIPELINE_SECTIONS),
-    "leader": (("leader", LeaderConfig, ""),),
-    "follower": (("follower", FollowerConfig, ""),),
-    "learner": (("train", TrainConfig, ""),),
-    "actor": (("train", TrainConfig, ""),),
-}
-
-UP_SECTIONS: tuple[tuple[str, type, str, tuple[str, ...]], ...] = (
-    ("arena", ArenaConfig, "", ()),
-    ("sim", SimConfig, "sim-", ("robots", "leader", "leader_start", "seed", "camera")),
-    ("tracker", TrackerConfig, "tracker-", ("leader", "seed", "camera", "robots", "cam")),
-    ("leader", LeaderConfig, "leader-", ("trajectory",)),
-    ("follower", FollowerConfig, "follower-", ("id", "offset", "follow", "policy")),
-    *((name, cls, prefix, ()) for name, cls, prefix in CAMERA_SECTIONS + PIPELINE_SECTIONS),
-)
-
-
 def build_parser() -> argparse.ArgumentParser:
     """The whole command-line surface."""
-    from swarm.launch.up import UpConfig
+    from swarm.launch.roles import ROLES, add_role_arguments
+    from swarm.launch.up import UP_SECTIONS, UpConfig
 
     root = _Parser(prog="swarm", description=__doc__.splitlines()[0])
     root.add_argument("--log-level", default="WARNING", help="Python logging level")
@@ -97,43 +60,16 @@ def build_parser() -> argparse.ArgumentParser:
 
     agent = sub.add_parser("agent", help="run one process of one role (place roles on machines)")
     roles = agent.add_subparsers(dest="role", required=True, parser_class=_Parser)
-    for role, sections in AGENT_SECTIONS.items():
-        p = roles.add_parser(role, help=f"run the {role} process")
-        p.add_argument(
-            "--config",
-            help="JSON/YAML file with sections bus, " + ", ".join(name for name, _, _ in sections)
-            if sections
-            else "JSON/YAML file with section bus",
-        )
-        add_arguments(p, BusConfig)
-        for _, cls, prefix in sections:
-            add_arguments(p, cls, prefix)
-        if role == "actor":
-            p.add_argument("--index", type=int, default=0, help="this actor's index, 0..actors-1")
+    for name, spec in ROLES.items():
+        add_role_arguments(roles.add_parser(name, help=spec.help), name)
 
     train = sub.add_parser("train", help="Ape-X training: a learner and K actor processes")
     train.add_argument("--config", help="JSON/YAML file of TrainConfig keys (or a model card)")
     train.add_argument("--listen", default="tcp/127.0.0.1:7448", help="embedded router endpoint")
     add_arguments(train, TrainConfig)
+    add_arguments(train, RobotSpec, "robot-")
 
-    ev = sub.add_parser("eval", help="evaluate a model or the baseline on a fixed suite")
-    ev.add_argument("--model", default="", help="a model .safetensors (its card beside it)")
-    ev.add_argument("--policy", default="", help="baseline, pursuit or heading instead of --model")
-    ev.add_argument("--suite", default="reach", help="reach or keep")
-    ev.add_argument(
-        "--episodes",
-        type=int,
-        default=0,
-        help="episodes (reach) or runs (keep); 0: 500, or 20 with --env bullet",
-    )
-    ev.add_argument("--seed", type=int, default=1, help="seed of the scenario set")
-    ev.add_argument("--env", default="numpy", help="numpy (vector env) or bullet (PyBullet)")
-    ev.add_argument(
-        "--polyline",
-        default="",
-        help="keep suite: also follow this closed path (CSV, header x,y, metres)",
-    )
-    ev.add_argument("--json", action="store_true", help="print JSON")
+    _add_eval_parser(sub)
 
     cal = sub.add_parser("calibrate", help="fit and save the camera calibration (pixels -> world)")
     cal.add_argument(
@@ -146,62 +82,15 @@ def build_parser() -> argparse.ArgumentParser:
     cal.add_argument("--out", default="calibration.json", help="calibration file to write")
     cal.add_argument("--yes", action="store_true", help="don't wait for Enter at each point")
     add_arguments(cal, ArenaConfig)
-    for _, cls, prefix in (*CAMERA_SECTIONS, PIPELINE_SECTIONS[0]):
+    for cls, prefix in ((CameraModel, "camera-"), (RenderConfig, "render-")):
         add_arguments(cal, cls, prefix)
+    add_arguments(cal, DetectorConfig, "detect-")
 
     ins = sub.add_parser("inspect", help="list a run's live processes and their subscriptions")
     add_arguments(ins, BusConfig)
     ins.add_argument("--json", action="store_true", help="print JSON")
 
-    bench = sub.add_parser("bench", help="benchmarks (figures for docs/)")
-    kinds = bench.add_subparsers(dest="bench", required=True, parser_class=_Parser)
-    for name, text in (
-        ("formation", "formation error for follower counts x trajectories"),
-        ("scale", "latency and missed ticks against the number of followers"),
-    ):
-        b = kinds.add_parser(name, help=text)
-        b.add_argument(
-            "--followers",
-            default="3,6" if name == "formation" else "3,20,50",
-            help="comma-separated follower counts",
-        )
-        b.add_argument(
-            "--trajectory",
-            default="circle,square" if name == "formation" else "circle",
-            help="comma-separated trajectories",
-        )
-        b.add_argument(
-            "--duration",
-            type=float,
-            default=60.0 if name == "formation" else 30.0,
-            help="seconds of each run after start-up",
-        )
-        b.add_argument("--seed", type=int, default=0, help="seed of every run")
-        b.add_argument("--policy", default="dqn", help="follower policy: dqn or baseline")
-        b.add_argument(
-            "--camera", default="truth", help="comma-separated position sources: truth, synthetic"
-        )
-        b.add_argument("--spacing", type=float, default=0.3, help="formation spacing [m]")
-        b.add_argument("--out", default="runs/bench", help="directory of the runs and the summary")
-        b.add_argument("--port", type=int, default=7461, help="loopback port of the routers")
-        b.add_argument("--json", action="store_true", help="print the summary as JSON")
-
-    tb = kinds.add_parser("tracker", help="camera pipeline: MOTA, IDF1, error, ms per frame")
-    tb.add_argument("--sequences", default="", help="comma-separated sequence names (all)")
-    tb.add_argument("--seconds", type=float, default=20.0, help="length of each sequence [s]")
-    tb.add_argument("--seed", type=int, default=0, help="seed of paths and image noise")
-    tb.add_argument("--out", default="runs/bench", help="directory of tracker.json")
-    tb.add_argument("--debug-dir", default="", help="save annotated frames per sequence here")
-    tb.add_argument("--json", action="store_true", help="print the report as JSON")
-
-    lb = kinds.add_parser("learner", help="Double-DQN updates/s: torch vs a numpy reference")
-    lb.add_argument("--batch-sizes", default="64,256", help="comma-separated batch sizes")
-    lb.add_argument("--seconds", type=float, default=3.0, help="seconds per measurement")
-    lb.add_argument("--out", default="runs/bench", help="directory of learner.json")
-    ab = kinds.add_parser("actor", help="environment transitions/s of one actor's vector env")
-    ab.add_argument("--n-envs", default="256,1024", help="comma-separated env counts")
-    ab.add_argument("--seconds", type=float, default=3.0, help="seconds per measurement")
-    ab.add_argument("--out", default="runs/bench", help="directory of actor.json")
+    _add_bench_parsers(sub)
 
     plot = sub.add_parser("plot", help="draw a run's paths and formation error from its --out")
     plot.add_argument("run", help="a run directory written by swarm up --out")
@@ -209,26 +98,60 @@ def build_parser() -> argparse.ArgumentParser:
     return root
 
 
+def _add_eval_parser(sub: Any) -> None:
+    """``swarm eval``: :class:`~swarm.learn.evaluate.EvalConfig` and ``--json``."""
+    from swarm.learn.evaluate import EvalConfig
+
+    ev = sub.add_parser("eval", help="evaluate a model or the baseline on a fixed suite")
+    add_arguments(ev, EvalConfig)
+    ev.add_argument("--json", action="store_true", help="print JSON")
+
+
+def _bench_kinds() -> dict[str, tuple[type, str]]:
+    """Each ``swarm bench`` kind: its config class and its one-line help."""
+    from swarm import bench
+    from swarm.tracking.bench import TrackerBenchConfig
+
+    return {
+        "formation": (
+            bench.FormationBenchConfig,
+            "formation error for follower counts x trajectories",
+        ),
+        "scale": (
+            bench.ScaleBenchConfig,
+            "latency and missed ticks against the number of followers",
+        ),
+        "tracker": (TrackerBenchConfig, "camera pipeline: MOTA, IDF1, error, ms per frame"),
+        "learner": (bench.LearnerBenchConfig, "Double-DQN updates/s: torch vs a numpy reference"),
+        "actor": (bench.ActorBenchConfig, "environment transitions/s of one actor's vector env"),
+    }
+
+
+def _add_bench_parsers(sub: Any) -> None:
+    """``swarm bench KIND``: one subcommand per kind, options from its config class."""
+    bench = sub.add_parser("bench", help="benchmarks (figures for docs/)")
+    kinds = bench.add_subparsers(dest="bench", required=True, parser_class=_Parser)
+    for name, (cls, text) in _bench_kinds().items():
+        b = kinds.add_parser(name, help=text)
+        add_arguments(b, cls)
+        if name in ("formation", "scale", "tracker"):
+            what = "report" if name == "tracker" else "summary"
+            b.add_argument("--json", action="store_true", help=f"print the {what} as JSON")
+
+
 def _sections_from_file(path: str | None) -> dict[str, Any]:
     return load_file(path) if path else {}
 
 
-def _section(
-    cls: type, data: dict[str, Any], ns: argparse.Namespace, name: str, prefix: str = ""
-) -> Any:
-    raw = data.get(name, {})
-    if not isinstance(raw, dict):
-        raise ConfigError(f"--config: section {name!r} must be a mapping")
-    base: Any = from_mapping(cls, raw, f"--config [{name}]")
-    return from_args(cls, ns, prefix, base=base)
-
-
 def _up(ns: argparse.Namespace) -> int:
-    from swarm.launch.up import UpConfig, run_up
+    from swarm.launch.roles import config_section
+    from swarm.launch.up import UP_SECTIONS, UpConfig, run_up
     from swarm.runtime.shutdown import install_stop_flag
 
     data = _sections_from_file(ns.config)
-    nested = {name: _section(cls, data, ns, name, prefix) for name, cls, prefix, _ in UP_SECTIONS}
+    nested = {
+        name: config_section(cls, data, ns, name, prefix) for name, cls, prefix, _ in UP_SECTIONS
+    }
     top = {k: v for k, v in data.items() if k not in nested}
     base = from_mapping(UpConfig, top, "--config")
     cfg = dataclasses.replace(from_args(UpConfig, ns, base=base), **nested)
@@ -255,72 +178,43 @@ def _fmt(x: float | None, digits: int = 3) -> str:
 
 
 def _agent(ns: argparse.Namespace) -> int:
-    data = _sections_from_file(ns.config)
-    bus = _section(BusConfig, data, ns, "bus")
-    sections = {
-        name: _section(cls, data, ns, name, prefix) for name, cls, prefix in AGENT_SECTIONS[ns.role]
-    }
-    runners: dict[str, Callable[[], int]] = {}
-    if ns.role == "router":
-        from agents import router
+    """Check the options of ``swarm agent ROLE``, then become the role's process.
 
-        runners["router"] = lambda: router.main(bus)
-    elif ns.role == "simulator":
-        from agents import simulator
+    The process image is replaced by ``python -m agents.<role>`` with the same options (same
+    pid, so signals and supervisors reach the role itself); a bad option is reported here first.
+    """
+    from swarm.launch.roles import parse_role, role
 
-        runners["simulator"] = lambda: simulator.main(
-            bus,
-            sections["arena"],
-            sections["sim"],
-            camera=sections["camera_model"],
-            render=sections["render"],
-        )
-    elif ns.role == "tracker":
-        from agents import tracker
-        from swarm.tracking.pipeline import CameraSettings
-
-        settings = CameraSettings(
-            sections["detect"], sections["sort"], sections["kf"], sections["identify"]
-        )
-        runners["tracker"] = lambda: tracker.main(
-            bus, sections["arena"], sections["tracker"], settings=settings
-        )
-    elif ns.role == "leader":
-        from agents import leader
-
-        runners["leader"] = lambda: leader.main(bus, sections["leader"])
-    elif ns.role == "follower":
-        from agents import follower
-
-        runners["follower"] = lambda: follower.main(bus, sections["follower"])
-    elif ns.role == "learner":
-        from agents import learner
-
-        runners["learner"] = lambda: learner.main(bus, sections["train"])
-    else:
-        from agents import actor
-
-        if not 0 <= ns.index < sections["train"].actors:
-            raise ConfigError(f"--index must be in 0..{sections['train'].actors - 1}")
-        runners["actor"] = lambda: actor.main(bus, sections["train"], ns.index)
-    return runners[ns.role]()
+    parse_role(ns.role, ns)  # raises ConfigError with a one-line message
+    raw: list[str] = ns.raw_argv
+    rest = raw[raw.index("agent") + 2 :]  # the role's own options
+    argv = [sys.executable, "-m", role(ns.role).module, "--log-level", ns.log_level, *rest]
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os.execv(sys.executable, argv)
 
 
 def _train(ns: argparse.Namespace) -> int:
     from swarm.launch.train import run_train
+    from swarm.learn.config import upgrade_train_section
     from swarm.runtime.shutdown import install_stop_flag
 
     data = _sections_from_file(ns.config)
-    data = data.get("train", data)  # a model card holds the config in its "train" section
-    data = {k: v for k, v in data.items() if k != "resume"}
+    # A model card holds the config in its "train" section and the robot in "robot".
+    robot_data = data.get("robot", {}) if "train" in data else {}
+    data = upgrade_train_section(data.get("train", data))
+    data = {k: v for k, v in data.items() if k not in ("resume", "robot")}
     cfg = from_args(TrainConfig, ns, base=from_mapping(TrainConfig, data, "--config"))
-    return run_train(cfg, ns.listen, install_stop_flag())
+    robot = from_args(RobotSpec, ns, "robot-", base=from_mapping(RobotSpec, robot_data, "--config"))
+    return run_train(cfg, robot, ns.listen, install_stop_flag())
 
 
 def _eval(ns: argparse.Namespace) -> int:
-    from swarm.learn.evaluate import run_eval
+    from swarm.learn.evaluate import EvalConfig, figures_text, run_eval
 
-    return run_eval(ns)
+    figures = run_eval(from_args(EvalConfig, ns))
+    print(json.dumps(figures, indent=2) if ns.json else figures_text(figures))
+    return 0
 
 
 def _calibrate(ns: argparse.Namespace) -> int:
@@ -392,9 +286,34 @@ def _inspect(ns: argparse.Namespace) -> int:
 
 
 def _bench(ns: argparse.Namespace) -> int:
-    from swarm.bench import run_bench
+    from swarm import bench
 
-    return run_bench(ns)
+    cfg: Any = from_args(_bench_kinds()[ns.bench][0], ns)
+    if isinstance(cfg, bench.FormationBenchConfig | bench.ScaleBenchConfig):
+        from swarm.runtime.shutdown import install_stop_flag
+
+        stop = install_stop_flag()
+        if isinstance(cfg, bench.FormationBenchConfig):
+            summary = bench.run_formation_bench(cfg, stop)
+        else:
+            summary = bench.run_scale_bench(cfg, stop)
+        print(json.dumps(summary, indent=2) if ns.json else bench.runs_table(summary))
+        return 0 if all(r["ok"] for r in summary["runs"]) else 1
+    if isinstance(cfg, bench.LearnerBenchConfig):
+        print(bench.learner_table(bench.run_learner_bench(cfg)))
+        return 0
+    if isinstance(cfg, bench.ActorBenchConfig):
+        print(bench.actor_table(bench.run_actor_bench(cfg)))
+        return 0
+    from swarm.tracking.bench import run_tracker_bench
+
+    report = run_tracker_bench(cfg)
+    if ns.json:
+        print(json.dumps(report, indent=2))
+    else:
+        print(bench.tracker_table(report))
+        print(f"report: {Path(cfg.out) / 'tracker.json'}")
+    return 0
 
 
 def _plot(ns: argparse.Namespace) -> int:
@@ -419,7 +338,9 @@ def _plot(ns: argparse.Namespace) -> int:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``swarm`` console script."""
     parser = build_parser()
-    ns = parser.parse_args(argv)
+    raw = list(sys.argv[1:] if argv is None else argv)
+    ns = parser.parse_args(raw)
+    ns.raw_argv = raw
     logging.basicConfig(level=ns.log_level.upper(), format="%(asctime)s %(name)s: %(message)s")
     handlers: dict[str, Callable[[argparse.Namespace], int]] = {
         "up": _up,

@@ -23,7 +23,6 @@ from typing import Any, TypeVar
 
 import yaml
 
-from swarm import ROBOT_RADIUS_M
 from swarm.messages import ID_PATTERN
 
 T = TypeVar("T")
@@ -71,7 +70,6 @@ class ArenaConfig:
 
     arena_width: float = opt(2.5, "arena size along x [m]; the arena spans [0, width]")
     arena_height: float = opt(2.0, "arena size along y [m]; the arena spans [0, height]")
-    robot_radius: float = opt(ROBOT_RADIUS_M, "robot radius [m] (Sphero SPRK+: 0.0365)")
     obstacles: str = opt(
         "", "static cylinders 'x,y,r;x,y,r' [m, world frame] or a JSON/YAML file path"
     )
@@ -79,7 +77,6 @@ class ArenaConfig:
     def __post_init__(self) -> None:
         _positive(self.arena_width, "--arena-width")
         _positive(self.arena_height, "--arena-height")
-        _positive(self.robot_radius, "--robot-radius")
 
 
 @dataclass(frozen=True)
@@ -92,8 +89,6 @@ class SimConfig:
     seed: int = opt(0, "seed of the followers' random start positions")
     physics_hz: float = opt(250.0, "physics rate [Hz] (>= 240)")
     truth_hz: float = opt(50.0, "ground-truth publish rate [Hz]")
-    tau: float = opt(0.15, "time constant of the robots' first-order velocity loop [s]")
-    accel_limit: float = opt(1.5, "acceleration limit of the robots' velocity loop [m/s^2]")
     max_speed: float = opt(1.0, "commanded speeds are clipped to this [m/s]")
     cmd_timeout: float = opt(0.5, "a robot with no valid command for this long stops [s]")
     realtime: bool = opt(True, "pace the physics to wall-clock time")
@@ -110,8 +105,6 @@ class SimConfig:
         if not (math.isfinite(self.physics_hz) and self.physics_hz >= 240):
             raise ConfigError(f"--physics-hz must be >= 240, got {self.physics_hz}")
         _positive(self.truth_hz, "--truth-hz")
-        _positive(self.tau, "--tau")
-        _positive(self.accel_limit, "--accel-limit")
         _positive(self.max_speed, "--max-speed")
         _positive(self.cmd_timeout, "--cmd-timeout")
         if self.leader_start and len(self.leader_start) != 2:
@@ -194,16 +187,27 @@ class TrackerConfig:
         return self.camera != "truth"
 
 
+LEADER_SIZE_M = 0.5
+"""Radius of a circle, half the side of a square, of a leader path whose size is not set [m]."""
+
+
 @dataclass(frozen=True)
 class LeaderConfig:
     """The leader process: a PID position controller on a moving reference."""
 
     id: str = opt("leader", "robot id of the leader")
     trajectory: str = opt("circle", "circle, square, or a CSV file with header x,y [m]")
-    size: float = opt(0.5, "circle radius or half the square's side [m]")
-    center: tuple[float, ...] = opt((1.25, 1.0), "centre x,y of circle/square [m, world frame]")
+    size: float | None = opt(
+        None,
+        "circle radius or half the square's side [m]; not set: swarm up fits it to the arena "
+        f"and the formation (at most {LEADER_SIZE_M}), a leader run alone uses {LEADER_SIZE_M}",
+    )
+    center: tuple[float, ...] | None = opt(
+        None,
+        "centre x,y of circle/square [m, world frame]; not set: swarm up fits it to the arena "
+        "and the formation, a leader run alone uses the default arena's centre (1.25, 1.0)",
+    )
     speed: float = opt(0.08, "speed of the reference along the trajectory [m/s]")
-    rate_hz: float = opt(20.0, "control rate [Hz]")
     kp: float = opt(1.5, "PID proportional gain [1/s]")
     ki: float = opt(0.1, "PID integral gain [1/s^2]")
     kd: float = opt(0.05, "PID derivative gain [-]")
@@ -211,32 +215,46 @@ class LeaderConfig:
     pose_timeout: float = opt(0.5, "with no pose for this long the leader stops [s]")
 
     def __post_init__(self) -> None:
-        _positive(self.size, "--size")
+        if self.size is not None:
+            _positive(self.size, "--size")
         _positive(self.speed, "--speed")
-        _positive(self.rate_hz, "--rate-hz")
         _positive(self.max_speed, "--max-speed")
         _positive(self.pose_timeout, "--pose-timeout")
-        if len(self.center) != 2:
+        if self.center is not None and len(self.center) != 2:
             raise ConfigError("--center must be x,y")
+
+    @property
+    def resolved_size(self) -> float:
+        """The path's radius or half side [m]: ``size``, or :data:`LEADER_SIZE_M` if not set."""
+        return self.size if self.size is not None else LEADER_SIZE_M
+
+    @property
+    def resolved_center(self) -> tuple[float, float]:
+        """The path's centre x, y [m, world frame]: ``center``, or if not set the centre of the
+        default arena (:class:`ArenaConfig`, 2.5 x 2.0 m: (1.25, 1.0))."""
+        if self.center is not None:
+            return (self.center[0], self.center[1])
+        arena = ArenaConfig()
+        return (arena.arena_width / 2, arena.arena_height / 2)
 
 
 @dataclass(frozen=True)
 class FollowerConfig:
-    """One follower process: local sensing in, one of 8 headings out."""
+    """One follower process: local sensing in, one of 8 headings out.
+
+    The robot and its control loop (speed, control rate, safety distance, velocity loop) are the
+    :class:`~swarm.robot.RobotSpec` (``--robot-*``), which a learned model must match.
+    """
 
     id: str = opt("f1", "robot id of this follower")
     offset: tuple[float, ...] = opt((0.0, -0.3), "formation offset dx,dy from its reference [m]")
     follow: str = opt("leader", "id of the robot whose position + offset is the target")
-    speed: float = opt(0.12, "constant speed of every action [m/s]")
-    rate_hz: float = opt(20.0, "control rate [Hz]")
     policy: str = opt("dqn", "policy: dqn (the trained models) or baseline (classical)")
     reach_model: str = opt("", "reaching model for --policy dqn (default models/reach.safetensors)")
     keep_model: str = opt("", "keeping model for --policy dqn (default models/keep.safetensors)")
     reach_in: float = opt(0.05, "switch reaching -> keeping within this target distance [m]")
     reach_out: float = opt(0.15, "switch keeping -> reaching beyond this target distance [m]")
     sense_timeout: float = opt(0.5, "with no sight of the reference for this long, stop [s]")
-    safety_distance: float = opt(0.1, "centre distance below which a heading is unsafe [m]")
-    velocity_tau: float = opt(0.15, "assumed time constant of the robot's velocity loop [s]")
     velocity_filter_tau: float = opt(
         0.5, "low-pass time constant of the reference-velocity estimate [s]"
     )
@@ -244,13 +262,11 @@ class FollowerConfig:
     def __post_init__(self) -> None:
         if len(self.offset) != 2:
             raise ConfigError("--offset must be dx,dy")
-        _positive(self.speed, "--speed")
-        _positive(self.rate_hz, "--rate-hz")
+        if self.policy not in ("dqn", "baseline"):
+            raise ConfigError(f"--policy must be one of baseline, dqn, got {self.policy!r}")
         if not 0 < self.reach_in < self.reach_out:
             raise ConfigError("--reach-in must be positive and below --reach-out")
         _positive(self.sense_timeout, "--sense-timeout")
-        _positive(self.safety_distance, "--safety-distance")
-        _positive(self.velocity_tau, "--velocity-tau")
         _positive(self.velocity_filter_tau, "--velocity-filter-tau")
         if self.follow == self.id:
             raise ConfigError("--follow must name another robot than --id")
@@ -280,7 +296,11 @@ class RenderConfig:
     reflections: int = opt(0, "static false blobs (floor reflections), dimmer/smaller than a robot")
     flicker: float = opt(0.0, "expected number of transient false blobs per frame (Poisson)")
     led_dropout: float = opt(0.0, "probability that a lit LED is not visible in one frame")
-    seed: int = opt(0, "seed of the reflections, the lighting gradient, noise, flicker, dropout")
+    seed: int | None = opt(
+        None,
+        "seed of the reflections, the lighting gradient, noise, flicker, dropout; not set: the "
+        "run's seed (swarm up --seed), else 0",
+    )
 
     def __post_init__(self) -> None:
         _in_range(self.floor_level, "--floor-level", 0.0, 255.0)
@@ -297,8 +317,17 @@ class RenderConfig:
             )
         _in_range(self.flicker, "--flicker", 0.0, 100.0)
         _in_range(self.led_dropout, "--led-dropout", 0.0, 1.0)
-        if isinstance(self.seed, bool) or self.seed < 0:
+        if self.seed is not None and (isinstance(self.seed, bool) or self.seed < 0):
             raise ConfigError(f"--seed must be an integer >= 0, got {self.seed}")
+
+    @property
+    def resolved_seed(self) -> int:
+        """The seed the camera renders with: ``seed``, or 0 if not set."""
+        return self.seed if self.seed is not None else 0
+
+    def seeded(self, seed: int) -> RenderConfig:
+        """This config with ``seed`` (a run's seed) in place of a seed that is not set."""
+        return self if self.seed is not None else dataclasses.replace(self, seed=seed)
 
 
 @dataclass(frozen=True)
@@ -440,8 +469,33 @@ def _parse_scalar(kind: type, text: str, option: str) -> Any:
         raise ConfigError(f"{option}: expected {kind.__name__}, got {text!r}") from None
 
 
+NOT_SET = "none"
+"""The text that sets an optional field (``X | None``) to None, "not set" (any case; an empty
+text does too): ``--camera-center none`` undoes a centre that a config file set."""
+
+
+def _optional(hint: Any) -> Any:
+    """The ``X`` of an optional field's type ``X | None`` (or ``Optional[X]``); None otherwise."""
+    if typing.get_origin(hint) not in (typing.Union, types.UnionType):
+        return None
+    args = typing.get_args(hint)
+    inner = [a for a in args if a is not type(None)]
+    if len(inner) != 1 or len(args) != 2:
+        raise TypeError(f"unsupported field type {hint}: the only union is 'X | None'")
+    return inner[0]
+
+
 def parse_value(hint: Any, text: str, option: str) -> Any:
-    """Parse ``text`` for a field of type ``hint``; tuples are comma-separated."""
+    """Parse ``text`` for a field of type ``hint``; tuples are comma-separated.
+
+    An optional field (``X | None``) parses ``text`` as an ``X``, except that :data:`NOT_SET`
+    (``none``, any case) or an empty text is None (not set).
+    """
+    inner = _optional(hint)
+    if inner is not None:
+        if text.strip().lower() in ("", NOT_SET):
+            return None
+        return parse_value(inner, text, option)
     origin = typing.get_origin(hint)
     if origin is tuple:
         (item,) = {a for a in typing.get_args(hint) if a is not Ellipsis}
@@ -450,8 +504,6 @@ def parse_value(hint: Any, text: str, option: str) -> Any:
         if item is float and not all(math.isfinite(v) for v in values):
             raise ConfigError(f"{option}: values must be finite, got {text!r}")
         return values
-    if origin in (typing.Union, types.UnionType):
-        raise TypeError("optional fields are not supported; use a sentinel default")
     value = _parse_scalar(hint, text, option)
     if hint is float and not math.isfinite(value):
         raise ConfigError(f"{option}: value must be finite, got {text!r}")
@@ -466,7 +518,9 @@ def add_arguments(
 ) -> None:
     """Add one ``--option`` per field of dataclass ``cls`` (defaults left unset: None).
 
-    Fields named in ``exclude`` and fields that are themselves dataclasses are skipped.
+    Fields named in ``exclude`` and fields that are themselves dataclasses are skipped. An
+    optional field takes its inner type's values or ``none`` (see :func:`parse_value`); its help
+    shows a default of None as ``not set``.
     """
     hints = _hints(cls)
     group = parser.add_argument_group(cls.__name__, (cls.__doc__ or "").strip())
@@ -475,6 +529,7 @@ def add_arguments(
             continue
         default = f.default
         shown = ",".join(map(str, default)) if isinstance(default, tuple) else default
+        shown = "not set" if default is None else shown
         flag = hints[f.name] is bool
         group.add_argument(
             f"--{prefix}{_kebab(f.name)}",
@@ -488,6 +543,9 @@ def add_arguments(
 
 
 def _metavar(hint: Any) -> str:
+    inner = _optional(hint)
+    if inner is not None:
+        return _metavar(inner)
     if typing.get_origin(hint) is tuple:
         (item,) = {a for a in typing.get_args(hint) if a is not Ellipsis}
         return f"{item.__name__.upper()},..."
@@ -517,7 +575,10 @@ def from_args(cls: type[T], ns: argparse.Namespace, prefix: str = "", base: T | 
 
 
 def from_mapping(cls: type[T], data: dict[str, Any], where: str = "config") -> T:
-    """Build ``cls`` from a mapping (file contents); unknown keys are an error."""
+    """Build ``cls`` from a mapping (file contents); unknown keys are an error.
+
+    A null value (YAML ``null`` or ``~``, JSON ``null``) sets an optional field to None.
+    """
     hints = _hints(cls)
     names = {f.name for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
     values: dict[str, Any] = {}
@@ -537,7 +598,11 @@ def from_mapping(cls: type[T], data: dict[str, Any], where: str = "config") -> T
 
 
 def _file_value(hint: Any, raw: Any, option: str) -> Any:
-    """Check a value that a file gave as a number, boolean or list against field type ``hint``."""
+    """Check a value that a file gave as a number, boolean, list or null against field type
+    ``hint`` (null: None, for an optional field only)."""
+    inner = _optional(hint)
+    if inner is not None:
+        return None if raw is None else _file_value(inner, raw, option)
     if typing.get_origin(hint) is tuple:
         if not isinstance(raw, list | tuple):
             raise ConfigError(f"{option}: expected a list, got {raw!r}")
@@ -583,14 +648,17 @@ def load_file(path: str | Path) -> dict[str, Any]:
 def to_argv(cfg: Any, prefix: str = "") -> list[str]:
     """Arguments that rebuild ``cfg`` through :func:`add_arguments`/:func:`from_args`.
 
-    Only fields that differ from the defaults are written.
+    Only fields that differ from the defaults are written: an optional field left at a default
+    of None writes nothing; one set to None away from its default writes ``none``.
     """
     argv: list[str] = []
     for f in dataclasses.fields(cfg):
         value = getattr(cfg, f.name)
         if value == f.default:
             continue
-        if isinstance(value, tuple):
+        if value is None:
+            text = NOT_SET
+        elif isinstance(value, tuple):
             text = ",".join(repr(v) if isinstance(v, float) else str(v) for v in value)
         elif isinstance(value, float):
             text = repr(value)

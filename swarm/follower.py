@@ -43,11 +43,11 @@ from typing import Literal
 import numpy as np
 from numpy.typing import ArrayLike
 
-from swarm import ROBOT_RADIUS_M
 from swarm.config import FollowerConfig
 from swarm.geometry import action_velocity, from_polar
 from swarm.messages import Sense
 from swarm.policy.base import FloatArray, Observation, Policy, PolicyMode, build_observation
+from swarm.robot import RobotSpec
 
 FollowerMode = Literal["reaching", "keeping", "lost"]
 
@@ -80,7 +80,7 @@ class FirstOrderVelocityModel:
     message. Before the first command the robot is assumed at rest. World frame, m, m/s, s.
     """
 
-    def __init__(self, tau: float = 0.15, history: float = 2.0) -> None:
+    def __init__(self, tau: float = RobotSpec().velocity_tau, history: float = 2.0) -> None:
         if not (math.isfinite(tau) and tau > 0):
             raise ValueError(f"tau must be positive, got {tau}")
         self.tau = tau
@@ -141,14 +141,14 @@ class FollowerController:
     """One follower's decision logic (no network, no clock of its own: pass ``now``).
 
     Args:
-        cfg: the follower's configuration (id, offset, follow, speed, rate_hz, reach_in,
-            reach_out, sense_timeout, safety_distance are used).
+        cfg: the follower's configuration (id, offset, follow, reach_in, reach_out,
+            sense_timeout are used).
         reaching: policy of the reaching mode.
         keeping: policy of the keeping mode (default: the reaching policy).
-        tau: time constant of the own-velocity model [s] (the robot's velocity loop).
+        robot: the robot and its control loop: speed, control period, safety distance, radius
+            and the velocity loop's time constant (the own-velocity model).
         velocity_filter_tau: time constant of the reference-velocity low-pass filter [s].
         predict_to_now: predict the observation from the sense stamp to ``now``.
-        robot_radius: the follower's radius [m].
     """
 
     def __init__(
@@ -157,10 +157,9 @@ class FollowerController:
         reaching: Policy,
         keeping: Policy | None = None,
         *,
-        tau: float = 0.15,
+        robot: RobotSpec | None = None,
         velocity_filter_tau: float = 0.5,
         predict_to_now: bool = True,
-        robot_radius: float = ROBOT_RADIUS_M,
     ) -> None:
         if not (math.isfinite(velocity_filter_tau) and velocity_filter_tau > 0):
             raise ValueError(f"velocity_filter_tau must be positive, got {velocity_filter_tau}")
@@ -170,11 +169,11 @@ class FollowerController:
             "keeping": keeping if keeping is not None else reaching,
         }
         self.offset = np.asarray(cfg.offset, dtype=np.float64)
-        self.dt = 1.0 / cfg.rate_hz
+        self.robot = robot if robot is not None else RobotSpec()
+        self.dt = self.robot.dt
         self.velocity_filter_tau = velocity_filter_tau
         self.predict_to_now = predict_to_now
-        self.robot_radius = robot_radius
-        self.model = FirstOrderVelocityModel(tau)
+        self.model = FirstOrderVelocityModel(self.robot.velocity_tau)
         self.counters: Counter[str] = Counter()
         """Cumulative counts: received, accepted, foreign, out_of_order, stale, ticks, lost_ticks,
         mode_switches."""
@@ -310,10 +309,7 @@ class FollowerController:
             reference_velocity=v_ref,
             own_velocity=self.own_velocity(now),
             mode=mode,
-            dt=self.dt,
-            speed=self.cfg.speed,
-            safety_distance=self.cfg.safety_distance,
-            robot_radius=self.robot_radius,
+            robot=self.robot,
         )
 
     # ---------------------------------------------------------------------------------------
@@ -356,6 +352,6 @@ class FollowerController:
         if mode != obs.mode:
             obs = dataclasses.replace(obs, mode=mode)
         action = int(self.policies[mode].act(obs))
-        vx, vy = action_velocity(action, self.cfg.speed)
+        vx, vy = action_velocity(action, self.robot.speed)
         self.model.command(now, (vx, vy))
         return Decision(vx, vy, action, mode, distance, stamp)

@@ -14,36 +14,33 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
+from swarm.config import ConfigError, opt
 from swarm.geometry import N_ACTIONS
 
 SPHERO_RADIUS_M = 0.0365
 """Radius of a Sphero SPRK+ [m]."""
 
 
-class SpecError(ValueError):
+class SpecError(ConfigError):
     """A robot spec is invalid, or differs from the one a model was trained with."""
-
-
-def _opt(default: Any, help: str) -> Any:
-    return field(default=default, metadata={"help": help})
 
 
 @dataclass(frozen=True)
 class RobotSpec:
     """A robot and its control loop (Sphero SPRK+ defaults; options ``--robot-*``)."""
 
-    radius: float = _opt(SPHERO_RADIUS_M, "robot radius [m] (Sphero SPRK+: 0.0365)")
-    speed: float = _opt(0.12, "a follower's speed: every action's velocity magnitude [m/s]")
-    headings: int = _opt(
+    radius: float = opt(SPHERO_RADIUS_M, "robot radius [m] (Sphero SPRK+: 0.0365)")
+    speed: float = opt(0.12, "a follower's speed: every action's velocity magnitude [m/s]")
+    headings: int = opt(
         N_ACTIONS, "number of action headings j*2pi/headings [-] (8: the only one supported)"
     )
-    velocity_tau: float = _opt(0.15, "time constant of the robot's first-order velocity loop [s]")
-    accel_limit: float = _opt(1.5, "acceleration limit of the robot's velocity loop [m/s^2]")
-    control_hz: float = _opt(20.0, "rate of the control loops (leader and followers) [Hz]")
-    safety_distance: float = _opt(
+    velocity_tau: float = opt(0.15, "time constant of the robot's first-order velocity loop [s]")
+    accel_limit: float = opt(1.5, "acceleration limit of the robot's velocity loop [m/s^2]")
+    control_hz: float = opt(20.0, "rate of the control loops (leader and followers) [Hz]")
+    safety_distance: float = opt(
         0.1, "centre-to-centre distance below which a heading is unsafe [m]"
     )
 

@@ -153,6 +153,49 @@ class Polyline(Trajectory):
         return f"Polyline({self._points.tolist()!r})"
 
 
+class PolylineBatch:
+    """The vectorised twin of :meth:`Polyline.sample`: a closed polyline sampled at many arc
+    lengths at once (the training environment's leaders).
+
+    The same curve as ``Polyline(points)`` (the same checks, the same cleaned vertices, from the
+    first vertex, wrapping, the closing segment last). Points and tangents agree with
+    :meth:`Polyline.sample` to rounding (the arithmetic differs in the last bits), except that
+    at a vertex, up to rounding, the two may take the tangent of different segments there (at
+    a whole number of laps :meth:`Polyline.sample` snaps to the start).
+    """
+
+    def __init__(self, points: ArrayLike) -> None:
+        pts = Polyline(points).points
+        self._points = pts
+        seg = np.roll(pts, -1, axis=0) - pts
+        self._seg_len = np.hypot(seg[:, 0], seg[:, 1])
+        self._dirs = seg / np.maximum(self._seg_len, 1e-12)[:, None]
+        self._cum = np.concatenate(([0.0], np.cumsum(self._seg_len)))
+        self._length = float(self._cum[-1])
+
+    @property
+    def points(self) -> NDArray[np.float64]:
+        """The distinct vertices [m, world frame], shape (m, 2), read-only."""
+        return self._points
+
+    @property
+    def length(self) -> float:
+        """Perimeter [m], the closing segment included."""
+        return self._length
+
+    def sample(self, s: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Points (n, 2) [m] and unit tangents (n, 2) at arc lengths ``s`` (n,) [m] from the
+        first vertex, wrapped modulo :attr:`length` (world frame)."""
+        u = np.mod(np.asarray(s, dtype=np.float64), self._length)
+        last = len(self._points) - 1
+        i = np.clip(np.searchsorted(self._cum, u, side="right") - 1, 0, last)
+        along = np.clip(u - self._cum[i], 0.0, self._seg_len[i])
+        return self._points[i] + along[:, None] * self._dirs[i], self._dirs[i].copy()
+
+    def __repr__(self) -> str:
+        return f"PolylineBatch({self._points.tolist()!r})"
+
+
 def square(center: tuple[float, float], half_side: float) -> Polyline:
     """An axis-aligned square of side 2 h around ``center`` [m, world frame], counter-clockwise.
 

@@ -29,7 +29,9 @@ from swarm.messages import Sense
         (["up", "--tracker-dropout", "1.5"], "--tracker-dropout"),
         (["up", "--sim-physics-hz", "100"], "--sim-physics-hz"),
         (["agent", "follower", "--offset", "1"], "--offset"),
-        (["agent", "follower", "--rate-hz", "nan"], "--rate-hz"),
+        (["agent", "follower", "--robot-control-hz", "nan"], "--robot-control-hz"),
+        (["agent", "follower", "--robot-headings", "6"], "--robot-headings"),
+        (["up", "--robot-speed", "0"], "--robot-speed"),
         (["agent", "follower", "--mode", "satellite"], "--mode"),
         (["agent", "follower", "--policy", "magic"], "--policy"),
         (["up", "--camera", "usb"], "--camera"),
@@ -39,19 +41,6 @@ from swarm.messages import Sense
         (["up", "--sort-gate-px", "0"], "--sort-gate-px"),
         (["agent", "tracker", "--camera", "synthetic"], "--robots"),
         (["agent", "tracker", "--camera", "synthetic", "--robots", "a"], "--calibration"),
-        (
-            [
-                "agent",
-                "tracker",
-                "--camera",
-                "synthetic",
-                "--robots",
-                "a",
-                "--calibration",
-                "no.json",
-            ],
-            "--calibration",
-        ),
         (["agent", "simulator", "--camera-fps", "0"], "--camera-fps"),
         (["calibrate", "--camera", "no-such-video.avi"], "--camera"),
         (["calibrate", "--pairs", "no-such-pairs.csv"], "no-such-pairs.csv"),
@@ -77,15 +66,15 @@ def test_unknown_option_is_one_line(capsys: pytest.CaptureFixture[str]) -> None:
 
 
 def test_config_file_sections_and_command_line_override(tmp_path) -> None:
-    from swarm.cli import UP_SECTIONS, _section
-    from swarm.launch.up import UpConfig
+    from swarm.launch.roles import config_section
+    from swarm.launch.up import UP_SECTIONS, UpConfig
 
     path = tmp_path / "run.yaml"
-    path.write_text("followers: 5\nleader:\n  speed: 0.05\nfollower:\n  speed: 0.1\n")
-    ns = build_parser().parse_args(["up", "--config", str(path), "--follower-speed", "0.11"])
-    data = {"followers": 5, "leader": {"speed": 0.05}, "follower": {"speed": 0.1}}
-    nested = {n: _section(c, data, ns, n, p) for n, c, p, _ in UP_SECTIONS}
-    assert nested["leader"].speed == 0.05 and nested["follower"].speed == 0.11
+    path.write_text("followers: 5\nleader:\n  speed: 0.05\nrobot:\n  speed: 0.1\n")
+    ns = build_parser().parse_args(["up", "--config", str(path), "--robot-speed", "0.11"])
+    data = {"followers": 5, "leader": {"speed": 0.05}, "robot": {"speed": 0.1}}
+    nested = {n: config_section(c, data, ns, n, p) for n, c, p, _ in UP_SECTIONS}
+    assert nested["leader"].speed == 0.05 and nested["robot"].speed == 0.11
     from swarm.config import from_args, from_mapping
 
     top = from_args(UpConfig, ns, base=from_mapping(UpConfig, {"followers": 5}))
@@ -168,3 +157,113 @@ def test_calibrate_synthetic_and_from_pairs(tmp_path, capsys: pytest.CaptureFixt
     np.testing.assert_allclose(
         Calibration.load(out2).pixel_to_world(model.project([[1.0, 0.5]])), [[1.0, 0.5]], atol=1e-6
     )
+
+
+def test_an_agent_error_at_start_is_one_line_from_the_role_process(tmp_path) -> None:
+    """``swarm agent`` becomes the role's process: an error found only when it starts (a
+    calibration file that is not there) is still one line naming the option, exit status 2."""
+    argv = ["agent", "tracker", "--camera", "synthetic", "--robots", "a"]
+    missing = str(tmp_path / "no.json")
+    proc = subprocess.run(
+        [sys.executable, "-m", "swarm", *argv, "--calibration", missing],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert proc.returncode == 2, proc.stderr
+    err = proc.stderr.strip()
+    assert "\n" not in err and "--calibration" in err and "swarm agent tracker: error" in err, err
+
+
+def test_a_follower_at_another_rate_than_its_model_refuses_to_start() -> None:
+    proc = subprocess.run(
+        [sys.executable, "-m", "swarm", "agent", "follower", "--robot-control-hz", "10"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert proc.returncode == 2, proc.stderr
+    err = proc.stderr.strip()
+    assert "\n" not in err and "--robot-control-hz 10" in err and "model's 20" in err, err
+
+
+# --------------------------------------------------------------------------------------------
+# swarm eval and swarm bench: typed configs
+# --------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("argv", "names"),
+    [
+        (["eval"], "--model"),
+        (["eval", "--policy", "baseline", "--episodes", "0"], "--episodes"),
+        (["eval", "--policy", "baseline", "--episodes", "many"], "--episodes"),
+        (["eval", "--policy", "baseline", "--suite", "walk"], "--suite"),
+        (["eval", "--model", "no-such.safetensors"], "--model"),
+        (["bench", "formation", "--followers", "0"], "--followers"),
+        (["bench", "scale", "--followers", "three"], "--followers"),
+        (["bench", "formation", "--camera", "usb"], "--camera"),
+        (["bench", "learner", "--batch-sizes", "x"], "--batch-sizes"),
+        (["bench", "actor", "--seconds", "0"], "--seconds"),
+    ],
+)
+def test_eval_and_bench_errors_are_one_line_naming_them(
+    argv: list[str], names: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and names in err and "error" in err, err
+
+
+def test_eval_and_bench_options_keep_their_defaults() -> None:
+    from swarm.bench import (
+        ActorBenchConfig,
+        FormationBenchConfig,
+        LearnerBenchConfig,
+        ScaleBenchConfig,
+    )
+    from swarm.config import from_args
+    from swarm.learn.evaluate import EvalConfig
+    from swarm.tracking.bench import TrackerBenchConfig
+
+    parser = build_parser()
+    ns = parser.parse_args(["eval", "--policy", "baseline"])
+    assert from_args(EvalConfig, ns) == EvalConfig(
+        policy="baseline", suite="reach", seed=1, env="numpy"
+    )
+    assert not ns.json
+    for kind, cls in (
+        ("formation", FormationBenchConfig),
+        ("scale", ScaleBenchConfig),
+        ("tracker", TrackerBenchConfig),
+        ("learner", LearnerBenchConfig),
+        ("actor", ActorBenchConfig),
+    ):
+        assert from_args(cls, parser.parse_args(["bench", kind])) == cls()
+    ns = parser.parse_args(
+        ["bench", "formation", "--followers", "3,6,9", "--camera", "truth,synthetic"]
+    )
+    cfg = from_args(FormationBenchConfig, ns)
+    assert cfg.followers == (3, 6, 9) and cfg.camera == ("truth", "synthetic")
+
+
+def test_eval_prints_one_line_or_json(capsys: pytest.CaptureFixture[str]) -> None:
+    argv = ["eval", "--policy", "heading", "--episodes", "8", "--seed", "4"]
+    assert main(argv) == 0
+    line = capsys.readouterr().out.strip()
+    assert "\n" not in line and line.startswith("policy=heading suite=reach seed=4 episodes=8")
+    assert main([*argv, "--json"]) == 0
+    figures = json.loads(capsys.readouterr().out)
+    assert figures["policy"] == "heading" and figures["episodes"] == 8
+    assert f"success_rate={figures['success_rate']:.4f}" in line
+
+
+def test_building_the_parser_imports_neither_torch_nor_the_camera_pipeline() -> None:
+    # Every process of a run starts through this parser: it must stay quick to import.
+    code = (
+        "import sys; from swarm.cli import build_parser; build_parser(); "
+        "print(sorted({'torch', 'filterpy', 'motmetrics', 'pybullet'} & set(sys.modules)))"
+    )
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.strip() == "[]"

@@ -107,7 +107,7 @@ NON_DEFAULT: list[Any] = [
         multicast=True,
         fleet="lab",
     ),
-    ArenaConfig(arena_width=3.5, arena_height=1.25, robot_radius=0.05, obstacles="1,1,0.1;2,1,0.2"),
+    ArenaConfig(arena_width=3.5, arena_height=1.25, obstacles="1,1,0.1;2,1,0.2"),
 ]
 
 
@@ -258,8 +258,8 @@ def test_parse_value_types() -> None:
     assert parse_value(tuple[int, ...], "1, 2,3", "--n") == (1, 2, 3)
     assert parse_value(float, "1e-3", "--x") == 1e-3
     assert parse_value(str, " a ", "--s") == " a "
-    with pytest.raises(TypeError, match="optional"):
-        parse_value(float | None, "1", "--x")
+    with pytest.raises(TypeError, match=r"X \| None"):
+        parse_value(int | str, "1", "--x")
 
 
 # --------------------------------------------------------------------------------------------
@@ -574,3 +574,92 @@ def test_arena_obstacles_round_trip_through_the_cli() -> None:
     arena = ArenaConfig(obstacles="1,1,0.1;2,1.5,0.2")
     back = _from_argv(ArenaConfig, to_argv(arena))
     assert parse_obstacles(back.obstacles) == [(1.0, 1.0, 0.1), (2.0, 1.5, 0.2)]
+
+
+# --------------------------------------------------------------------------------------------
+# Optional fields: None is "not set"
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class _Optional:
+    """Optional fields of every kind."""
+
+    x: float | None = opt(None, "a length [m]; not set: derived")
+    n: int | None = opt(None, "a count")
+    name: str | None = opt(None, "a name")
+    point: tuple[float, ...] | None = opt(None, "x,y [m]")
+    k: int | None = opt(3, "set by default")
+
+
+def test_optional_values_parse_as_their_inner_type() -> None:
+    assert parse_value(float | None, "1", "--x") == 1.0
+    assert parse_value(tuple[float, ...] | None, "1, 2", "--p") == (1.0, 2.0)
+    assert parse_value(str | None, " a ", "--s") == " a "
+    for text in ("none", "None", "NONE", " none ", ""):
+        assert parse_value(int | None, text, "--n") is None
+    with pytest.raises(ConfigError, match=r"^--n: expected int"):
+        parse_value(int | None, "x", "--n")
+    with pytest.raises(ConfigError, match=r"^--x: value must be finite"):
+        parse_value(float | None, "nan", "--x")
+
+
+def test_optional_defaults_write_nothing() -> None:
+    assert to_argv(_Optional()) == []
+    assert _from_argv(_Optional, []) == _Optional()
+
+
+def test_optional_cli_round_trip() -> None:
+    cfg = _Optional(x=0.1 + 0.2, n=0, name="a", point=(1.0 / 3.0, 2.0), k=None)
+    argv = to_argv(cfg)
+    point = f"--point={1 / 3!r},2.0"
+    assert argv == ["--x=0.30000000000000004", "--n=0", "--name=a", point, "--k=none"]
+    back = _from_argv(_Optional, argv)
+    assert back == cfg and type(back.x) is float and type(back.n) is int
+
+
+def test_none_on_the_command_line_unsets_a_base_value() -> None:
+    base = _Optional(x=1.0, point=(1.0, 2.0))
+    assert _from_argv(_Optional, ["--x", "none", "--point="], base=base) == _Optional()
+
+
+def test_optional_help_shows_not_set_and_the_inner_metavar() -> None:
+    text = " ".join(_parser(_Optional).format_help().split())
+    assert "--x FLOAT a length [m]; not set: derived (default: not set)" in text
+    assert "--point FLOAT,..." in text and "set by default (default: 3)" in text
+
+
+def test_null_in_a_file_is_not_set(tmp_path: Path) -> None:
+    path = tmp_path / "c.yaml"
+    path.write_text("x: null\nn: ~\nname: none\npoint: [1, 2]\nk: null\n")
+    assert from_mapping(_Optional, load_file(path)) == _Optional(point=(1.0, 2.0), k=None)
+    assert from_mapping(_Optional, json.loads('{"x": 2, "k": null}')) == _Optional(x=2.0, k=None)
+    with pytest.raises(ConfigError, match="k: expected int"):
+        from_mapping(_Optional, {"k": 1.5})
+    with pytest.raises(ConfigError, match="x: expected float"):
+        from_mapping(_Optional, {"x": True})
+
+
+def test_optional_to_dict_round_trips_through_json() -> None:
+    for cfg in (_Optional(), _Optional(x=1.5, point=(1.0, 2.0), k=None)):
+        data = json.loads(json.dumps(to_dict(cfg)))
+        assert from_mapping(_Optional, data) == cfg
+    assert to_dict(_Optional())["x"] is None
+
+
+def test_leader_size_and_centre_not_set_resolve_to_the_old_defaults() -> None:
+    cfg = LeaderConfig()
+    assert cfg.size is None and cfg.center is None
+    assert cfg.resolved_size == 0.5 and cfg.resolved_center == (1.25, 1.0)
+    set_ = LeaderConfig(size=0.3, center=(1.0, 0.5))
+    assert set_.resolved_size == 0.3 and set_.resolved_center == (1.0, 0.5)
+    assert to_argv(LeaderConfig()) == []
+    assert to_argv(set_) == ["--size=0.3", "--center=1.0,0.5"]
+
+
+def test_render_seed_not_set_is_the_run_seed() -> None:
+    from swarm.config import RenderConfig
+
+    assert RenderConfig().seed is None and RenderConfig().resolved_seed == 0
+    assert RenderConfig().seeded(7).seed == 7
+    assert RenderConfig(seed=0).seeded(7).seed == 0  # set, even to 0: left alone

@@ -9,7 +9,16 @@ import numpy as np
 import pytest
 
 from swarm.config import ConfigError
-from swarm.trajectory import Circle, Polyline, Trajectory, bounds, load_csv, make, square
+from swarm.trajectory import (
+    Circle,
+    Polyline,
+    PolylineBatch,
+    Trajectory,
+    bounds,
+    load_csv,
+    make,
+    square,
+)
 
 SPEED = 0.08
 
@@ -240,3 +249,56 @@ def test_bounds() -> None:
     assert bounds(square((1.0, 2.0), 0.5)) == pytest.approx((0.5, 1.5, 1.5, 2.5))
     assert bounds(Polyline([(0, 0), (3, -1), (1, 2)])) == pytest.approx((0, -1, 3, 2))
     assert bounds(_Ellipse()) == pytest.approx((-2.0, -1.0, 2.0, 1.0), abs=1e-5)
+
+
+# ---------------------------------------------------------------------------------------------
+# PolylineBatch: the vectorised twin of Polyline.sample
+# ---------------------------------------------------------------------------------------------
+
+
+def _random_polygon(rng: np.random.Generator) -> np.ndarray:
+    """A random star-shaped polygon of 3..9 vertices [m] (either direction)."""
+    n = int(rng.integers(3, 10))
+    angles = np.sort(rng.uniform(0.0, 2 * math.pi, n)) * rng.choice([-1.0, 1.0])
+    radii = rng.uniform(0.2, 1.0, n)
+    centre = rng.uniform(-1.0, 1.0, 2)
+    return centre + radii[:, None] * np.stack([np.cos(angles), np.sin(angles)], axis=1)
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_polyline_batch_equals_polyline_row_by_row(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    pts = _random_polygon(rng)
+    scalar, batch = Polyline(pts), PolylineBatch(pts)
+    assert batch.length == pytest.approx(scalar.length, rel=1e-12)
+    np.testing.assert_array_equal(batch.points, scalar.points)
+    # Arc lengths over several laps, backwards too.
+    s = rng.uniform(-2.0, 3.0, 300) * scalar.length
+    pos, tangent = batch.sample(s)
+    assert pos.shape == tangent.shape == (len(s), 2)
+    for i, si in enumerate(s):
+        p, t = scalar.sample(float(si))
+        np.testing.assert_allclose(pos[i], p, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(tangent[i], t, rtol=0, atol=1e-12)
+    # At the vertices the points agree; the tangent is that of one of the two segments there.
+    vertex_s = np.r_[0.0, np.cumsum([np.linalg.norm(b - a) for a, b in _pairs(pts)])]
+    pos, tangent = batch.sample(vertex_s)
+    dirs = [(b - a) / np.linalg.norm(b - a) for a, b in _pairs(pts)]
+    for i, si in enumerate(vertex_s):
+        np.testing.assert_allclose(pos[i], scalar.sample(float(si))[0], rtol=0, atol=1e-12)
+        assert min(np.abs(tangent[i] - d).max() for d in dirs) < 1e-12
+
+
+def _pairs(pts: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
+    return [(pts[i], pts[(i + 1) % len(pts)]) for i in range(len(pts))]
+
+
+def test_polyline_batch_validates_like_polyline() -> None:
+    with pytest.raises(ConfigError):
+        PolylineBatch([(0.0, 0.0), (1.0, 0.0)])
+    with pytest.raises(ConfigError):
+        PolylineBatch([(0.0, 0.0), (1.0, math.nan), (1.0, 1.0)])
+    # Repeated vertices are dropped as Polyline drops them.
+    pts = [(0.0, 0.0), (1.0, 0.0), (1.0, 0.0), (1.0, 1.0), (0.0, 0.0)]
+    np.testing.assert_array_equal(PolylineBatch(pts).points, Polyline(pts).points)
+    assert PolylineBatch(pts).length == pytest.approx(2 + math.sqrt(2))

@@ -6,20 +6,22 @@ centres, so the image centre is ((width - 1) / 2, (height - 1) / 2). The camera 
 x along u, y along v, z along the optical axis.
 
 The camera is placed so that its optical axis passes through ``center`` on the LED plane (the
-plane of the robots' LED centres, ``plane_z`` above the floor) and its centre of projection is
+plane of the robots' LED centres, ``plane_z`` above the floor; a centre that is not set is the
+arena's centre, placed by :meth:`CameraModel.over_arena`) and its centre of projection is
 ``mount_height`` above the floor. With ``yaw = 0`` and no tilt it looks straight down: world +x
 is image +u and world +y is image -v. Distortion follows OpenCV's radial model with ``k1, k2``.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from swarm.config import ConfigError, opt
+from swarm.config import ArenaConfig, ConfigError, opt
 
 MAX_TILT_RAD = 0.5
 """Largest accepted pitch or roll [rad]: the model is an overhead camera."""
@@ -48,7 +50,11 @@ class CameraModel:
     width: int = opt(1280, "image width [px]")
     height: int = opt(960, "image height [px]")
     px_per_m: float = opt(440.0, "image scale at the LED plane [px/m]")
-    center: tuple[float, ...] = opt((1.25, 1.0), "world point on the optical axis x,y [m]")
+    center: tuple[float, ...] | None = opt(
+        None,
+        "world point on the optical axis x,y [m]; not set: the arena's centre (swarm up), else "
+        "the default arena's centre (1.25, 1.0)",
+    )
     mount_height: float = opt(2.5, "camera height above the floor [m]")
     yaw: float = opt(0.0, "rotation of the image u axis from world x [rad]")
     tilt: tuple[float, ...] = opt((0.0, 0.0), "small pitch, roll of the camera [rad]")
@@ -63,7 +69,9 @@ class CameraModel:
                 raise ConfigError(f"--{name} must be an integer >= 16, got {value!r}")
         if not (math.isfinite(self.px_per_m) and self.px_per_m > 0):
             raise ConfigError(f"--px-per-m must be > 0, got {self.px_per_m}")
-        if len(self.center) != 2 or not all(math.isfinite(v) for v in self.center):
+        if self.center is not None and (
+            len(self.center) != 2 or not all(math.isfinite(v) for v in self.center)
+        ):
             raise ConfigError(f"--center must be two finite numbers x,y, got {self.center}")
         if not (math.isfinite(self.plane_z) and self.plane_z >= 0):
             raise ConfigError(f"--plane-z must be >= 0, got {self.plane_z}")
@@ -90,6 +98,18 @@ class CameraModel:
                 f"--k1 {self.k1}, --k2 {self.k2}: the distortion folds the image "
                 "(the radius is not monotonic out to the image corners)"
             )
+
+    @property
+    def resolved_center(self) -> tuple[float, float]:
+        """The world point x, y [m] on the optical axis: ``center``, or if not set the centre of
+        the default arena (:class:`~swarm.config.ArenaConfig`, 2.5 x 2.0 m: (1.25, 1.0))."""
+        return _center_or(self.center, ArenaConfig())
+
+    def over_arena(self, arena: ArenaConfig) -> CameraModel:
+        """This camera, aimed at the centre of ``arena`` if its centre is not set."""
+        if self.center is not None:
+            return self
+        return dataclasses.replace(self, center=_center_or(None, arena))
 
     # ---------------------------------------------------------------------------------------
     # Intrinsics and extrinsics
@@ -125,7 +145,8 @@ class CameraModel:
         """
         axis = self.rotation()[2]  # optical axis in world coordinates, pointing down
         depth = (self.mount_height - self.plane_z) / -axis[2]
-        on_plane = np.array([self.center[0], self.center[1], self.plane_z])
+        cx, cy = self.resolved_center
+        on_plane = np.array([cx, cy, self.plane_z])
         return on_plane - depth * axis
 
     # ---------------------------------------------------------------------------------------
@@ -171,3 +192,10 @@ class CameraModel:
         Exact on the optical axis without tilt or distortion.
         """
         return r * self.px_per_m
+
+
+def _center_or(center: tuple[float, ...] | None, arena: ArenaConfig) -> tuple[float, float]:
+    """``center`` as x, y [m], or the centre of ``arena`` if it is None."""
+    if center is not None:
+        return (center[0], center[1])
+    return (arena.arena_width / 2, arena.arena_height / 2)

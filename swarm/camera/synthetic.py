@@ -23,7 +23,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.special import ndtri
 
-from swarm import ROBOT_RADIUS_M
+from swarm.robot import RobotSpec
 from swarm.camera.model import CameraModel
 from swarm.config import RenderConfig
 
@@ -78,20 +78,20 @@ class SyntheticCamera:
     """Renders frames of the arena seen by the overhead camera ``model``.
 
     Everything random (reflections, the lighting gradient's direction, noise, flicker, dropout) is
-    drawn from generators seeded with ``cfg.seed``, so a camera renders the same frame sequence for
-    the same blob sequence. The static scene and the per-frame draws use separate streams: turning
-    flicker or dropout on does not move the reflections.
+    drawn from generators seeded with ``cfg.resolved_seed``, so a camera renders the same frame
+    sequence for the same blob sequence. The static scene and the per-frame draws use separate
+    streams: turning flicker or dropout on does not move the reflections.
     """
 
     def __init__(
-        self, model: CameraModel, cfg: RenderConfig, robot_radius: float = ROBOT_RADIUS_M
+        self, model: CameraModel, cfg: RenderConfig, robot_radius: float = RobotSpec().radius
     ) -> None:
         if not (math.isfinite(robot_radius) and robot_radius > 0):
             raise ValueError(f"robot_radius must be > 0, got {robot_radius}")
         self.model = model
         self.cfg = cfg
         self.robot_radius = robot_radius
-        static, noise, frames = np.random.SeedSequence(cfg.seed).spawn(3)
+        static, noise, frames = np.random.SeedSequence(cfg.resolved_seed).spawn(3)
         self._channels = 3 if cfg.colour else 1
         self._reflections = np.zeros((0, 2))
         self._background = self._render_background(np.random.default_rng(static))

@@ -14,29 +14,29 @@ import time
 from pathlib import Path
 from typing import TextIO
 
-from swarm.config import BusConfig, to_argv
+from swarm.config import BusConfig
+from swarm.launch.local import child_env, connect_endpoint, join_router, write_json
+from swarm.launch.roles import role_argv
 from swarm.launch.supervisor import Supervisor
-from swarm.launch.up import child_env, connect_endpoint, join_router, write_json
-from swarm.learn.config import TrainConfig
+from swarm.learn.config import ActorSlot, TrainConfig
 from swarm.messages import Status
+from swarm.robot import RobotSpec
 
 
 def plan_train(
-    cfg: TrainConfig, listen: str, fleet: str = "default"
+    cfg: TrainConfig, listen: str, fleet: str = "default", robot: RobotSpec | None = None
 ) -> list[tuple[str, list[str]]]:
     """Process names and command lines of a training run, in start order."""
     router = BusConfig(mode="router", listen=(listen,), fleet=fleet)
     client = BusConfig(mode="client", connect=(connect_endpoint(listen),), fleet=fleet)
-    agent = [sys.executable, "-m", "swarm", "agent"]
-    train_args = to_argv(cfg)
+    spec = robot if robot is not None else RobotSpec()
     procs = [
-        ("router/router", [*agent, "router", *to_argv(router)]),
-        (f"learner/{cfg.run}", [*agent, "learner", *to_argv(client), *train_args]),
+        ("router/router", role_argv("router", router, {})),
+        (f"learner/{cfg.run}", role_argv("learner", client, {"robot": spec, "train": cfg})),
     ]
     for i in range(cfg.actors):
-        procs.append(
-            (f"actor/actor{i}", [*agent, "actor", *to_argv(client), *train_args, f"--index={i}"])
-        )
+        sections = {"robot": spec, "train": cfg, "slot": ActorSlot(index=i)}
+        procs.append((f"actor/actor{i}", role_argv("actor", client, sections)))
     return procs
 
 
@@ -63,6 +63,7 @@ def progress_line(counters: dict[str, float], cfg: TrainConfig) -> str:
 
 def run_train(
     cfg: TrainConfig,
+    robot: RobotSpec | None = None,
     listen: str = "tcp/127.0.0.1:7448",
     stop: threading.Event | None = None,
     console: TextIO | None = None,
@@ -72,7 +73,7 @@ def run_train(
     console = console if console is not None else sys.stderr
     out = Path(cfg.out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    procs = plan_train(cfg, listen)
+    procs = plan_train(cfg, listen, robot=robot)
     sup = Supervisor(out / "logs")
     env = child_env()
     sup.start(*procs[0], env=env)

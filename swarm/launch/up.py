@@ -9,8 +9,6 @@ SIGKILL with deadlines), then the router. Reports go to ``out``.
 from __future__ import annotations
 
 import dataclasses
-import json
-import os
 import sys
 import threading
 import time
@@ -19,7 +17,6 @@ from pathlib import Path
 from typing import Any, TextIO
 
 from swarm import formations, trajectory
-from swarm.bus import Bus, BusError
 from swarm.camera.model import CameraModel
 from swarm.config import (
     ArenaConfig,
@@ -36,12 +33,14 @@ from swarm.config import (
     TrackerConfig,
     opt,
     parse_obstacles,
-    to_argv,
     to_dict,
 )
+from swarm.launch.local import child_env, connect_endpoint, join_router, write_json
 from swarm.launch.monitor import RunMonitor
+from swarm.launch.roles import role_argv
 from swarm.launch.supervisor import Exit, Supervisor
 from swarm.metrics import Recording, formation_metrics, latency_summary, sum_counter
+from swarm.robot import RobotSpec
 from swarm.tracking.calibrate import calibrate_synthetic
 
 CAMERA_ID = "cam0"
@@ -73,6 +72,8 @@ class UpConfig:
     start_timeout: float = opt(0.0, "wait this long for every process [s]; 0: 20 s + 0.5 s each")
     reach_tolerance: float = opt(0.05, "a follower has reached its target within this [m]")
     arena: ArenaConfig = field(default_factory=ArenaConfig)
+    robot: RobotSpec = field(default_factory=RobotSpec)
+    """Every robot of the run (the simulator's, the tracker's, the leader's, the followers')."""
     sim: SimConfig = field(default_factory=SimConfig)
     tracker: TrackerConfig = field(default_factory=TrackerConfig)
     leader: LeaderConfig = field(default_factory=LeaderConfig)
@@ -98,6 +99,24 @@ class UpConfig:
             )
 
 
+UP_SECTIONS: tuple[tuple[str, type, str, tuple[str, ...]], ...] = (
+    ("arena", ArenaConfig, "", ()),
+    ("robot", RobotSpec, "robot-", ()),
+    ("sim", SimConfig, "sim-", ("robots", "leader", "leader_start", "seed", "camera")),
+    ("tracker", TrackerConfig, "tracker-", ("leader", "seed", "camera", "robots", "cam")),
+    ("leader", LeaderConfig, "leader-", ("trajectory",)),
+    ("follower", FollowerConfig, "follower-", ("id", "offset", "follow", "policy")),
+    ("camera_model", CameraModel, "camera-", ()),
+    ("render", RenderConfig, "render-", ()),
+    ("detect", DetectorConfig, "detect-", ()),
+    ("sort", SortConfig, "sort-", ()),
+    ("kf", RobotFilterConfig, "kf-", ()),
+    ("identify", IdentifyConfig, "identify-", ()),
+)
+"""The sections of :class:`UpConfig` (``--config`` file section, class, option prefix, fields
+that ``swarm up`` sets itself per process and so does not offer as options)."""
+
+
 @dataclass(frozen=True)
 class ProcessPlan:
     """One process to start: its ``"<role>/<id>"`` name and command line."""
@@ -116,11 +135,6 @@ class UpResult:
     message: str
 
 
-def connect_endpoint(listen: str) -> str:
-    """The endpoint a local process dials to reach a router listening on ``listen``."""
-    return listen.replace("0.0.0.0", "127.0.0.1").replace("[::]", "[::1]")
-
-
 ARENA_MARGIN_M = 0.1
 """Targets of a fitted path stay this far from the walls [m]."""
 
@@ -128,8 +142,9 @@ ARENA_MARGIN_M = 0.1
 def fit_leader(cfg: UpConfig, form: formations.Formation) -> LeaderConfig:
     """The leader's config with a circle/square path that keeps every target in the arena.
 
-    Only what the user left at its default is changed: the centre is placed so that the box of
-    all target points is centred in the arena, and the size shrinks (never grows) to fit. The
+    Only what the user did not set (None) is filled in: the centre is placed so that the box of
+    all target points is centred in the arena, and the size is the largest up to
+    :data:`~swarm.config.LEADER_SIZE_M` that fits. The
     formation box spans the offsets of followers of the leader, and of chained followers added
     to their references' offsets. A CSV path is the user's own and is never changed.
     """
@@ -139,13 +154,12 @@ def fit_leader(cfg: UpConfig, form: formations.Formation) -> LeaderConfig:
     offsets = formations.nominal_offsets(form).values()
     xs = [0.0, *(p[0] for p in offsets)]
     ys = [0.0, *(p[1] for p in offsets)]
-    defaults = LeaderConfig()
     width, height = cfg.arena.arena_width, cfg.arena.arena_height
     size = leader.size
-    if leader.size == defaults.size:
+    if size is None:
         room_x = (width - 2 * ARENA_MARGIN_M - (max(xs) - min(xs))) / 2
         room_y = (height - 2 * ARENA_MARGIN_M - (max(ys) - min(ys))) / 2
-        size = min(leader.size, room_x, room_y)
+        size = min(leader.resolved_size, room_x, room_y)
         if size < 0.15:
             raise ConfigError(
                 f"--formation {cfg.formation} with {cfg.followers} followers at --spacing "
@@ -153,7 +167,7 @@ def fit_leader(cfg: UpConfig, form: formations.Formation) -> LeaderConfig:
                 "path; use a smaller --spacing or another formation"
             )
     center = leader.center
-    if leader.center == defaults.center:
+    if center is None:
         center = (width / 2 - (max(xs) + min(xs)) / 2, height / 2 - (max(ys) + min(ys)) / 2)
     return dataclasses.replace(leader, size=size, center=center)
 
@@ -168,9 +182,7 @@ def plan(
     """
     form = formations.resolve(cfg.formation, cfg.followers, cfg.spacing, cfg.leader.id)
     cfg = dataclasses.replace(cfg, leader=fit_leader(cfg, form))
-    path = trajectory.make(
-        cfg.trajectory, cfg.leader.size, (cfg.leader.center[0], cfg.leader.center[1])
-    )
+    path = trajectory.make(cfg.trajectory, cfg.leader.resolved_size, cfg.leader.resolved_center)
     start, _ = path.reference(0.0, cfg.leader.speed)
     robots = (cfg.leader.id, *form.ids)
     router = BusConfig(mode="router", listen=(cfg.listen,), fleet=cfg.fleet)
@@ -192,40 +204,26 @@ def plan(
             robots=robots,
             calibration=tracker.calibration or calibration,
         )
-    camera_argv = (*to_argv(camera_model(cfg), "camera-"), *to_argv(render_config(cfg), "render-"))
-    pipeline_argv = (
-        *to_argv(cfg.detect, "detect-"),
-        *to_argv(cfg.sort, "sort-"),
-        *to_argv(cfg.kf, "kf-"),
-        *to_argv(cfg.identify, "identify-"),
-    )
     leader = dataclasses.replace(cfg.leader, trajectory=cfg.trajectory)
-    agent = [sys.executable, "-m", "swarm", "agent"]
+    world = {"arena": cfg.arena, "robot": cfg.robot}
+    pipeline = {"detect": cfg.detect, "sort": cfg.sort, "kf": cfg.kf, "identify": cfg.identify}
+
+    def proc(name: str, role: str, bus: BusConfig, **sections: Any) -> ProcessPlan:
+        return ProcessPlan(name, tuple(role_argv(role, bus, sections)))
+
     procs = [
-        ProcessPlan("router/router", (*agent, "router", *to_argv(router))),
-        ProcessPlan(
+        proc("router/router", "router", router),
+        proc(
             "simulator/sim",
-            (
-                *agent,
-                "simulator",
-                *to_argv(client),
-                *to_argv(cfg.arena),
-                *to_argv(sim),
-                *camera_argv,
-            ),
+            "simulator",
+            client,
+            **world,
+            sim=sim,
+            camera_model=camera_model(cfg),
+            render=render_config(cfg),
         ),
-        ProcessPlan(
-            "tracker/tracker",
-            (
-                *agent,
-                "tracker",
-                *to_argv(client),
-                *to_argv(cfg.arena),
-                *to_argv(tracker),
-                *pipeline_argv,
-            ),
-        ),
-        ProcessPlan(f"leader/{leader.id}", (*agent, "leader", *to_argv(client), *to_argv(leader))),
+        proc("tracker/tracker", "tracker", client, **world, tracker=tracker, **pipeline),
+        proc(f"leader/{leader.id}", "leader", client, robot=cfg.robot, leader=leader),
     ]
     for fid, ref, off in zip(form.ids, form.follow, form.offsets, strict=True):
         fcfg = dataclasses.replace(
@@ -235,35 +233,18 @@ def plan(
             offset=(float(off[0]), float(off[1])),
             policy=cfg.policy,
         )
-        procs.append(
-            ProcessPlan(f"follower/{fid}", (*agent, "follower", *to_argv(client), *to_argv(fcfg)))
-        )
+        procs.append(proc(f"follower/{fid}", "follower", client, robot=cfg.robot, follower=fcfg))
     return form, procs
 
 
 def camera_model(cfg: UpConfig) -> CameraModel:
     """The simulated camera, centred on the arena unless its centre was set."""
-    model = cfg.camera_model
-    if model.center == CameraModel().center:
-        arena = cfg.arena
-        model = dataclasses.replace(model, center=(arena.arena_width / 2, arena.arena_height / 2))
-    return model
+    return cfg.camera_model.over_arena(cfg.arena)
 
 
 def render_config(cfg: UpConfig) -> RenderConfig:
     """The renderer's settings, seeded by the run's seed unless its seed was set."""
-    if cfg.render.seed == RenderConfig().seed:
-        return dataclasses.replace(cfg.render, seed=cfg.seed)
-    return cfg.render
-
-
-def child_env() -> dict[str, str]:
-    """Environment of every child: unbuffered output, one BLAS thread per process."""
-    env = dict(os.environ)
-    env.update(
-        PYTHONUNBUFFERED="1", OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1", MKL_NUM_THREADS="1"
-    )
-    return env
+    return cfg.render.seeded(cfg.seed)
 
 
 def run_up(
@@ -280,7 +261,9 @@ def run_up(
             calibration
         )
     form, procs = plan(cfg, str(calibration))
-    cfg = dataclasses.replace(cfg, leader=fit_leader(cfg, form))  # as run, for the report
+    cfg = dataclasses.replace(  # as run, for the report
+        cfg, leader=fit_leader(cfg, form), camera_model=camera_model(cfg), render=render_config(cfg)
+    )
     sup = Supervisor(out / "logs")
     env = child_env()
     router, others = procs[0], procs[1:]
@@ -344,21 +327,6 @@ def run_up(
     write_json(out / "formation.json", formations.to_dict(form))
     _plot(rec, form, cfg, out / "run.png")
     return UpResult(exit_code, out, metrics, message)
-
-
-def join_router(cfg: BusConfig, sup: Supervisor, stop: threading.Event) -> Bus | None:
-    """Open the supervisor's session once the router accepts connections (10 s at most)."""
-    deadline = time.monotonic() + 10.0
-    while time.monotonic() < deadline and not stop.is_set():
-        if sup.dead():
-            return None
-        bus = Bus(cfg, "supervisor", "up")
-        try:
-            bus.open()
-            return bus
-        except BusError:
-            time.sleep(0.2)
-    return None
 
 
 def _run(
@@ -465,10 +433,3 @@ def _fail(out: Path, exits: list[Exit], message: str) -> UpResult:
     }
     write_json(out / "metrics.json", metrics)
     return UpResult(1, out, metrics, message)
-
-
-def write_json(path: Path, data: Any) -> None:
-    """Write JSON atomically (a reader never sees half a file)."""
-    tmp = path.with_suffix(".tmp")
-    tmp.write_text(json.dumps(data, indent=2, sort_keys=True) + "\n")
-    tmp.replace(path)

@@ -75,10 +75,9 @@ def _world_of(env: FormationEnv, i: int) -> Any:
     arena = ArenaConfig(
         arena_width=cfg.arena_width,
         arena_height=cfg.arena_height,
-        robot_radius=cfg.robot_radius,
         obstacles=";".join(cylinders),
     )
-    r = cfg.robot_radius
+    r = cfg.robot.radius
     lo, hi = np.array([r, r]), np.array([cfg.arena_width - r, cfg.arena_height - r])
 
     def inside(p: np.ndarray) -> bool:
@@ -91,8 +90,8 @@ def _world_of(env: FormationEnv, i: int) -> Any:
     for j in range(1, 1 + cfg.n_others):
         if present[i, j] and inside(pos[i, j]):  # a slot beyond a wall: no robot there
             spawn[f"robot{j}"] = tuple(pos[i, j])
-    sim = SimConfig(physics_hz=PHYSICS_HZ, realtime=False, tau=cfg.tau, accel_limit=cfg.accel_limit)
-    return World(arena, sim, spawn)
+    sim = SimConfig(physics_hz=PHYSICS_HZ, realtime=False)
+    return World(arena, sim, spawn, cfg.robot)
 
 
 def run_bullet(
@@ -114,11 +113,11 @@ def run_bullet(
     _, radii, present, static = env.bodies
     with _quiet_stdout():
         worlds = [_world_of(env, i) for i in range(n)]
-    substeps = max(1, round(cfg.dt * PHYSICS_HZ))
+    substeps = max(1, round(cfg.robot.dt * PHYSICS_HZ))
     outcome = np.zeros(n, dtype=np.int8)  # 0 running, 1 success, 2 collision, 3 time-out
     steps = np.zeros(n, dtype=np.int64)
     errors: list[float] = []
-    beta = 1.0 - math.exp(-cfg.dt / cfg.velocity_filter_tau)
+    beta = 1.0 - math.exp(-cfg.robot.dt / cfg.velocity_filter_tau)
     vel_est = env.leader_velocity if keep else np.zeros((n, 2))
     est_init = np.full(n, keep)
     ref_prev = np.zeros((n, 2))
@@ -142,7 +141,7 @@ def run_bullet(
                 cyl_rel = env.bodies[0][i, cyl] - f_pos[i] if cyl else np.zeros((0, 2))
                 ref = robots[0]
                 if t > 0:
-                    raw = (ref - ref_prev[i] + f_pos[i] - own_prev[i]) / cfg.dt
+                    raw = (ref - ref_prev[i] + f_pos[i] - own_prev[i]) / cfg.robot.dt
                     est = vel_est[i]
                     vel_est[i] = est + beta * (raw - est) if est_init[i] else raw
                     est_init[i] = True
@@ -157,10 +156,7 @@ def run_bullet(
                     reference_velocity=vel_est[i],
                     own_velocity=f_vel[i],
                     mode=mode,  # type: ignore[arg-type]
-                    dt=cfg.dt,
-                    speed=cfg.speed,
-                    safety_distance=cfg.safety_distance,
-                    robot_radius=cfg.robot_radius,
+                    robot=cfg.robot,
                 )
                 actions[i] = policies[int(i)].act(obs)
                 env.place_follower(int(i), f_pos[i], f_vel[i])
@@ -171,7 +167,7 @@ def run_bullet(
             for i in np.flatnonzero(outcome == 0):
                 world = worlds[i]
                 now = world.time
-                u = HEADINGS[actions[i]] * cfg.speed
+                u = HEADINGS[actions[i]] * cfg.robot.speed
                 world.set_command(FOLLOWER, float(u[0]), float(u[1]), now)
                 states = world.states()
                 for name in world.robots:

@@ -7,9 +7,12 @@ reproduced with ``swarm train --config CARD`` (the card's ``train`` section).
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import Any
 
 from swarm.config import ConfigError, opt
+from swarm.learn.rewards import COLLISION_PENALTY
 from swarm.messages import ID_PATTERN
 
 
@@ -64,7 +67,9 @@ class TrainConfig:
     state: str = opt("paper", "network input: paper (8 numbers) or extended (adds ref. velocity)")
     encoding: str = opt("unit", "state encoding: unit (direction + distance), polar or cartesian")
     reward: str = opt("shaped", "reward: shaped or paper (as the source paper writes it)")
-    collision_penalty: float = opt(50.0, "shaped reward: penalty of a collision (x0.1 scale)")
+    collision_penalty: float = opt(
+        COLLISION_PENALTY, "shaped reward: penalty of a collision (x0.1 scale)"
+    )
     shield: bool = opt(
         True, "safety shield: act by the best safe heading, mask in the state and DDQN target"
     )
@@ -79,7 +84,9 @@ class TrainConfig:
     loss: str = opt("mse", "loss: mse or huber")
     target_update: str = opt("soft", "target network update: soft (Polyak) or hard")
     target_period: int = opt(1000, "updates between hard target updates")
-    tau: float = opt(0.005, "Polyak factor of soft target updates")
+    polyak: float = opt(
+        0.005, "Polyak factor of soft target updates: target += polyak * (online - target)"
+    )
     replay_capacity: int = opt(200_000, "prioritized replay size [transitions]")
     learning_starts: int = opt(5_000, "transitions in replay before the first update")
     max_replay_ratio: float = opt(8.0, "at most this many sampled per received transition")
@@ -88,7 +95,9 @@ class TrainConfig:
     )
     epsilon: str = opt("apex", "exploration: apex (eps_i = 0.4^(1+7i/(N-1))) or paper (decay)")
     max_steps: int = opt(300, "steps per episode (truncation)")
-    velocity_lag: bool = opt(True, "model the robots' velocity loop (tau 0.15 s) in the env")
+    velocity_lag: bool = opt(
+        True, "model the robots' velocity loop in the env (the robot spec's velocity_tau)"
+    )
     eval_every_s: float = opt(20.0, "seconds between evaluations on the validation set")
     eval_episodes: int = opt(500, "episodes of one validation evaluation")
     checkpoint_every_s: float = opt(30.0, "seconds between checkpoints")
@@ -158,3 +167,40 @@ def with_preset(cfg: TrainConfig) -> TrainConfig:
         shield=False,
         augment=False,
     )
+
+
+@dataclass(frozen=True)
+class ActorSlot:
+    """Which of a run's actors this process is."""
+
+    index: int = opt(0, "this actor's index, 0..actors-1 (its epsilon and seed follow from it)")
+
+    def __post_init__(self) -> None:
+        if isinstance(self.index, bool) or self.index < 0:
+            raise ConfigError(f"--index must be >= 0, got {self.index}")
+
+
+LEGACY_TRAIN_KEYS = {"tau": "polyak"}
+"""Keys of older model cards' ``train`` sections and their names now."""
+
+
+def upgrade_train_section(data: Mapping[str, Any]) -> dict[str, Any]:
+    """A model card's ``train`` section with its legacy keys renamed (``tau`` -> ``polyak``).
+
+    Every other key and every value is kept as it is, in its place; ``data`` is not modified.
+
+    Raises:
+        ConfigError: a legacy key and its new name both present with different values.
+    """
+    out: dict[str, Any] = {}
+    for key, value in data.items():
+        new = LEGACY_TRAIN_KEYS.get(key)
+        if new is None:
+            out[key] = value
+            continue
+        if new in data and data[new] != value:
+            raise ConfigError(
+                f"train section has both {key!r} ({value!r}) and {new!r} ({data[new]!r})"
+            )
+        out[new] = value
+    return out

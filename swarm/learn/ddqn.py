@@ -11,7 +11,7 @@ the shield's mask of allowed actions, :mod:`swarm.policy.shield`) the argmax run
 actions the shield allows in s', the action the shielded policy would take there.
 The loss is the importance-weighted MSE or Huber loss of ``y - Q_online(s, a)``, the gradient is
 clipped by its global norm, Adam steps, and the target network follows the online one either
-hard (a copy every ``target_period`` updates) or soft (Polyak, ``tau`` per update).
+hard (a copy every ``target_period`` updates) or soft (Polyak, ``polyak`` per update).
 
 **Speed.** The network (8 -> 64 -> 64 -> 8) is so small that a CPU update costs what its ~50
 library calls cost, not arithmetic. The default ``engine="fused"`` therefore does the forward
@@ -82,8 +82,8 @@ class DDQNConfig:
     """hard: copy the online net every ``target_period`` updates; soft: Polyak every update."""
     target_period: int = 1000
     """Updates between hard target copies."""
-    tau: float = 0.005
-    """Soft update: ``target += tau * (online - target)`` after every update."""
+    polyak: float = 0.005
+    """Soft update: ``target += polyak * (online - target)`` after every update [-]."""
     n_step: int = 1
     """Steps per return of the experience (recorded; the discount carries it)."""
     seed: int = 0
@@ -109,8 +109,8 @@ class DDQNConfig:
             raise ValueError("a masked state holds the state and then n_actions mask entries")
         if self.target_period < 1 or self.batch_size < 1 or self.n_step < 1:
             raise ValueError("target_period, batch_size and n_step must be >= 1")
-        if not (0 < self.tau <= 1 and 0 < self.gamma <= 1):
-            raise ValueError("tau and gamma must be in (0, 1]")
+        if not (0 < self.polyak <= 1 and 0 < self.gamma <= 1):
+            raise ValueError("polyak and gamma must be in (0, 1]")
         if not (self.lr > 0 and self.grad_clip >= 0 and self.huber_delta > 0):
             raise ValueError("lr and huber_delta must be > 0, grad_clip >= 0")
 
@@ -355,11 +355,11 @@ class DDQNLearner:
             if self.updates % self.cfg.target_period == 0:
                 self.sync_target()
         elif self.cfg.engine == "fused":
-            self._flat_target.lerp_(self._flat, self.cfg.tau)
+            self._flat_target.lerp_(self._flat, self.cfg.polyak)
         else:
             with torch.no_grad():
                 for t, p in zip(self.target.parameters(), self.online.parameters(), strict=True):
-                    t.lerp_(p, self.cfg.tau)
+                    t.lerp_(p, self.cfg.polyak)
         return result
 
     def sync_target(self) -> None:

@@ -19,21 +19,19 @@ defaults to other seeds (the test set), so the exported model is never chosen on
 
 from __future__ import annotations
 
-import argparse
 import itertools
-import json
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from swarm.config import ConfigError
+from swarm.config import ConfigError, opt
 from swarm.geometry import HEADINGS
 from swarm.learn.config import TrainConfig
 from swarm.learn.env import KEEP_PATHS, FormationEnv, baseline_actions, heading_to_target_actions
-from swarm.learn.setup import make_env
 from swarm.policy.baseline import BaselineParams, BaselinePolicy
 from swarm.policy.dqn import mlp_forward
 from swarm.policy.shield import mask_of_obs, masked_argmax
@@ -43,6 +41,9 @@ Polyline = tuple[tuple[float, float], ...]
 
 VALIDATION_SEED = 987_654
 """Seed of the validation scenarios (never the default test seed of ``swarm eval``)."""
+
+DEFAULT_EPISODES = 500
+"""Default episodes (runs) of ``swarm eval``."""
 
 BULLET_EPISODES = 20
 """Default episodes (runs) of ``--env bullet``, about a second per reach episode."""
@@ -178,6 +179,8 @@ def evaluate_act(
     ``polyline``: vertices [m, world frame] of a closed path that the keep suite adds to its
     circle, square and random paths (ignored by reach).
     """
+    from swarm.learn.setup import make_env  # imports torch: not when the CLI builds its parser
+
     if cfg.model == "reach":
         return run_reach(make_env(cfg, episodes, seed), act, seed)
     paths = (*KEEP_PATHS, "polyline") if polyline else KEEP_PATHS
@@ -210,24 +213,71 @@ def load_polyline(path: str, width: float, height: float) -> Polyline:
     return tuple((float(x), float(y)) for x, y in points)
 
 
-def run_eval(ns: argparse.Namespace) -> int:
-    """``swarm eval``: a model (with its card) or a named policy on a suite."""
+@dataclass(frozen=True)
+class EvalConfig:
+    """swarm eval: a model (with its card) or a named policy on a suite fixed by a seed."""
+
+    model: str | None = opt(None, "a model .safetensors (its card beside it)")
+    policy: str | None = opt(None, "baseline, pursuit or heading instead of --model")
+    suite: str = opt("reach", "reach or keep")
+    episodes: int | None = opt(
+        None,
+        f"episodes (reach) or runs (keep); not set: {DEFAULT_EPISODES}, or {BULLET_EPISODES} "
+        "with --env bullet",
+    )
+    seed: int = opt(1, "seed of the scenario set")
+    env: str = opt("numpy", "numpy (vector env) or bullet (PyBullet)")
+    polyline: str | None = opt(
+        None, "keep suite: also follow this closed path (CSV, header x,y, metres)"
+    )
+
+    def __post_init__(self) -> None:
+        if self.suite not in ("reach", "keep"):
+            raise ConfigError(f"--suite must be reach or keep, got {self.suite!r}")
+        if self.env not in ("numpy", "bullet"):
+            raise ConfigError(f"--env must be numpy or bullet, got {self.env!r}")
+        if self.episodes is not None and self.episodes < 1:
+            raise ConfigError(f"--episodes must be >= 1, got {self.episodes}")
+        if bool(self.model) == bool(self.policy):
+            raise ConfigError(
+                "give exactly one of --model PATH or --policy baseline|pursuit|heading"
+            )
+        if self.policy and self.policy not in POLICIES:
+            raise ConfigError(f"--policy must be baseline, pursuit or heading, got {self.policy!r}")
+        if self.policy == "heading" and self.env == "bullet":
+            raise ConfigError("--env bullet runs --model, --policy baseline or pursuit")
+        if self.polyline and self.suite != "keep":
+            raise ConfigError("--polyline applies to --suite keep")
+
+    @property
+    def episode_count(self) -> int:
+        """Episodes (reach) or runs (keep): ``episodes``, or if not set :data:`DEFAULT_EPISODES`
+        (:data:`BULLET_EPISODES` with ``env`` bullet)."""
+        if self.episodes is not None:
+            return self.episodes
+        return BULLET_EPISODES if self.env == "bullet" else DEFAULT_EPISODES
+
+
+POLICIES = ("baseline", "pursuit", "heading")
+"""The named policies of ``swarm eval --policy``."""
+
+
+def run_eval(cfg: EvalConfig) -> dict[str, Any]:
+    """``swarm eval``: the figures of a model (with its card) or a named policy on a suite.
+
+    Returns ``policy`` (the model path or policy name), ``suite``, ``seed``, ``polyline`` (with
+    one) and the suite's figures (:func:`evaluate_act`, or
+    :func:`swarm.learn.bullet_eval.run_bullet` with ``env`` bullet).
+    """
+    from swarm.learn.setup import make_env
     from swarm.policy.modelio import ModelError, load_model
 
-    if ns.suite not in ("reach", "keep"):
-        raise ConfigError(f"--suite must be reach or keep, got {ns.suite!r}")
-    if ns.env not in ("numpy", "bullet"):
-        raise ConfigError(f"--env must be numpy or bullet, got {ns.env!r}")
-    episodes = ns.episodes if ns.episodes else (BULLET_EPISODES if ns.env == "bullet" else 500)
-    if episodes < 1:
-        raise ConfigError(f"--episodes must be >= 1, got {ns.episodes}")
-    if bool(ns.model) == bool(ns.policy):
-        raise ConfigError("give exactly one of --model PATH or --policy baseline|pursuit|heading")
+    episodes = cfg.episode_count
     act: ActFn
     runtime: Callable[[], Any]  # the policy as a follower runs it, for --env bullet
-    if ns.model:
+    if cfg.model:
         try:
-            params, card = load_model(Path(ns.model))
+            params, card = load_model(Path(cfg.model))
         except (ModelError, OSError) as exc:
             raise ConfigError(f"--model: {exc}") from None
 
@@ -237,61 +287,54 @@ def run_eval(ns: argparse.Namespace) -> int:
             return DQNPolicy((params, card))
 
         shield = bool(card.get("shield"))
-        cfg = TrainConfig(
-            model=ns.suite, state=card["state"], encoding=card["encoding"], shield=shield
+        train = TrainConfig(
+            model=cfg.suite, state=card["state"], encoding=card["encoding"], shield=shield
         )
         act = greedy(params, shield)
-        name = ns.model
+        name = cfg.model
     else:
+        assert cfg.policy is not None  # EvalConfig: exactly one of model and policy
         pursuit = BaselinePolicy(BaselineParams(intercept=False))
         policies: dict[str, ActFn] = {
             "baseline": lambda env, obs: baseline_actions(env),
             "pursuit": lambda env, obs: baseline_actions(env, pursuit),
             "heading": lambda env, obs: heading_to_target_actions(env),
         }
-        if ns.policy not in policies:
-            raise ConfigError(f"--policy must be baseline, pursuit or heading, got {ns.policy!r}")
-        cfg = TrainConfig(model=ns.suite)
-        act = policies[ns.policy]
-        name = ns.policy
-        if ns.policy == "heading" and ns.env == "bullet":
-            raise ConfigError("--env bullet runs --model, --policy baseline or pursuit")
-        params_b = BaselineParams(intercept=ns.policy != "pursuit")
+        train = TrainConfig(model=cfg.suite)
+        act = policies[cfg.policy]
+        name = cfg.policy
+        params_b = BaselineParams(intercept=cfg.policy != "pursuit")
 
         def runtime() -> Any:
             return BaselinePolicy(params_b)
 
     polyline: Polyline = ()
-    if getattr(ns, "polyline", ""):
-        if ns.suite != "keep":
-            raise ConfigError("--polyline applies to --suite keep")
-        arena = make_env(cfg, 1, 0).cfg
-        polyline = load_polyline(ns.polyline, arena.arena_width, arena.arena_height)
-    if ns.env == "bullet":
+    if cfg.polyline:
+        arena = make_env(train, 1, 0).cfg
+        polyline = load_polyline(cfg.polyline, arena.arena_width, arena.arena_height)
+    if cfg.env == "bullet":
         from swarm.learn.bullet_eval import run_bullet
 
         keep_kw: dict[str, Any] = {}
-        if ns.suite == "keep":
+        if cfg.suite == "keep":
             paths = (*KEEP_PATHS, "polyline") if polyline else KEEP_PATHS
             keep_kw = dict(max_steps=KEEP_STEPS, keep_paths=paths, keep_polyline=polyline)
-        env = make_env(cfg, episodes, ns.seed, reach_tolerance=1e-9, **keep_kw)
-        tolerance = make_env(cfg, 1, 0).cfg.reach_tolerance
-        result = run_bullet(env, [runtime() for _ in range(episodes)], ns.seed, tolerance)
+        env = make_env(train, episodes, cfg.seed, reach_tolerance=1e-9, **keep_kw)
+        tolerance = make_env(train, 1, 0).cfg.reach_tolerance
+        result = run_bullet(env, [runtime() for _ in range(episodes)], cfg.seed, tolerance)
     else:
-        result = evaluate_act(cfg, act, episodes, ns.seed, polyline)
-    figures = {
+        result = evaluate_act(train, act, episodes, cfg.seed, polyline)
+    return {
         "policy": name,
-        "suite": ns.suite,
-        "seed": ns.seed,
-        **({"polyline": ns.polyline} if polyline else {}),
+        "suite": cfg.suite,
+        "seed": cfg.seed,
+        **({"polyline": cfg.polyline} if polyline else {}),
         **result,
     }
-    if ns.json:
-        print(json.dumps(figures, indent=2))
-    else:
-        print(
-            " ".join(
-                f"{k}={v:.4f}" if isinstance(v, float) else f"{k}={v}" for k, v in figures.items()
-            )
-        )
-    return 0
+
+
+def figures_text(figures: dict[str, Any]) -> str:
+    """The figures of :func:`run_eval` on one line: ``key=value`` pairs, floats to 4 places."""
+    return " ".join(
+        f"{k}={v:.4f}" if isinstance(v, float) else f"{k}={v}" for k, v in figures.items()
+    )

@@ -273,7 +273,7 @@ class NumpyDDQN:
         if cfg.target_update == "soft":
             for k, p in self.params.items():
                 t = self.target[k]
-                t += cfg.tau * (p - t)
+                t += cfg.polyak * (p - t)
         elif self.updates % cfg.target_period == 0:
             for k, p in self.params.items():
                 self.target[k][...] = p

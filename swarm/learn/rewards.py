@@ -35,6 +35,10 @@ FloatArray = NDArray[np.float64]
 
 _SPREAD = 5.0 / 8.0
 
+COLLISION_PENALTY = 50.0
+"""Penalty of a collision in the shaped rewards [-] (before the 0.1 scale: -5 per collision),
+the measured default of :class:`ShapedReward` and of ``TrainConfig.collision_penalty``."""
+
 
 def _headings(action: ArrayLike) -> FloatArray:
     a = np.asarray(action)
@@ -123,7 +127,8 @@ class ShapedReward:
 
     At the default 0.12 m/s and 20 Hz a step covers at most 6 mm, so heading straight at the
     target earns ``0.1 * (100 * 0.006 - 0.1) = 0.05`` per step, standing still ``-0.01``, moving
-    straight away ``-0.07``; reaching pays ``+1``, a collision ``-1`` (and ends the episode).
+    straight away ``-0.07``; reaching pays ``+1``, a collision ``-5`` (and ends the episode:
+    :data:`COLLISION_PENALTY`, the training default).
     """
 
     progress_scale: float = 100.0
@@ -132,7 +137,7 @@ class ShapedReward:
     """Cost of every step [-] (before ``scale``)."""
     reach_bonus: float = 10.0
     """Bonus on the step that reaches the target [-] (before ``scale``)."""
-    collision_penalty: float = 10.0
+    collision_penalty: float = COLLISION_PENALTY
     """Penalty on the step that collides [-] (before ``scale``)."""
     keep_distance_cost: float = 20.0
     """Keeping only: cost per metre of target distance after the step [1/m] (before ``scale``);

@@ -10,10 +10,15 @@ from swarm.learn.ddqn import DDQNConfig
 from swarm.learn.env import EnvConfig, FormationEnv
 from swarm.learn.rewards import ShapedReward
 from swarm.policy.shield import ShieldParams
+from swarm.robot import RobotSpec
 
 
-def env_config(cfg: TrainConfig, n_envs: int, seed: int, **overrides: Any) -> EnvConfig:
-    """The environment of a run (``overrides`` for evaluation suites)."""
+def env_config(
+    cfg: TrainConfig, n_envs: int, seed: int, robot: RobotSpec | None = None, **overrides: Any
+) -> EnvConfig:
+    """The environment of a run: ``n_envs`` episodes from ``seed``, every robot ``robot``
+    (default :class:`~swarm.robot.RobotSpec`'s defaults); ``overrides`` are further
+    :class:`EnvConfig` fields (evaluation suites)."""
     values: dict[str, Any] = dict(
         n_envs=n_envs,
         task=cfg.model,
@@ -25,14 +30,17 @@ def env_config(cfg: TrainConfig, n_envs: int, seed: int, **overrides: Any) -> En
         shaped=ShapedReward(collision_penalty=cfg.collision_penalty),
         shield=cfg.shield,
         seed=seed,
+        robot=robot if robot is not None else RobotSpec(),
     )
     values.update(overrides)
     return EnvConfig(**values)
 
 
-def make_env(cfg: TrainConfig, n_envs: int, seed: int, **overrides: Any) -> FormationEnv:
-    """A vector env of ``n_envs`` for this run."""
-    return FormationEnv(env_config(cfg, n_envs, seed, **overrides))
+def make_env(
+    cfg: TrainConfig, n_envs: int, seed: int, robot: RobotSpec | None = None, **overrides: Any
+) -> FormationEnv:
+    """A vector env of ``n_envs`` for this run (see :func:`env_config`)."""
+    return FormationEnv(env_config(cfg, n_envs, seed, robot, **overrides))
 
 
 def ddqn_config(cfg: TrainConfig, obs_size: int) -> DDQNConfig:
@@ -45,7 +53,7 @@ def ddqn_config(cfg: TrainConfig, obs_size: int) -> DDQNConfig:
         loss=cfg.loss,
         target_update=cfg.target_update,
         target_period=cfg.target_period,
-        tau=cfg.tau,
+        polyak=cfg.polyak,
         n_step=cfg.n_step,
         seed=cfg.seed,
         masked=cfg.shield,
@@ -68,18 +76,20 @@ def learner_config(cfg: TrainConfig, obs_size: int) -> LearnerConfig:
     )
 
 
-def model_card_base(cfg: TrainConfig) -> dict[str, Any]:
+def model_card_base(cfg: TrainConfig, robot: RobotSpec | None = None) -> dict[str, Any]:
     """What a follower needs to use a model: its task, state, encoding and shield.
 
-    ``shield`` is the safety shield's prediction (:meth:`ShieldParams.card`) when the model was
-    trained with it (its input then ends with the shield's 8 mask entries and it acts by the
-    best safe heading), else ``False``.
+    ``shield`` is the safety shield's prediction (:meth:`ShieldParams.card`, its velocity loop
+    that of ``robot``, default :class:`~swarm.robot.RobotSpec`'s) when the model was trained
+    with it (its input then ends with the shield's 8 mask entries and it acts by the best safe
+    heading), else ``False``.
     """
+    spec = robot if robot is not None else RobotSpec()
     return {
         "model": cfg.model,
         "state": cfg.state,
         "encoding": cfg.encoding,
         "reward": cfg.reward,
-        "shield": ShieldParams().card() if cfg.shield else False,
+        "shield": ShieldParams(tau=spec.velocity_tau).card() if cfg.shield else False,
         "n_actions": 8,
     }

@@ -24,6 +24,7 @@ from swarm.learn.config import TrainConfig
 from swarm.learn.evaluate import VALIDATION_SEED, evaluate
 from swarm.learn.setup import learner_config, make_env, model_card_base
 from swarm.policy.modelio import save_model
+from swarm.robot import RobotSpec
 
 CHECKPOINT = "checkpoint.pt"
 
@@ -48,11 +49,15 @@ def git_commit() -> str:
 class TrainingSession:
     """Learner-side state of one run; the process wrapper feeds it and publishes its params."""
 
-    def __init__(self, cfg: TrainConfig, clock: Any = time.monotonic) -> None:
+    def __init__(
+        self, cfg: TrainConfig, robot: RobotSpec | None = None, clock: Any = time.monotonic
+    ) -> None:
         self.cfg = cfg
+        self.robot = robot if robot is not None else RobotSpec()
+        """The robot the model is trained for (recorded in its card)."""
         self.out = Path(cfg.out_dir)
         self.out.mkdir(parents=True, exist_ok=True)
-        obs_size = make_env(cfg, 1, 0).observation_size
+        obs_size = make_env(cfg, 1, 0, robot=self.robot).observation_size
         self.core = LearnerCore(learner_config(cfg, obs_size))
         self.clock = clock
         self.started = clock()
@@ -138,6 +143,7 @@ class TrainingSession:
         card = {
             **model_card_base(self.cfg),
             "train": {k: v for k, v in dataclasses.asdict(self.cfg).items() if k != "resume"},
+            "robot": self.robot.card(),
             "env_steps": self.env_steps,
             "updates": self.core.updates,
             "wall_time_s": round(self.elapsed, 1),

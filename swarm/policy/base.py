@@ -20,7 +20,7 @@ from typing import Literal, Protocol
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from swarm import ROBOT_RADIUS_M
+from swarm.robot import RobotSpec
 from swarm.geometry import as_vector2
 
 FloatArray = NDArray[np.float64]
@@ -76,10 +76,10 @@ class Observation:
     mode: PolicyMode
     """Control mode: ``reaching`` (approach the target, avoid obstacles) or ``keeping``."""
     dt: float
-    """Control period [s]: the action is held this long."""
-    speed: float = 0.12
-    """Magnitude of every action's velocity [m/s]."""
-    safety_distance: float = 0.1
+    """Control period [s]: the action is held this long (:attr:`RobotSpec.dt`)."""
+    speed: float = RobotSpec().speed
+    """Magnitude of every action's velocity [m/s] (:attr:`RobotSpec.speed`)."""
+    safety_distance: float = RobotSpec().safety_distance
     """Centre-to-centre distance [m] below which a robot is too close (see the baseline)."""
     obstacle_static: BoolArray = field(default_factory=lambda: np.zeros(0, dtype=bool))
     """Per body of ``obstacles``: True for a static cylinder, False for a robot, shape (k,).
@@ -87,7 +87,7 @@ class Observation:
     obstacle_velocities: FloatArray = field(default_factory=lambda: np.zeros((0, 2)))
     """Per body of ``obstacles``: its assumed velocity, shape (k, 2) [m/s, world frame].
     Empty (the default) means: all at rest."""
-    robot_radius: float = ROBOT_RADIUS_M
+    robot_radius: float = RobotSpec().radius
     """Radius of the follower itself [m]."""
 
     def __post_init__(self) -> None:
@@ -152,10 +152,7 @@ def build_observation(
     reference_velocity: ArrayLike = (0.0, 0.0),
     own_velocity: ArrayLike = (0.0, 0.0),
     mode: PolicyMode = "reaching",
-    dt: float = 0.05,
-    speed: float = 0.12,
-    safety_distance: float = 0.1,
-    robot_radius: float = ROBOT_RADIUS_M,
+    robot: RobotSpec | None = None,
 ) -> Observation:
     """Build an :class:`Observation` from unsorted relative measurements.
 
@@ -171,8 +168,11 @@ def build_observation(
             estimates only its reference's velocity).
         reference_velocity: estimated reference velocity, (2,) [m/s, world frame].
         own_velocity: estimated own velocity, (2,) [m/s, world frame].
-        mode, dt, speed, safety_distance, robot_radius: see :class:`Observation`.
+        mode: see :class:`Observation`.
+        robot: the follower's robot spec: its control period, speed, safety distance and radius
+            go into the observation (default: :class:`~swarm.robot.RobotSpec`'s defaults).
     """
+    spec = robot if robot is not None else RobotSpec()
     ref = np.asarray(reference, dtype=np.float64)
     vecs = np.asarray(bodies, dtype=np.float64).reshape(-1, 2)
     rad = np.asarray(radii, dtype=np.float64).reshape(-1)
@@ -196,12 +196,12 @@ def build_observation(
         reference_velocity=np.asarray(reference_velocity, dtype=np.float64),
         own_velocity=np.asarray(own_velocity, dtype=np.float64),
         mode=mode,
-        dt=dt,
-        speed=speed,
-        safety_distance=safety_distance,
+        dt=spec.dt,
+        speed=spec.speed,
+        safety_distance=spec.safety_distance,
         obstacle_static=stat[order],
         obstacle_velocities=vel[order],
-        robot_radius=robot_radius,
+        robot_radius=spec.radius,
     )
 
 

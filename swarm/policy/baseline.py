@@ -57,13 +57,15 @@ from numpy.typing import ArrayLike
 
 from swarm.geometry import HEADINGS, N_ACTIONS
 from swarm.policy.base import FloatArray, Observation
+from swarm.robot import RobotSpec
 
 
 @dataclass(frozen=True)
 class BaselineParams:
-    """Parameters of :class:`BaselinePolicy`; the defaults suit 20 Hz, 0.12 m/s, tau 0.15 s."""
+    """Parameters of :class:`BaselinePolicy`; the defaults suit the default
+    :class:`~swarm.robot.RobotSpec` (20 Hz, 0.12 m/s, velocity loop 0.15 s)."""
 
-    tau: float = 0.15
+    tau: float = RobotSpec().velocity_tau
     """Assumed time constant of the robot's first-order velocity loop [s]."""
     lookahead_steps: int = 4
     """Control periods of predicted path checked by the safety filter [-]."""

@@ -26,8 +26,9 @@ A learned policy sees an :class:`~swarm.policy.base.Observation` through two ste
      linear in the input, while the distance stays apart from it as in ``polar``.
 
 The training environment (:class:`swarm.learn.env.FormationEnv`) computes the raw vector in bulk
-with the same rules and calls the same :func:`encode`, so a policy trained there sees at run time
-exactly what it was trained on. Pure numpy, vectorised over leading dimensions.
+with :func:`raw_features`, the vectorised twin of :func:`features_of` (a test checks that they
+agree), and calls the same :func:`encode`, so a policy trained there sees at run time exactly
+what it was trained on. Pure numpy, vectorised over leading dimensions.
 """
 
 from __future__ import annotations
@@ -38,7 +39,7 @@ from typing import Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from swarm.policy.base import Observation, extended_features, paper_features
+from swarm.policy.base import DEFAULT_FAR, Observation, extended_features, paper_features
 
 StateKind = Literal["paper", "extended"]
 Encoding = Literal["cartesian", "polar", "unit"]
@@ -140,6 +141,89 @@ def features_of(obs: Observation, kind: str) -> NDArray[np.float64]:
     if kind == "extended":
         return extended_features(obs)
     raise ValueError(f"state kind must be one of {STATE_KINDS}, got {kind!r}")
+
+
+def two_nearest(
+    rel: ArrayLike, radii: ArrayLike, present: ArrayLike
+) -> tuple[NDArray[np.int64], NDArray[np.bool_]]:
+    """The two nearest present bodies of n followers by surface distance, as
+    :func:`~swarm.policy.base.surface_order` picks them for one.
+
+    Args:
+        rel: vectors follower -> bodies, (n, B, 2) [m, world frame].
+        radii: body radii, (n, B) [m].
+        present: which bodies are sensed, (n, B) bool.
+
+    Returns:
+        ``(indices (n, 2) int, exists (n, 2) bool)``: the nearest and second nearest body by
+        ``|rel| - radius`` (ties to the lower index, as a stable sort), and whether each is
+        a present body (with fewer than two present, the index of a missing one is arbitrary).
+    """
+    r = np.asarray(rel, dtype=np.float64)
+    rad = np.asarray(radii, dtype=np.float64)
+    ok = np.asarray(present, dtype=bool)
+    n, b = ok.shape
+    sd = np.where(ok, np.hypot(r[..., 0], r[..., 1]) - rad, np.inf)
+    rows = np.arange(n)
+    first = np.argmin(sd, axis=1)
+    ok1 = ok[rows, first]
+    if b < 2:
+        return np.stack([first, first], axis=1), np.stack([ok1, np.zeros(n, dtype=bool)], axis=1)
+    sd[rows, first] = np.inf
+    second = np.argmin(sd, axis=1)
+    ok2 = ok[rows, second] & (second != first)
+    return np.stack([first, second], axis=1), np.stack([ok1, ok2], axis=1)
+
+
+def raw_features(
+    rel: ArrayLike,
+    present: ArrayLike,
+    radii: ArrayLike,
+    offset: ArrayLike,
+    ref_velocity: ArrayLike,
+    kind: str,
+    far: float = DEFAULT_FAR,
+) -> NDArray[np.float64]:
+    """The vectorised twin of :func:`features_of`: the raw states of n followers at once.
+
+    Row ``i`` equals ``features_of(build_observation(rel[i, 0], offset[i], rel[i][present[i]],
+    radii[i][present[i]], reference_velocity=ref_velocity[i]), kind)`` (to rounding).
+
+    Args:
+        rel: vectors follower -> bodies, (n, B, 2) [m, world frame]; body 0 is the reference
+            (sensed: it is one of the nearest bodies too).
+        present: which bodies are sensed, (n, B) bool.
+        radii: body radii, (n, B) [m].
+        offset: formation offsets, (n, 2) [m, world frame].
+        ref_velocity: estimated reference velocities, (n, 2) [m/s, world frame].
+        kind: ``paper`` or ``extended``.
+        far: distance of the placeholder of a missing obstacle [m].
+
+    Returns:
+        (n, 8) or (n, 10) raw states [m, m/s, world frame].
+    """
+    size = state_size(kind)
+    r = np.asarray(rel, dtype=np.float64)
+    n = r.shape[0]
+    ref = r[:, 0]
+    target = ref + np.asarray(offset, dtype=np.float64)
+    idx, ok = two_nearest(r, radii, present)
+    near = np.take_along_axis(r, idx[..., None], axis=1)
+    norm = np.hypot(target[:, 0], target[:, 1])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        placeholder = np.where(
+            (norm < 1e-9)[:, None],
+            np.array([-far, 0.0]),
+            -far * target / norm[:, None],
+        )
+    near = np.where(ok[..., None], near, placeholder[:, None, :])
+    out = np.empty((n, size))
+    out[:, 0:2] = ref
+    out[:, 2:4] = target
+    out[:, 4:8] = near.reshape(n, 4)
+    if kind == "extended":
+        out[:, 8:10] = ref_velocity
+    return out
 
 
 def encoded_features(obs: Observation, kind: str, encoding: str) -> NDArray[np.float32]:

@@ -32,6 +32,7 @@ from numpy.typing import ArrayLike, NDArray
 from swarm.geometry import HEADINGS, N_ACTIONS
 from swarm.policy.base import Observation
 from swarm.policy.baseline import BaselineParams, predicted_clearance
+from swarm.robot import RobotSpec
 
 BoolArray = NDArray[np.bool_]
 FloatArray = NDArray[np.float64]
@@ -39,9 +40,9 @@ FloatArray = NDArray[np.float64]
 
 @dataclass(frozen=True)
 class ShieldParams:
-    """Prediction of the shield; the defaults are the baseline's (20 Hz, tau 0.15 s)."""
+    """Prediction of the shield; the defaults are the baseline's (the default robot spec)."""
 
-    tau: float = 0.15
+    tau: float = RobotSpec().velocity_tau
     """Assumed time constant of the follower's velocity loop [s]."""
     lookahead_steps: int = 4
     """Control periods of predicted path checked [-]."""
@@ -66,7 +67,7 @@ class ShieldParams:
         if not isinstance(entry, dict):
             raise ValueError(f"shield entry must be true or a mapping, got {entry!r}")
         return cls(
-            tau=float(entry.get("tau", 0.15)),
+            tau=float(entry.get("tau", RobotSpec().velocity_tau)),
             lookahead_steps=int(entry.get("lookahead_steps", 4)),
             substeps=int(entry.get("substeps", 2)),
         )

@@ -10,6 +10,7 @@ from collections.abc import Sequence
 import numpy as np
 from numpy.typing import NDArray
 
+from swarm.robot import RobotSpec
 from swarm.config import ArenaConfig, ConfigError
 
 LEADER_CLEARANCE_M = 0.25
@@ -32,6 +33,7 @@ def spawn_positions(
     obstacles: Sequence[tuple[float, float, float]] = (),
     min_gap: float = 0.15,
     margin: float = 0.15,
+    robot_radius: float = RobotSpec().radius,
 ) -> dict[str, tuple[float, float]]:
     """Start positions (x, y) [m, world frame] of every robot, keyed by id in ``robots`` order.
 
@@ -42,7 +44,7 @@ def spawn_positions(
     - at least ``margin`` from each wall,
     - at least ``min_gap`` from every other robot's centre,
     - at least ``LEADER_CLEARANCE_M`` (and ``min_gap``) from the leader's centre,
-    - at least ``min_gap + arena.robot_radius`` from each obstacle's surface, obstacles being
+    - at least ``min_gap + robot_radius`` from each obstacle's surface, obstacles being
       cylinders (x, y, r) [m] as :func:`swarm.config.parse_obstacles` returns them.
 
     Placement is random sequential: each robot is drawn until it fits; if one does not fit after
@@ -58,7 +60,7 @@ def spawn_positions(
         raise ConfigError(f"leader {leader!r} is not among the robots {','.join(robots)}")
     if len(set(robots)) != len(robots):
         raise ConfigError(f"duplicate robot ids: {','.join(robots)}")
-    radius = arena.robot_radius
+    radius = robot_radius
     width, height = arena.arena_width, arena.arena_height
     if not margin >= radius:
         raise ConfigError(f"spawn margin {margin} m is below the robot radius {radius} m")

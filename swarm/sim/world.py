@@ -2,7 +2,7 @@
 
 World frame: x right, y up, z up out of the floor [m]; the arena spans [0, width] x [0, height]
 and is closed by four static walls. Obstacles are static cylinders. Each robot is a sphere
-(radius ``ArenaConfig.robot_radius``, mass :data:`ROBOT_MASS_KG`) on a frictionless floor, driven
+(radius ``RobotSpec.radius``, mass :data:`ROBOT_MASS_KG`) on a frictionless floor, driven
 in the plane by its own first-order velocity loop (:func:`swarm.sim.dynamics.velocity_loop_step`):
 every physics step reads each robot's actual velocity back from PyBullet, so that contacts
 perturb it, and sets the loop's next velocity. Time is simulation time [s]; the world never
@@ -24,6 +24,7 @@ import pybullet
 from pybullet_utils.bullet_client import BulletClient
 
 from swarm.config import ArenaConfig, ConfigError, SimConfig, parse_obstacles
+from swarm.robot import RobotSpec
 from swarm.sim.dynamics import velocity_loop_step
 
 ROBOT_MASS_KG = 0.2
@@ -63,8 +64,9 @@ class World:
 
     Use as a context manager, or call :meth:`close`. Robots are the keys of ``spawn``, in its
     order (``sim.robots`` is not consulted); they start at rest at those positions [m, world
-    frame] with a zero command. ``sim`` supplies ``physics_hz``, ``tau``, ``accel_limit``,
-    ``max_speed`` and ``cmd_timeout`` (``realtime`` is for the caller that paces the world).
+    frame] with a zero command. ``sim`` supplies ``physics_hz``, ``max_speed`` and
+    ``cmd_timeout`` (``realtime`` is for the caller that paces the world); ``robot`` the robots'
+    velocity loop (``velocity_tau``, ``accel_limit``).
 
     Contacts are counted as onsets (a pair that was not touching after the previous physics
     step and is now): robot-robot and robot-obstacle onsets in :attr:`collisions`, robot-wall
@@ -77,13 +79,18 @@ class World:
     """
 
     def __init__(
-        self, arena: ArenaConfig, sim: SimConfig, spawn: Mapping[str, tuple[float, float]]
+        self,
+        arena: ArenaConfig,
+        sim: SimConfig,
+        spawn: Mapping[str, tuple[float, float]],
+        robot: RobotSpec | None = None,
     ) -> None:
         if not spawn:
             raise ConfigError("the world needs at least one robot")
         self._arena = arena
         self._sim = sim
-        self._radius = arena.robot_radius
+        self._robot = robot if robot is not None else RobotSpec()
+        self._radius = self._robot.radius
         self._dt = 1.0 / sim.physics_hz
         self._steps = 0
         self._robots = tuple(spawn)
@@ -247,7 +254,7 @@ class World:
     def step(self, n: int = 1) -> None:
         """Advance ``n`` physics steps of ``dt`` [s] each."""
         self._live()
-        sim = self._sim
+        sim, robot = self._sim, self._robot
         bodies = self._bodies
         get_v, set_v, step_sim = self._get_velocity, self._set_velocity, self._step_simulation
         zero = (0.0, 0.0, 0.0)
@@ -255,7 +262,7 @@ class World:
             stale = (self.time - self._t_cmd) > sim.cmd_timeout
             cmd = np.where(stale[:, None], 0.0, self._v_cmd)
             v = np.array([get_v(b)[0][:2] for b in bodies])
-            v_new = velocity_loop_step(v, cmd, self._dt, sim.tau, sim.accel_limit)
+            v_new = velocity_loop_step(v, cmd, self._dt, robot.velocity_tau, robot.accel_limit)
             for b, (vx, vy) in zip(bodies, v_new.tolist(), strict=True):
                 set_v(b, (vx, vy, 0.0), zero)
             step_sim()

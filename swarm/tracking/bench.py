@@ -23,11 +23,12 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import cv2
 import numpy as np
@@ -35,11 +36,12 @@ from numpy.typing import NDArray
 
 from swarm.camera.model import CameraModel
 from swarm.camera.synthetic import LedBlob, RenderConfig, SyntheticCamera
-from swarm.config import ArenaConfig
+from swarm.config import ArenaConfig, ConfigError, opt
 from swarm.tracking.calibrate import calibrate_synthetic
-from swarm.tracking.debug import DebugRecorder
-from swarm.tracking.identify import LedState
-from swarm.tracking.pipeline import CameraSettings, CameraTracker
+
+if TYPE_CHECKING:  # the pipeline imports filterpy and scipy.stats: not when the CLI starts
+    from swarm.tracking.debug import DebugRecorder
+    from swarm.tracking.pipeline import CameraSettings
 
 
 @dataclass(frozen=True)
@@ -155,10 +157,13 @@ def run_sequence(
     and CPU time [ms]."""
     import motmetrics as mm
 
+    from swarm.tracking.identify import LedState
+    from swarm.tracking.pipeline import CameraSettings, CameraTracker
+
     settings = settings if settings is not None else CameraSettings()
     arena = ArenaConfig()
     ids = [f"r{i}" for i in range(seq.robots)]
-    camera = SyntheticCamera(seq.model, seq.render, arena.robot_radius)
+    camera = SyntheticCamera(seq.model, seq.render)
     calibration = calibrate_synthetic(seq.model, seq.render, settings.detector, arena)
     tracker = CameraTracker(ids, calibration, settings)
     walkers = Walkers(seq.robots, arena, seq.speed, seq.min_gap, seed)
@@ -264,31 +269,55 @@ def _ms(times: Sequence[float]) -> dict[str, float]:
     }
 
 
-def run_tracker_bench(
-    names: Sequence[str] | None = None,
-    seconds: float = 20.0,
-    seed: int = 0,
-    out: Path | None = None,
-    debug_dir: str = "",
-) -> dict[str, Any]:
-    """Every (or the named) sequence and the overall figures; written to ``out/tracker.json``."""
+@dataclass(frozen=True)
+class TrackerBenchConfig:
+    """swarm bench tracker: the camera pipeline on the simulated sequences."""
+
+    sequences: tuple[str, ...] | None = opt(
+        None, "names of the sequences to run, comma-separated; not set: all"
+    )
+    seconds: float = opt(20.0, "length of each sequence [s]")
+    seed: int = opt(0, "seed of paths and image noise")
+    out: str = opt("runs/bench", "directory of tracker.json")
+    debug_dir: str | None = opt(
+        None, "save annotated frames of each sequence under this directory; not set: none"
+    )
+
+    def __post_init__(self) -> None:
+        if self.sequences is not None:
+            known = {s.name for s in sequences()}
+            unknown = [n for n in self.sequences if n not in known]
+            if unknown or not self.sequences:
+                what = f"unknown {', '.join(unknown)}" if unknown else "no sequence named"
+                raise ConfigError(f"--sequences: {what} (known: {', '.join(sorted(known))})")
+        if not (math.isfinite(self.seconds) and self.seconds > 0):
+            raise ConfigError(f"--seconds must be positive, got {self.seconds}")
+
+
+def run_tracker_bench(cfg: TrackerBenchConfig) -> dict[str, Any]:
+    """Every (or the named) sequence and the overall figures; written to
+    ``cfg.out/tracker.json``."""
+    try:
+        import motmetrics  # noqa: F401
+    except ImportError as exc:
+        raise ConfigError(
+            f"swarm bench tracker needs py-motmetrics: pip install -e '.[bench]' ({exc})"
+        ) from None
+    from swarm.tracking.debug import DebugRecorder
+
     cv2.setNumThreads(1)  # figures are for one core
-    chosen = sequences(seconds, seed)
-    if names:
-        known = {s.name for s in chosen}
-        unknown = [n for n in names if n not in known]
-        if unknown:
-            raise ValueError(
-                f"--sequences: unknown {', '.join(unknown)} (known: {', '.join(sorted(known))})"
-            )
-        chosen = [s for s in chosen if s.name in names]
+    chosen = sequences(cfg.seconds, cfg.seed)
+    if cfg.sequences is not None:
+        chosen = [s for s in chosen if s.name in cfg.sequences]
     results: dict[str, Any] = {}
     all_times: list[float] = []
     all_cpu: list[float] = []
     started = time.perf_counter()
     for seq in chosen:
-        debug = DebugRecorder(str(Path(debug_dir) / seq.name), every=30) if debug_dir else None
-        results[seq.name], times, cpu = run_sequence(seq, seed=seed, debug=debug)
+        debug = (
+            DebugRecorder(str(Path(cfg.debug_dir) / seq.name), every=30) if cfg.debug_dir else None
+        )
+        results[seq.name], times, cpu = run_sequence(seq, seed=cfg.seed, debug=debug)
         all_times.extend(times)
         all_cpu.extend(cpu)
         if debug is not None:
@@ -310,12 +339,12 @@ def run_tracker_bench(
         "sequences": results,
         "overall": overall,
         "encodings": bench_encodings(),
-        "seed": seed,
-        "seconds": seconds,
+        "seed": cfg.seed,
+        "seconds": cfg.seconds,
     }
-    if out is not None:
-        out.mkdir(parents=True, exist_ok=True)
-        (out / "tracker.json").write_text(json.dumps(report, indent=2) + "\n")
+    out = Path(cfg.out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "tracker.json").write_text(json.dumps(report, indent=2) + "\n")
     return report
 
 

@@ -75,7 +75,7 @@ def calibrate_synthetic(
     The camera's intrinsics are the model's (a real rig gets them from a checkerboard).
     """
     clean = dataclasses.replace(render, flicker=0.0, led_dropout=0.0)
-    camera = SyntheticCamera(model, clean, arena.robot_radius)
+    camera = SyntheticCamera(model, clean)
     background = detect(camera.render([]), detector).centers
     world = grid_points(arena) if points is None else np.asarray(points, dtype=np.float64)
     found_px: list[NDArray] = []

@@ -2,13 +2,16 @@
 
 This stands in for the camera pipeline in simulation. Its errors are configurable so that
 robustness can be tested: Gaussian noise on positions, bearings and distances, dropout of single
-entries or whole messages, and a fixed latency (applied by the tracker process).
+entries or whole messages, and a fixed latency (:class:`DelayLine`, which the tracker process
+puts between the sensor and its publishers).
 """
 
 from __future__ import annotations
 
+import heapq
+import itertools
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -102,3 +105,44 @@ class TruthSensor:
                 )
             )
         return seen
+
+
+DELAY_SLACK_S = 1e-4
+"""A delayed measurement is released up to this long before its due time [s], so that a loop
+ticking at exactly the delay does not hold it one tick longer for float rounding."""
+
+
+class DelayLine:
+    """A fixed sensing latency: measurements go in at ``now``, come out ``delay`` later.
+
+    Each measurement keeps the time it went in as its stamp (the measurement time). The caller
+    drives the clock: :meth:`push` at ``now`` [s], then :meth:`pop_due` at ``now`` returns every
+    measurement whose release time ``push time + delay`` is at most ``now + DELAY_SLACK_S``, in
+    release order; equal release times come out in the order they went in (FIFO). A zero delay
+    releases a measurement on the same tick.
+    """
+
+    def __init__(self, delay: float) -> None:
+        if not (math.isfinite(delay) and delay >= 0):
+            raise ValueError(f"delay must be a finite number of seconds >= 0, got {delay}")
+        self.delay = delay
+        self._pending: list[tuple[float, int, float, Measurement]] = []  # (release, n, stamp, m)
+        self._order = itertools.count()
+
+    def __len__(self) -> int:
+        """Measurements held, not yet released."""
+        return len(self._pending)
+
+    def push(self, measurements: Iterable[Measurement], now: float) -> None:
+        """Hold ``measurements`` taken at ``now`` [s] (their stamp) until ``now + delay``."""
+        for m in measurements:
+            heapq.heappush(self._pending, (now + self.delay, next(self._order), now, m))
+
+    def pop_due(self, now: float) -> list[tuple[float, Measurement]]:
+        """(stamp [s], measurement) of every measurement due at ``now`` [s], released now."""
+        pending = self._pending
+        out: list[tuple[float, Measurement]] = []
+        while pending and pending[0][0] <= now + DELAY_SLACK_S:
+            _, _, stamp, m = heapq.heappop(pending)
+            out.append((stamp, m))
+        return out

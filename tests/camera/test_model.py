@@ -23,13 +23,15 @@ def _arena_points() -> np.ndarray:
 
 @pytest.mark.parametrize("model", [CameraModel(), TILTED, DISTORTED])
 def test_center_maps_to_the_image_centre(model: CameraModel) -> None:
-    np.testing.assert_allclose(model.project(np.array(model.center)), [639.5, 479.5], atol=1e-9)
+    np.testing.assert_allclose(
+        model.project(np.array(model.resolved_center)), [639.5, 479.5], atol=1e-9
+    )
     assert model.camera_position()[2] == pytest.approx(model.mount_height)
 
 
 def test_axes_and_scale_without_yaw() -> None:
     m = CameraModel()
-    c = np.array(m.center)
+    c = np.array(m.resolved_center)
     uv = m.project(np.array([c, c + np.array([0.1, 0.0]), c + np.array([0.0, 0.1])]))
     np.testing.assert_allclose(uv[1] - uv[0], [44.0, 0.0], atol=1e-9)  # +x -> +u
     np.testing.assert_allclose(uv[2] - uv[0], [0.0, -44.0], atol=1e-9)  # +y -> -v
@@ -38,7 +40,7 @@ def test_axes_and_scale_without_yaw() -> None:
 
 def test_yaw_turns_the_u_axis_toward_world_y() -> None:
     m = CameraModel(yaw=math.pi / 2)
-    c = np.array(m.center)
+    c = np.array(m.resolved_center)
     uv = m.project(np.array([c, c + np.array([0.0, 0.1]), c + np.array([0.1, 0.0])]))
     np.testing.assert_allclose(uv[1] - uv[0], [44.0, 0.0], atol=1e-9)  # +y -> +u
     np.testing.assert_allclose(uv[2] - uv[0], [0.0, 44.0], atol=1e-9)  # +x -> +v
@@ -156,3 +158,18 @@ def test_fields_work_as_cli_options() -> None:
     assert m.px_per_m == 500.0 and m.center == (1.0, 0.5)
     with pytest.raises(ConfigError, match="--camera-px-per-m"):
         from_args(CameraModel, parser.parse_args(["--camera-px-per-m", "-1"]), prefix="camera-")
+
+
+def test_a_centre_not_set_is_the_arena_centre() -> None:
+    from swarm.config import ArenaConfig
+
+    m = CameraModel()
+    assert m.center is None and m.resolved_center == (1.25, 1.0)  # the default arena's
+    placed = m.over_arena(ArenaConfig(arena_width=3.0, arena_height=1.5))
+    assert placed == CameraModel(center=(1.5, 0.75))
+    np.testing.assert_allclose(placed.project([1.5, 0.75]), [639.5, 479.5], atol=1e-9)
+    # Same picture as a centre set to the default arena's, as before the centre could be unset.
+    explicit = CameraModel(center=(1.25, 1.0))
+    np.testing.assert_array_equal(m.homography(), explicit.homography())
+    set_already = CameraModel(center=(0.5, 0.5))
+    assert set_already.over_arena(ArenaConfig(arena_width=3.0)) is set_already

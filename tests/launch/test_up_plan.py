@@ -2,12 +2,23 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
 from swarm import formations, trajectory
-from swarm.config import ConfigError, LeaderConfig
-from swarm.launch.up import ARENA_MARGIN_M, UpConfig, connect_endpoint, fit_leader, plan
+from swarm.camera.model import CameraModel
+from swarm.config import ArenaConfig, ConfigError, LeaderConfig, RenderConfig
+from swarm.launch.up import (
+    ARENA_MARGIN_M,
+    UpConfig,
+    camera_model,
+    connect_endpoint,
+    fit_leader,
+    plan,
+    render_config,
+)
 
 
 def _target_box(cfg: UpConfig) -> tuple[float, float, float, float]:
@@ -101,3 +112,34 @@ def test_leader_start_is_the_trajectory_start() -> None:
     start = trajectory.make("square", leader.size, (leader.center[0], leader.center[1]))
     x, y = (float(v) for v in start.reference(0.0, 0.1)[0])
     assert f"--leader-start={x!r},{y!r}" in procs[1].argv
+
+
+def test_a_leader_path_set_to_the_old_default_values_is_left_alone() -> None:
+    # Not set (None) is fitted; a value the user set is theirs, even 0.5 m around (1.25, 1.0).
+    cfg = UpConfig(followers=6, arena=ArenaConfig(arena_width=3.0))
+    form, _ = plan(cfg)
+    fitted = fit_leader(cfg, form)
+    assert fitted.size is not None and fitted.size < 0.5 and fitted.center != (1.25, 1.0)
+    explicit = dataclasses.replace(cfg, leader=LeaderConfig(size=0.5, center=(1.25, 1.0)))
+    assert fit_leader(explicit, form) == explicit.leader
+
+
+def test_a_csv_leader_path_keeps_its_size_and_centre_unset() -> None:
+    cfg = UpConfig(followers=2, trajectory="tests/data/none.csv")
+    assert fit_leader(cfg, formations.resolve("triangle", 2, 0.3, "leader")) == cfg.leader
+
+
+def test_the_camera_is_centred_on_the_arena_unless_set() -> None:
+    arena = ArenaConfig(arena_width=3.0, arena_height=1.5)
+    assert camera_model(UpConfig()).center == (1.25, 1.0)
+    assert camera_model(UpConfig(arena=arena)).center == (1.5, 0.75)
+    aimed = CameraModel(center=(1.25, 1.0))
+    assert camera_model(UpConfig(arena=arena, camera_model=aimed)) == aimed
+
+
+def test_the_render_seed_is_the_run_seed_unless_set() -> None:
+    assert render_config(UpConfig(seed=5)).seed == 5
+    assert render_config(UpConfig(seed=5, render=RenderConfig(seed=0))).seed == 0
+    _, procs = plan(UpConfig(followers=1, seed=5, arena=ArenaConfig(arena_width=3.0)))
+    sim = procs[1].argv
+    assert "--render-seed=5" in sim and "--camera-center=1.5,1.0" in sim

@@ -2,14 +2,13 @@
 
 from __future__ import annotations
 
-import argparse
 import json
 
 import pytest
 
+from swarm.cli import main
 from swarm.learn.bullet_eval import run_bullet
 from swarm.learn.env import EnvConfig, FormationEnv
-from swarm.learn.evaluate import run_eval
 from swarm.policy.base import Observation
 from swarm.policy.baseline import BaselinePolicy
 
@@ -73,16 +72,7 @@ def test_keep_in_the_world_along_a_polyline() -> None:
 
 
 def test_eval_bullet_prints_clean_json(capsys: pytest.CaptureFixture[str]) -> None:
-    ns = argparse.Namespace(
-        model="",
-        policy="pursuit",
-        suite="reach",
-        episodes=2,
-        seed=3,
-        env="bullet",
-        json=True,
-        polyline="",
-    )
-    assert run_eval(ns) == 0
+    argv = ["eval", "--policy", "pursuit", "--suite", "reach", "--episodes", "2", "--seed", "3"]
+    assert main([*argv, "--env", "bullet", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert out["env"] == "bullet" and out["episodes"] == 2 and out["policy"] == "pursuit"

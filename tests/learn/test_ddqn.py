@@ -197,7 +197,9 @@ def random_batch(rng: np.random.Generator, n: int = 64, obs_size: int = 8) -> Ba
 @pytest.mark.parametrize("clip", [10.0, 1e-3, 0.0])
 def test_fused_and_autograd_engines_give_the_same_updates(loss: str, clip: float) -> None:
     rng = np.random.default_rng(0)
-    base = DDQNConfig(obs_size=8, loss=loss, grad_clip=clip, target_update="soft", tau=0.1, lr=1e-3)
+    base = DDQNConfig(
+        obs_size=8, loss=loss, grad_clip=clip, target_update="soft", polyak=0.1, lr=1e-3
+    )
     fused = DDQNLearner(base)
     plain = DDQNLearner(dataclasses.replace(base, engine="autograd"))
     for _ in range(10):
@@ -280,7 +282,7 @@ def test_hard_target_update_copies_every_period() -> None:
 @pytest.mark.parametrize("engine", ENGINES)
 def test_soft_target_update_is_polyak_averaging(engine: str) -> None:
     rng = np.random.default_rng(4)
-    cfg = DDQNConfig(obs_size=8, target_update="soft", tau=0.25, engine=engine)
+    cfg = DDQNConfig(obs_size=8, target_update="soft", polyak=0.25, engine=engine)
     learner = DDQNLearner(cfg)
     for _ in range(3):
         before = learner.target_params()

@@ -22,6 +22,8 @@ from swarm.learn.rewards import paper_keeping_reward, paper_reaching_reward, sha
 from swarm.policy.base import Observation, build_observation, paper_features
 from swarm.policy.baseline import BaselinePolicy
 from swarm.policy.features import encode, features_of
+from swarm.policy.shield import ShieldParams
+from swarm.robot import RobotSpec
 
 R = 0.0365
 DT = 0.05
@@ -106,12 +108,33 @@ def test_step_validates() -> None:
         {"dropout": 1.0},
         {"reach_distance": (1.0, 0.5)},
         {"keep_paths": ("spiral",)},
-        {"dt": 0.0},
+        {"wall_margin": 0.03},  # below the robot's radius
+        {"robot": "sphero"},
     ],
 )
 def test_config_validation(bad: dict[str, Any]) -> None:
     with pytest.raises(ValueError):
         EnvConfig(**bad)
+
+
+def test_the_robot_spec_is_the_envs_robot() -> None:
+    """Radius, speed, velocity loop, period and safety distance all come from ``cfg.robot``."""
+    spec = RobotSpec(radius=0.05, speed=0.1, control_hz=10.0, safety_distance=0.15)
+    env = make(n_envs=1, velocity_lag=False, leader_speed=1e-6, robot=spec, shield=True)
+    env.reset()
+    _, radii, _, _ = env.bodies
+    np.testing.assert_array_equal(radii, 0.05)
+    assert env.cfg.shield_params == ShieldParams(tau=spec.velocity_tau)
+    env.set_layout(0, leader=(2.0, 1.6), offset=(-1.0, 0.0), follower=(1.0, 1.0))
+    env.step(np.array([0]))
+    assert env.follower_position[0, 0] - 1.0 == pytest.approx(0.1 * 0.1)  # speed * dt
+    obs = env.observations()[0]
+    assert (obs.dt, obs.speed, obs.robot_radius) == (0.1, 0.1, 0.05)
+    assert obs.safety_distance == 0.15
+    lagged = make(n_envs=1, robot=RobotSpec(velocity_tau=0.3), seed=1)
+    assert lagged.cfg.shield_params.tau == 0.3
+    with pytest.raises(ValueError, match="wall_margin"):
+        EnvConfig(robot=RobotSpec(radius=0.2))
 
 
 def test_determinism_for_a_seed() -> None:

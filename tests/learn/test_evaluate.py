@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
-import argparse
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -11,7 +11,7 @@ import pytest
 from swarm.config import ConfigError
 from swarm.learn.config import TrainConfig
 from swarm.learn.env import EnvConfig, FormationEnv, baseline_actions, heading_to_target_actions
-from swarm.learn.evaluate import evaluate_act, load_polyline, run_eval
+from swarm.learn.evaluate import EvalConfig, evaluate_act, figures_text, load_polyline, run_eval
 from swarm.trajectory import load_csv
 
 TRIANGLE = "x,y\n0.8,0.6\n1.7,0.7\n1.2,1.4\n"
@@ -70,37 +70,62 @@ def test_keep_suite_adds_the_polyline_with_per_path_figures(tmp_path: Path) -> N
     assert "keep_error_mean_m_polyline" not in plain
 
 
-def _ns(**kw: object) -> argparse.Namespace:
-    base: dict[str, object] = dict(
-        model="",
-        policy="baseline",
-        suite="keep",
-        episodes=3,
-        seed=1,
-        env="numpy",
-        json=True,
-        polyline="",
-    )
+def _cfg(**kw: Any) -> EvalConfig:
+    base: dict[str, Any] = dict(policy="baseline", suite="keep", episodes=3, seed=1)
     base.update(kw)
-    return argparse.Namespace(**base)
+    return EvalConfig(**base)
 
 
-def test_eval_checks_the_polyline(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+def test_eval_checks_the_polyline(tmp_path: Path) -> None:
     outside = tmp_path / "big.csv"
     outside.write_text("x,y\n0,0\n3,0\n3,1\n")
     with pytest.raises(ConfigError, match="outside"):
-        run_eval(_ns(polyline=str(outside)))
+        run_eval(_cfg(polyline=str(outside)))
     with pytest.raises(ConfigError, match="header"):
         bad = tmp_path / "bad.csv"
         bad.write_text("a,b\n1,1\n")
-        run_eval(_ns(polyline=str(bad)))
+        run_eval(_cfg(polyline=str(bad)))
     good = tmp_path / "tri.csv"
     good.write_text(TRIANGLE)
     with pytest.raises(ConfigError, match="keep"):
-        run_eval(_ns(suite="reach", polyline=str(good)))
-    assert run_eval(_ns(polyline=str(good), episodes=4)) == 0
-    out = capsys.readouterr().out
-    assert '"keep_error_mean_m_polyline"' in out and str(good) in out
+        _cfg(suite="reach", polyline=str(good))
+    figures = run_eval(_cfg(polyline=str(good), episodes=4))
+    assert figures["polyline"] == str(good) and "keep_error_mean_m_polyline" in figures
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "error"),
+    [
+        (dict(suite="walk"), "^--suite must be reach or keep"),
+        (dict(env="gym"), "^--env must be numpy or bullet"),
+        (dict(episodes=0), "^--episodes must be >= 1, got 0"),
+        (dict(model="m.safetensors"), "exactly one of --model"),
+        (dict(policy=None), "exactly one of --model"),
+        (dict(policy="magic"), "^--policy must be baseline, pursuit or heading"),
+        (dict(policy="heading", env="bullet"), "^--env bullet runs"),
+        (dict(suite="reach", polyline="p.csv"), "^--polyline applies to --suite keep"),
+    ],
+)
+def test_eval_config_errors_name_the_option(kwargs: dict[str, Any], error: str) -> None:
+    with pytest.raises(ConfigError, match=error):
+        _cfg(**kwargs)
+
+
+def test_episodes_not_set_are_500_or_20_with_bullet() -> None:
+    assert EvalConfig(policy="baseline").episode_count == 500
+    assert EvalConfig(policy="baseline", env="bullet").episode_count == 20
+    assert EvalConfig(policy="baseline", env="bullet", episodes=7).episode_count == 7
+
+
+def test_eval_figures_match_evaluate_act_and_print_on_one_line() -> None:
+    figures = run_eval(EvalConfig(policy="heading", suite="reach", episodes=16, seed=5))
+    direct = evaluate_act(
+        TrainConfig(model="reach"), lambda env, obs: heading_to_target_actions(env), 16, 5
+    )
+    assert figures == {"policy": "heading", "suite": "reach", "seed": 5, **direct}
+    line = figures_text(figures)
+    assert "\n" not in line and line.startswith("policy=heading suite=reach seed=5 episodes=16")
+    assert f"success_rate={figures['success_rate']:.4f}" in line
 
 
 def test_reach_figures_break_the_failures_down() -> None:

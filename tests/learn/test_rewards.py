@@ -7,7 +7,9 @@ import math
 import numpy as np
 import pytest
 
+from swarm.learn.config import TrainConfig
 from swarm.learn.rewards import (
+    COLLISION_PENALTY,
     ShapedReward,
     action_angle,
     paper_keeping_reward,
@@ -86,7 +88,7 @@ def test_shaped_reward_by_hand() -> None:
     assert shaped_reward(1.0, 0.994, False, False) == pytest.approx(0.05)
     assert shaped_reward(1.0, 1.0, False, False) == pytest.approx(-0.01)
     assert shaped_reward(0.053, 0.047, False, True) == pytest.approx(0.05 + 1.0)
-    assert shaped_reward(0.5, 0.494, True, False) == pytest.approx(0.05 - 1.0)
+    assert shaped_reward(0.5, 0.494, True, False) == pytest.approx(0.05 - 5.0)  # penalty 50
     out = shaped_reward(np.array([1.0, 1.0]), np.array([1.006, 0.994]), [False, False], [0, 0])
     np.testing.assert_allclose(out, [-0.07, 0.05])
     custom = ShapedReward(progress_scale=10.0, step_cost=0.0, reach_bonus=1.0, scale=1.0)
@@ -97,7 +99,9 @@ def test_shaped_keeping_reward_by_hand() -> None:
     # Holding 1 cm off: 0.1 * (0 - 20 * 0.01) = -0.02; closing 2 mm of it: +0.02 more.
     assert shaped_keeping_reward(0.01, 0.01, False) == pytest.approx(-0.02)
     assert shaped_keeping_reward(0.012, 0.01, False) == pytest.approx(0.0)
-    assert shaped_keeping_reward(0.0, 0.0, True) == pytest.approx(-1.0)
+    assert shaped_keeping_reward(0.0, 0.0, True) == pytest.approx(-5.0)
+    ten = ShapedReward(collision_penalty=10.0)
+    assert shaped_keeping_reward(0.0, 0.0, True, ten) == pytest.approx(-1.0)
 
 
 def test_shaped_reward_validates() -> None:
@@ -105,3 +109,10 @@ def test_shaped_reward_validates() -> None:
         ShapedReward(step_cost=-1.0)
     with pytest.raises(ValueError):
         ShapedReward(scale=math.nan)
+
+
+def test_one_collision_penalty() -> None:
+    """The shaped reward's default is the training default (issue 8: it was 10 against 50)."""
+    assert COLLISION_PENALTY == 50.0
+    assert ShapedReward().collision_penalty == COLLISION_PENALTY
+    assert TrainConfig().collision_penalty == COLLISION_PENALTY

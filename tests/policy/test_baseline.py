@@ -19,11 +19,13 @@ from swarm.policy.baseline import (
     repulsion,
     safe_distances,
 )
+from swarm.robot import RobotSpec
 
-R = 0.0365
-SPEED = 0.12
-DT = 0.05
-TAU = 0.15
+ROBOT = RobotSpec()
+R = ROBOT.radius
+SPEED = ROBOT.speed
+DT = ROBOT.dt
+TAU = ROBOT.velocity_tau
 
 
 def scene(
@@ -51,9 +53,7 @@ def scene(
         reference_velocity=reference_velocity,
         own_velocity=own_velocity,
         mode=mode,  # type: ignore[arg-type]
-        dt=DT,
-        speed=SPEED,
-        safety_distance=0.1,
+        robot=ROBOT,
     )
 
 
@@ -187,8 +187,7 @@ def simulate_policy(
             reference_velocity=vt,
             own_velocity=vel,
             mode=mode,  # type: ignore[arg-type]
-            dt=DT,
-            speed=SPEED,
+            robot=ROBOT,
         )
         u = HEADINGS[policy.act(obs)] * SPEED
         path.append(pos.copy())

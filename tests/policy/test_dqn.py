@@ -42,8 +42,11 @@ def test_numpy_and_torch_agree_on_q_values(obs_size: int) -> None:
     with torch.no_grad():
         q_module = learner.online(torch.from_numpy(x)).numpy()
     assert q_np.shape == (500, 8) and q_np.dtype == np.float32
-    np.testing.assert_allclose(q_np, q_t, rtol=1e-5, atol=1e-4)
-    np.testing.assert_allclose(q_np, q_module, rtol=1e-5, atol=1e-4)
+    # float32 sums of terms of order |q| lose about eps32 * |q| to summation order (BLAS kernels
+    # differ), so the absolute tolerance scales with the largest Q-value.
+    atol = 1e-6 * float(np.abs(q_np).max())
+    np.testing.assert_allclose(q_np, q_t, rtol=1e-5, atol=atol)
+    np.testing.assert_allclose(q_np, q_module, rtol=1e-5, atol=atol)
     assert np.mean(q_np.argmax(1) == q_t.argmax(1)) > 0.99
     # Leading dimensions broadcast.
     assert mlp_forward(params, x.reshape(5, 100, obs_size)).shape == (5, 100, 8)

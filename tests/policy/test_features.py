@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from swarm.policy.base import build_observation, extended_features, paper_features
+from swarm.policy.base import build_observation, extended_features, paper_features, surface_order
 from swarm.policy.features import (
     ENCODINGS,
     STATE_KINDS,
@@ -15,7 +15,9 @@ from swarm.policy.features import (
     encoded_features,
     encoded_size,
     features_of,
+    raw_features,
     state_size,
+    two_nearest,
 )
 
 RAW = np.array([1.0, 0.0, 0.0, 1.0, -1.0, 0.0, 0.0, -3.0, 0.1, -0.3])
@@ -113,3 +115,60 @@ def test_far_placeholder_reads_as_far_and_behind() -> None:
     # Both missing obstacles: 5 m straight behind as seen from the target -> distance 1.
     np.testing.assert_allclose(out[[5, 7]], [1.0, 1.0])
     np.testing.assert_allclose(out[[4, 6]], [target_angle - 1.0] * 2, atol=1e-6)
+
+
+# ---------------------------------------------------------------------------------------------
+# raw_features / two_nearest: the vectorised twins of features_of
+# ---------------------------------------------------------------------------------------------
+
+
+def _random_scenes(
+    seed: int, n: int = 300, b: int = 6
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """n random scenes of b bodies (body 0 the reference, always present): rel, present,
+    radii, offset, reference velocity; some with zero target vectors, some with one body."""
+    rng = np.random.default_rng(seed)
+    rel = rng.uniform(-1.5, 1.5, (n, b, 2))
+    present = rng.random((n, b)) < 0.5
+    present[:, 0] = True
+    present[: n // 10, 1:] = False  # the reference alone: both placeholders
+    radii = rng.uniform(0.02, 0.12, (n, b))
+    offset = rng.uniform(-0.5, 0.5, (n, 2))
+    offset[n // 10 : n // 5] = -rel[n // 10 : n // 5, 0]  # at the target: placeholder (-far, 0)
+    velocity = rng.normal(0.0, 0.1, (n, 2))
+    return rel, present, radii, offset, velocity
+
+
+@pytest.mark.parametrize("kind", STATE_KINDS)
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_raw_features_equal_features_of_row_by_row(kind: str, seed: int) -> None:
+    rel, present, radii, offset, velocity = _random_scenes(seed)
+    out = raw_features(rel, present, radii, offset, velocity, kind)
+    assert out.shape == (len(rel), state_size(kind))
+    for i in range(len(rel)):
+        obs = build_observation(
+            rel[i, 0],
+            offset[i],
+            rel[i][present[i]],
+            radii[i][present[i]],
+            reference_index=0,
+            reference_velocity=velocity[i],
+        )
+        np.testing.assert_allclose(out[i], features_of(obs, kind), rtol=0, atol=1e-12)
+
+
+def test_two_nearest_is_the_runtime_order() -> None:
+    rel, present, radii, _, _ = _random_scenes(3)
+    idx, ok = two_nearest(rel, radii, present)
+    assert idx.shape == ok.shape == (len(rel), 2)
+    for i in range(len(rel)):
+        rows = np.flatnonzero(present[i])
+        order = rows[surface_order(rel[i, rows], radii[i, rows])][:2]
+        np.testing.assert_array_equal(ok[i], np.arange(2) < len(order))
+        np.testing.assert_array_equal(idx[i][ok[i]], order)
+
+
+def test_two_nearest_of_one_body() -> None:
+    idx, ok = two_nearest(np.ones((2, 1, 2)), np.zeros((2, 1)), np.array([[True], [False]]))
+    np.testing.assert_array_equal(idx, [[0, 0], [0, 0]])
+    np.testing.assert_array_equal(ok, [[True, False], [False, False]])

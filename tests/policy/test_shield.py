@@ -26,7 +26,7 @@ R = 0.0365
 def test_a_robot_dead_ahead_blocks_the_headings_towards_it() -> None:
     # A robot 0.12 m to the east (centre distance), the follower already moving east.
     obs = build_observation(
-        (1.0, 1.0), (0.0, 0.0), [(0.12, 0.0)], [R], own_velocity=(0.12, 0.0), safety_distance=0.1
+        (1.0, 1.0), (0.0, 0.0), [(0.12, 0.0)], [R], own_velocity=(0.12, 0.0)
     )
     mask = shield_mask(obs)
     assert not mask[0]  # east: into the robot
@@ -37,7 +37,7 @@ def test_a_robot_dead_ahead_blocks_the_headings_towards_it() -> None:
 def test_with_no_safe_heading_only_the_best_one_is_allowed() -> None:
     # Boxed in by four robots closer than the safety distance: nothing is safe.
     bodies = [(0.09, 0.0), (-0.09, 0.0), (0.0, 0.09), (0.0, -0.09)]
-    obs = build_observation((0.09, 0.0), (0.0, 0.0), bodies, [R] * 4, safety_distance=0.1)
+    obs = build_observation((0.09, 0.0), (0.0, 0.0), bodies, [R] * 4)
     clearance = predicted_clearance(obs, BaselineParams())
     assert (clearance < 0).all()
     mask = shield_mask(obs)
@@ -102,7 +102,6 @@ def test_bulk_masks_match_one_by_one_on_random_scenes() -> None:
             reference_index=0,
             reference_velocity=vref[i],
             own_velocity=vown[i],
-            safety_distance=0.1,
         )
         assert np.array_equal(shield_mask(obs), bulk[i])
 

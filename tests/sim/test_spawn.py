@@ -9,6 +9,7 @@ import time
 import pytest
 
 from swarm.config import ArenaConfig, ConfigError, parse_obstacles
+from swarm.robot import RobotSpec
 from swarm.sim.spawn import LEADER_CLEARANCE_M, spawn_positions
 
 ROBOTS = ["leader", "f1", "f2", "f3", "f4"]
@@ -30,7 +31,7 @@ def _check(
         lx, ly = pos[leader]
         assert math.hypot(x - lx, y - ly) >= LEADER_CLEARANCE_M
         for ox, oy, r in obstacles:
-            assert math.hypot(x - ox, y - oy) - r >= min_gap + arena.robot_radius
+            assert math.hypot(x - ox, y - oy) - r >= min_gap + RobotSpec().radius
     for (_, a), (_, b) in itertools.combinations(pos.items(), 2):
         assert math.dist(a, b) >= min_gap
 

@@ -10,13 +10,15 @@ import numpy as np
 import pytest
 
 from swarm.config import ArenaConfig, ConfigError, SimConfig
+from swarm.robot import RobotSpec
 from swarm.sim.dynamics import velocity_loop_step
 from swarm.sim.spawn import spawn_positions
 from swarm.sim.world import RobotState, World
 
 ARENA = ArenaConfig()
 SIM = SimConfig()
-R = ARENA.robot_radius
+ROBOT = RobotSpec()
+R = ROBOT.radius
 
 
 def _drive(world: World, commands: dict[str, tuple[float, float]], seconds: float) -> None:
@@ -39,11 +41,11 @@ def test_commanded_robot_reaches_velocity_and_moves_the_right_distance() -> None
     p = np.array([0.5, 1.0])
     for _ in range(n):
         v = velocity_loop_step(
-            v, np.array([0.3, 0.1]), 1 / SIM.physics_hz, SIM.tau, SIM.accel_limit
+            v, np.array([0.3, 0.1]), 1 / SIM.physics_hz, ROBOT.velocity_tau, ROBOT.accel_limit
         )
         p = p + v / SIM.physics_hz
     assert (s.x, s.y) == pytest.approx(tuple(p), abs=1e-3)
-    assert s.x - 0.5 == pytest.approx(0.3 * (2.0 - SIM.tau), abs=0.02)  # lag of about tau
+    assert s.x - 0.5 == pytest.approx(0.3 * (2.0 - ROBOT.velocity_tau), abs=0.02)  # lag of about tau
 
 
 def test_speed_is_clipped_to_max_speed() -> None:
@@ -76,14 +78,14 @@ def test_command_timeout_stops_the_robot() -> None:
         world.step(round(SIM.cmd_timeout / world.dt) - 1)
         assert not world.stopped_by_timeout("a")
         assert world.states()["a"].vx == pytest.approx(0.3, abs=0.02)
-        world.step(round((5 * SIM.tau) / world.dt) + 1)
+        world.step(round((5 * ROBOT.velocity_tau) / world.dt) + 1)
         s = world.states()["a"]
         assert world.stopped_by_timeout("a")
         assert world.commanded_velocity("a") == (0.0, 0.0)
         # The loop decays exponentially after its accel-limited part: < 1 cm/s after 5 tau.
         assert math.hypot(s.vx, s.vy) < 0.01
         world.step(250)
-        assert world.states()["a"].x - s.x < s.vx * SIM.tau + 1e-6  # what is left to coast
+        assert world.states()["a"].x - s.x < s.vx * ROBOT.velocity_tau + 1e-6  # what is left to coast
         assert math.hypot(world.states()["a"].vx, world.states()["a"].vy) < 1e-4
         assert not world.stopped_by_timeout("b")
 
@@ -113,7 +115,7 @@ def test_head_on_robots_collide_once_and_do_not_pass() -> None:
         assert world.wall_contacts == 0
         ((t, a, b),) = world.collision_log
     assert (a, b) == ("a", "b")
-    assert t == pytest.approx((0.8 - 2 * R) / 0.6 + SIM.tau, abs=0.1)
+    assert t == pytest.approx((0.8 - 2 * R) / 0.6 + ROBOT.velocity_tau, abs=0.1)
     # Bullet makes sphere-sphere contacts only once they overlap, so the first contact step
     # may overlap by up to one step of closing travel (0.6 m/s * 4 ms); it is resolved at once.
     assert min_gap > -(0.6 / SIM.physics_hz + 5e-4)

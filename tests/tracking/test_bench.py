@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 from swarm.cli import main
-from swarm.config import ArenaConfig, SortConfig
-from swarm.tracking.bench import Walkers, run_sequence, sequences
+from swarm.config import ArenaConfig, ConfigError, SortConfig
+from swarm.tracking.bench import TrackerBenchConfig, Walkers, run_sequence, sequences
 from swarm.tracking.pipeline import CameraSettings
 
 
@@ -57,3 +57,29 @@ def test_cli_report(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert report["encodings"]["jpeg"]["bytes"] < report["encodings"]["raw"]["bytes"]
     assert report["sequences"]["lens-4"]["render_cpu_ms"]["median"] > 0
     assert json.loads((tmp_path / "tracker.json").read_text()) == report
+
+
+def test_tracker_bench_config_defaults_and_errors() -> None:
+    cfg = TrackerBenchConfig()
+    assert (cfg.sequences, cfg.seconds, cfg.seed, cfg.out, cfg.debug_dir) == (
+        None,
+        20.0,
+        0,
+        "runs/bench",
+        None,
+    )
+    assert TrackerBenchConfig(sequences=("lens-4", "crowd-10")).sequences == ("lens-4", "crowd-10")
+    with pytest.raises(ConfigError, match=r"^--sequences: unknown nope \(known: close-passes-4"):
+        TrackerBenchConfig(sequences=("lens-4", "nope"))
+    with pytest.raises(ConfigError, match=r"^--sequences: no sequence named"):
+        TrackerBenchConfig(sequences=())
+    with pytest.raises(ConfigError, match=r"^--seconds must be positive, got 0\.0"):
+        TrackerBenchConfig(seconds=0.0)
+
+
+def test_an_empty_sequences_option_runs_them_all() -> None:
+    from swarm.cli import build_parser
+    from swarm.config import from_args
+
+    ns = build_parser().parse_args(["bench", "tracker", "--sequences", "", "--debug-dir="])
+    assert from_args(TrackerBenchConfig, ns) == TrackerBenchConfig()

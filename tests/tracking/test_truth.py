@@ -1,7 +1,10 @@
-"""Tests of swarm.tracking.truth.TruthSensor: exact geometry, noise statistics, dropout rates."""
+"""Tests of swarm.tracking.truth: TruthSensor (exact geometry, noise statistics, dropout rates)
+and DelayLine (the sensing latency)."""
 
 from __future__ import annotations
 
+import heapq
+import itertools
 import math
 from collections.abc import Sequence
 
@@ -11,7 +14,7 @@ import pytest
 from swarm.config import TrackerConfig
 from swarm.geometry import wrap_angle
 from swarm.messages import Sense, SenseEntry, decode, encode
-from swarm.tracking.truth import BodyState, Measurement, TruthSensor
+from swarm.tracking.truth import DELAY_SLACK_S, BodyState, DelayLine, Measurement, TruthSensor
 
 R = 0.0365
 
@@ -230,3 +233,75 @@ def test_message_dropout_rate() -> None:
     assert no_pose / n == pytest.approx(0.2, abs=0.03)
     assert no_sense / n == pytest.approx(0.2, abs=0.03)
     assert neither / n == pytest.approx(0.04, abs=0.015)  # pose and sense drop independently
+
+
+# --------------------------------------------------------------------------------------------
+# Latency
+# --------------------------------------------------------------------------------------------
+
+
+def _m(robot: str) -> Measurement:
+    return Measurement(robot, BodyState(0.0, 0.0, 0.0, 0.0), ())
+
+
+def test_delay_line_rejects_a_bad_delay() -> None:
+    for delay in (-0.1, math.nan, math.inf):
+        with pytest.raises(ValueError, match="delay"):
+            DelayLine(delay)
+
+
+def test_zero_delay_releases_on_the_same_tick_with_the_push_time_as_stamp() -> None:
+    line = DelayLine(0.0)
+    a, b = _m("a"), _m("b")
+    line.push([a, b], 10.0)
+    assert len(line) == 2
+    assert line.pop_due(10.0) == [(10.0, a), (10.0, b)]
+    assert len(line) == 0
+    assert line.pop_due(11.0) == []
+
+
+def test_delay_holds_measurements_until_due_within_the_slack() -> None:
+    assert DELAY_SLACK_S == 1e-4
+    line = DelayLine(0.1)
+    a = _m("a")
+    line.push([a], 10.0)
+    assert line.pop_due(10.0) == []
+    assert line.pop_due(10.1 - 2e-4) == []  # beyond the slack: still held
+    assert line.pop_due(10.1 - 0.5e-4) == [(10.0, a)]  # within the slack: out, stamp kept
+    assert len(line) == 0
+
+
+def test_delay_line_is_fifo_for_equal_release_times_and_orders_by_release() -> None:
+    line = DelayLine(0.05)
+    first, second, third = _m("x"), _m("x"), _m("y")  # equal measurements, distinct objects
+    line.push([first, second], 10.0)
+    line.push([third], 10.0)
+    early = _m("early")
+    line.push([early], 9.9)  # a clock that stepped back: released first
+    out = line.pop_due(20.0)
+    assert [stamp for stamp, _ in out] == [9.9, 10.0, 10.0, 10.0]
+    assert out[0][1] is early
+    assert [id(m) for _, m in out][1:] == [id(first), id(second), id(third)]
+
+
+def test_delay_line_matches_the_old_inline_queue() -> None:
+    """The tracker's queue before DelayLine, run beside it on a jittery 30 Hz loop."""
+    rng = np.random.default_rng(3)
+    delay = 0.1
+    line = DelayLine(delay)
+    pending: list[tuple[float, int, float, Measurement]] = []
+    order = itertools.count()
+    now = 100.0
+    for k in range(400):
+        now += 1 / 30 + rng.normal(0.0, 0.002)
+        batch = [_m(f"r{i}") for i in range(int(rng.integers(0, 4)))]
+        for m in batch:
+            heapq.heappush(pending, (now + delay, next(order), now, m))
+        expected = []
+        while pending and pending[0][0] <= now + 1e-4:
+            _, _, stamp, m = heapq.heappop(pending)
+            expected.append((stamp, m))
+        line.push(batch, now)
+        got = line.pop_due(now)
+        assert [(s, id(m)) for s, m in got] == [(s, id(m)) for s, m in expected], k
+    assert len(line) == len(pending)

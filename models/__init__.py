@@ -1,0 +1,1 @@
+"""The trained models, shipped as the package ``swarm.models`` (see ``README.md``)."""

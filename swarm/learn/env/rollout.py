@@ -1,0 +1,111 @@
+"""Running a :class:`~swarm.learn.env.FormationEnv`: heuristic actions and first episodes.
+
+:func:`first_episodes` runs every env until it has finished one episode, so the set of scenarios
+is fixed by the seed (a paired comparison of policies run from the same seed); the actions come
+from any ``act(env)``: :func:`heading_to_target_actions`, :func:`baseline_actions` or a network
+applied to ``env.last_obs``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from swarm.geometry import HEADINGS
+from swarm.learn.env.config import BoolArray, FloatArray, IntArray
+from swarm.learn.env.core import FormationEnv
+from swarm.policy.baseline import BaselinePolicy
+
+
+@dataclass(frozen=True)
+class Outcomes:
+    """Outcome of the first episode of every environment of a :class:`FormationEnv`."""
+
+    success: BoolArray
+    """Per env: reach: reached the target without collision; keep: ended without collision."""
+    collision: BoolArray
+    """Per env: ended by a collision."""
+    timeout: BoolArray
+    """Per env: ended by the step limit (for reach: without reaching)."""
+    steps: IntArray
+    """Per env: steps of the episode [-]."""
+    mean_distance: FloatArray
+    """Per env: mean target distance after each step of the episode [m]."""
+    distances: FloatArray
+    """Target distance after every step, (max_steps, n_envs) [m]; NaN after an episode ended."""
+
+    @property
+    def success_rate(self) -> float:
+        """Fraction of successful episodes."""
+        return float(self.success.mean())
+
+    @property
+    def collision_rate(self) -> float:
+        """Fraction of episodes ended by a collision."""
+        return float(self.collision.mean())
+
+    @property
+    def timeout_rate(self) -> float:
+        """Fraction of episodes ended by the step limit."""
+        return float(self.timeout.mean())
+
+    @property
+    def mean_steps_to_reach(self) -> float:
+        """Mean episode length of the successful episodes [steps]; NaN if none."""
+        return float(self.steps[self.success].mean()) if self.success.any() else math.nan
+
+
+def heading_to_target_actions(env: FormationEnv) -> IntArray:
+    """The heading best aligned with each follower's sensed target vector, (n,) int."""
+    target = env.raw_features[:, 2:4]
+    actions: IntArray = np.argmax(target @ HEADINGS.T, axis=1).astype(np.int64)
+    return actions
+
+
+def baseline_actions(env: FormationEnv, policy: BaselinePolicy | None = None) -> IntArray:
+    """Actions of :class:`~swarm.policy.baseline.BaselinePolicy` on every environment, (n,).
+
+    The slow path: one runtime :class:`Observation` per env (:meth:`FormationEnv.observations`).
+    """
+    pol = policy if policy is not None else BaselinePolicy()
+    return np.array([pol.act(obs) for obs in env.observations()], dtype=np.int64)
+
+
+def first_episodes(
+    env: FormationEnv,
+    act: Callable[[FormationEnv], ArrayLike],
+    seed: int | None = None,
+) -> Outcomes:
+    """Reset ``env`` (with ``seed``) and run until every env has finished one episode.
+
+    Every env contributes exactly its first episode, so the set of scenarios is fixed by the
+    seed and short episodes are not over-represented. ``act(env)`` returns (n,) actions for the
+    current state (e.g. :func:`baseline_actions`, or a network applied to ``env.last_obs``).
+    """
+    env.reset(seed=seed)
+    n, steps_max = env.n_envs, env.cfg.max_steps
+    finished = np.zeros(n, dtype=bool)
+    success = np.zeros(n, dtype=bool)
+    collision = np.zeros(n, dtype=bool)
+    timeout = np.zeros(n, dtype=bool)
+    steps = np.zeros(n, dtype=np.int64)
+    distances = np.full((steps_max, n), np.nan)
+    for t in range(steps_max):
+        _, _, terminated, truncated, info = env.step(np.asarray(act(env), dtype=np.int64))
+        live = ~finished
+        distances[t, live] = info["target_distance"][live]
+        ended = (terminated | truncated) & live
+        success[ended] = info["success"][ended]
+        collision[ended] = info["collision"][ended]
+        timeout[ended] = truncated[ended]
+        steps[ended] = info["episode_steps"][ended]
+        finished |= ended
+        if finished.all():
+            break
+    with np.errstate(invalid="ignore"):
+        mean_distance = np.nanmean(distances, axis=0)
+    return Outcomes(success, collision, timeout, steps, mean_distance, distances)

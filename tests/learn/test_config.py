@@ -1,0 +1,60 @@
+"""Tests of the training run's configuration: the Polyak factor's name, old model cards."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import pytest
+
+from swarm.config import ConfigError, from_mapping
+from swarm.learn.config import TrainConfig, upgrade_train_section
+from swarm.learn.ddqn import DDQNConfig
+from swarm.learn.setup import ddqn_config
+
+LEGACY_TRAIN: dict[str, Any] = {
+    "model": "reach",
+    "seed": 1,
+    "collision_penalty": 50.0,
+    "target_update": "soft",
+    "target_period": 1000,
+    "tau": 0.005,
+    "replay_capacity": 200000,
+    "velocity_lag": True,
+}
+"""Part of the ``train`` section of a model card written before issue 8 (``tau``, now
+``polyak``)."""
+
+
+def test_upgrade_renames_tau_to_polyak_and_keeps_the_rest() -> None:
+    before = dict(LEGACY_TRAIN)
+    out = upgrade_train_section(LEGACY_TRAIN)
+    assert before == LEGACY_TRAIN  # not modified
+    assert "tau" not in out and out["polyak"] == 0.005
+    assert list(out) == [("polyak" if k == "tau" else k) for k in LEGACY_TRAIN]  # same places
+    assert {k: v for k, v in out.items() if k != "polyak"} == {
+        k: v for k, v in LEGACY_TRAIN.items() if k != "tau"
+    }
+    cfg = from_mapping(TrainConfig, out, "card")
+    assert cfg.polyak == 0.005 and cfg.seed == 1
+
+
+def test_upgrade_leaves_a_current_section_alone() -> None:
+    current = upgrade_train_section(LEGACY_TRAIN)
+    assert upgrade_train_section(current) == current
+    assert upgrade_train_section({}) == {}
+    both = {**current, "tau": 0.005}
+    assert upgrade_train_section(both) == current
+    with pytest.raises(ConfigError, match="polyak"):
+        upgrade_train_section({**current, "tau": 0.01})
+
+
+def test_a_legacy_section_is_refused_without_the_upgrade() -> None:
+    with pytest.raises(ConfigError, match="tau"):
+        from_mapping(TrainConfig, dict(LEGACY_TRAIN), "card")
+
+
+def test_polyak_reaches_the_ddqn_config() -> None:
+    assert TrainConfig().polyak == 0.005 == DDQNConfig(obs_size=8).polyak
+    assert ddqn_config(TrainConfig(polyak=0.02), obs_size=12).polyak == 0.02
+    with pytest.raises(ValueError, match="polyak"):
+        DDQNConfig(obs_size=8, polyak=0.0)

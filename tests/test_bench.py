@@ -1,0 +1,126 @@
+"""swarm bench: the typed configs of each kind, the summary files and the tables."""
+
+from __future__ import annotations
+
+import json
+import threading
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from swarm.bench import (
+    ActorBenchConfig,
+    FormationBenchConfig,
+    LearnerBenchConfig,
+    ScaleBenchConfig,
+    actor_table,
+    learner_table,
+    run_actor_bench,
+    run_formation_bench,
+    run_scale_bench,
+    runs_table,
+)
+from swarm.config import ConfigError
+
+
+def test_defaults_are_the_documented_ones() -> None:
+    formation, scale = FormationBenchConfig(), ScaleBenchConfig()
+    assert (formation.followers, formation.trajectory, formation.duration) == (
+        (3, 6),
+        ("circle", "square"),
+        60.0,
+    )
+    assert (scale.followers, scale.trajectory, scale.duration) == ((3, 20, 50), ("circle",), 30.0)
+    for cfg in (formation, scale):
+        assert (cfg.seed, cfg.policy, cfg.camera, cfg.spacing) == (0, "dqn", ("truth",), 0.3)
+        assert (cfg.out, cfg.port) == ("runs/bench", 7461)
+    assert LearnerBenchConfig() == LearnerBenchConfig((64, 256), 3.0, "runs/bench")
+    assert ActorBenchConfig() == ActorBenchConfig((256, 1024), 3.0, "runs/bench")
+
+
+@pytest.mark.parametrize(
+    ("cls", "kwargs", "error"),
+    [
+        (FormationBenchConfig, dict(followers=()), "^--followers must be positive integers"),
+        (
+            ScaleBenchConfig,
+            dict(followers=(3, 0)),
+            "^--followers must be positive integers, got 3,0",
+        ),
+        (FormationBenchConfig, dict(trajectory=()), "^--trajectory must name"),
+        (FormationBenchConfig, dict(camera=("usb",)), "^--camera must be truth and/or synthetic"),
+        (ScaleBenchConfig, dict(duration=0.0), "^--duration must be positive"),
+        (FormationBenchConfig, dict(port=70000), "^--port must be in 1..65535"),
+        (LearnerBenchConfig, dict(batch_sizes=(0,)), "^--batch-sizes must be positive"),
+        (LearnerBenchConfig, dict(seconds=float("nan")), "^--seconds must be positive"),
+        (ActorBenchConfig, dict(n_envs=()), "^--n-envs must be positive"),
+        (ActorBenchConfig, dict(seconds=-1.0), "^--seconds must be positive"),
+    ],
+)
+def test_bad_values_name_the_option(cls: type, kwargs: dict[str, Any], error: str) -> None:
+    with pytest.raises(ConfigError, match=error):
+        cls(**kwargs)
+
+
+@pytest.mark.parametrize("kind", ["formation", "scale"])
+def test_a_stopped_bench_writes_an_empty_summary(kind: str, tmp_path: Path) -> None:
+    stop = threading.Event()
+    stop.set()
+    if kind == "formation":
+        summary = run_formation_bench(FormationBenchConfig(out=str(tmp_path)), stop)
+    else:
+        summary = run_scale_bench(ScaleBenchConfig(out=str(tmp_path)), stop)
+    assert summary["bench"] == kind and summary["runs"] == []
+    assert json.loads((tmp_path / f"{kind}.json").read_text()) == summary
+    text = runs_table(summary)
+    assert text.startswith("| ")
+    assert ("largest count held" in text) == (kind == "scale")
+
+
+def _run(**kw: Any) -> dict[str, Any]:
+    row: dict[str, Any] = dict(
+        followers=3,
+        trajectory="circle",
+        camera="truth",
+        ok=True,
+        formation_error_m={"mean": 0.01234, "p95": 0.05},
+        reach_time_s={"f1": 1.0, "f2": 2.5, "f3": 3.25},
+        collisions=0,
+        min_separation_m=0.2,
+        latency_ms={"p50": 1.5, "p99": 4.0},
+        ticks=99,
+        missed_ticks=1,
+        missed_fraction=0.01,
+        cpu_cores_by_role={"follower": 0.3, "router": 0.1},
+    )
+    row.update(kw)
+    return row
+
+
+def test_tables_render_each_run() -> None:
+    formation = runs_table({"bench": "formation", "runs": [_run()]})
+    assert "| truth | circle | 3 | 0.0123 | 0.0500 | 3.2 | 0 | 0.200 |" in formation
+    scale = runs_table(
+        {"bench": "scale", "runs": [_run()], "max_followers_under_1pct_missed": None}
+    )
+    assert "| 3 | 1.5 | 4.0 | 99 | 1 | 1.00 | 0.30 | - | - | 0.10 |" in scale
+    assert scale.endswith("largest count held (< 1% missed): None")
+    learner = {
+        "batch": {
+            "64": {
+                k: {"update": 10.4, "with_replay": 5.0}
+                for k in ("torch_fused", "torch_autograd", "numpy")
+            }
+        }
+    }
+    assert "| 64 | 10 (5) | 10 (5) | 10 (5) |" in learner_table(learner)
+    actor = {"runs": [{"n_envs": 8, "env_random_per_s": 1e4, "actor_per_s": 5e3}]}
+    assert "| 8 | 10000 | 5000 |" in actor_table(actor)
+
+
+def test_actor_bench_measures_each_env_count(tmp_path: Path) -> None:
+    data = run_actor_bench(ActorBenchConfig(n_envs=(4, 8), seconds=0.05, out=str(tmp_path)))
+    assert [r["n_envs"] for r in data["runs"]] == [4, 8]
+    assert all(r["env_random_per_s"] > 0 and r["actor_per_s"] > 0 for r in data["runs"])
+    assert json.loads((tmp_path / "actor.json").read_text()) == data

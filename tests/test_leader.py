@@ -1,0 +1,171 @@
+"""Tests of the leader controller: reference timing, pose timeout, closed loop, and equality with
+the loop ``agents/leader.py`` ran inline before the controller existed.
+
+No network: poses are built by hand and the closed loop is a pure integrator (x += u dt).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from swarm import trajectory
+from swarm.config import LeaderConfig
+from swarm.control.pid import PID, PIDGains
+from swarm.leader import LeaderController, LeaderDecision
+from swarm.messages import Pose
+
+T0 = 1_000.0  # clock origin [s]: stamps are Unix-like, never 0
+DT = 0.05
+
+
+def pose(x: float, y: float, t: float, seq: int = 0) -> Pose:
+    return Pose(seq=seq, t=t, robot="leader", x=x, y=y, vx=0.0, vy=0.0, stamp=t - 0.01)
+
+
+def start(cfg: LeaderConfig) -> np.ndarray:
+    return trajectory.make(cfg.trajectory, cfg.resolved_size, cfg.resolved_center).sample(0.0)[0]
+
+
+def test_rejects_a_bad_period() -> None:
+    for dt in (0.0, -0.05, math.nan, math.inf):
+        with pytest.raises(ValueError, match="dt"):
+            LeaderController(LeaderConfig(), dt)
+
+
+def test_lost_without_a_pose_and_the_reference_waits() -> None:
+    cfg = LeaderConfig()
+    c = LeaderController(cfg, DT)
+    assert c.is_lost(T0)
+    for k in range(10):
+        d = c.decide(T0 + k * DT)
+        assert d == LeaderDecision(0.0, 0.0, "lost", None, None)
+    assert c.ref_time == 0.0
+    assert math.isnan(c.tracking_error)
+    # The first pose: the reference is at the trajectory's start, then advances by dt per tick.
+    x, y = start(cfg)
+    now = T0 + 10 * DT
+    c.observe(pose(x, y, now), now)
+    d = c.decide(now)
+    assert d.mode == "keeping"
+    assert d.source_stamp == now  # the pose's send time
+    assert d.tracking_error == pytest.approx(0.0, abs=1e-12)
+    # On the reference, the command is the feedforward: the reference velocity.
+    _, v = c.path.reference(0.0, cfg.speed)
+    assert (d.vx, d.vy) == pytest.approx((v[0], v[1]), abs=1e-12)
+    assert c.ref_time == pytest.approx(DT)
+    c.decide(now + DT)  # no fresh pose, not yet stale: keeps tracking the last pose
+    assert c.ref_time == pytest.approx(2 * DT)
+
+
+def test_a_stale_pose_gives_zero_and_resets_the_pid() -> None:
+    cfg = LeaderConfig(pose_timeout=0.5)
+    c = LeaderController(cfg, DT)
+    x, y = start(cfg)
+    c.observe(pose(x - 0.1, y + 0.1, T0), T0)
+    for k in range(10):  # 0.45 s: within the timeout
+        d = c.decide(T0 + k * DT)
+        assert d.mode == "keeping"
+    assert c.pid.state.has_previous
+    assert np.any(c.pid.state.integral != 0.0)
+    ref_time = c.ref_time
+    assert c.decide(T0 + 0.5).mode == "keeping"  # exactly the timeout: not yet lost
+    error = c.tracking_error
+    d = c.decide(T0 + 0.5 + 1e-6)
+    assert d == LeaderDecision(0.0, 0.0, "lost", None, None)
+    assert not c.pid.state.has_previous
+    assert np.all(c.pid.state.integral == 0.0)
+    assert c.ref_time == pytest.approx(ref_time + DT)  # the reference waits while lost
+    assert c.tracking_error == error  # the status keeps the last value while lost
+    for k in range(5):
+        assert c.decide(T0 + 1.0 + k * DT).mode == "lost"
+    assert c.ref_time == pytest.approx(ref_time + DT)
+    # A new pose resumes tracking from a fresh PID (no derivative kick on the first step).
+    now = T0 + 2.0
+    c.observe(pose(x, y, now), now)
+    d = c.decide(now)
+    assert d.mode == "keeping"
+    fresh = PID(c.pid.gains)
+    ref_pos, ref_vel = c.path.reference(ref_time + DT, cfg.speed)
+    u = fresh.step(ref_pos - np.array([x, y]), DT, feedforward=ref_vel)
+    assert (d.vx, d.vy) == (float(u[0]), float(u[1]))
+
+
+@pytest.mark.parametrize("name", ["circle", "square"])
+def test_converges_on_the_trajectory(name: str) -> None:
+    cfg = LeaderConfig(trajectory=name)
+    c = LeaderController(cfg, DT)
+    p = start(cfg) + np.array([0.15, -0.1])  # off the start
+    errors = []
+    for k in range(int(60 / DT)):
+        now = T0 + k * DT
+        c.observe(pose(float(p[0]), float(p[1]), now, seq=k), now)
+        d = c.decide(now)
+        assert math.hypot(d.vx, d.vy) <= cfg.max_speed + 1e-12
+        p = p + DT * np.array([d.vx, d.vy])
+        assert d.tracking_error is not None
+        errors.append(d.tracking_error)
+    assert errors[0] > 0.15
+    assert max(errors[-int(20 / DT) :]) < 0.02  # the last 20 s: on the path
+
+
+def _old_leader(
+    cfg: LeaderConfig, dt: float, events: list[tuple[float, Pose | None]]
+) -> list[tuple[float, float, str, float | None, float]]:
+    """The loop body of ``agents/leader.py`` before :class:`LeaderController`, verbatim
+    (``dt`` was ``1 / cfg.rate_hz``)."""
+    path = trajectory.make(cfg.trajectory, cfg.resolved_size, cfg.resolved_center)
+    pid = PID(PIDGains(cfg.kp, cfg.ki, cfg.kd, integral_limit=0.2, max_output=cfg.max_speed))
+    pose: Pose | None = None
+    pose_arrival = 0.0
+    ref_time = 0.0
+    tracking_error = float("nan")
+    out: list[tuple[float, float, str, float | None, float]] = []
+    for now, fresh in events:
+        if fresh is not None:
+            pose, pose_arrival = fresh, now
+        if pose is None or now - pose_arrival > cfg.pose_timeout:
+            pid.reset()
+            out.append((0.0, 0.0, "lost", None, tracking_error))
+        else:
+            ref_pos, ref_vel = path.reference(ref_time, cfg.speed)
+            error = ref_pos - np.array([pose.x, pose.y])
+            tracking_error = float(np.linalg.norm(error))
+            u = pid.step(error, dt, feedforward=ref_vel)
+            out.append((float(u[0]), float(u[1]), "keeping", pose.t, tracking_error))
+            ref_time += dt
+    return out
+
+
+@pytest.mark.parametrize("name", ["circle", "square"])
+def test_same_commands_as_the_old_inline_loop(name: str) -> None:
+    cfg = LeaderConfig(trajectory=name)
+    rng = np.random.default_rng(7)
+    dt = 1.0 / 20.0
+    events: list[tuple[float, Pose | None]] = [(T0 + k * dt, None) for k in range(5)]
+    now = T0 + 5 * dt
+    p = start(cfg) + rng.normal(0.0, 0.1, 2)
+    for k in range(600):
+        now += dt + rng.normal(0.0, 0.003)  # a jittery loop
+        if 300 <= k < 320:  # an outage longer than the timeout
+            events.append((now, None))
+            continue
+        fresh = None
+        if rng.random() < 0.7:  # some ticks see no fresh pose
+            p = p + rng.normal(0.0, 0.01, 2)
+            fresh = pose(float(p[0]), float(p[1]), now - 0.02, seq=k)
+        events.append((now, fresh))
+    expected = _old_leader(cfg, dt, events)
+    assert {e[2] for e in expected} == {"lost", "keeping"}
+    c = LeaderController(cfg, dt)
+    got = []
+    for now, fresh in events:
+        if fresh is not None:
+            c.observe(fresh, now)
+        d = c.decide(now)
+        got.append((d.vx, d.vy, d.mode, d.source_stamp, c.tracking_error))
+        if d.mode == "keeping":
+            assert d.tracking_error == c.tracking_error
+    np.testing.assert_equal(got, expected)  # exact, nan == nan
