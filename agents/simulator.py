@@ -69,16 +69,16 @@ def main(
             feed.start()
         while not stop.is_set() and loop.wait():
             for key, cmd in cmds.drain():
-                robot = last_part(key)
-                if robot not in robots:
+                rid = last_part(key)
+                if rid not in robots:
                     misaddressed += 1
                     bus.stats.count_dropped("cmd", f"{key}: no such robot in this world")
                     continue
-                world.set_command(robot, cmd.vx, cmd.vy, world.time)
+                world.set_command(rid, cmd.vx, cmd.vy, world.time)
             world.step(steps)
             states = world.states()
-            for robot, s in states.items():
-                truth[robot].send(robot=robot, x=s.x, y=s.y, vx=s.vx, vy=s.vy, sim_time=world.time)
+            for rid, s in states.items():
+                truth[rid].send(robot=rid, x=s.x, y=s.y, vx=s.vx, vy=s.vy, sim_time=world.time)
             if feed is not None:
                 feed.update({r: (s.x, s.y) for r, s in states.items()}, time.time())
             status.maybe_publish(counters=_counters(world, loop, misaddressed, feed))

@@ -30,6 +30,7 @@ from swarm.config import (
     to_argv,
     to_dict,
 )
+from swarm.robot import RobotSpec
 
 # One config per role, every listed field away from its default.
 NON_DEFAULT: list[Any] = [
@@ -40,8 +41,6 @@ NON_DEFAULT: list[Any] = [
         seed=42,
         physics_hz=480.0,
         truth_hz=0.1,
-        tau=0.3,
-        accel_limit=2.5,
         max_speed=0.7,
         cmd_timeout=1.0 / 3.0,
         realtime=False,
@@ -76,7 +75,6 @@ NON_DEFAULT: list[Any] = [
         size=0.75,
         center=(-1.5, 2.0e-3),
         speed=0.1,
-        rate_hz=25.0,
         kp=2.0,
         ki=0.0,
         kd=-0.5,
@@ -87,14 +85,10 @@ NON_DEFAULT: list[Any] = [
         id="f9",
         offset=(-0.3, 0.45),
         follow="f8",
-        speed=0.2,
-        rate_hz=40.0,
-        policy="ddqn",
+        policy="baseline",
         reach_in=0.02,
         reach_out=0.4,
         sense_timeout=2.0,
-        safety_distance=0.08,
-        velocity_tau=0.2,
         velocity_filter_tau=0.3,
         reach_model="r.safetensors",
         keep_model="k.safetensors",
@@ -108,6 +102,14 @@ NON_DEFAULT: list[Any] = [
         fleet="lab",
     ),
     ArenaConfig(arena_width=3.5, arena_height=1.25, obstacles="1,1,0.1;2,1,0.2"),
+    RobotSpec(
+        radius=0.05,
+        speed=0.2,
+        velocity_tau=0.2,
+        accel_limit=2.5,
+        control_hz=40.0,
+        safety_distance=0.08,
+    ),
 ]
 
 
@@ -133,7 +135,7 @@ def test_every_field_is_away_from_its_default(cfg: Any) -> None:
     assert all(
         getattr(cfg, f.name) != getattr(default, f.name)
         for f in dataclasses.fields(cfg)
-        if f.name != "camera"
+        if f.name not in ("camera", "headings")  # headings: 8 is the only value supported
     )
 
 
@@ -175,18 +177,18 @@ def test_options_are_kebab_case() -> None:
 
 
 def test_from_args_overrides_a_base() -> None:
-    base = FollowerConfig(id="f4", speed=0.2)
-    cfg = _from_argv(FollowerConfig, ["--rate-hz", "10"], base=base)
-    assert cfg == dataclasses.replace(base, rate_hz=10.0)
+    base = FollowerConfig(id="f4", reach_in=0.02)
+    cfg = _from_argv(FollowerConfig, ["--reach-out", "0.3"], base=base)
+    assert cfg == dataclasses.replace(base, reach_out=0.3)
 
 
 def test_add_arguments_excludes_fields_and_prefixes() -> None:
     parser = _parser(FollowerConfig, "follower-", ("id", "offset"))
-    ns = parser.parse_args(["--follower-speed", "0.3"])
-    assert ns.follower_speed == "0.3"
+    ns = parser.parse_args(["--follower-reach-out", "0.3"])
+    assert ns.follower_reach_out == "0.3"
     _, rest = parser.parse_known_args(["--follower-id", "f2"])
     assert rest == ["--follower-id", "f2"]  # excluded: not an option
-    assert from_args(FollowerConfig, ns, "follower-") == FollowerConfig(speed=0.3)
+    assert from_args(FollowerConfig, ns, "follower-") == FollowerConfig(reach_out=0.3)
 
 
 def test_help_shows_field_help_and_default() -> None:
@@ -276,7 +278,7 @@ def test_parse_value_types() -> None:
         (BusConfig, {"fleet": "a*"}, "--fleet"),
         (ArenaConfig, {"arena_width": 0.0}, "--arena-width"),
         (ArenaConfig, {"arena_height": -1.0}, "--arena-height"),
-        (ArenaConfig, {"robot_radius": math.nan}, "--robot-radius"),
+        (RobotSpec, {"radius": math.nan}, "--robot-radius"),
         (ArenaConfig, {"arena_width": math.inf}, "--arena-width"),
         (SimConfig, {"robots": ()}, "--robots"),
         (SimConfig, {"robots": ("a", "b", "a")}, "--robots"),
@@ -284,8 +286,8 @@ def test_parse_value_types() -> None:
         (SimConfig, {"physics_hz": math.nan}, "--physics-hz"),
         (SimConfig, {"physics_hz": math.inf}, "--physics-hz"),
         (SimConfig, {"truth_hz": 0.0}, "--truth-hz"),
-        (SimConfig, {"tau": -0.1}, "--tau"),
-        (SimConfig, {"accel_limit": 0.0}, "--accel-limit"),
+        (RobotSpec, {"velocity_tau": -0.1}, "--robot-velocity-tau"),
+        (RobotSpec, {"accel_limit": 0.0}, "--robot-accel-limit"),
         (SimConfig, {"cmd_timeout": 0.0}, "--cmd-timeout"),
         (SimConfig, {"leader_start": (1.0,)}, "--leader-start"),
         (SimConfig, {"leader_start": (1.0, 2.0, 3.0)}, "--leader-start"),
@@ -314,13 +316,13 @@ def test_parse_value_types() -> None:
         (TrackerConfig, {"message_dropout": 1.5}, "--message-dropout"),
         (LeaderConfig, {"size": 0.0}, "--size"),
         (LeaderConfig, {"speed": -0.1}, "--speed"),
-        (LeaderConfig, {"rate_hz": 0.0}, "--rate-hz"),
+        (RobotSpec, {"control_hz": 0.0}, "--robot-control-hz"),
         (LeaderConfig, {"max_speed": 0.0}, "--max-speed"),
         (LeaderConfig, {"center": (1.0,)}, "--center"),
         (FollowerConfig, {"offset": (0.1,)}, "--offset"),
         (FollowerConfig, {"offset": (0.1, 0.2, 0.3)}, "--offset"),
-        (FollowerConfig, {"speed": 0.0}, "--speed"),
-        (FollowerConfig, {"rate_hz": -20.0}, "--rate-hz"),
+        (RobotSpec, {"speed": 0.0}, "--robot-speed"),
+        (FollowerConfig, {"policy": "ddqn"}, "--policy"),
         (FollowerConfig, {"reach_in": 0.0}, "--reach-in"),
         (FollowerConfig, {"reach_in": 0.2, "reach_out": 0.1}, "--reach-in"),
         (FollowerConfig, {"reach_in": 0.1, "reach_out": 0.1}, "--reach-in"),

@@ -23,9 +23,9 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.special import ndtri
 
-from swarm.robot import RobotSpec
 from swarm.camera.model import CameraModel
 from swarm.config import RenderConfig
+from swarm.robot import RobotSpec
 
 SHELL_LEVEL = 0.3
 """Brightness of a dark shell above the floor, as a fraction of ``floor_level``."""

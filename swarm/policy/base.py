@@ -20,8 +20,8 @@ from typing import Literal, Protocol
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from swarm.robot import RobotSpec
 from swarm.geometry import as_vector2
+from swarm.robot import RobotSpec
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]

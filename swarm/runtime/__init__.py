@@ -1,1 +1,4 @@
-"""Process plumbing shared by every role: pacing, shutdown, status, introspection (no launcher: see :mod:`swarm.launch`)."""
+"""Process plumbing shared by every role: pacing, shutdown, status, introspection.
+
+No launcher lives here (see :mod:`swarm.launch`), so every role's library may import it.
+"""

@@ -10,8 +10,8 @@ from collections.abc import Sequence
 import numpy as np
 from numpy.typing import NDArray
 
-from swarm.robot import RobotSpec
 from swarm.config import ArenaConfig, ConfigError
+from swarm.robot import RobotSpec
 
 LEADER_CLEARANCE_M = 0.25
 """Smallest centre-to-centre distance [m] between a follower's start and the leader's."""

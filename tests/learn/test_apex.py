@@ -10,10 +10,11 @@ import numpy as np
 import pytest
 
 from swarm.learn.apex import Actor, ActorConfig, LearnerConfig, LearnerCore, apex_epsilon
-from swarm.learn.config import TrainConfig
+from swarm.learn.config import ActorSlot, TrainConfig
 from swarm.learn.ddqn import DDQNConfig
 from swarm.learn.setup import make_env
 from swarm.messages import Experience, MessageError, Params, decode, encode
+from swarm.robot import RobotSpec
 
 
 def test_apex_epsilons() -> None:
@@ -170,10 +171,22 @@ def test_learner_and_actor_agents_over_loopback_zenoh(router: str, tmp_path: Pat
         results[name] = fn()  # type: ignore[operator]
 
     threads = [
-        threading.Thread(target=run, args=("learner", lambda: learner_agent.main(bus, cfg, stop))),
+        threading.Thread(
+            target=run,
+            args=(
+                "learner",
+                lambda: learner_agent.main(bus, robot=RobotSpec(), train=cfg, stop=stop),
+            ),
+        ),
         *[
             threading.Thread(
-                target=run, args=(f"a{i}", lambda i=i: actor_agent.main(bus, cfg, i, stop))
+                target=run,
+                args=(
+                    f"a{i}",
+                    lambda i=i: actor_agent.main(
+                        bus, robot=RobotSpec(), train=cfg, slot=ActorSlot(index=i), stop=stop
+                    ),
+                ),
             )
             for i in range(2)
         ],
@@ -208,12 +221,18 @@ def test_an_actor_that_joins_after_the_first_parameters_still_gets_them(
     stop = threading.Event()
     results: dict[str, int] = {}
     learner = threading.Thread(
-        target=lambda: results.update(learner=learner_agent.main(bus, cfg, stop))
+        target=lambda: results.update(
+            learner=learner_agent.main(bus, robot=RobotSpec(), train=cfg, stop=stop)
+        )
     )
     learner.start()
     time.sleep(2.0)  # the learner's first publication has long gone
     actor = threading.Thread(
-        target=lambda: results.update(actor=actor_agent.main(bus, cfg, 0, stop))
+        target=lambda: results.update(
+            actor=actor_agent.main(
+                bus, robot=RobotSpec(), train=cfg, slot=ActorSlot(index=0), stop=stop
+            )
+        )
     )
     actor.start()
     learner.join(timeout=60)

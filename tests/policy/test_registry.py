@@ -40,7 +40,7 @@ def test_an_old_card_without_a_spec_loads_as_the_defaults(tmp_path: Path) -> Non
         keep_model=str(tmp_path / "keep.safetensors"),
     )
     make_policies(cfg, RobotSpec())
-    with pytest.raises(ConfigError, match="--robot-speed 0.2"):
+    with pytest.raises(ConfigError, match=r"--robot-speed 0\.2"):
         make_policies(cfg, RobotSpec(speed=0.2))
 
 

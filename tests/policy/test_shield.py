@@ -25,9 +25,7 @@ R = 0.0365
 
 def test_a_robot_dead_ahead_blocks_the_headings_towards_it() -> None:
     # A robot 0.12 m to the east (centre distance), the follower already moving east.
-    obs = build_observation(
-        (1.0, 1.0), (0.0, 0.0), [(0.12, 0.0)], [R], own_velocity=(0.12, 0.0)
-    )
+    obs = build_observation((1.0, 1.0), (0.0, 0.0), [(0.12, 0.0)], [R], own_velocity=(0.12, 0.0))
     mask = shield_mask(obs)
     assert not mask[0]  # east: into the robot
     assert mask[4]  # west: away from it

@@ -73,7 +73,7 @@ def test_tracker_reads_a_video_file(tmp_path: Path, router: str) -> None:
     render = RenderConfig(seed=3)
     calib = tmp_path / "calib.json"
     calibrate_synthetic(model, render, DetectorConfig(), arena).save(calib)
-    camera = SyntheticCamera(model, render, arena.robot_radius)
+    camera = SyntheticCamera(model, render)
     clip = tmp_path / "clip.avi"
     writer = cv2.VideoWriter(str(clip), cv2.VideoWriter.fourcc(*"MJPG"), 30.0, (1280, 960))
     for _ in range(120):  # 4 s of one lit robot at rest

@@ -45,7 +45,9 @@ def test_commanded_robot_reaches_velocity_and_moves_the_right_distance() -> None
         )
         p = p + v / SIM.physics_hz
     assert (s.x, s.y) == pytest.approx(tuple(p), abs=1e-3)
-    assert s.x - 0.5 == pytest.approx(0.3 * (2.0 - ROBOT.velocity_tau), abs=0.02)  # lag of about tau
+    assert s.x - 0.5 == pytest.approx(
+        0.3 * (2.0 - ROBOT.velocity_tau), abs=0.02
+    )  # lag of about tau
 
 
 def test_speed_is_clipped_to_max_speed() -> None:
@@ -85,7 +87,9 @@ def test_command_timeout_stops_the_robot() -> None:
         # The loop decays exponentially after its accel-limited part: < 1 cm/s after 5 tau.
         assert math.hypot(s.vx, s.vy) < 0.01
         world.step(250)
-        assert world.states()["a"].x - s.x < s.vx * ROBOT.velocity_tau + 1e-6  # what is left to coast
+        assert (
+            world.states()["a"].x - s.x < s.vx * ROBOT.velocity_tau + 1e-6
+        )  # what is left to coast
         assert math.hypot(world.states()["a"].vx, world.states()["a"].vy) < 1e-4
         assert not world.stopped_by_timeout("b")
 

@@ -52,7 +52,7 @@ def test_too_few_points_found_is_a_clear_error() -> None:
 
 def test_calibration_from_a_recording_with_confirmed_points(tmp_path: Path) -> None:
     model = CameraModel()
-    camera = SyntheticCamera(model, RenderConfig(seed=4), ARENA.robot_radius)
+    camera = SyntheticCamera(model, RenderConfig(seed=4))
     points = grid_points(ARENA, 3, 3)
     path = tmp_path / "calib.avi"
     writer = cv2.VideoWriter(

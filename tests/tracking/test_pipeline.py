@@ -23,7 +23,7 @@ class Scene:
     def __init__(self, n: int, render: RenderConfig | None = None) -> None:
         self.render = render or RenderConfig(seed=1)
         self.model = CameraModel()
-        self.camera = SyntheticCamera(self.model, self.render, ARENA.robot_radius)
+        self.camera = SyntheticCamera(self.model, self.render)
         self.ids = [f"r{i}" for i in range(n)]
         self.centres = np.array([(0.5 + 0.5 * i, 0.6 + 0.35 * (i % 2)) for i in range(n)])
         self.leds = dict.fromkeys(self.ids, LedState(255, 255, 255, 1.0))
