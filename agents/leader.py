@@ -45,7 +45,7 @@ def main(
                 controller.observe(fresh, now)
             d = controller.decide(now)
             sent = cmd.send(robot=cfg.id, vx=d.vx, vy=d.vy, source_stamp=d.source_stamp)
-            if fresh is not None and d.mode == "keeping":
+            if fresh is not None and d.mode == "track":
                 status.add_latency((sent.t - fresh.t) * 1000.0)
             status.maybe_publish(
                 counters={

@@ -250,10 +250,10 @@ class FollowerConfig:
     offset: tuple[float, ...] = opt((0.0, -0.3), "formation offset dx,dy from its reference [m]")
     follow: str = opt("leader", "id of the robot whose position + offset is the target")
     policy: str = opt("dqn", "policy: dqn (the trained models) or baseline (classical)")
-    reach_model: str = opt("", "reaching model for --policy dqn (default models/reach.safetensors)")
-    keep_model: str = opt("", "keeping model for --policy dqn (default models/keep.safetensors)")
-    reach_in: float = opt(0.05, "switch reaching -> keeping within this target distance [m]")
-    reach_out: float = opt(0.15, "switch keeping -> reaching beyond this target distance [m]")
+    reach_model: str = opt("", "reach model for --policy dqn (default: the shipped reach model)")
+    keep_model: str = opt("", "keep model for --policy dqn (default: the shipped keep model)")
+    reach_in: float = opt(0.05, "switch mode reach -> keep within this target distance [m]")
+    reach_out: float = opt(0.15, "switch mode keep -> reach beyond this target distance [m]")
     sense_timeout: float = opt(0.5, "with no sight of the reference for this long, stop [s]")
     velocity_filter_tau: float = opt(
         0.5, "low-pass time constant of the reference-velocity estimate [s]"

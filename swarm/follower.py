@@ -28,7 +28,7 @@ that arrived and then :meth:`FollowerController.decide`. The controller
 Lost: no accepted sense message yet, the newest one is older than ``sense_timeout`` (measured
 from its stamp, i.e. the measurement time; a message older than that on arrival is dropped as
 stale), or it does not contain the reference. Then the command is zero and the next valid sense
-resumes in ``reaching``.
+resumes in ``reach``.
 """
 
 from __future__ import annotations
@@ -49,7 +49,7 @@ from swarm.messages import Sense
 from swarm.policy.base import FloatArray, Observation, Policy, PolicyMode, build_observation
 from swarm.robot import RobotSpec
 
-FollowerMode = Literal["reaching", "keeping", "lost"]
+FollowerMode = Literal["reach", "keep", "lost"]
 
 
 @dataclass(frozen=True)
@@ -143,8 +143,8 @@ class FollowerController:
     Args:
         cfg: the follower's configuration (id, offset, follow, reach_in, reach_out,
             sense_timeout are used).
-        reaching: policy of the reaching mode.
-        keeping: policy of the keeping mode (default: the reaching policy).
+        reach: policy of the reach mode (the reaching model).
+        keep: policy of the keep mode (the keeping model; default: the reach policy).
         robot: the robot and its control loop: speed, control period, safety distance, radius
             and the velocity loop's time constant (the own-velocity model).
         velocity_filter_tau: time constant of the reference-velocity low-pass filter [s].
@@ -154,8 +154,8 @@ class FollowerController:
     def __init__(
         self,
         cfg: FollowerConfig,
-        reaching: Policy,
-        keeping: Policy | None = None,
+        reach: Policy,
+        keep: Policy | None = None,
         *,
         robot: RobotSpec | None = None,
         velocity_filter_tau: float = 0.5,
@@ -165,8 +165,8 @@ class FollowerController:
             raise ValueError(f"velocity_filter_tau must be positive, got {velocity_filter_tau}")
         self.cfg = cfg
         self.policies: dict[PolicyMode, Policy] = {
-            "reaching": reaching,
-            "keeping": keeping if keeping is not None else reaching,
+            "reach": reach,
+            "keep": keep if keep is not None else reach,
         }
         self.offset = np.asarray(cfg.offset, dtype=np.float64)
         self.robot = robot if robot is not None else RobotSpec()
@@ -287,7 +287,7 @@ class FollowerController:
         if snap is None or snap.reference is None or self.is_lost(now):
             return None
         if mode is None:
-            mode = "reaching" if self.mode == "lost" else self.mode
+            mode = "reach" if self.mode == "lost" else self.mode
         v_ref = self.reference_velocity
         reference = snap.reference
         bodies = snap.bodies
@@ -324,14 +324,14 @@ class FollowerController:
     def decide(self, now: float) -> Decision:
         """One control tick at local time ``now`` [s]: mode switch, policy, command.
 
-        Hysteresis: reaching -> keeping when the target distance < ``reach_in``, keeping ->
-        reaching when > ``reach_out``; lost -> reaching as soon as the reference is seen again.
+        Hysteresis: reach -> keep when the target distance < ``reach_in``, keep -> reach when
+        > ``reach_out``; lost -> reach as soon as the reference is seen again.
         The command is fed to the own-velocity model.
         """
         self.counters["ticks"] += 1
         snap = self._latest
         stamp = None if snap is None else snap.stamp
-        obs = self.observation(now, "reaching")
+        obs = self.observation(now, "reach")
         if obs is None:
             if self.mode != "lost":
                 for policy in self.policies.values():
@@ -342,12 +342,12 @@ class FollowerController:
             return Decision(0.0, 0.0, None, "lost", None, stamp)
         distance = float(np.hypot(obs.target[0], obs.target[1]))
         mode: PolicyMode
-        if self.mode == "keeping":
-            mode = "reaching" if distance > self.cfg.reach_out else "keeping"
-        elif self.mode == "reaching":
-            mode = "keeping" if distance < self.cfg.reach_in else "reaching"
+        if self.mode == "keep":
+            mode = "reach" if distance > self.cfg.reach_out else "keep"
+        elif self.mode == "reach":
+            mode = "keep" if distance < self.cfg.reach_in else "reach"
         else:
-            mode = "reaching"
+            mode = "reach"
         self._switch(mode)
         if mode != obs.mode:
             obs = dataclasses.replace(obs, mode=mode)

@@ -30,7 +30,7 @@ from swarm.config import LeaderConfig
 from swarm.control.pid import PID, PIDGains
 from swarm.messages import Pose
 
-LeaderMode = Literal["keeping", "lost"]
+LeaderMode = Literal["track", "lost"]
 
 INTEGRAL_LIMIT = 0.2
 """Clamp of each component of the PID's integrated error [m*s]."""
@@ -106,4 +106,4 @@ class LeaderController:
         self.tracking_error = float(np.linalg.norm(error))
         u = self.pid.step(error, self.dt, feedforward=ref_vel)
         self.ref_time += self.dt
-        return LeaderDecision(float(u[0]), float(u[1]), "keeping", pose.t, self.tracking_error)
+        return LeaderDecision(float(u[0]), float(u[1]), "track", pose.t, self.tracking_error)

@@ -22,7 +22,7 @@ from typing import Any, ClassVar, TypeVar
 
 import msgpack
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
 """Version of every schema in this module; bump on any incompatible change."""
 
 MAX_MESSAGE_BYTES = 1 << 20
@@ -49,8 +49,9 @@ MAX_LATENCY_SAMPLES = 256
 ID_PATTERN = re.compile(r"^[A-Za-z0-9_.\-]{1,64}\Z")
 """Robot, role and process ids: letters, digits, '_', '.', '-'; 1 to 64 characters."""
 
-MODES = ("reaching", "keeping", "lost", "idle")
-"""Follower control modes reported in status."""
+MODES = ("reach", "keep", "track", "lost", "idle")
+"""Control modes reported in status: a follower's ``reach``/``keep`` (the names of its two
+models), the leader's ``track`` (on its trajectory), ``lost`` and ``idle``."""
 
 
 class MessageError(ValueError):

@@ -123,7 +123,7 @@ def simulate(
             d = ctl.decide(T0 + t)
             row.append(d)
             cmd[i] = (d.vx, d.vy)
-            if d.mode == "keeping" and reach[i] is None:
+            if d.mode == "keep" and reach[i] is None:
                 reach[i] = t
         decisions.append(row)
         if all(r is not None for r in reach):
@@ -190,7 +190,7 @@ def test_closed_loop_circle_three_followers() -> None:
     assert run.min_separation > 2 * R
     assert err.mean() < 0.02
     assert err[200:].mean() < 0.01
-    assert run.final_modes == ["keeping"] * 3
+    assert run.final_modes == ["keep"] * 3
     # the reference-velocity estimate converges to the leader's true velocity (0.08 m/s)
     assert run.velocity_errors[200:].mean() < 0.01
     assert run.velocity_errors[200:].max() < 0.02
@@ -226,7 +226,7 @@ def test_head_on_safety_filter_alone_prevents_collision(offset_y: float) -> None
 def test_lost_reference_gives_zero_velocity() -> None:
     ctl = controller()
     ctl.observe(sense(T0, [leader_at(0.5, 0.5)]), T0)
-    assert ctl.decide(T0).mode == "reaching"
+    assert ctl.decide(T0).mode == "reach"
     other = entry("f2", 0.0, 0.4)
     assert ctl.observe(sense(T0 + DT, [other]), T0 + DT)
     d = ctl.decide(T0 + DT)
@@ -243,7 +243,7 @@ def test_no_sense_at_all_is_lost() -> None:
 def test_sense_timeout_makes_it_lost() -> None:
     ctl = controller(sense_timeout=0.5)
     ctl.observe(sense(T0, [leader_at(0.5, 0.5)]), T0)
-    assert ctl.decide(T0 + 0.49).mode == "reaching"
+    assert ctl.decide(T0 + 0.49).mode == "reach"
     d = ctl.decide(T0 + 0.51)
     assert d.mode == "lost" and (d.vx, d.vy) == (0.0, 0.0) and d.action is None
 
@@ -260,13 +260,13 @@ def test_hysteresis_and_resume_in_reaching_after_lost() -> None:
         assert d.target_distance == pytest.approx(x, abs=1e-9)
         modes.append(d.mode)
     assert modes == [
-        "reaching",
-        "keeping",
-        "keeping",
-        "keeping",
-        "reaching",
-        "reaching",
-        "keeping",
+        "reach",
+        "keep",
+        "keep",
+        "keep",
+        "reach",
+        "reach",
+        "keep",
     ]
     assert [o.mode for o in policy.seen] == modes  # each policy call saw its mode
     t = T0 + 10 * DT
@@ -274,9 +274,9 @@ def test_hysteresis_and_resume_in_reaching_after_lost() -> None:
     assert ctl.decide(t).mode == "lost"
     assert policy.resets >= 1  # policies are reset on losing the reference
     ctl.observe(sense(t + DT, [leader_at(0.01, 0.3)]), t + DT)
-    assert ctl.decide(t + DT).mode == "reaching"  # even though the target is within reach_in
+    assert ctl.decide(t + DT).mode == "reach"  # even though the target is within reach_in
     ctl.observe(sense(t + 2 * DT, [leader_at(0.01, 0.3)]), t + 2 * DT)
-    assert ctl.decide(t + 2 * DT).mode == "keeping"
+    assert ctl.decide(t + 2 * DT).mode == "keep"
 
 
 def test_messages_for_another_robot_are_ignored() -> None:
@@ -285,7 +285,7 @@ def test_messages_for_another_robot_are_ignored() -> None:
     assert ctl.counters["foreign"] == 1
     assert ctl.decide(T0).mode == "lost"
     assert ctl.observe(sense(T0 + DT, [leader_at(0.2, 0.2)]), T0 + DT)
-    assert ctl.decide(T0 + DT).mode == "reaching"
+    assert ctl.decide(T0 + DT).mode == "reach"
 
 
 def test_out_of_order_and_stale_stamps_are_ignored() -> None:

@@ -49,7 +49,7 @@ def test_lost_without_a_pose_and_the_reference_waits() -> None:
     now = T0 + 10 * DT
     c.observe(pose(x, y, now), now)
     d = c.decide(now)
-    assert d.mode == "keeping"
+    assert d.mode == "track"
     assert d.source_stamp == now  # the pose's send time
     assert d.tracking_error == pytest.approx(0.0, abs=1e-12)
     # On the reference, the command is the feedforward: the reference velocity.
@@ -67,11 +67,11 @@ def test_a_stale_pose_gives_zero_and_resets_the_pid() -> None:
     c.observe(pose(x - 0.1, y + 0.1, T0), T0)
     for k in range(10):  # 0.45 s: within the timeout
         d = c.decide(T0 + k * DT)
-        assert d.mode == "keeping"
+        assert d.mode == "track"
     assert c.pid.state.has_previous
     assert np.any(c.pid.state.integral != 0.0)
     ref_time = c.ref_time
-    assert c.decide(T0 + 0.5).mode == "keeping"  # exactly the timeout: not yet lost
+    assert c.decide(T0 + 0.5).mode == "track"  # exactly the timeout: not yet lost
     error = c.tracking_error
     d = c.decide(T0 + 0.5 + 1e-6)
     assert d == LeaderDecision(0.0, 0.0, "lost", None, None)
@@ -86,7 +86,7 @@ def test_a_stale_pose_gives_zero_and_resets_the_pid() -> None:
     now = T0 + 2.0
     c.observe(pose(x, y, now), now)
     d = c.decide(now)
-    assert d.mode == "keeping"
+    assert d.mode == "track"
     fresh = PID(c.pid.gains)
     ref_pos, ref_vel = c.path.reference(ref_time + DT, cfg.speed)
     u = fresh.step(ref_pos - np.array([x, y]), DT, feedforward=ref_vel)
@@ -134,7 +134,7 @@ def _old_leader(
             error = ref_pos - np.array([pose.x, pose.y])
             tracking_error = float(np.linalg.norm(error))
             u = pid.step(error, dt, feedforward=ref_vel)
-            out.append((float(u[0]), float(u[1]), "keeping", pose.t, tracking_error))
+            out.append((float(u[0]), float(u[1]), "track", pose.t, tracking_error))
             ref_time += dt
     return out
 
@@ -158,7 +158,7 @@ def test_same_commands_as_the_old_inline_loop(name: str) -> None:
             fresh = pose(float(p[0]), float(p[1]), now - 0.02, seq=k)
         events.append((now, fresh))
     expected = _old_leader(cfg, dt, events)
-    assert {e[2] for e in expected} == {"lost", "keeping"}
+    assert {e[2] for e in expected} == {"lost", "track"}
     c = LeaderController(cfg, dt)
     got = []
     for now, fresh in events:
@@ -166,6 +166,6 @@ def test_same_commands_as_the_old_inline_loop(name: str) -> None:
             c.observe(fresh, now)
         d = c.decide(now)
         got.append((d.vx, d.vy, d.mode, d.source_stamp, c.tracking_error))
-        if d.mode == "keeping":
+        if d.mode == "track":
             assert d.tracking_error == c.tracking_error
     np.testing.assert_equal(got, expected)  # exact, nan == nan

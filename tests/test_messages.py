@@ -78,7 +78,7 @@ def _status() -> Status:
         id="f1",
         state="running",
         counters={"rx": 120.0, "dropped": 3.0, "missed_ticks": 0.0, "mean_rate.hz": 19.9},
-        mode="keeping",
+        mode="keep",
         latency_ms=(1.5, 2.25, 0.0),
     )
 
@@ -270,7 +270,7 @@ def test_rejects_a_top_level_value_other_than_a_map(data: Any) -> None:
         decode(Truth, _pack(data))
 
 
-@pytest.mark.parametrize("version", [0, 2, SCHEMA_VERSION + 1, "1", None, True, 1.0, -1])
+@pytest.mark.parametrize("version", [0, 1, SCHEMA_VERSION + 1, "2", None, True, 2.0, -1])
 def test_rejects_a_wrong_schema_version(version: Any) -> None:
     data = _wire(_truth())
     data["v"] = version
@@ -374,7 +374,7 @@ BAD_FIELDS: list[tuple[str, str, Any, str]] = [
     ("status", "state", 1, "not one of"),
     ("status", "mode", "flying", "not one of"),
     ("status", "mode", "", "not one of"),
-    ("status", "mode", ["keeping"], "not one of"),
+    ("status", "mode", ["keep"], "not one of"),
     # counters
     ("status", "counters", {"a/b": 1.0}, "bad counter name"),
     ("status", "counters", {"": 1.0}, "bad counter name"),

@@ -122,7 +122,7 @@ def run_bullet(
     est_init = np.full(n, keep)
     ref_prev = np.zeros((n, 2))
     own_prev = np.zeros((n, 2))
-    mode = "keeping" if keep else "reaching"
+    mode = "keep" if keep else "reach"
     try:
         for t in range(cfg.max_steps):
             actions = np.zeros(n, dtype=np.int64)

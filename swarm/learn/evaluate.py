@@ -35,6 +35,7 @@ from swarm.learn.env import KEEP_PATHS, FormationEnv, baseline_actions, heading_
 from swarm.policy.baseline import BaselineParams, BaselinePolicy
 from swarm.policy.dqn import mlp_forward
 from swarm.policy.shield import mask_of_obs, masked_argmax
+from swarm.robot import RobotSpec
 
 Polyline = tuple[tuple[float, float], ...]
 """Vertices of a closed polyline path [m, world frame]."""
@@ -165,16 +166,26 @@ def run_keep(env: FormationEnv, act: ActFn, seed: int) -> dict[str, Any]:
 
 
 def evaluate(
-    cfg: TrainConfig, params: dict[str, NDArray[Any]], episodes: int, seed: int
+    cfg: TrainConfig,
+    params: dict[str, NDArray[Any]],
+    episodes: int,
+    seed: int,
+    robot: RobotSpec | None = None,
 ) -> dict[str, Any]:
-    """Figures of a Q-network on the task of ``cfg`` over a seeded scenario set."""
-    return evaluate_act(cfg, greedy(params, cfg.shield), episodes, seed)
+    """Figures of a Q-network on the task of ``cfg`` over a seeded scenario set, for ``robot``
+    (default: the default spec)."""
+    return evaluate_act(cfg, greedy(params, cfg.shield), episodes, seed, robot=robot)
 
 
 def evaluate_act(
-    cfg: TrainConfig, act: ActFn, episodes: int, seed: int, polyline: Polyline = ()
+    cfg: TrainConfig,
+    act: ActFn,
+    episodes: int,
+    seed: int,
+    polyline: Polyline = (),
+    robot: RobotSpec | None = None,
 ) -> dict[str, Any]:
-    """Figures of any acting function on the task of ``cfg``.
+    """Figures of any acting function on the task of ``cfg``, with robots of spec ``robot``.
 
     ``polyline``: vertices [m, world frame] of a closed path that the keep suite adds to its
     circle, square and random paths (ignored by reach).
@@ -182,15 +193,15 @@ def evaluate_act(
     from swarm.learn.setup import make_env  # imports torch: not when the CLI builds its parser
 
     if cfg.model == "reach":
-        return run_reach(make_env(cfg, episodes, seed), act, seed)
+        return run_reach(make_env(cfg, episodes, seed, robot=robot), act, seed)
     paths = (*KEEP_PATHS, "polyline") if polyline else KEEP_PATHS
     keep: dict[str, Any] = dict(
         max_steps=KEEP_STEPS, keep_paths=paths, keep_polyline=tuple(polyline)
     )
-    out = run_keep(make_env(cfg, episodes, seed, **keep), act, seed)
+    out = run_keep(make_env(cfg, episodes, seed, robot=robot, **keep), act, seed)
     for path in paths:
         keep["keep_paths"] = (path,)
-        env = make_env(cfg, max(1, episodes // len(paths)), seed, **keep)
+        env = make_env(cfg, max(1, episodes // len(paths)), seed, robot=robot, **keep)
         figures = run_keep(env, act, seed)
         out[f"keep_error_mean_m_{path}"] = figures["keep_error_mean_m"]
         out[f"keep_error_p95_m_{path}"] = figures["keep_error_p95_m"]
@@ -292,6 +303,7 @@ def run_eval(cfg: EvalConfig) -> dict[str, Any]:
         )
         act = greedy(params, shield)
         name = cfg.model
+        robot = RobotSpec.from_card(card.get("robot"))  # the robot it was trained for
     else:
         assert cfg.policy is not None  # EvalConfig: exactly one of model and policy
         pursuit = BaselinePolicy(BaselineParams(intercept=False))
@@ -303,6 +315,7 @@ def run_eval(cfg: EvalConfig) -> dict[str, Any]:
         train = TrainConfig(model=cfg.suite)
         act = policies[cfg.policy]
         name = cfg.policy
+        robot = RobotSpec()
         params_b = BaselineParams(intercept=cfg.policy != "pursuit")
 
         def runtime() -> Any:
@@ -310,7 +323,7 @@ def run_eval(cfg: EvalConfig) -> dict[str, Any]:
 
     polyline: Polyline = ()
     if cfg.polyline:
-        arena = make_env(train, 1, 0).cfg
+        arena = make_env(train, 1, 0, robot=robot).cfg
         polyline = load_polyline(cfg.polyline, arena.arena_width, arena.arena_height)
     if cfg.env == "bullet":
         from swarm.learn.bullet_eval import run_bullet
@@ -319,11 +332,11 @@ def run_eval(cfg: EvalConfig) -> dict[str, Any]:
         if cfg.suite == "keep":
             paths = (*KEEP_PATHS, "polyline") if polyline else KEEP_PATHS
             keep_kw = dict(max_steps=KEEP_STEPS, keep_paths=paths, keep_polyline=polyline)
-        env = make_env(train, episodes, cfg.seed, reach_tolerance=1e-9, **keep_kw)
-        tolerance = make_env(train, 1, 0).cfg.reach_tolerance
+        env = make_env(train, episodes, cfg.seed, robot=robot, reach_tolerance=1e-9, **keep_kw)
+        tolerance = make_env(train, 1, 0, robot=robot).cfg.reach_tolerance
         result = run_bullet(env, [runtime() for _ in range(episodes)], cfg.seed, tolerance)
     else:
-        result = evaluate_act(train, act, episodes, cfg.seed, polyline)
+        result = evaluate_act(train, act, episodes, cfg.seed, polyline, robot=robot)
     return {
         "policy": name,
         "suite": cfg.suite,

@@ -77,7 +77,7 @@ def learner_config(cfg: TrainConfig, obs_size: int) -> LearnerConfig:
 
 
 def model_card_base(cfg: TrainConfig, robot: RobotSpec | None = None) -> dict[str, Any]:
-    """What a follower needs to use a model: its task, state, encoding and shield.
+    """What a follower needs to use a model: its task, state, encoding, shield and robot spec.
 
     ``shield`` is the safety shield's prediction (:meth:`ShieldParams.card`, its velocity loop
     that of ``robot``, default :class:`~swarm.robot.RobotSpec`'s) when the model was trained
@@ -92,4 +92,5 @@ def model_card_base(cfg: TrainConfig, robot: RobotSpec | None = None) -> dict[st
         "reward": cfg.reward,
         "shield": ShieldParams(tau=spec.velocity_tau).card() if cfg.shield else False,
         "n_actions": 8,
+        "robot": spec.card(),
     }

@@ -121,7 +121,9 @@ class TrainingSession:
         """
         started = self.clock()
         params = self.core.params()
-        figures = evaluate(self.cfg, params, self.cfg.eval_episodes, VALIDATION_SEED)
+        figures = evaluate(
+            self.cfg, params, self.cfg.eval_episodes, VALIDATION_SEED, robot=self.robot
+        )
         took = self.clock() - started
         self._next_eval = self.clock() + max(self.cfg.eval_every_s, took)
         row = {
@@ -141,9 +143,8 @@ class TrainingSession:
     def export(self, params: Arrays, figures: dict[str, Any]) -> Path:
         """Write ``out/model.safetensors`` and its card ``out/model.json``."""
         card = {
-            **model_card_base(self.cfg),
+            **model_card_base(self.cfg, self.robot),
             "train": {k: v for k, v in dataclasses.asdict(self.cfg).items() if k != "resume"},
-            "robot": self.robot.card(),
             "env_steps": self.env_steps,
             "updates": self.core.updates,
             "wall_time_s": round(self.elapsed, 1),

@@ -26,10 +26,10 @@ from swarm.robot import RobotSpec
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
 
-PolicyMode = Literal["reaching", "keeping"]
+PolicyMode = Literal["reach", "keep"]
 """The two control modes a policy acts in (``lost`` never reaches a policy)."""
 
-POLICY_MODES: tuple[PolicyMode, ...] = ("reaching", "keeping")
+POLICY_MODES: tuple[PolicyMode, ...] = ("reach", "keep")
 
 DEFAULT_FAR = 5.0
 """Distance [m] of the placeholder for a missing obstacle in the features: beyond any sensing
@@ -151,7 +151,7 @@ def build_observation(
     reference_index: int | None = None,
     reference_velocity: ArrayLike = (0.0, 0.0),
     own_velocity: ArrayLike = (0.0, 0.0),
-    mode: PolicyMode = "reaching",
+    mode: PolicyMode = "reach",
     robot: RobotSpec | None = None,
 ) -> Observation:
     """Build an :class:`Observation` from unsorted relative measurements.

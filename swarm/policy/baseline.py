@@ -247,7 +247,7 @@ class BaselinePolicy:
         self.last_safe = safe
         if not safe.any():
             return int(np.argmax(clearance))
-        if obs.mode == "keeping":
+        if obs.mode == "keep":
             cost = keeping_cost(obs, self.params)
             return int(np.argmin(np.where(safe, cost, np.inf)))
         velocity = obs.reference_velocity if self.params.intercept else np.zeros(2)

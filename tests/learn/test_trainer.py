@@ -39,3 +39,16 @@ def test_a_slow_validation_never_takes_most_of_the_learner_time(
     assert not session.due()[0]
     clock.now += 1.0
     assert session.due()[0]
+
+
+def test_the_exported_card_records_the_robot_it_was_trained_for(tmp_path: Path) -> None:
+    from swarm.policy.modelio import load_card
+    from swarm.robot import RobotSpec
+
+    robot = RobotSpec(speed=0.15, control_hz=10.0, velocity_tau=0.2)
+    cfg = TrainConfig(model="reach", out=str(tmp_path), eval_episodes=4, learning_starts=1)
+    session = trainer.TrainingSession(cfg, robot)
+    session.validate()  # exports the first model: the best so far
+    card = load_card(tmp_path / "model.json")
+    assert RobotSpec.from_card(card["robot"]) == robot
+    assert card["shield"]["tau"] == 0.2  # the shield predicts with this robot's velocity loop

@@ -28,7 +28,7 @@ def make_obs(**kw: object) -> Observation:
         obstacle_radii=np.zeros(0),
         reference_velocity=(0.08, 0.0),
         own_velocity=(0.0, 0.0),
-        mode="reaching",
+        mode="reach",
         dt=0.05,
     )
     args.update(kw)
@@ -71,7 +71,7 @@ def test_build_observation_sorts_by_surface_distance_and_marks_reference() -> No
         static=[False, True, False],
         reference_index=0,
         reference_velocity=(0.05, 0.02),
-        mode="keeping",
+        mode="keep",
     )
     assert obs.obstacles.tolist() == [[0.0, 0.4], [-0.2, 0.0], [0.25, 0.0]]
     assert obs.obstacle_static.tolist() == [True, False, False]

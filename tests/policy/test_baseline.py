@@ -36,7 +36,7 @@ def scene(
     own_velocity: tuple[float, float] = (0.0, 0.0),
     reference_velocity: tuple[float, float] = (0.0, 0.0),
     reference_index: int | None = None,
-    mode: str = "reaching",
+    mode: str = "reach",
 ) -> Observation:
     """An observation with the reference far away unless it is one of ``bodies``."""
     bodies = bodies or []
@@ -148,10 +148,10 @@ def test_repulsion_keeps_right_when_dead_ahead_and_steers_round_the_target_side(
 def test_keeping_heads_for_the_error_and_follows_the_reference() -> None:
     policy = BaselinePolicy()
     moving = scene(
-        target=(0.0, 0.0), own_velocity=(0.08, 0.0), reference_velocity=(0.08, 0.0), mode="keeping"
+        target=(0.0, 0.0), own_velocity=(0.08, 0.0), reference_velocity=(0.08, 0.0), mode="keep"
     )
     assert policy.act(moving) == 0
-    behind = scene(target=(0.0, 0.05), mode="keeping")
+    behind = scene(target=(0.0, 0.05), mode="keep")
     assert policy.act(behind) == 2
     cost = keeping_cost(behind, policy.params)
     assert cost.shape == (8,) and int(np.argmin(cost)) == 2
@@ -208,7 +208,7 @@ def test_reaching_goes_round_a_cylinder_on_the_straight_line() -> None:
         lambda t: (0.0, 0.0),
         [cyl],
         20.0,
-        "reaching",
+        "reach",
     )
     centre_gap = np.linalg.norm(path - np.array(cyl[:2]), axis=1).min()
     assert centre_gap > cyl[2] + R  # never touches it
@@ -226,7 +226,7 @@ def test_keeping_tracks_a_moving_target_within_a_few_millimetres() -> None:
         lambda t: v,
         [],
         20.0,
-        "keeping",
+        "keep",
     )
     err = np.linalg.norm(path - targets, axis=1)[100:]
     print(f"keeping a straight line at 0.08 m/s: mean {err.mean():.4f} m, max {err.max():.4f} m")

@@ -58,7 +58,7 @@ class FormationEnv:
         self.n_envs = cfg.n_envs
         self.num_envs = cfg.n_envs
         self.n_actions = N_ACTIONS
-        self.mode: PolicyMode = "reaching" if cfg.task == "reach" else "keeping"
+        self.mode: PolicyMode = cfg.task
         self._seed(cfg.seed)
         n, m, k = self.n_envs, cfg.n_others, cfg.n_obstacles
         polyline = PolylineBatch(cfg.keep_polyline) if "polyline" in cfg.keep_paths else None
@@ -361,7 +361,7 @@ class FormationEnv:
         observation vector: bodies in the order leader, other robots, cylinders (missing ones
         left out), the leader as ``reference_index`` 0 with the estimated reference velocity,
         the follower's true velocity as its own velocity (the runtime models it from its
-        commands), mode ``reaching`` or ``keeping`` by task, the env's robot spec.
+        commands), mode ``reach`` or ``keep`` (the task), the env's robot spec.
         """
         w, s = self._w, self._sensing
         out: list[Observation] = []
