@@ -401,7 +401,7 @@ class FormationEnv:
         """Start new episodes in envs ``idx`` (state, sensing, delay line, observation); every
         draw comes from the episode-start stream."""
         w, start = self._w, self._scenarios.draw(self._rng, len(idx))
-        for f in dataclasses.fields(start):  # the rows of the world state of the same names
+        for f in dataclasses.fields(start):  # the new episodes' rows of the world state
             getattr(w, f.name)[idx] = getattr(start, f.name)
         self._steps[idx] = 0
         self._return[idx] = 0.0

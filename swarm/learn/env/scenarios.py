@@ -11,7 +11,6 @@ a fixed order, so a seed fixes every episode start.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 
@@ -29,31 +28,7 @@ from swarm.learn.env.config import (
     IntArray,
 )
 from swarm.learn.env.motion import LeaderPaths
-
-
-@dataclass(eq=False)
-class EpisodeStarts:
-    """The start of ``count`` new episodes: rows of :class:`~swarm.learn.env.state.WorldState`
-    (same names, same units and frames)."""
-
-    bodies: FloatArray
-    radii: FloatArray
-    active: BoolArray
-    follower: FloatArray
-    vel: FloatArray
-    offset: FloatArray
-    leader_vel: FloatArray
-    leader_heading: FloatArray
-    leader_lo: FloatArray
-    leader_hi: FloatArray
-    path_kind: IntArray
-    path_center: FloatArray
-    path_size: FloatArray
-    path_dir: FloatArray
-    path_s: FloatArray
-    others_slot: BoolArray
-    others_offset: FloatArray
-    others_heading: FloatArray
+from swarm.learn.env.state import WorldState
 
 
 def formation_table(cfg: EnvConfig) -> tuple[FloatArray, int]:
@@ -94,7 +69,7 @@ class ScenarioSampler:
         self._k = cfg.n_obstacles
         self._b = 1 + self._m + self._k
 
-    def draw(self, rng: np.random.Generator, count: int) -> EpisodeStarts:
+    def draw(self, rng: np.random.Generator, count: int) -> WorldState:
         """``count`` new episodes, drawn from ``rng`` (the env's episode-start stream)."""
         cfg, m = self.cfg, self._m
         w, hgt, r = cfg.arena_width, cfg.arena_height, cfg.robot.radius
@@ -168,10 +143,13 @@ class ScenarioSampler:
         vel[:, 0] = vel_f
         if cfg.task == "keep":
             vel[:, 1:] = np.where(others_slot[..., None], lvel[:, None, :], 0.0)
-        return EpisodeStarts(
+        static = np.zeros(active.shape, dtype=bool)
+        static[:, 1 + m :] = True  # the cylinders
+        return WorldState(
             bodies=bodies,
             radii=radii,
             active=active,
+            static=static,
             follower=follower,
             vel=vel,
             offset=offset,
