@@ -8,8 +8,13 @@ import time
 
 from swarm.launch.supervisor import Supervisor
 
-# Each child prints READY once its handlers are installed, then idles.
-POLITE = "import time; print('READY', flush=True); time.sleep(60)"
+# Each child prints READY once its handlers are installed, then idles. The polite one installs
+# Python's SIGINT handler itself: a child started from a shell's background job inherits SIGINT
+# ignored, and Python then leaves it ignored.
+POLITE = (
+    "import signal, time; signal.signal(signal.SIGINT, signal.default_int_handler); "
+    "print('READY', flush=True); time.sleep(60)"
+)
 DEAF_TO_SIGINT = (
     "import signal, time; signal.signal(signal.SIGINT, signal.SIG_IGN); "
     "print('READY', flush=True); time.sleep(60)"
