@@ -36,7 +36,12 @@ def main(
     reach, keep = make_policies(cfg, robot)
     stop = stop if stop is not None else install_stop_flag()
     controller = FollowerController(
-        cfg, reach, keep, robot=robot, velocity_filter_tau=cfg.velocity_filter_tau
+        cfg,
+        reach,
+        keep,
+        robot=robot,
+        velocity_filter_tau=cfg.velocity_filter_tau,
+        max_clock_skew=bus_cfg.max_clock_skew,
     )
     with Bus(bus_cfg, "follower", cfg.id) as bus:
         sense = bus.latest(bus.keys.sense(cfg.id), Sense)
@@ -75,6 +80,7 @@ def _counters(
     c = controller.counters
     return {
         "sense_stale": c["stale"],
+        "sense_future": c["future"],
         "sense_out_of_order": c["out_of_order"],
         "lost_ticks": c["lost_ticks"],
         "mode_switches": c["mode_switches"],

@@ -32,7 +32,7 @@ def main(
     """
     cfg = leader
     stop = stop if stop is not None else install_stop_flag()
-    controller = LeaderController(cfg, dt=robot.dt)
+    controller = LeaderController(cfg, dt=robot.dt, max_clock_skew=bus_cfg.max_clock_skew)
     with Bus(bus_cfg, "leader", cfg.id) as bus:
         poses = bus.latest(bus.keys.pose(cfg.id), Pose)
         cmd = bus.publisher(bus.keys.cmd(cfg.id), Cmd)
@@ -52,6 +52,7 @@ def main(
                     "ticks": loop.ticks,
                     "missed_ticks": loop.missed,
                     "tracking_error_m": controller.tracking_error,
+                    "pose_future": controller.future_poses,
                 },
                 mode=d.mode,
             )

@@ -7,8 +7,9 @@ session (one shutdown path; a process must leave the ``with`` block before it ex
 Subscriptions never block: each subscriber's callback only decodes the payload and appends it to
 a bounded queue (oldest overwritten) that the process drains with ``poll()``/``drain()`` from its
 own loop; no Zenoh call and no user code runs inside Zenoh's threads. A payload that fails
-:func:`swarm.messages.decode` is dropped and counted in :attr:`Bus.stats`; it never reaches the
-caller and never displaces a valid message.
+:func:`swarm.messages.decode`, or that was sent (its ``t``) more than ``max_clock_skew`` ahead of
+this process's clock or more than ``max_message_age`` ago, is dropped and counted in
+:attr:`Bus.stats`; it never reaches the caller and never displaces a valid message.
 """
 
 from __future__ import annotations
@@ -65,6 +66,8 @@ class BusStats:
     received: Counter[str] = field(default_factory=Counter)
     dropped: Counter[str] = field(default_factory=Counter)
     sent: Counter[str] = field(default_factory=Counter)
+    clock: Counter[str] = field(default_factory=Counter)
+    """Of the dropped: sent too far ahead of this clock, or too long ago."""
     last_error: str = ""
     _lock: threading.Lock = field(default_factory=threading.Lock, repr=False)
 
@@ -84,8 +87,14 @@ class BusStats:
                 self.last_error = error
             return self.dropped[family]
 
+    def count_clock(self, family: str, error: str) -> int:
+        """Count one message of ``family`` dropped for its send time; return the family's drops."""
+        with self._lock:
+            self.clock[family] += 1
+        return self.count_dropped(family, error)
+
     def counters(self) -> dict[str, float]:
-        """Flat counters for a status message: rx, tx, dropped, dropped_<family>."""
+        """Flat counters for a status message: rx, tx, dropped, dropped_<family>, dropped_clock."""
         with self._lock:
             return self._counters()
 
@@ -94,6 +103,7 @@ class BusStats:
             "rx": float(sum(self.received.values())),
             "tx": float(sum(self.sent.values())),
             "dropped": float(sum(self.dropped.values())),
+            "dropped_clock": float(sum(self.clock.values())),
         }
         for family, n in self.dropped.items():
             out[f"dropped_{family}"] = float(n)
@@ -152,6 +162,8 @@ class Subscription(Generic[M]):
         self.key = key
         self.cls = cls
         self._stats = bus.stats
+        self._skew = bus.cfg.max_clock_skew
+        self._max_age = bus.cfg.max_message_age
         self._lock = threading.Lock()
         self._queue: deque[tuple[str, M]] = deque(maxlen=capacity)
         self.overwritten = 0
@@ -168,6 +180,13 @@ class Subscription(Generic[M]):
             n = self._stats.count_dropped(family, str(exc))
             if n <= 3 or n % 100 == 0:
                 log.warning("dropped a malformed %s message (%d so far): %s", family, n, exc)
+            return
+        ahead = msg.t - time.time()
+        if ahead > self._skew or -ahead > self._max_age:
+            when = f"{ahead:.3f} s ahead of" if ahead > 0 else f"{-ahead:.3f} s behind"
+            n = self._stats.count_clock(family, f"{key}: sent {when} this clock")
+            if n <= 3 or n % 100 == 0:
+                log.warning("dropped a %s message sent %s this clock (%d so far)", family, when, n)
             return
         self._stats.count_received(family)
         with self._lock:

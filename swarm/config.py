@@ -54,8 +54,18 @@ class BusConfig:
     zenoh_config: str = opt("", "path of a Zenoh JSON5 config file applied before the options")
     multicast: bool = opt(False, "enable multicast scouting (off: connect to explicit endpoints)")
     fleet: str = opt("default", "fleet name: all keys live under swarm/<fleet>/")
+    max_clock_skew: float = opt(
+        0.5,
+        "a message sent, or a measurement stamped, more than this ahead of this process's clock "
+        "is dropped and counted [s] (hosts must agree on time to this, e.g. by NTP)",
+    )
+    max_message_age: float = opt(
+        10.0, "a message sent more than this before it arrives is dropped and counted [s]"
+    )
 
     def __post_init__(self) -> None:
+        _positive(self.max_clock_skew, "--max-clock-skew")
+        _positive(self.max_message_age, "--max-message-age")
         if self.mode not in ("client", "peer", "router"):
             raise ConfigError(f"--mode must be client, peer or router, got {self.mode!r}")
         if not self.fleet or "/" in self.fleet or "*" in self.fleet:

@@ -149,6 +149,7 @@ class FollowerController:
             and the velocity loop's time constant (the own-velocity model).
         velocity_filter_tau: time constant of the reference-velocity low-pass filter [s].
         predict_to_now: predict the observation from the sense stamp to ``now``.
+        max_clock_skew: a sense message stamped more than this ahead of ``now`` is dropped [s].
     """
 
     def __init__(
@@ -160,6 +161,7 @@ class FollowerController:
         robot: RobotSpec | None = None,
         velocity_filter_tau: float = 0.5,
         predict_to_now: bool = True,
+        max_clock_skew: float = 0.5,
     ) -> None:
         if not (math.isfinite(velocity_filter_tau) and velocity_filter_tau > 0):
             raise ValueError(f"velocity_filter_tau must be positive, got {velocity_filter_tau}")
@@ -173,10 +175,13 @@ class FollowerController:
         self.dt = self.robot.dt
         self.velocity_filter_tau = velocity_filter_tau
         self.predict_to_now = predict_to_now
+        if not (math.isfinite(max_clock_skew) and max_clock_skew > 0):
+            raise ValueError(f"max_clock_skew must be positive, got {max_clock_skew}")
+        self.max_clock_skew = max_clock_skew
         self.model = FirstOrderVelocityModel(self.robot.velocity_tau)
         self.counters: Counter[str] = Counter()
-        """Cumulative counts: received, accepted, foreign, out_of_order, stale, ticks, lost_ticks,
-        mode_switches."""
+        """Cumulative counts: received, accepted, foreign, future, out_of_order, stale, ticks,
+        lost_ticks, mode_switches."""
         self.mode: FollowerMode = "lost"
         self._latest: _Snapshot | None = None
         self._ref_velocity: FloatArray | None = None
@@ -197,16 +202,21 @@ class FollowerController:
     def observe(self, sense: Sense, now: float) -> bool:
         """Ingest one sense message at local time ``now`` [s]; return whether it was accepted.
 
-        Dropped (and counted): a message of another robot (``foreign``), one whose stamp is not
-        newer than the newest accepted one (``out_of_order``), one older than ``sense_timeout``
-        on arrival (``stale``).
+        Dropped (and counted): a message of another robot (``foreign``), one stamped more than
+        ``max_clock_skew`` ahead of ``now`` (``future``), one whose stamp is not newer than the
+        newest accepted one (``out_of_order``), one older than ``sense_timeout`` on arrival
+        (``stale``). An accepted stamp that is still ahead of ``now`` (within the skew) does not
+        hold back the next message: one bad stamp never locks out good ones.
         """
         self.counters["received"] += 1
         if sense.robot != self.cfg.id:
             self.counters["foreign"] += 1
             return False
+        if sense.stamp - now > self.max_clock_skew:
+            self.counters["future"] += 1
+            return False
         prev = self._latest
-        if prev is not None and sense.stamp <= prev.stamp:
+        if prev is not None and sense.stamp <= prev.stamp and prev.stamp <= now:
             self.counters["out_of_order"] += 1
             return False
         if now - sense.stamp > self.cfg.sense_timeout:

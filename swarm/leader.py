@@ -63,10 +63,19 @@ class LeaderController:
     """
 
     def __init__(
-        self, cfg: LeaderConfig, dt: float, path: trajectory.Trajectory | None = None
+        self,
+        cfg: LeaderConfig,
+        dt: float,
+        path: trajectory.Trajectory | None = None,
+        max_clock_skew: float = 0.5,
     ) -> None:
         if not (math.isfinite(dt) and dt > 0):
             raise ValueError(f"dt must be a positive number of seconds, got {dt}")
+        if not (math.isfinite(max_clock_skew) and max_clock_skew > 0):
+            raise ValueError(f"max_clock_skew must be positive, got {max_clock_skew}")
+        self.max_clock_skew = max_clock_skew
+        self.future_poses = 0
+        """Poses dropped for a stamp more than ``max_clock_skew`` ahead of their arrival."""
         self.cfg = cfg
         self.dt = dt
         self.path = (
@@ -86,9 +95,14 @@ class LeaderController:
         self._pose: Pose | None = None
         self._arrival = 0.0
 
-    def observe(self, pose: Pose, now: float) -> None:
-        """Take ``pose`` as the newest, arrived at local time ``now`` [s]."""
+    def observe(self, pose: Pose, now: float) -> bool:
+        """Take ``pose`` as the newest, arrived at local time ``now`` [s]; return whether it was
+        taken (a pose stamped more than ``max_clock_skew`` ahead of ``now`` is dropped)."""
+        if pose.stamp - now > self.max_clock_skew:
+            self.future_poses += 1
+            return False
         self._pose, self._arrival = pose, now
+        return True
 
     def is_lost(self, now: float) -> bool:
         """Whether no pose arrived yet or the newest is older than ``pose_timeout`` at ``now``."""

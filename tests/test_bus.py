@@ -76,7 +76,7 @@ def test_status_must_match_its_key(client_cfg: BusConfig) -> None:
         time.sleep(0.3)
         msg = Status(
             seq=0,
-            t=1.0,
+            t=time.time(),
             role="follower",
             id="f9",
             state="running",
@@ -127,3 +127,26 @@ def test_using_a_closed_bus_raises(client_cfg: BusConfig) -> None:
     bus = Bus(client_cfg, "test", "x")
     with pytest.raises(BusError):
         bus.publisher("swarm/default/cmd/f1", Cmd)
+
+
+def test_messages_sent_from_the_future_or_long_ago_are_dropped_and_counted(
+    client_cfg: BusConfig,
+) -> None:
+    """A message's send time ``t`` is checked against the receiver's clock: one a day ahead (a
+    forged or a badly set clock) or older than --max-message-age never reaches the caller, and
+    the good ones after it still do."""
+    with Bus(client_cfg, "test", "a") as a, Bus(client_cfg, "test", "b") as b:
+        sub = b.subscribe(b.keys.sense("f1"), Sense, capacity=16)
+        pub = a.publisher(a.keys.sense("f1"), Sense)
+        time.sleep(0.3)
+        now = time.time()
+        for t in (now + 86400.0, now + 2 * client_cfg.max_clock_skew, now - 3600.0):
+            forged = Sense(seq=0, t=t, robot="f1", stamp=now, entries=())
+            a.session.put(a.keys.sense("f1"), encode(forged))
+        good = pub.send(robot="f1", stamp=time.time(), entries=(entry("leader", 0.1, 0.5),))
+        assert wait_for(lambda: b.stats.received["sense"] == 1)
+        assert wait_for(lambda: b.stats.clock["sense"] == 3)
+        assert [m for _, m in sub.drain()] == [good]
+        counters = b.stats.counters()
+        assert counters["dropped_clock"] == 3 and counters["dropped_sense"] == 3
+        assert "ahead of" in b.stats.last_error or "behind" in b.stats.last_error

@@ -100,6 +100,8 @@ NON_DEFAULT: list[Any] = [
         zenoh_config="/etc/zenoh.json5",
         multicast=True,
         fleet="lab",
+        max_clock_skew=0.25,
+        max_message_age=30.0,
     ),
     ArenaConfig(arena_width=3.5, arena_height=1.25, obstacles="1,1,0.1;2,1,0.2"),
     RobotSpec(
@@ -279,6 +281,8 @@ def test_parse_value_types() -> None:
         (ArenaConfig, {"arena_width": 0.0}, "--arena-width"),
         (ArenaConfig, {"arena_height": -1.0}, "--arena-height"),
         (RobotSpec, {"radius": math.nan}, "--robot-radius"),
+        (BusConfig, {"max_clock_skew": 0.0}, "--max-clock-skew"),
+        (BusConfig, {"max_message_age": -1.0}, "--max-message-age"),
         (ArenaConfig, {"arena_width": math.inf}, "--arena-width"),
         (SimConfig, {"robots": ()}, "--robots"),
         (SimConfig, {"robots": ("a", "b", "a")}, "--robots"),

@@ -301,6 +301,25 @@ def test_out_of_order_and_stale_stamps_are_ignored() -> None:
     assert d.target_distance == pytest.approx(math.hypot(0.2, 0.2 - 0.3))
 
 
+def test_a_stamp_from_the_future_is_dropped_and_never_locks_out_good_ones() -> None:
+    """A well-formed sense message stamped a day ahead (a forged one, or a tracker whose clock
+    is wrong) is dropped and counted; the real ones after it are taken. One stamped just inside
+    the skew is taken, but does not hold back the next real message either."""
+    ctl = controller()
+    assert ctl.max_clock_skew == 0.5
+    assert not ctl.observe(sense(T0 + 86400.0, [leader_at(0.9, 0.9)]), T0)
+    assert ctl.counters["future"] == 1
+    assert ctl.observe(sense(T0, [leader_at(0.2, 0.2)]), T0)
+    assert ctl.observe(sense(T0 + 0.4, [leader_at(0.9, 0.9)]), T0 + 0.01)  # within the skew
+    assert ctl.observe(sense(T0 + 0.05, [leader_at(0.2, 0.2)]), T0 + 0.05)  # not out of order
+    assert ctl.counters["out_of_order"] == 0
+    assert ctl.decide(T0 + 0.05).source_stamp == T0 + 0.05
+    for k in range(1, 20):  # a stream of future stamps never gets in
+        assert not ctl.observe(sense(T0 + 3600.0 + k, [leader_at(0.9, 0.9)]), T0 + 0.05)
+    assert ctl.observe(sense(T0 + 0.1, [leader_at(0.2, 0.2)]), T0 + 0.1)
+    assert ctl.counters["future"] == 20
+
+
 def test_observation_holds_every_sensed_body_with_the_reference_moving() -> None:
     policy = Recorder()
     ctl = controller(policy, predict_to_now=False)

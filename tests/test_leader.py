@@ -169,3 +169,11 @@ def test_same_commands_as_the_old_inline_loop(name: str) -> None:
         if d.mode == "track":
             assert d.tracking_error == c.tracking_error
     np.testing.assert_equal(got, expected)  # exact, nan == nan
+
+
+def test_a_pose_stamped_in_the_future_is_dropped_and_counted() -> None:
+    c = LeaderController(LeaderConfig(), dt=DT)
+    assert not c.observe(pose(0.0, 0.0, T0 + 86400.0), T0)
+    assert c.future_poses == 1 and c.decide(T0).mode == "lost"
+    assert c.observe(pose(1.75, 1.0, T0), T0)
+    assert c.decide(T0).mode == "track"
