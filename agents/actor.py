@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import os
+import secrets
 import sys
 import threading
+import time
 
 import numpy as np
 
@@ -13,12 +15,16 @@ from swarm.config import BusConfig, ConfigError
 from swarm.launch.roles import run_role
 from swarm.learn.apex import Actor, ActorConfig, actor_id
 from swarm.learn.config import ActorSlot, TrainConfig, with_preset
+from swarm.learn.handshake import actor_terms, refusal_for, terms_text
 from swarm.learn.schedule import transition_budget
 from swarm.learn.setup import make_env
 from swarm.messages import Experience, Params
 from swarm.robot import RobotSpec
 from swarm.runtime.shutdown import install_stop_flag
 from swarm.runtime.status import StatusReporter
+
+MISFIT_WAIT_S = 10.0
+"""How long an actor whose network does not fit the learner's waits for the learner's reason [s]."""
 
 
 def main(
@@ -58,13 +64,34 @@ def main(
     with Bus(bus_cfg, "actor", ident) as bus:
         params = bus.latest(bus.keys.params(cfg.run), Params)
         out = bus.publisher(bus.keys.experience(cfg.run, ident), Experience, express=False)
+        instance = secrets.token_hex(8)
+        misfit_since: float | None = None
+        terms = terms_text(actor_terms(cfg, robot, env.observation_size))
         status = StatusReporter(bus)
         sent = 0
         while not stop.is_set():
             p = params.poll()
+            refusal = refusal_for(instance, p.refused) if p is not None else None
+            if refusal is not None:
+                print(f"swarm agent actor: error: the learner refused {refusal}", file=sys.stderr)
+                status.final({"env_steps": actor.env_steps, "refused": 1})
+                return 2
             if p is not None and p.version != actor.params_version:
-                actor.set_params(p.arrays(), p.version)
-            if actor.params_version < 0:
+                arrays = p.arrays()
+                if actor.fits(arrays):
+                    actor.set_params(arrays, p.version)
+                elif misfit_since is None:
+                    # Not this actor's network: act at random until the learner, which refuses
+                    # the batches, says why (or give up with our own reason).
+                    misfit_since = time.monotonic()
+            if misfit_since is not None and time.monotonic() - misfit_since > MISFIT_WAIT_S:
+                print(
+                    "swarm agent actor: error: the learner's network does not take this actor's "
+                    f"observations ({env.observation_size} wide): its training config differs",
+                    file=sys.stderr,
+                )
+                return 2
+            if actor.params_version < 0 and misfit_since is None:
                 # The learner publishes its first parameters once it listens for experience:
                 # anything sent before would be lost.
                 stop.wait(0.05)
@@ -82,6 +109,8 @@ def main(
                 episodes=actor.episodes,
                 epsilon=float(np.mean(actor.epsilon())),
                 success_rate=actor.success_rate,
+                instance=instance,
+                terms=terms,
             )
             status.maybe_publish(
                 counters={

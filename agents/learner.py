@@ -10,17 +10,23 @@ from swarm.bus import Bus, Publisher
 from swarm.config import BusConfig
 from swarm.launch.roles import run_role
 from swarm.learn.config import TrainConfig, with_preset
+from swarm.learn.handshake import ActorGate, actor_terms
 from swarm.learn.schedule import ParamsSchedule, RateWindow
 from swarm.learn.trainer import TrainingSession
-from swarm.messages import Experience, MessageError, Params
+from swarm.messages import MAX_REFUSED, Experience, MessageError, Params
 from swarm.robot import RobotSpec
 from swarm.runtime.shutdown import install_stop_flag
 from swarm.runtime.status import StatusReporter
 
 
-def publish_params(pub: Publisher[Params], session: TrainingSession) -> None:
-    """Send the online network's parameters with the learner's current version."""
-    pub.send(version=session.core.updates, **Params.pack(session.core.params()))
+def publish_params(pub: Publisher[Params], session: TrainingSession, gate: ActorGate) -> None:
+    """Send the online network's parameters with the learner's current version, and the actors
+    it refuses."""
+    pub.send(
+        version=session.core.updates,
+        **Params.pack(session.core.params()),
+        refused=gate.refusals(MAX_REFUSED),
+    )
 
 
 def main(
@@ -41,27 +47,35 @@ def main(
     torch.set_num_threads(1)  # per-call overhead dominates this small network
     cfg = with_preset(cfg)
     session = TrainingSession(cfg, robot)
+    gate = ActorGate(actor_terms(cfg, robot, session.obs_size))
+    refusals_logged = 0
     with Bus(bus_cfg, "learner", cfg.run) as bus:
         experience = bus.subscribe(bus.keys.experience(cfg.run), Experience, capacity=256)
         params = bus.publisher(bus.keys.params(cfg.run), Params, express=False)
         status = StatusReporter(bus)
         schedule = ParamsSchedule(cfg.publish_every)
-        publish_params(params, session)
+        publish_params(params, session, gate)
         schedule.published(session.core.updates, time.monotonic())
         window = RateWindow(time.monotonic(), (session.core.updates, session.env_steps))
         last_val: dict[str, float] = {}
         while not stop.is_set() and not session.done():
             for _, msg in experience.drain():
+                if not gate.admit(msg.actor, msg.instance, msg.terms, msg.obs_size, time.time()):
+                    reason = gate.refused[msg.instance]
+                    if len(gate.refused) > refusals_logged:
+                        refusals_logged = len(gate.refused)
+                        print(f"swarm agent learner: refused {reason}", file=sys.stderr)
+                    continue
                 try:
                     arrays = msg.arrays()
-                except MessageError:  # validated on arrival; kept for safety
-                    bus.stats.count_dropped("experience")
+                    session.ingest(msg.actor, arrays, msg.env_steps, msg.success_rate)
+                except (MessageError, ValueError) as exc:  # no batch can crash the learner
+                    bus.stats.count_dropped("experience", f"{msg.actor}: {exc}")
                     continue
-                session.ingest(msg.actor, arrays, msg.env_steps, msg.success_rate)
             if session.train_for(0.05) == 0:
                 time.sleep(0.01)
             if schedule.due(session.core.updates, time.monotonic()):
-                publish_params(params, session)
+                publish_params(params, session, gate)
                 schedule.published(session.core.updates, time.monotonic())
             evaluate_now, checkpoint_now = session.due()
             if evaluate_now and session.core.updates > 0:
@@ -82,6 +96,8 @@ def main(
                     "loss": session.core.last_loss,
                     "elapsed_s": session.elapsed,
                     "actor_success": _mean(session.actor_success.values()),
+                    "refused_actors": len(gate.refused),
+                    "refused_batches": gate.refused_batches,
                     **{f"val_{k}": v for k, v in last_val.items() if k != "time_s"},
                 }
             )

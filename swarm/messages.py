@@ -46,6 +46,12 @@ MAX_ENTRIES = 512
 MAX_LATENCY_SAMPLES = 256
 """Most latency samples in one status message."""
 
+MAX_TERMS_CHARS = 2048
+"""Longest handshake text (an actor's terms, a refusal) [characters]."""
+
+MAX_REFUSED = 64
+"""Most refused actors listed in one parameter message."""
+
 ID_PATTERN = re.compile(r"^[A-Za-z0-9_.\-]{1,64}\Z")
 """Robot, role and process ids: letters, digits, '_', '.', '-'; 1 to 64 characters."""
 
@@ -94,6 +100,19 @@ def _ident(x: Any, name: str) -> str:
     if not isinstance(x, str) or not ID_PATTERN.match(x):
         raise MessageError(f"{name}: not a valid id: {x!r}")
     return x
+
+
+def _text(max_len: int) -> Check:
+    def check(x: Any, name: str) -> str:
+        if not isinstance(x, str):
+            raise MessageError(f"{name}: expected a string, got {type(x).__name__}")
+        if len(x) > max_len:
+            raise MessageError(f"{name}: {len(x)} characters, at most {max_len}")
+        if not x.isprintable():
+            raise MessageError(f"{name}: not printable text")
+        return x
+
+    return check
 
 
 def _bool(x: Any, name: str) -> bool:
@@ -342,6 +361,12 @@ class Experience(Message):
     episodes: int = spec(_int(0, 2**62), "episodes this actor has finished so far")
     epsilon: float = spec(_real(0.0, 1.0), "exploration rate of this actor")
     success_rate: float = spec(_real(0.0, 1.0), "success rate over its recent episodes")
+    instance: str = spec(_ident, "random id of this actor process (tells a restart from a twin)")
+    terms: str = spec(
+        _text(MAX_TERMS_CHARS),
+        "JSON of what the experience depends on (swarm.learn.handshake.actor_terms): the learner "
+        "refuses an actor whose terms are not its own",
+    )
 
     family: ClassVar[str] = "experience"
 
@@ -398,6 +423,10 @@ class Params(Message):
     shapes: tuple[tuple[int, ...], ...] = spec(_list_of(_shape, 32), "tensor shapes")
     tensors: tuple[bytes, ...] = spec(
         _list_of(_blob(4 * MAX_TENSOR_ELEMENTS), 32), "float32 tensor bytes"
+    )
+    refused: tuple[str, ...] = spec(
+        _list_of(_text(MAX_TERMS_CHARS), MAX_REFUSED),
+        "actors the learner refuses, each '<instance> <one-line reason>'",
     )
 
     family: ClassVar[str] = "params"

@@ -103,6 +103,8 @@ def _experience(n: int = 3, d: int = 8) -> Experience:
         episodes=3,
         epsilon=0.4,
         success_rate=0.5,
+        instance="0123456789abcdef",
+        terms='{"model": "reach"}',
     )
 
 
@@ -115,6 +117,7 @@ def _params() -> Params:
         names=("fc0.weight", "fc0.bias"),
         shapes=((2, 3), (2,)),
         tensors=(w.tobytes(), np.zeros(2, dtype="<f4").tobytes()),
+        refused=("0123456789abcdef actor1: --encoding polar, the learner's unit",),
     )
 
 

@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from swarm.geometry import N_ACTIONS
 from swarm.learn.config import PAPER_PRESET
 from swarm.learn.ddqn import DDQNConfig, DDQNLearner
 from swarm.learn.env import FormationEnv
@@ -78,6 +79,23 @@ class Actor:
         self._pending: list[Arrays] = []
         self._pending_n = 0
         self._recent: deque[bool] = deque(maxlen=200)
+
+    def fits(self, params: Arrays) -> bool:
+        """Whether ``params`` is a network this actor can act with: its input as wide as the
+        env's observations, one output per action."""
+        first, last = params.get("fc0.weight"), None
+        i = 0
+        while f"fc{i}.weight" in params:
+            last = params[f"fc{i}.weight"]
+            i += 1
+        return (
+            first is not None
+            and last is not None
+            and first.ndim == 2
+            and last.ndim == 2
+            and first.shape[1] == self.env.observation_size
+            and last.shape[0] == N_ACTIONS
+        )
 
     def set_params(self, params: Arrays, version: int) -> None:
         """Act with ``params`` from now on (the learner's version ``version``)."""

@@ -58,6 +58,8 @@ class TrainingSession:
         self.out = Path(cfg.out_dir)
         self.out.mkdir(parents=True, exist_ok=True)
         obs_size = make_env(cfg, 1, 0, robot=self.robot).observation_size
+        self.obs_size = obs_size
+        """Width of one observation the network takes [-]."""
         self.core = LearnerCore(learner_config(cfg, obs_size))
         self.clock = clock
         self.started = clock()

@@ -39,12 +39,16 @@ def _experience_msg(actor: Actor, t: dict[str, np.ndarray]) -> bytes:
             episodes=actor.episodes,
             epsilon=float(actor.epsilon().mean()),
             success_rate=actor.success_rate,
+            instance="test",
+            terms="{}",
         )
     )
 
 
 def _params_msg(core: LearnerCore) -> bytes:
-    return encode(Params(seq=0, t=time.time(), version=core.updates, **Params.pack(core.params())))
+    return encode(
+        Params(seq=0, t=time.time(), version=core.updates, **Params.pack(core.params()), refused=())
+    )
 
 
 def test_a_shielded_actor_takes_only_safe_actions_and_the_learner_masks() -> None:
