@@ -7,17 +7,18 @@ changes nothing but throughput.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import sys
 import threading
 import time
 from pathlib import Path
-from typing import TextIO
+from typing import Any, TextIO
 
 from swarm.config import BusConfig
 from swarm.launch.local import child_env, connect_endpoint, join_router, write_json
 from swarm.launch.roles import role_argv
-from swarm.launch.supervisor import Supervisor
+from swarm.launch.supervisor import Exit, Supervisor
 from swarm.learn.config import ActorSlot, TrainConfig
 from swarm.messages import Status
 from swarm.robot import RobotSpec
@@ -61,6 +62,26 @@ def progress_line(counters: dict[str, float], cfg: TrainConfig) -> str:
     )
 
 
+def train_failure_summary(
+    cfg: TrainConfig, exits: list[Exit], last: dict[str, float], out: Path
+) -> dict[str, Any]:
+    """``summary.json`` of a run whose learner did not write one: how each process ended, the
+    learner's last reported counters, and whether a model or checkpoint was left."""
+    learner = next((e for e in exits if e.name == f"learner/{cfg.run}"), None)
+    rc = None if learner is None else learner.returncode
+    log = out / "logs" / f"learner_{cfg.run}.log"
+    model = out / "model.safetensors"
+    return {
+        "ok": False,
+        "complete": False,
+        "message": f"the learner ended with exit status {rc} without a summary; see {log}",
+        "processes": {e.name: dataclasses.asdict(e) for e in exits},
+        "last_status": last,
+        "model": str(model) if model.exists() else None,
+        "checkpoint": str(out / "checkpoint.pt") if (out / "checkpoint.pt").exists() else None,
+    }
+
+
 def run_train(
     cfg: TrainConfig,
     robot: RobotSpec | None = None,
@@ -75,6 +96,7 @@ def run_train(
     out.mkdir(parents=True, exist_ok=True)
     procs = plan_train(cfg, listen, robot=robot)
     sup = Supervisor(out / "logs")
+    started = time.time()
     env = child_env()
     sup.start(*procs[0], env=env)
     bus = join_router(BusConfig(mode="client", connect=(connect_endpoint(listen),)), sup, stop)
@@ -118,6 +140,10 @@ def run_train(
     learner_exit = next(e for e in exits if e.name == learner_name)
     if learner_exit.unexpected is False and learner_exit.returncode == 0:
         result = 0  # stopped by Ctrl-C: the learner still exported and checkpointed
+    summary = out / "summary.json"
+    if not summary.exists() or summary.stat().st_mtime < started:
+        # The learner did not write it (it died): the supervisor's account, whatever happened.
+        write_json(summary, train_failure_summary(cfg, exits, last, out))
     model = out / "model.safetensors"
     print(
         f"\nswarm train: {'model ' + str(model) if model.exists() else 'no model yet'}; "

@@ -71,6 +71,11 @@ class UpConfig:
     quiet: bool = opt(False, "no live table")
     start_timeout: float = opt(0.0, "wait this long for every process [s]; 0: 20 s + 0.5 s each")
     reach_tolerance: float = opt(0.05, "a follower has reached its target within this [m]")
+    strict: bool = opt(
+        True,
+        "a run with a collision, a wall contact, a follower that never reached its target or a "
+        "simulator lost before the end fails (exit 1); false: report them, exit 0 (experiments)",
+    )
     arena: ArenaConfig = field(default_factory=ArenaConfig)
     robot: RobotSpec = field(default_factory=RobotSpec)
     """Every robot of the run (the simulator's, the tracker's, the leader's, the followers')."""
@@ -317,8 +322,15 @@ def run_up(
         exit_code = 1
         if not message:
             message = "; ".join(f"{e.name} exited with status {e.returncode}" for e in bad)
+    metrics["interval"] = measured_interval(metrics, cfg.duration, interrupted=stop.is_set())
+    problems = run_problems(metrics, interrupted=stop.is_set())
+    metrics["problems"] = problems
+    if problems:
+        message = "; ".join([m for m in (message,) if m] + problems)
+        if cfg.strict:
+            exit_code = 1
     metrics["processes"] = {e.name: dataclasses.asdict(e) for e in exits}
-    metrics["ok"] = exit_code == 0
+    metrics["ok"] = not bad and not problems and not message
     metrics["message"] = message
     metrics["config"] = _config_dict(cfg)
     write_json(out / "metrics.json", metrics)
@@ -327,6 +339,52 @@ def run_up(
     write_json(out / "formation.json", formations.to_dict(form))
     _plot(rec, form, cfg, out / "run.png")
     return UpResult(exit_code, out, metrics, message)
+
+
+SIM_LAG_S = 2.0
+"""A simulator whose clock ran this much short of the run's duration was lost before the end [s]."""
+
+
+def measured_interval(
+    metrics: dict[str, Any], duration: float, interrupted: bool = False
+) -> dict[str, Any]:
+    """Over which interval a run's figures were measured, and why it ended early if it did.
+
+    Times are simulator seconds from the moment every process was up; the figures of
+    ``metrics.json`` (formation error, reach times, collisions, latency, ticks) cover
+    ``[0, to_s]``.
+    """
+    sim = metrics.get("sim_time_s")
+    ended_early: str | None = None
+    if interrupted:
+        ended_early = "stopped by a signal (Ctrl-C) before --duration"
+    elif sim is None or sim < duration - SIM_LAG_S:
+        got = (
+            "no simulator time" if sim is None else f"the simulator's clock stopped at {sim:.1f} s"
+        )
+        ended_early = f"{got} of {duration:g} s: the simulator was lost before the end"
+    return {"from_s": 0.0, "to_s": sim, "duration_s": duration, "ended_early": ended_early}
+
+
+def run_problems(metrics: dict[str, Any], interrupted: bool = False) -> list[str]:
+    """What makes a run a failed run, one phrase each (empty: none).
+
+    A collision, a wall contact, a follower that never reached its target (not counted when the
+    user stopped the run early) and a simulator lost before the end.
+    """
+    out: list[str] = []
+    for key, what in (("collisions", "collision"), ("wall_contacts", "wall contact")):
+        n = metrics.get(key)
+        if n:
+            out.append(f"{n} {what}{'s' if n != 1 else ''}")
+    reach = metrics.get("reach_time_s") or {}
+    never = sorted(f for f, t in reach.items() if t is None)
+    if never and not interrupted:
+        out.append(f"never reached its target: {', '.join(never)}")
+    ended = (metrics.get("interval") or {}).get("ended_early")
+    if ended and not interrupted:
+        out.append(ended)
+    return out
 
 
 def _run(

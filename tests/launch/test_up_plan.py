@@ -143,3 +143,27 @@ def test_the_render_seed_is_the_run_seed_unless_set() -> None:
     _, procs = plan(UpConfig(followers=1, seed=5, arena=ArenaConfig(arena_width=3.0)))
     sim = procs[1].argv
     assert "--render-seed=5" in sim and "--camera-center=1.5,1.0" in sim
+
+
+def test_a_run_with_a_collision_or_an_unreached_follower_is_a_failed_run() -> None:
+    from swarm.launch.up import measured_interval, run_problems
+
+    good = {"collisions": 0, "wall_contacts": 0, "reach_time_s": {"f1": 8.0}, "sim_time_s": 30.0}
+    good["interval"] = measured_interval(good, 30.0)
+    assert good["interval"] == {"from_s": 0.0, "to_s": 30.0, "duration_s": 30.0,
+                                "ended_early": None}  # fmt: skip
+    assert run_problems(good) == []
+    bad = {"collisions": 1, "wall_contacts": 2, "reach_time_s": {"f1": None, "f2": 3.0, "f3": None},
+           "sim_time_s": 15.2}  # fmt: skip
+    bad["interval"] = measured_interval(bad, 30.0)
+    assert "simulator was lost before the end" in bad["interval"]["ended_early"]
+    assert run_problems(bad) == [
+        "1 collision",
+        "2 wall contacts",
+        "never reached its target: f1, f3",
+        bad["interval"]["ended_early"],
+    ]
+    # Stopped by the user: only what happened counts, not what there was no time for.
+    bad["interval"] = measured_interval(bad, 30.0, interrupted=True)
+    assert bad["interval"]["ended_early"].startswith("stopped by a signal")
+    assert run_problems(bad, interrupted=True) == ["1 collision", "2 wall contacts"]

@@ -77,10 +77,12 @@ def test_a_wheel_install_runs_the_learned_policies(tmp_path: Path, endpoint: str
 
     # From a folder that is not the repository: the followers load the shipped DQN models.
     out = tmp_path / "run"
+    # 3 s: too short to reach the target, which is not the point here (--strict false).
     cmd = [str(venv / "bin" / "swarm"), "up", "--followers", "1", "--duration", "3", "--quiet"]
-    run([*cmd, "--out", str(out), "--listen", endpoint], tmp_path, 120)
+    run([*cmd, "--strict", "false", "--out", str(out), "--listen", endpoint], tmp_path, 120)
     metrics = json.loads((out / "metrics.json").read_text())
-    assert metrics["ok"], metrics["message"]
+    assert all(not e["unexpected"] and e["returncode"] == 0 for e in metrics["processes"].values())
+    assert metrics["problems"] in ([], ["never reached its target: f1"]), metrics["problems"]
     assert metrics["config"]["policy"] == "dqn"
     assert metrics["config"]["follower"]["policy"] == "dqn"
     assert metrics["config"]["follower"]["reach_model"] == ""  # the shipped ones

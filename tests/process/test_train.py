@@ -80,6 +80,10 @@ def test_resume_after_the_learner_is_killed(tmp_path: Path, endpoint: str) -> No
     os.killpg(pids["learner/train"], signal.SIGKILL)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 1 and "learner died" in err.decode()
+    # The learner died before its summary: swarm train writes one that says so.
+    dead = json.loads((out / "summary.json").read_text())
+    assert not dead["ok"] and not dead["complete"] and "exit status -9" in dead["message"]
+    assert dead["processes"]["learner/train"]["unexpected"] and dead["checkpoint"]
     proc = train(out, endpoint, "--resume", "--steps", "1")  # any step count: stops at once
     _, err = proc.communicate(timeout=180)
     assert proc.returncode == 0, err.decode()[-3000:]

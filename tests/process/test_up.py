@@ -129,7 +129,19 @@ def test_robot_stops_when_its_follower_is_killed(tmp_path: Path, endpoint: str) 
 
 def test_learned_policies_run_without_torch(tmp_path: Path, endpoint: str) -> None:
     out = tmp_path / "run"
-    proc = start_up(out, endpoint, "--followers", "2", "--duration", "12", "--policy", "dqn")
+    # 12 s may end before both have reached: not the point here, so --strict false.
+    proc = start_up(
+        out,
+        endpoint,
+        "--followers",
+        "2",
+        "--duration",
+        "12",
+        "--policy",
+        "dqn",
+        "--strict",
+        "false",
+    )
     pids = wait_processes(out, proc)
     time.sleep(2.0)
     for name in ("follower/f1", "follower/f2"):
@@ -138,5 +150,8 @@ def test_learned_policies_run_without_torch(tmp_path: Path, endpoint: str) -> No
     rc, _, stderr = finish(proc)
     assert rc == 0, stderr
     m = json.loads((out / "metrics.json").read_text())
-    assert m["ok"] and m["config"]["policy"] == "dqn"
+    assert m["config"]["policy"] == "dqn" and not m["config"]["strict"]
+    assert all(e["returncode"] == 0 and not e["unexpected"] for e in m["processes"].values())
+    assert m["collisions"] == 0 and m["interval"]["ended_early"] is None
+    assert set(m["problems"]) <= {f"never reached its target: {f}" for f in ("f1", "f2", "f1, f2")}
     assert m["ticks"] > 0 and m["dropped_messages"] == 0
