@@ -157,20 +157,29 @@ def _up(ns: argparse.Namespace) -> int:
     cfg = dataclasses.replace(from_args(UpConfig, ns, base=base), **nested)
     stop = install_stop_flag()
     result = run_up(cfg, stop)
-    m = result.metrics
-    err = m.get("formation_error_m") or {}
-    lat = m.get("latency_ms") or {}
-    summary = (
-        f"swarm up: {cfg.followers} followers, formation error mean "
-        f"{_fmt(err.get('mean'))} m p95 {_fmt(err.get('p95'))} m, collisions "
-        f"{m.get('collisions')}, latency p50 {_fmt(lat.get('p50'), 1)} ms p99 "
-        f"{_fmt(lat.get('p99'), 1)} ms, missed ticks {m.get('missed_ticks')}/{m.get('ticks')}, "
-        f"dropped {m.get('dropped_messages')}; report in {result.out}"
-    )
-    print(summary)
+    print(up_summary(cfg.followers, result.metrics, str(result.out)))
     if result.exit_code:
         print(f"swarm up: error: {result.message}", file=sys.stderr)
     return result.exit_code
+
+
+def up_summary(followers: int, m: dict[str, Any], out: str) -> str:
+    """The one line ``swarm up`` prints at the end, with the interval when the run ended early."""
+    err = m.get("formation_error_m") or {}
+    lat = m.get("latency_ms") or {}
+    line = (
+        f"swarm up: {followers} followers, formation error mean "
+        f"{_fmt(err.get('mean'))} m p95 {_fmt(err.get('p95'))} m, collisions "
+        f"{m.get('collisions')}, latency p50 {_fmt(lat.get('p50'), 1)} ms p99 "
+        f"{_fmt(lat.get('p99'), 1)} ms, missed ticks {m.get('missed_ticks')}/{m.get('ticks')}, "
+        f"dropped {m.get('dropped_messages')}"
+    )
+    interval = m.get("interval") or {}
+    if interval.get("ended_early"):
+        to_s = interval.get("to_s")
+        over = "no time" if to_s is None else f"{to_s:.1f} s"
+        line += f"; measured over {over} of {interval.get('duration_s'):g} s only"
+    return f"{line}; report in {out}"
 
 
 def _fmt(x: float | None, digits: int = 3) -> str:

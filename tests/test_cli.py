@@ -267,3 +267,21 @@ def test_building_the_parser_imports_neither_torch_nor_the_camera_pipeline() -> 
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.strip() == "[]"
+
+
+def test_the_summary_line_says_when_the_figures_cover_less_than_the_run() -> None:
+    from swarm.cli import up_summary
+
+    m = {
+        "formation_error_m": {"mean": 0.004, "p95": 0.007},
+        "collisions": 0,
+        "latency_ms": {"p50": 18.0, "p99": 30.0},
+        "ticks": 100,
+        "missed_ticks": 0,
+        "dropped_messages": 0,
+        "interval": {"to_s": 30.0, "duration_s": 30.0, "ended_early": None},
+    }
+    full = up_summary(3, m, "runs/x")
+    assert "formation error mean 0.004 m" in full and "measured over" not in full
+    m["interval"] = {"to_s": 15.2, "duration_s": 30.0, "ended_early": "the simulator was lost"}
+    assert "measured over 15.2 s of 30 s only; report in runs/x" in up_summary(3, m, "runs/x")
