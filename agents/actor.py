@@ -13,7 +13,7 @@ import numpy as np
 from swarm.bus import Bus
 from swarm.config import BusConfig, ConfigError
 from swarm.launch.roles import run_role
-from swarm.learn.apex import Actor, ActorConfig, actor_id
+from swarm.learn.apex import Actor, ActorConfig
 from swarm.learn.config import ActorSlot, TrainConfig, with_preset
 from swarm.learn.handshake import actor_terms, refusal_for, terms_text
 from swarm.learn.schedule import transition_budget
@@ -60,7 +60,7 @@ def main(
         ),
         seed=seed,
     )
-    ident = actor_id(index)
+    ident = slot.id
     with Bus(bus_cfg, "actor", ident) as bus:
         params = bus.latest(bus.keys.params(cfg.run), Params)
         out = bus.publisher(bus.keys.experience(cfg.run, ident), Experience, express=False)

@@ -172,7 +172,6 @@ class FollowerController:
         }
         self.offset = np.asarray(cfg.offset, dtype=np.float64)
         self.robot = robot if robot is not None else RobotSpec()
-        self.dt = self.robot.dt
         self.velocity_filter_tau = velocity_filter_tau
         self.predict_to_now = predict_to_now
         if not (math.isfinite(max_clock_skew) and max_clock_skew > 0):

@@ -36,8 +36,9 @@ def plan_train(
         (f"learner/{cfg.run}", role_argv("learner", client, {"robot": spec, "train": cfg})),
     ]
     for i in range(cfg.actors):
-        sections = {"robot": spec, "train": cfg, "slot": ActorSlot(index=i)}
-        procs.append((f"actor/actor{i}", role_argv("actor", client, sections)))
+        slot = ActorSlot(index=i)
+        sections = {"robot": spec, "train": cfg, "slot": slot}
+        procs.append((f"actor/{slot.id}", role_argv("actor", client, sections)))
     return procs
 
 

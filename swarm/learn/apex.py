@@ -34,11 +34,6 @@ from swarm.policy.shield import mask_of_obs, masked_argmax
 Arrays = dict[str, NDArray[Any]]
 
 
-def actor_id(index: int) -> str:
-    """Process id of actor ``index`` (its experience key and status name)."""
-    return f"actor{index}"
-
-
 def apex_epsilon(index: int, n_actors: int, base: float = 0.4, alpha: float = 7.0) -> float:
     """Ape-X's fixed exploration rate of actor ``index`` of ``n_actors``."""
     if not 0 <= index < max(1, n_actors):

@@ -179,6 +179,11 @@ class ActorSlot:
         if isinstance(self.index, bool) or self.index < 0:
             raise ConfigError(f"--index must be >= 0, got {self.index}")
 
+    @property
+    def id(self) -> str:
+        """This actor's process id (its experience key and status name): ``actor<index>``."""
+        return f"actor{self.index}"
+
 
 LEGACY_TRAIN_KEYS = {"tau": "polyak"}
 """Keys of older model cards' ``train`` sections and their names now."""

@@ -18,9 +18,9 @@ from swarm.learn.schedule import (
 
 
 def test_actor_ids() -> None:
-    from swarm.learn.apex import actor_id  # apex pulls in the env: only this test needs it
+    from swarm.learn.config import ActorSlot
 
-    assert [actor_id(i) for i in range(3)] == ["actor0", "actor1", "actor2"]
+    assert [ActorSlot(index=i).id for i in range(3)] == ["actor0", "actor1", "actor2"]
 
 
 # --------------------------------------------------------------------------------------------
