@@ -203,6 +203,24 @@ def _agent(ns: argparse.Namespace) -> int:
     os.execv(sys.executable, argv)
 
 
+def _agent_fast(name: str, rest: list[str]) -> int:
+    """``swarm agent ROLE ...`` without building the whole command line (whose ``up`` and
+    ``bench`` parsers import the camera pipeline and SciPy, about a second): only the role's own
+    parser, from the registry, then :func:`_agent`. Same options, help and errors."""
+    from swarm.launch.roles import ROLES, add_role_arguments
+
+    parser = _Parser(prog=f"swarm agent {name}", description=ROLES[name].help)
+    parser.add_argument("--log-level", default="WARNING", help="Python logging level")
+    add_role_arguments(parser, name)
+    ns = parser.parse_args(rest)
+    ns.role, ns.raw_argv = name, ["agent", name, *rest]
+    try:
+        return _agent(ns)
+    except ConfigError as exc:
+        print(f"swarm agent {name}: error: {exc}", file=sys.stderr)
+        return 2
+
+
 def _train(ns: argparse.Namespace) -> int:
     from swarm.launch.train import run_train
     from swarm.learn.config import upgrade_train_section
@@ -346,8 +364,13 @@ def _plot(ns: argparse.Namespace) -> int:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``swarm`` console script."""
-    parser = build_parser()
     raw = list(sys.argv[1:] if argv is None else argv)
+    if len(raw) >= 2 and raw[0] == "agent":
+        from swarm.launch.roles import ROLES
+
+        if raw[1] in ROLES:
+            return _agent_fast(raw[1], raw[2:])
+    parser = build_parser()
     ns = parser.parse_args(raw)
     ns.raw_argv = raw
     logging.basicConfig(level=ns.log_level.upper(), format="%(asctime)s %(name)s: %(message)s")
