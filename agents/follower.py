@@ -82,6 +82,7 @@ def _counters(
         "sense_stale": c["stale"],
         "sense_future": c["future"],
         "sense_out_of_order": c["out_of_order"],
+        "brake_ticks": c["brake_ticks"],
         "lost_ticks": c["lost_ticks"],
         "mode_switches": c["mode_switches"],
         "ticks": loop.ticks,

@@ -99,6 +99,7 @@ def _counters(
         "sim_time": world.time,
         "collisions": world.collisions,
         "wall_contacts": world.wall_contacts,
+        "cmd_timeouts": world.cmd_timeouts,
         "unknown_robot_cmd": misaddressed,
     }
 

@@ -25,7 +25,7 @@ from typing import Any, Generic, TypeVar
 import zenoh
 
 from swarm.config import BusConfig
-from swarm.keys import Keys
+from swarm.keys import Keys, last_part
 from swarm.messages import Frame, Message, MessageError, Status, decode, encode
 
 log = logging.getLogger(__name__)
@@ -48,6 +48,7 @@ def zenoh_config(cfg: BusConfig) -> zenoh.Config:
         raise BusError(f"--zenoh-config {cfg.zenoh_config}: {exc}") from None
     conf.insert_json5("mode", json.dumps(cfg.mode))
     conf.insert_json5("scouting/multicast/enabled", json.dumps(cfg.multicast))
+    conf.insert_json5("transport/link/rx/max_message_size", json.dumps(cfg.max_message_size))
     if cfg.mode == "router":
         # Read-only admin space: lets `swarm inspect` and the tests list who subscribes to what.
         conf.insert_json5("adminspace/enabled", "true")
@@ -276,6 +277,11 @@ class Bus:
         watch = LivelinessWatch(self.session, key)
         self._declared.append(watch)
         return watch
+
+    def live_ids(self, role: str, timeout: float = 2.0) -> set[str]:
+        """Ids of the processes of ``role`` whose liveliness tokens are up now (one query)."""
+        replies = self.session.liveliness().get(self.keys.alive(role, "*"), timeout=timeout)
+        return {last_part(str(r.ok.key_expr)) for r in replies if r.ok is not None}
 
     def close(self) -> None:
         """Undeclare everything and close the session; safe to call twice."""

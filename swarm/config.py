@@ -62,8 +62,18 @@ class BusConfig:
     max_message_age: float = opt(
         10.0, "a message sent more than this before it arrives is dropped and counted [s]"
     )
+    max_message_size: int = opt(
+        17 << 20,
+        "Zenoh drops a message larger than this on receipt, before reassembling it, so an "
+        "oversized payload costs no memory [bytes] (the largest valid message, a camera frame, "
+        "is 16 MiB)",
+    )
 
     def __post_init__(self) -> None:
+        if not 1 << 16 <= self.max_message_size <= 1 << 30:
+            raise ConfigError(
+                f"--max-message-size must be in 65536..{1 << 30} bytes, got {self.max_message_size}"
+            )
         _positive(self.max_clock_skew, "--max-clock-skew")
         _positive(self.max_message_age, "--max-message-age")
         if self.mode not in ("client", "peer", "router"):
@@ -100,7 +110,9 @@ class SimConfig:
     physics_hz: float = opt(250.0, "physics rate [Hz] (>= 240)")
     truth_hz: float = opt(50.0, "ground-truth publish rate [Hz]")
     max_speed: float = opt(1.0, "commanded speeds are clipped to this [m/s]")
-    cmd_timeout: float = opt(0.5, "a robot with no valid command for this long stops [s]")
+    cmd_timeout: float = opt(
+        0.1, "a robot with no valid command for this long brakes to a stop [s] (2 control periods)"
+    )
     realtime: bool = opt(True, "pace the physics to wall-clock time")
     camera: str = opt("", "id of the overhead camera to render on camera/<cam>; empty: none")
     camera_fps: float = opt(30.0, "frame rate of the rendered camera [Hz]")
@@ -222,7 +234,19 @@ class LeaderConfig:
     ki: float = opt(0.1, "PID integral gain [1/s^2]")
     kd: float = opt(0.05, "PID derivative gain [-]")
     max_speed: float = opt(0.3, "command speed limit [m/s]")
-    pose_timeout: float = opt(0.5, "with no pose for this long the leader stops [s]")
+    pose_timeout: float = opt(
+        0.1, "with no pose (or, filtering, no sense message) for this long the leader stops [s]"
+    )
+    resume_nearest: bool = opt(
+        True,
+        "on the first pose, start the reference at the path's point nearest the robot (a "
+        "restarted leader resumes where it is); false: at the path's start",
+    )
+    safety_gain: float = opt(
+        2.0,
+        "safety filter on sense/<id>: approach speed allowed per metre of clearance to any "
+        "sensed body [1/s]; 0: no filter (the leader then ignores what it sees)",
+    )
 
     def __post_init__(self) -> None:
         if self.size is not None:
@@ -230,6 +254,8 @@ class LeaderConfig:
         _positive(self.speed, "--speed")
         _positive(self.max_speed, "--max-speed")
         _positive(self.pose_timeout, "--pose-timeout")
+        if not (math.isfinite(self.safety_gain) and self.safety_gain >= 0):
+            raise ConfigError(f"--safety-gain must be >= 0, got {self.safety_gain}")
         if self.center is not None and len(self.center) != 2:
             raise ConfigError("--center must be x,y")
 
@@ -264,7 +290,14 @@ class FollowerConfig:
     keep_model: str = opt("", "keep model for --policy dqn (default: the shipped keep model)")
     reach_in: float = opt(0.05, "switch mode reach -> keep within this target distance [m]")
     reach_out: float = opt(0.15, "switch mode keep -> reach beyond this target distance [m]")
-    sense_timeout: float = opt(0.5, "with no sight of the reference for this long, stop [s]")
+    sense_timeout: float = opt(
+        0.5, "with no sight of the reference for this long, lost: stop and reset the mode [s]"
+    )
+    brake_after: float = opt(
+        0.1,
+        "with no new sense message for this long, command zero until one arrives; the mode "
+        "and estimates are kept until --sense-timeout [s]",
+    )
     velocity_filter_tau: float = opt(
         0.5, "low-pass time constant of the reference-velocity estimate [s]"
     )
@@ -277,6 +310,9 @@ class FollowerConfig:
         if not 0 < self.reach_in < self.reach_out:
             raise ConfigError("--reach-in must be positive and below --reach-out")
         _positive(self.sense_timeout, "--sense-timeout")
+        _positive(self.brake_after, "--brake-after")
+        if self.brake_after > self.sense_timeout:
+            raise ConfigError("--brake-after must not exceed --sense-timeout")
         _positive(self.velocity_filter_tau, "--velocity-filter-tau")
         if self.follow == self.id:
             raise ConfigError("--follow must name another robot than --id")

@@ -25,6 +25,10 @@ that arrived and then :meth:`FollowerController.decide`. The controller
   moves by its modelled displacement), switches modes with hysteresis and asks the mode's policy
   for an action.
 
+Braking: no sense message accepted for ``brake_after`` (measured from its *arrival*, so a
+constant sensing latency does not count): the command is zero at once, while the mode, the
+estimates and the policies are kept, so the next message resumes where it left off.
+
 Lost: no accepted sense message yet, the newest one is older than ``sense_timeout`` (measured
 from its stamp, i.e. the measurement time; a message older than that on arrival is dropped as
 stale), or it does not contain the reference. Then the command is zero and the next valid sense
@@ -180,7 +184,7 @@ class FollowerController:
         self.model = FirstOrderVelocityModel(self.robot.velocity_tau)
         self.counters: Counter[str] = Counter()
         """Cumulative counts: received, accepted, foreign, future, out_of_order, stale, ticks,
-        lost_ticks, mode_switches."""
+        lost_ticks, brake_ticks, mode_switches."""
         self.mode: FollowerMode = "lost"
         self._latest: _Snapshot | None = None
         self._ref_velocity: FloatArray | None = None
@@ -360,6 +364,12 @@ class FollowerController:
         self._switch(mode)
         if mode != obs.mode:
             obs = dataclasses.replace(obs, mode=mode)
+        assert snap is not None  # an observation needs an accepted sense message
+        if now - snap.arrival > self.cfg.brake_after:
+            # The stream stopped (or stalls): stand still now, keep the mode and estimates.
+            self.counters["brake_ticks"] += 1
+            self.model.command(now, (0.0, 0.0))
+            return Decision(0.0, 0.0, None, mode, distance, stamp)
         action = int(self.policies[mode].act(obs))
         vx, vy = action_velocity(action, self.robot.speed)
         self.model.command(now, (vx, vy))

@@ -7,14 +7,21 @@ Per control tick the process calls :meth:`LeaderController.observe` for the pose
 (if any) and then :meth:`LeaderController.decide`. The controller
 
 - runs a reference along the trajectory at ``cfg.speed``; the reference time starts at 0 (the
-  trajectory's start) and advances by ``dt`` only on ticks the leader tracks, so it waits while
-  no pose has arrived or the newest one timed out;
+  trajectory's start) or, with ``cfg.resume_nearest``, at the path's point nearest the first
+  pose (so a restarted leader resumes where its robot is, rather than driving back to the
+  start), and advances by ``dt`` only on ticks the leader tracks, so it waits while no pose has
+  arrived or the newest one timed out;
 - tracks it with a vector PID (:class:`~swarm.control.pid.PID`, integral limit 0.2 m*s, output
   limit ``cfg.max_speed``) on the position error reference - pose, with the reference's velocity
-  as feedforward.
+  as feedforward;
+- with ``cfg.safety_gain`` > 0, passes the PID's command through the safety filter
+  (:func:`~swarm.control.safety.filter_velocity`) against every body of its own sense message
+  (``sense/<id>``: robots at ``robot.safety_distance``, obstacles by their radius, see
+  :func:`~swarm.robot.safe_distances`), so it never drives into a robot it can see, a stopped or
+  dead one included.
 
-Lost: no pose yet, or the newest arrived more than ``cfg.pose_timeout`` ago. Then the command is
-zero and the PID is reset.
+Lost: no pose yet, or the newest arrived more than ``cfg.pose_timeout`` ago, or (filtering) no
+sense message arrived for as long. Then the command is zero and the PID is reset.
 """
 
 from __future__ import annotations
@@ -28,7 +35,10 @@ import numpy as np
 from swarm import trajectory
 from swarm.config import LeaderConfig
 from swarm.control.pid import PID, PIDGains
-from swarm.messages import Pose
+from swarm.control.safety import filter_velocity
+from swarm.geometry import from_polar
+from swarm.messages import Pose, Sense
+from swarm.robot import RobotSpec, safe_distances
 
 LeaderMode = Literal["track", "lost"]
 
@@ -60,6 +70,8 @@ class LeaderController:
             ki, kd, max_speed, pose_timeout are used).
         dt: the control period [s], > 0: the PID's step and the reference's advance per tick.
         path: the trajectory to track (default: built from ``cfg``).
+        max_clock_skew: a pose stamped more than this ahead of its arrival is dropped [s].
+        robot: the robot (radius and safety distance of the safety filter).
     """
 
     def __init__(
@@ -68,6 +80,7 @@ class LeaderController:
         dt: float,
         path: trajectory.Trajectory | None = None,
         max_clock_skew: float = 0.5,
+        robot: RobotSpec | None = None,
     ) -> None:
         if not (math.isfinite(dt) and dt > 0):
             raise ValueError(f"dt must be a positive number of seconds, got {dt}")
@@ -92,8 +105,16 @@ class LeaderController:
         """Time along the trajectory [s]; advances only while tracking."""
         self.tracking_error = float("nan")
         """The last tick's tracking error [m] (kept while lost; nan before the first)."""
+        self.robot = robot if robot is not None else RobotSpec()
+        self.filtered_ticks = 0
+        """Ticks on which the safety filter changed the PID's command."""
+        self.min_clearance = float("inf")
+        """The safety filter's smallest clearance seen [m] (inf before any body)."""
         self._pose: Pose | None = None
         self._arrival = 0.0
+        self._bodies = np.zeros((0, 2))
+        self._safe = np.zeros(0)
+        self._sense_arrival = -math.inf
 
     def observe(self, pose: Pose, now: float) -> bool:
         """Take ``pose`` as the newest, arrived at local time ``now`` [s]; return whether it was
@@ -101,12 +122,41 @@ class LeaderController:
         if pose.stamp - now > self.max_clock_skew:
             self.future_poses += 1
             return False
+        if self._pose is None and self.cfg.resume_nearest:
+            self.ref_time = self.path.nearest((pose.x, pose.y)) / self.cfg.speed
         self._pose, self._arrival = pose, now
         return True
 
+    def observe_sense(self, sense: Sense, now: float) -> bool:
+        """Take ``sense`` (the leader's own local view) as the newest, arrived at ``now`` [s];
+        return whether it was taken (another robot's, or one stamped more than
+        ``max_clock_skew`` ahead, is dropped)."""
+        if sense.robot != self.cfg.id or sense.stamp - now > self.max_clock_skew:
+            return False
+        entries = [e for e in sense.entries if e.id != self.cfg.id]
+        self._bodies = np.array(
+            [from_polar(e.bearing, e.distance) for e in entries], dtype=np.float64
+        ).reshape(-1, 2)
+        self._safe = safe_distances(
+            [e.radius for e in entries],
+            [e.obstacle for e in entries],
+            self.robot.safety_distance,
+            self.robot.radius,
+        )
+        self._sense_arrival = now
+        return True
+
+    @property
+    def filtering(self) -> bool:
+        """Whether the safety filter is on (``cfg.safety_gain`` > 0)."""
+        return self.cfg.safety_gain > 0
+
     def is_lost(self, now: float) -> bool:
-        """Whether no pose arrived yet or the newest is older than ``pose_timeout`` at ``now``."""
-        return self._pose is None or now - self._arrival > self.cfg.pose_timeout
+        """Whether no pose arrived yet or the newest is older than ``pose_timeout`` at ``now``;
+        filtering, also whether no sense message arrived within ``pose_timeout``."""
+        if self._pose is None or now - self._arrival > self.cfg.pose_timeout:
+            return True
+        return self.filtering and now - self._sense_arrival > self.cfg.pose_timeout
 
     def decide(self, now: float) -> LeaderDecision:
         """One control tick at local time ``now`` [s]: a zero command when lost, else a PID step
@@ -119,5 +169,11 @@ class LeaderController:
         error = ref_pos - np.array([pose.x, pose.y])
         self.tracking_error = float(np.linalg.norm(error))
         u = self.pid.step(error, self.dt, feedforward=ref_vel)
+        if self.filtering:
+            safe = filter_velocity(u, self._bodies, self._safe, self.cfg.safety_gain)
+            self.min_clearance = min(self.min_clearance, safe.clearance)
+            if safe.active:
+                self.filtered_ticks += 1
+                u = safe.velocity
         self.ref_time += self.dt
         return LeaderDecision(float(u[0]), float(u[1]), "track", pose.t, self.tracking_error)

@@ -17,6 +17,9 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
 from swarm.config import ConfigError, opt
 from swarm.geometry import N_ACTIONS
 
@@ -89,6 +92,21 @@ class RobotSpec:
                 raise SpecError(f"'robot.{key}' must be a number, got {raw!r}")
             values[key] = int(raw) if key == "headings" else float(raw)
         return cls(**values)
+
+
+def safe_distances(
+    radii: ArrayLike, static: ArrayLike, safety_distance: float, robot_radius: float
+) -> NDArray[np.float64]:
+    """Per sensed body, the centre distance below which it is too close, shape of ``radii`` [m].
+
+    A robot (``static`` False): ``safety_distance`` centre to centre; a static cylinder of
+    radius r: ``r + robot_radius + margin`` with ``margin = max(safety_distance - 2 *
+    robot_radius, 0)``, the same surface gap as between two robots. The followers' baseline and
+    shield and the leader's safety filter all use this rule.
+    """
+    margin = max(safety_distance - 2.0 * robot_radius, 0.0)
+    cylinder = np.asarray(radii, dtype=np.float64) + robot_radius + margin
+    return np.where(np.asarray(static, dtype=bool), cylinder, safety_distance)
 
 
 def spec_differences(run: RobotSpec, trained: RobotSpec) -> list[str]:

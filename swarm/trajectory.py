@@ -48,6 +48,15 @@ class Trajectory(ABC):
         position, tangent = self.sample(speed * t)
         return position, speed * tangent
 
+    def nearest(self, point: Sequence[float], resolution: float = 0.002) -> float:
+        """Arc length [m] in ``[0, length)`` of the path's point nearest to ``point`` [m, world
+        frame], to within ``resolution`` [m] (a dense search: call it once, not per tick)."""
+        n = max(math.ceil(self.length / resolution), 8)
+        s = np.arange(n) * (self.length / n)
+        pts = np.array([self.sample(float(x))[0] for x in s])
+        d = np.hypot(pts[:, 0] - point[0], pts[:, 1] - point[1])
+        return float(s[int(np.argmin(d))])
+
 
 def _finite_point(p: Sequence[float], what: str) -> tuple[float, float]:
     try:

@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import pytest
 
-from swarm.config import FollowerConfig
+from swarm.config import ConfigError, FollowerConfig
 from swarm.follower import Decision, FirstOrderVelocityModel, FollowerController
 from swarm.geometry import bearing_distance
 from swarm.messages import Sense, SenseEntry, entry
@@ -246,6 +246,37 @@ def test_sense_timeout_makes_it_lost() -> None:
     assert ctl.decide(T0 + 0.49).mode == "reach"
     d = ctl.decide(T0 + 0.51)
     assert d.mode == "lost" and (d.vx, d.vy) == (0.0, 0.0) and d.action is None
+
+
+def test_no_new_sense_brakes_at_once_and_keeps_the_mode() -> None:
+    policy = Recorder()
+    ctl = controller(policy, sense_timeout=0.5, brake_after=0.1)
+    ctl.observe(sense(T0, [leader_at(0.5, 0.5)]), T0)
+    for t in (T0, T0 + 0.05, T0 + 0.099):  # within brake_after: still acting
+        assert ctl.decide(t).action == 0
+    d = ctl.decide(T0 + 0.101)
+    assert (d.vx, d.vy, d.action, d.mode) == (0.0, 0.0, None, "reach")
+    assert d.target_distance is not None and d.source_stamp == T0
+    assert ctl.counters["brake_ticks"] == 1 and ctl.counters["lost_ticks"] == 0
+    assert ctl.own_velocity(T0 + 0.2)[0] < 0.6 * ctl.own_velocity(T0 + 0.101)[0]  # braking
+    # The next message resumes acting in the same mode, without a reset of the policy.
+    ctl.observe(sense(T0 + 0.3, [leader_at(0.5, 0.5)]), T0 + 0.3)
+    d = ctl.decide(T0 + 0.3)
+    assert d.action == 0 and d.mode == "reach" and policy.resets == 0
+    # The arrival counts, not the stamp: a constant sensing latency does not brake.
+    late = controller(sense_timeout=0.5, brake_after=0.1)
+    for k in range(10):
+        t = T0 + k * DT
+        late.observe(sense(t - 0.3, [leader_at(0.5, 0.5)], seq=k), t)
+        assert late.decide(t).action == 0
+    assert late.counters["brake_ticks"] == 0
+
+
+def test_brake_after_must_not_exceed_the_sense_timeout() -> None:
+    with pytest.raises(ConfigError, match="--brake-after"):
+        FollowerConfig(sense_timeout=0.2, brake_after=0.3)
+    with pytest.raises(ConfigError, match="--brake-after"):
+        FollowerConfig(brake_after=0.0)
 
 
 def test_hysteresis_and_resume_in_reaching_after_lost() -> None:

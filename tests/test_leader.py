@@ -6,6 +6,7 @@ No network: poses are built by hand and the closed loop is a pure integrator (x 
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -14,8 +15,10 @@ import pytest
 from swarm import trajectory
 from swarm.config import LeaderConfig
 from swarm.control.pid import PID, PIDGains
+from swarm.geometry import bearing_distance
 from swarm.leader import LeaderController, LeaderDecision
-from swarm.messages import Pose
+from swarm.messages import Pose, Sense, entry
+from swarm.robot import RobotSpec
 
 T0 = 1_000.0  # clock origin [s]: stamps are Unix-like, never 0
 DT = 0.05
@@ -32,11 +35,11 @@ def start(cfg: LeaderConfig) -> np.ndarray:
 def test_rejects_a_bad_period() -> None:
     for dt in (0.0, -0.05, math.nan, math.inf):
         with pytest.raises(ValueError, match="dt"):
-            LeaderController(LeaderConfig(), dt)
+            LeaderController(LeaderConfig(safety_gain=0.0), dt)
 
 
 def test_lost_without_a_pose_and_the_reference_waits() -> None:
-    cfg = LeaderConfig()
+    cfg = LeaderConfig(safety_gain=0.0)
     c = LeaderController(cfg, DT)
     assert c.is_lost(T0)
     for k in range(10):
@@ -61,7 +64,7 @@ def test_lost_without_a_pose_and_the_reference_waits() -> None:
 
 
 def test_a_stale_pose_gives_zero_and_resets_the_pid() -> None:
-    cfg = LeaderConfig(pose_timeout=0.5)
+    cfg = LeaderConfig(pose_timeout=0.5, safety_gain=0.0)
     c = LeaderController(cfg, DT)
     x, y = start(cfg)
     c.observe(pose(x - 0.1, y + 0.1, T0), T0)
@@ -95,7 +98,7 @@ def test_a_stale_pose_gives_zero_and_resets_the_pid() -> None:
 
 @pytest.mark.parametrize("name", ["circle", "square"])
 def test_converges_on_the_trajectory(name: str) -> None:
-    cfg = LeaderConfig(trajectory=name)
+    cfg = LeaderConfig(trajectory=name, safety_gain=0.0, resume_nearest=False)
     c = LeaderController(cfg, DT)
     p = start(cfg) + np.array([0.15, -0.1])  # off the start
     errors = []
@@ -141,7 +144,7 @@ def _old_leader(
 
 @pytest.mark.parametrize("name", ["circle", "square"])
 def test_same_commands_as_the_old_inline_loop(name: str) -> None:
-    cfg = LeaderConfig(trajectory=name)
+    cfg = LeaderConfig(trajectory=name, safety_gain=0.0, resume_nearest=False)
     rng = np.random.default_rng(7)
     dt = 1.0 / 20.0
     events: list[tuple[float, Pose | None]] = [(T0 + k * dt, None) for k in range(5)]
@@ -172,8 +175,78 @@ def test_same_commands_as_the_old_inline_loop(name: str) -> None:
 
 
 def test_a_pose_stamped_in_the_future_is_dropped_and_counted() -> None:
-    c = LeaderController(LeaderConfig(), dt=DT)
+    c = LeaderController(LeaderConfig(safety_gain=0.0), dt=DT)
     assert not c.observe(pose(0.0, 0.0, T0 + 86400.0), T0)
     assert c.future_poses == 1 and c.decide(T0).mode == "lost"
     assert c.observe(pose(1.75, 1.0, T0), T0)
     assert c.decide(T0).mode == "track"
+
+
+def view(t: float, *bodies: tuple[str, float, float, bool]) -> Sense:
+    """The leader's sense message: (id, dx, dy, obstacle) per body [m]."""
+    entries = []
+    for ident, dx, dy, obstacle in bodies:
+        b, d = bearing_distance(dx, dy)
+        entries.append(entry(ident, b, d, obstacle=obstacle, radius=0.05 if obstacle else 0.0365))
+    return Sense(seq=0, t=t, robot="leader", stamp=t, entries=tuple(entries))
+
+
+def test_the_filter_never_drives_into_a_robot_it_sees() -> None:
+    """A stopped robot on the path: the leader slows, slides by, and keeps its distance."""
+    cfg = LeaderConfig(trajectory="circle", size=0.5, center=(1.25, 1.0))
+    robot = RobotSpec()
+    c = LeaderController(cfg, DT, robot=robot)
+    p = start(cfg)
+    path = c.path
+    blocker = path.reference(3.0, cfg.speed)[0] + np.array([0.01, 0.0])  # 24 cm down the path
+    closest = math.inf
+    for k in range(int(15 / DT)):
+        now = T0 + k * DT
+        c.observe(pose(float(p[0]), float(p[1]), now, seq=k), now)
+        rel = blocker - p
+        assert c.observe_sense(view(now, ("f1", float(rel[0]), float(rel[1]), False)), now)
+        d = c.decide(now)
+        p = p + DT * np.array([d.vx, d.vy])
+        closest = min(closest, float(np.linalg.norm(blocker - p)))
+    assert closest > robot.safety_distance - 0.005  # never closer than the safety distance
+    assert c.filtered_ticks > 0
+    assert c.min_clearance > -0.005
+    assert c.tracking_error < 0.05  # past the blocker and back on the path
+
+
+def test_filtering_leader_stops_without_a_view() -> None:
+    cfg = LeaderConfig(pose_timeout=0.1)
+    c = LeaderController(cfg, DT)
+    x, y = start(cfg)
+    c.observe(pose(x, y, T0), T0)
+    assert c.decide(T0).mode == "lost"  # sees nothing yet: does not move
+    assert c.observe_sense(view(T0), T0)
+    assert c.decide(T0).mode == "track"
+    c.observe(pose(x, y, T0 + 0.15), T0 + 0.15)
+    assert c.decide(T0 + 0.15) == LeaderDecision(0.0, 0.0, "lost", None, None)  # view stale
+    # Another robot's view is not its own.
+    other = dataclasses.replace(view(T0 + 0.15), robot="f1")
+    assert not c.observe_sense(other, T0 + 0.15)
+
+
+def test_default_pose_timeout_stops_the_leader_within_two_periods() -> None:
+    cfg = LeaderConfig(safety_gain=0.0)
+    c = LeaderController(cfg, DT)
+    x, y = start(cfg)
+    c.observe(pose(x - 0.1, y, T0), T0)
+    assert c.decide(T0 + 0.099).mode == "track"
+    assert c.decide(T0 + 0.101).mode == "lost"
+
+
+def test_a_restarted_leader_resumes_at_the_nearest_point_of_its_path() -> None:
+    cfg = LeaderConfig(trajectory="circle", safety_gain=0.0)
+    c = LeaderController(cfg, DT)
+    p, _ = c.path.reference(20.0, cfg.speed)  # where a leader is 20 s into its run
+    c.observe(pose(float(p[0]), float(p[1]), T0), T0)
+    assert c.ref_time * cfg.speed == pytest.approx(20.0 * cfg.speed, abs=0.003)
+    d = c.decide(T0)
+    assert d.tracking_error is not None and d.tracking_error < 0.003  # no drive back
+    fresh = LeaderController(cfg, DT)
+    x, y = start(cfg)
+    fresh.observe(pose(x, y, T0), T0)
+    assert fresh.ref_time == 0.0  # a fresh run starts on the path's start

@@ -58,6 +58,7 @@ from numpy.typing import ArrayLike
 from swarm.geometry import HEADINGS, N_ACTIONS
 from swarm.policy.base import FloatArray, Observation
 from swarm.robot import RobotSpec
+from swarm.robot import safe_distances as robot_safe_distances
 
 
 @dataclass(frozen=True)
@@ -129,9 +130,9 @@ def safe_distances(obs: Observation) -> FloatArray:
     Robots: ``safety_distance``; static cylinders: ``r + robot_radius + margin`` with
     ``margin = max(safety_distance - 2 * robot_radius, 0)``.
     """
-    margin = max(obs.safety_distance - 2.0 * obs.robot_radius, 0.0)
-    cylinder = obs.obstacle_radii + obs.robot_radius + margin
-    return np.where(obs.obstacle_static, cylinder, obs.safety_distance)
+    return robot_safe_distances(
+        obs.obstacle_radii, obs.obstacle_static, obs.safety_distance, obs.robot_radius
+    )
 
 
 def predicted_clearance(obs: Observation, params: BaselineParams) -> FloatArray:

@@ -32,7 +32,7 @@ from numpy.typing import ArrayLike, NDArray
 from swarm.geometry import HEADINGS, N_ACTIONS
 from swarm.policy.base import Observation
 from swarm.policy.baseline import BaselineParams, predicted_clearance
-from swarm.robot import RobotSpec
+from swarm.robot import RobotSpec, safe_distances
 
 BoolArray = NDArray[np.bool_]
 FloatArray = NDArray[np.float64]
@@ -138,8 +138,7 @@ def shield_masks(
     bodies = r[:, :, None, :] + vel[:, :, None, :] * t[None, None, :, None]  # (n, B, m, 2)
     diff = bodies[:, None] - path[:, :, None]  # (n, 8, B, m, 2)
     dist = np.sqrt(diff[..., 0] ** 2 + diff[..., 1] ** 2)
-    margin = max(safety_distance - 2.0 * robot_radius, 0.0)
-    safe_d = np.where(stat, rad + robot_radius + margin, safety_distance)  # (n, B)
+    safe_d = safe_distances(rad, stat, safety_distance, robot_radius)  # (n, B)
     clearance = dist.min(axis=-1) - safe_d[:, None, :]  # (n, 8, B)
     clearance = np.where(vis[:, None, :], clearance, np.inf).min(axis=-1)  # (n, 8)
     return _mask_of(clearance)

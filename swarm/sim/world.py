@@ -98,6 +98,10 @@ class World:
         n = len(self._robots)
         self._v_cmd = np.zeros((n, 2))
         self._t_cmd = np.full(n, -math.inf)
+        self._stale = np.ones(n, dtype=bool)
+        self.cmd_timeouts = 0
+        """Times a robot's non-zero command went older than ``sim.cmd_timeout`` (the watchdog
+        braked it): a dead or frozen sender, or commands late by more than the timeout."""
         self.collisions = 0
         """Onsets of robot-robot and robot-obstacle contacts."""
         self.wall_contacts = 0
@@ -260,6 +264,9 @@ class World:
         zero = (0.0, 0.0, 0.0)
         for _ in range(n):
             stale = (self.time - self._t_cmd) > sim.cmd_timeout
+            moving = np.any(self._v_cmd != 0.0, axis=1)  # a stale zero command brakes nothing
+            self.cmd_timeouts += int(np.count_nonzero(stale & ~self._stale & moving))
+            self._stale = stale
             cmd = np.where(stale[:, None], 0.0, self._v_cmd)
             v = np.array([get_v(b)[0][:2] for b in bodies])
             v_new = velocity_loop_step(v, cmd, self._dt, robot.velocity_tau, robot.accel_limit)

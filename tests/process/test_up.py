@@ -66,6 +66,8 @@ def test_formation_run_is_clean_decentralised_and_robust(tmp_path: Path, endpoin
         subs = subscriptions(bus.session, bus.keys)
         for fid in ("f1", "f2", "f3"):
             assert subs[f"follower/{fid}"] == {bus.keys.sense(fid)}, subs
+        # The leader reads its own pose and its own local view (the safety filter).
+        assert subs["leader/leader"] == {bus.keys.pose("leader"), bus.keys.sense("leader")}
         # Malformed messages on the robots' keys: dropped and counted, without harm.
         garbage = [b"", b"\x00\x01not msgpack", json.dumps({"vx": 1e9}).encode()]
         bad = {
@@ -111,7 +113,7 @@ def test_robot_stops_when_its_follower_is_killed(tmp_path: Path, endpoint: str) 
         time.sleep(6.0)
         os.killpg(pids["follower/f1"], signal.SIGKILL)
         killed = time.monotonic()
-        # Command timeout 0.5 s, then the velocity loop (tau 0.15 s) brings it to rest.
+        # Command timeout 0.1 s, then the velocity loop (tau 0.15 s) brings it to rest.
         assert wait_for(lambda: speed() < 0.005, 3.0), "f1 kept moving after its follower died"
         stopped_after = time.monotonic() - killed
         time.sleep(1.0)

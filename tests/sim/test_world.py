@@ -76,13 +76,19 @@ def test_zero_command_does_not_drift_over_10_s() -> None:
 def test_command_timeout_stops_the_robot() -> None:
     with World(ARENA, SIM, {"a": (0.5, 1.0), "b": (1.5, 1.0)}) as world:
         assert not world.stopped_by_timeout("a")  # never commanded: zero command, no timeout
-        world.set_command("a", 0.3, 0.0, world.time)
+        for _ in range(20):  # 1 s of commands at 20 Hz: up to speed
+            world.set_command("a", 0.3, 0.0, world.time)
+            world.step(round(0.05 / world.dt))
+        assert world.states()["a"].vx == pytest.approx(0.3, abs=0.02)
+        world.set_command("a", 0.3, 0.0, world.time)  # the last command
         world.step(round(SIM.cmd_timeout / world.dt) - 1)
         assert not world.stopped_by_timeout("a")
+        assert world.cmd_timeouts == 0
         assert world.states()["a"].vx == pytest.approx(0.3, abs=0.02)
         world.step(round((5 * ROBOT.velocity_tau) / world.dt) + 1)
         s = world.states()["a"]
         assert world.stopped_by_timeout("a")
+        assert world.cmd_timeouts == 1  # one trip of the watchdog, counted once
         assert world.commanded_velocity("a") == (0.0, 0.0)
         # The loop decays exponentially after its accel-limited part: < 1 cm/s after 5 tau.
         assert math.hypot(s.vx, s.vy) < 0.01
@@ -92,6 +98,7 @@ def test_command_timeout_stops_the_robot() -> None:
         )  # what is left to coast
         assert math.hypot(world.states()["a"].vx, world.states()["a"].vy) < 1e-4
         assert not world.stopped_by_timeout("b")
+        assert world.cmd_timeouts == 1
 
 
 def test_a_stale_command_is_ignored() -> None:
