@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
 import secrets
 import sys
 import threading
 import time
+from collections.abc import Iterator
 
 import numpy as np
 
@@ -14,7 +16,7 @@ from swarm.bus import Bus
 from swarm.config import BusConfig, ConfigError
 from swarm.launch.roles import run_role
 from swarm.learn.apex import Actor, ActorConfig
-from swarm.learn.config import ActorSlot, TrainConfig, with_preset
+from swarm.learn.config import ActorSlot, TrainConfig, claim_slot, with_preset
 from swarm.learn.handshake import actor_terms, refusal_for, terms_text
 from swarm.learn.schedule import transition_budget
 from swarm.learn.setup import make_env
@@ -25,6 +27,38 @@ from swarm.runtime.status import StatusReporter
 
 MISFIT_WAIT_S = 10.0
 """How long an actor whose network does not fit the learner's waits for the learner's reason [s]."""
+
+
+CLAIM_SETTLE_S = 1.0
+"""An ``--auto-index`` actor waits this long after declaring its claim before it picks a slot,
+so that replicas started together see each other's claims [s]."""
+
+
+@contextlib.contextmanager
+def actor_bus(
+    bus_cfg: BusConfig, slot: ActorSlot, actors: int, instance: str, stop: threading.Event
+) -> Iterator[tuple[ActorSlot, Bus]]:
+    """The actor's open bus under its slot's id, and the slot.
+
+    With ``--auto-index`` the slot is claimed first: a short session declares
+    ``alive/claim/<instance>``, waits :data:`CLAIM_SETTLE_S`, reads the live actors and the other
+    claimants, takes :func:`~swarm.learn.config.claim_slot`'s slot, and goes only once the
+    actor's own token ``alive/actor/<id>`` is up. (Two processes that still pick one id are told
+    apart by the learner, which refuses the second; restarted, it claims again.)
+    """
+    if slot.auto_index:
+        with Bus(bus_cfg, "claim", instance) as probe:
+            stop.wait(CLAIM_SETTLE_S)
+            slot = claim_slot(instance, probe.live_ids("actor"), probe.live_ids("claim"), actors)
+            bus = Bus(bus_cfg, "actor", slot.id)
+            bus.open()
+    else:
+        bus = Bus(bus_cfg, "actor", slot.id)
+        bus.open()
+    try:
+        yield slot, bus
+    finally:
+        bus.close()
 
 
 def main(
@@ -41,30 +75,30 @@ def main(
     subscribed), and with ``--replay-ratio`` waits whenever it is ahead of the learner.
     """
     stop = stop if stop is not None else install_stop_flag()
-    cfg, index = with_preset(train), slot.index
-    if index >= cfg.actors:
-        raise ConfigError(f"--index must be in 0..{cfg.actors - 1}, got {index}")
+    cfg = with_preset(train)
+    if not slot.auto_index and slot.index >= cfg.actors:
+        raise ConfigError(f"--index must be in 0..{cfg.actors - 1}, got {slot.index}")
     if cfg.actor_nice and threading.current_thread() is threading.main_thread():
         os.nice(cfg.actor_nice)  # a process of its own: lower its priority below the learner
-    seed = cfg.seed * 1000 + index + 1
-    env = make_env(cfg, cfg.n_envs, seed, robot=robot)
-    actor = Actor(
-        env,
-        ActorConfig(
-            index=index,
-            n_actors=cfg.actors,
-            epsilon=cfg.epsilon,
-            n_step=cfg.n_step,
-            gamma=cfg.gamma,
-            batch_transitions=1024,
-        ),
-        seed=seed,
-    )
-    ident = slot.id
-    with Bus(bus_cfg, "actor", ident) as bus:
+    instance = secrets.token_hex(8)
+    with actor_bus(bus_cfg, slot, cfg.actors, instance, stop) as (slot, bus):
+        index, ident = slot.index, slot.id
+        seed = cfg.seed * 1000 + index + 1
+        env = make_env(cfg, cfg.n_envs, seed, robot=robot)
+        actor = Actor(
+            env,
+            ActorConfig(
+                index=index,
+                n_actors=cfg.actors,
+                epsilon=cfg.epsilon,
+                n_step=cfg.n_step,
+                gamma=cfg.gamma,
+                batch_transitions=1024,
+            ),
+            seed=seed,
+        )
         params = bus.latest(bus.keys.params(cfg.run), Params)
         out = bus.publisher(bus.keys.experience(cfg.run, ident), Experience, express=False)
-        instance = secrets.token_hex(8)
         misfit_since: float | None = None
         terms = terms_text(actor_terms(cfg, robot, env.observation_size))
         status = StatusReporter(bus)

@@ -1,4 +1,4 @@
-"""The ``swarm`` command line: up, agent, inspect, bench, plot.
+"""The ``swarm`` command line: up, compose, agent, inspect, bench, plot.
 
 Every option comes from a typed config dataclass (:mod:`swarm.config`); a bad value is a one-line
 error naming the option, with exit status 2.
@@ -58,6 +58,20 @@ def build_parser() -> argparse.ArgumentParser:
     for _, cls, prefix, exclude in UP_SECTIONS:
         add_arguments(up, cls, prefix, exclude)
 
+    comp = sub.add_parser("compose", help="write compose.yaml: swarm up's run as Docker services")
+    comp.add_argument("--config", help="JSON/YAML file, as for swarm up")
+    add_arguments(comp, UpConfig)
+    for _, cls, prefix, exclude in UP_SECTIONS:
+        add_arguments(comp, cls, prefix, exclude)
+    comp.add_argument("--actors", type=int, default=4, help="actor slots of the train profile")
+    comp.add_argument("--output", default="-", help="file to write (-: standard output)")
+
+    chaos = sub.add_parser("chaos", help="inject faults (kill, freeze, hostile input), a run each")
+    chaos.add_argument("--config", help="JSON/YAML file of each run's UpConfig, as for swarm up")
+    from swarm.launch.chaos import ChaosConfig
+
+    add_arguments(chaos, ChaosConfig)
+
     agent = sub.add_parser("agent", help="run one process of one role (place roles on machines)")
     roles = agent.add_subparsers(dest="role", required=True, parser_class=_Parser)
     for name, spec in ROLES.items():
@@ -91,6 +105,7 @@ def build_parser() -> argparse.ArgumentParser:
     ins.add_argument("--json", action="store_true", help="print JSON")
 
     _add_bench_parsers(sub)
+    _add_hosts_parser(sub)
 
     plot = sub.add_parser("plot", help="draw a run's paths and formation error from its --out")
     plot.add_argument("run", help="a run directory written by swarm up --out")
@@ -143,10 +158,10 @@ def _sections_from_file(path: str | None) -> dict[str, Any]:
     return load_file(path) if path else {}
 
 
-def _up(ns: argparse.Namespace) -> int:
+def _up_config(ns: argparse.Namespace) -> Any:
+    """The :class:`~swarm.launch.up.UpConfig` of ``swarm up``'s (or ``swarm compose``'s) options."""
     from swarm.launch.roles import config_section
-    from swarm.launch.up import UP_SECTIONS, UpConfig, run_up
-    from swarm.runtime.shutdown import install_stop_flag
+    from swarm.launch.up import UP_SECTIONS, UpConfig
 
     data = _sections_from_file(ns.config)
     nested = {
@@ -154,13 +169,45 @@ def _up(ns: argparse.Namespace) -> int:
     }
     top = {k: v for k, v in data.items() if k not in nested}
     base = from_mapping(UpConfig, top, "--config")
-    cfg = dataclasses.replace(from_args(UpConfig, ns, base=base), **nested)
+    return dataclasses.replace(from_args(UpConfig, ns, base=base), **nested)
+
+
+def _up(ns: argparse.Namespace) -> int:
+    from swarm.launch.up import run_up
+    from swarm.runtime.shutdown import install_stop_flag
+
+    cfg = _up_config(ns)
     stop = install_stop_flag()
     result = run_up(cfg, stop)
     print(up_summary(cfg.followers, result.metrics, str(result.out)))
     if result.exit_code:
         print(f"swarm up: error: {result.message}", file=sys.stderr)
     return result.exit_code
+
+
+def _compose(ns: argparse.Namespace) -> int:
+    from swarm.launch.compose import compose_yaml
+
+    if not 1 <= ns.actors <= 64:
+        raise UsageError(f"--actors must be in 1..64, got {ns.actors}")
+    text = compose_yaml(_up_config(ns), ns.actors)
+    if ns.output == "-":
+        sys.stdout.write(text)
+    else:
+        Path(ns.output).write_text(text)
+    return 0
+
+
+def _chaos(ns: argparse.Namespace) -> int:
+    from swarm.launch.chaos import ChaosConfig, run_chaos
+    from swarm.launch.up import UpConfig
+    from swarm.runtime.shutdown import install_stop_flag
+
+    cfg = from_args(ChaosConfig, ns)
+    up = from_mapping(UpConfig, _sections_from_file(ns.config), "--config")
+    code, _, out = run_chaos(cfg, up, install_stop_flag(), sys.stderr)
+    print(f"swarm chaos: report in {out / 'chaos.md'} and {out / 'chaos.json'}")
+    return code
 
 
 def up_summary(followers: int, m: dict[str, Any], out: str) -> str:
@@ -343,6 +390,40 @@ def _bench(ns: argparse.Namespace) -> int:
     return 0
 
 
+# ---- swarm hosts: one run's processes on several hosts (swarm/launch/hosts.py) ----
+
+
+def _add_hosts_parser(sub: Any) -> None:
+    hosts = sub.add_parser("hosts", help="run (or --print) a plan's processes on several hosts")
+    hosts.add_argument(
+        "plan", help="YAML/JSON plan: hosts, place, options (infra/hosts.example.yaml)"
+    )
+    hosts.add_argument("--print", action="store_true", help="print each process's command only")
+    hosts.add_argument("--out", default="", help="report directory (default: runs/hosts-<time>)")
+
+
+def _hosts(ns: argparse.Namespace) -> int:
+    from swarm.launch import hosts
+
+    plan = hosts.load_plan(ns.plan)
+    out = ns.out or str(hosts.default_out(plan))
+    if ns.print:
+        placed, _ = hosts.place(plan, out)
+        print(hosts.script(placed), end="")
+        return 0
+    from swarm.runtime.shutdown import install_stop_flag
+
+    code, metrics = hosts.run_hosts(plan, out, install_stop_flag())
+    if plan.run == "up":
+        print(up_summary(plan.options.followers, metrics, out))
+        if code:
+            print(f"swarm hosts: error: {metrics.get('message')}", file=sys.stderr)
+    return code
+
+
+# ---- end of swarm hosts ----
+
+
 def _plot(ns: argparse.Namespace) -> int:
     from swarm import formations
     from swarm.metrics import Recording
@@ -376,6 +457,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     logging.basicConfig(level=ns.log_level.upper(), format="%(asctime)s %(name)s: %(message)s")
     handlers: dict[str, Callable[[argparse.Namespace], int]] = {
         "up": _up,
+        "compose": _compose,
+        "chaos": _chaos,
         "agent": _agent,
         "inspect": _inspect,
         "calibrate": _calibrate,
@@ -383,6 +466,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         "train": _train,
         "eval": _eval,
         "plot": _plot,
+        "hosts": _hosts,
     }
     prog = f"swarm {ns.command}" + (f" {ns.role}" if ns.command == "agent" else "")
     try:

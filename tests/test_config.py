@@ -80,6 +80,8 @@ NON_DEFAULT: list[Any] = [
         kd=-0.5,
         max_speed=0.25,
         pose_timeout=0.75,
+        resume_nearest=False,
+        safety_gain=3.5,
     ),
     FollowerConfig(
         id="f9",
@@ -89,6 +91,7 @@ NON_DEFAULT: list[Any] = [
         reach_in=0.02,
         reach_out=0.4,
         sense_timeout=2.0,
+        brake_after=0.25,
         velocity_filter_tau=0.3,
         reach_model="r.safetensors",
         keep_model="k.safetensors",
@@ -102,6 +105,7 @@ NON_DEFAULT: list[Any] = [
         fleet="lab",
         max_clock_skew=0.25,
         max_message_age=30.0,
+        max_message_size=4 << 20,
     ),
     ArenaConfig(arena_width=3.5, arena_height=1.25, obstacles="1,1,0.1;2,1,0.2"),
     RobotSpec(

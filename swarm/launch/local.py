@@ -7,12 +7,22 @@ import json
 import os
 import threading
 import time
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
 from swarm.bus import Bus, BusError
 from swarm.config import BusConfig
 from swarm.launch.supervisor import Supervisor
+
+Wrap = Callable[[str, Sequence[str]], Sequence[str]]
+"""How a launcher starts each process: ``(name, local command line) -> the command line to run``
+(``swarm hosts`` puts ssh or ``ip netns exec`` in front; :func:`as_is` runs it here)."""
+
+
+def as_is(name: str, argv: Sequence[str]) -> Sequence[str]:
+    """The :data:`Wrap` that starts every process on this machine as planned."""
+    return argv
 
 
 def connect_endpoint(listen: str) -> str:

@@ -7,6 +7,7 @@ for metrics only and never reaches a controller) and writes nothing to the robot
 from __future__ import annotations
 
 import math
+import time
 from collections import deque
 from dataclasses import dataclass, field
 
@@ -24,6 +25,12 @@ class ProcessView:
 
     status: Status | None = None
     latency_ms: list[float] = field(default_factory=list)
+    last_status: float = -math.inf
+    """Arrival of the newest status [s, this process's wall clock]."""
+
+
+SIM_RESTART_S = 1.0
+"""A truth message this much older than the newest seen comes from a restarted simulator [s]."""
 
 
 class RunMonitor:
@@ -41,6 +48,15 @@ class RunMonitor:
         self.latest: dict[str, Truth] = {}
         self.processes: dict[str, ProcessView] = {}
         self.sim_time = 0.0
+        self.clock: list[tuple[float, float]] = []
+        """(send time [s, wall clock], simulator time [s]) of the leader's truth messages: maps
+        a wall-clock moment (a fault) to simulator time."""
+        self._sim_offset = 0.0
+        self.simulator_restarts = 0
+        """Times the simulator's clock started again from zero (a restarted simulator): the
+        monitor's simulator time (rows, :attr:`sim_time`) then continues from where it was."""
+        self.liveliness_log: list[tuple[float, str, bool]] = []
+        """(arrival [s, wall clock], "<role>/<id>", alive) of every liveliness change."""
         self._errors: dict[str, deque[float]] = {f: deque(maxlen=10) for f in formation.ids}
 
     @property
@@ -50,17 +66,46 @@ class RunMonitor:
 
     def poll(self) -> None:
         """Drain everything received since the last call."""
-        self._alive.poll()
+        now = time.time()
+        for key, up in self._alive.poll():
+            self.liveliness_log.append((now, process_of(key), up))
         for _, msg in self._truth.drain():
-            self.rows.append((msg.sim_time, msg.robot, msg.x, msg.y))
+            t = msg.sim_time + self._sim_offset
+            if t < self.sim_time - SIM_RESTART_S:
+                # A restarted simulator counts from zero again: keep the run's time axis going.
+                self._sim_offset = self.sim_time - msg.sim_time
+                self.simulator_restarts += 1
+                t = msg.sim_time + self._sim_offset
+            self.rows.append((t, msg.robot, msg.x, msg.y))
             self.latest[msg.robot] = msg
-            self.sim_time = max(self.sim_time, msg.sim_time)
+            self.sim_time = max(self.sim_time, t)
+            if msg.robot == self.leader:
+                self.clock.append((msg.t, t))
         for key, st in self._status.drain():
             view = self.processes.setdefault(process_of(key), ProcessView())
             view.status = st
             view.latency_ms.extend(st.latency_ms)
+            view.last_status = now
         for fid, err in self.current_errors().items():
             self._errors[fid].append(err)
+
+    def sim_time_at(self, wall: float) -> float | None:
+        """Simulator time [s] at wall-clock moment ``wall`` [s], interpolated between the
+        leader's truth messages; None before the first."""
+        if not self.clock:
+            return None
+        t = np.array([c[0] for c in self.clock])
+        sim = np.array([c[1] for c in self.clock])
+        return float(np.interp(wall, t, sim))
+
+    def silent(self, running: set[str], now: float, after: float) -> list[str]:
+        """Of the ``running`` processes that have reported, those whose newest status is older
+        than ``after`` [s] at ``now`` [s, wall clock]: frozen (SIGSTOP), starved or cut off."""
+        return sorted(
+            name
+            for name, v in self.processes.items()
+            if name in running and now - v.last_status > after
+        )
 
     def current_errors(self) -> dict[str, float]:
         """Each follower's formation error [m] from the newest ground truth."""

@@ -28,7 +28,9 @@ class Exit:
     signal_sent: str
     """Strongest signal the supervisor had to send: none, SIGINT, SIGTERM or SIGKILL."""
     unexpected: bool
-    """It exited before the supervisor asked it to."""
+    """It exited before the supervisor asked it to (its last run, after any restart)."""
+    restarts: int = 0
+    """How often the supervisor started it again after it died."""
 
 
 @dataclass
@@ -36,8 +38,11 @@ class _Child:
     name: str
     proc: subprocess.Popen[bytes]
     log: IO[bytes] | None
+    argv: tuple[str, ...]
+    env: dict[str, str] | None
     signal_sent: str = "none"
     unexpected: bool = False
+    restarts: int = 0
 
 
 class Supervisor:
@@ -61,16 +66,32 @@ class Supervisor:
         log: IO[bytes] | None = None
         if self._log_dir is not None:
             log = open(self._log_dir / f"{name.replace('/', '_')}.log", "wb")  # noqa: SIM115
-        proc = subprocess.Popen(
-            list(argv),
-            stdin=subprocess.DEVNULL,
-            stdout=log if log is not None else subprocess.DEVNULL,
-            stderr=subprocess.STDOUT if log is not None else subprocess.DEVNULL,
-            start_new_session=True,
-            env=env,
-        )
-        self._children[name] = _Child(name, proc, log)
+        proc = _spawn(argv, log, env)
+        self._children[name] = _Child(name, proc, log, tuple(argv), env)
         return proc.pid
+
+    def restart(self, name: str) -> int:
+        """Start process ``name`` again with its argv and environment (its log is appended to);
+        return the new pid. Only a process that has exited may be restarted.
+
+        Raises:
+            KeyError: for a name never started. ValueError: if it is still running.
+        """
+        c = self._children[name]
+        if c.proc.poll() is None:
+            raise ValueError(f"process {name} is still running")
+        if c.log is not None:
+            c.log.write(f"\n--- restarted by the supervisor ({c.restarts + 1}) ---\n".encode())
+            c.log.flush()
+        c.proc = _spawn(c.argv, c.log, c.env)
+        c.restarts += 1
+        c.unexpected = False
+        c.signal_sent = "none"
+        return c.proc.pid
+
+    def signal(self, name: str, sig: signal.Signals) -> None:
+        """Send ``sig`` to process ``name``'s group (fault injection; no escalation)."""
+        _signal_group(self._children[name].proc.pid, sig)
 
     def cpu_seconds(self) -> dict[str, float]:
         """CPU time (user + system) [s] used so far by each running child (Linux /proc)."""
@@ -84,6 +105,10 @@ class Supervisor:
                 continue
             out[name] = (int(fields[11]) + int(fields[12])) / tick
         return out
+
+    def running(self) -> set[str]:
+        """Names of the children that have not exited."""
+        return {n for n, c in self._children.items() if c.proc.poll() is None}
 
     def dead(self) -> list[tuple[str, int]]:
         """Processes that exited on their own since the last call: ``(name, returncode)``."""
@@ -127,8 +152,22 @@ class Supervisor:
             rc = c.proc.wait()
             if c.log is not None:
                 c.log.close()
-            exits.append(Exit(c.name, c.proc.pid, rc, c.signal_sent, c.unexpected))
+            exits.append(Exit(c.name, c.proc.pid, rc, c.signal_sent, c.unexpected, c.restarts))
         return exits
+
+
+def _spawn(
+    argv: Sequence[str], log: IO[bytes] | None, env: dict[str, str] | None
+) -> subprocess.Popen[bytes]:
+    """Fork+exec ``argv`` in a new session and process group, output into ``log``."""
+    return subprocess.Popen(
+        list(argv),
+        stdin=subprocess.DEVNULL,
+        stdout=log if log is not None else subprocess.DEVNULL,
+        stderr=subprocess.STDOUT if log is not None else subprocess.DEVNULL,
+        start_new_session=True,
+        env=env,
+    )
 
 
 def _signal_group(pid: int, sig: signal.Signals) -> None:

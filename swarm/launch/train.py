@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import Any, TextIO
 
 from swarm.config import BusConfig
-from swarm.launch.local import child_env, connect_endpoint, join_router, write_json
+from swarm.launch.local import Wrap, as_is, child_env, connect_endpoint, join_router, write_json
 from swarm.launch.roles import role_argv
 from swarm.launch.supervisor import Exit, Supervisor
 from swarm.learn.config import ActorSlot, TrainConfig
@@ -89,8 +89,13 @@ def run_train(
     listen: str = "tcp/127.0.0.1:7448",
     stop: threading.Event | None = None,
     console: TextIO | None = None,
+    wrap: Wrap | None = None,
 ) -> int:
-    """Run a whole training; return 0 when the learner finished and exported a model."""
+    """Run a whole training; return 0 when the learner finished and exported a model.
+
+    ``wrap``: how each process is started (:data:`~swarm.launch.local.Wrap`; default as is).
+    """
+    wrap = wrap if wrap is not None else as_is
     stop = stop if stop is not None else threading.Event()
     console = console if console is not None else sys.stderr
     out = Path(cfg.out_dir)
@@ -99,7 +104,7 @@ def run_train(
     sup = Supervisor(out / "logs")
     started = time.time()
     env = child_env()
-    sup.start(*procs[0], env=env)
+    sup.start(procs[0][0], wrap(*procs[0]), env=env)
     bus = join_router(BusConfig(mode="client", connect=(connect_endpoint(listen),)), sup, stop)
     if bus is None:
         sup.stop()
@@ -110,7 +115,7 @@ def run_train(
     with bus:
         statuses = bus.subscribe(bus.keys.status("learner", cfg.run), Status, capacity=16)
         for name, argv in procs[1:]:
-            sup.start(name, argv, env=env)
+            sup.start(name, wrap(name, argv), env=env)
         write_json(out / "processes.json", sup.pids)
         tty = console.isatty()
         last: dict[str, float] = {}

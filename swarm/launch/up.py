@@ -12,6 +12,7 @@ import dataclasses
 import sys
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TextIO
@@ -35,8 +36,9 @@ from swarm.config import (
     parse_obstacles,
     to_dict,
 )
-from swarm.launch.local import child_env, connect_endpoint, join_router, write_json
+from swarm.launch.local import Wrap, as_is, child_env, connect_endpoint, join_router, write_json
 from swarm.launch.monitor import RunMonitor
+from swarm.launch.restart import Restarter, RestartPolicy
 from swarm.launch.roles import role_argv
 from swarm.launch.supervisor import Exit, Supervisor
 from swarm.metrics import Recording, formation_metrics, latency_summary, sum_counter
@@ -76,6 +78,11 @@ class UpConfig:
         "a run with a collision, a wall contact, a follower that never reached its target or a "
         "simulator lost before the end fails (exit 1); false: report them, exit 0 (experiments)",
     )
+    restart: str = opt(
+        "no",
+        "restart a process that dies: no, or on-failure (non-zero exit or a signal; backoff "
+        "0.5 s doubling to 8 s, at most 5 restarts a minute), as systemd's Restart=",
+    )
     arena: ArenaConfig = field(default_factory=ArenaConfig)
     robot: RobotSpec = field(default_factory=RobotSpec)
     """Every robot of the run (the simulator's, the tracker's, the leader's, the followers')."""
@@ -98,6 +105,7 @@ class UpConfig:
             raise ConfigError(f"--duration must be positive, got {self.duration}")
         if self.camera not in ("truth", "synthetic"):
             raise ConfigError(f"--camera must be truth or synthetic, got {self.camera!r}")
+        RestartPolicy(self.restart)  # validates --restart
         if not self.listen.startswith(("tcp/", "udp/", "quic/", "tls/", "unixsock-stream/")):
             raise ConfigError(
                 f"--listen must be a Zenoh endpoint like tcp/127.0.0.1:7447: {self.listen!r}"
@@ -252,10 +260,42 @@ def render_config(cfg: UpConfig) -> RenderConfig:
     return cfg.render.seeded(cfg.seed)
 
 
+TickHook = Callable[[float, Supervisor, RunMonitor], None]
+"""Called about every 0.1 s of the run with (seconds since every process was up, the supervisor,
+the monitor): how ``swarm chaos`` injects its faults."""
+
+SILENT_AFTER_S = 3.0
+"""A running process without a status for this long is unresponsive (frozen, starved or cut
+off): a problem of the run [s]. Statuses come about once a second."""
+
+
+@dataclass
+class RunEvents:
+    """What happened to the processes during a run (times: seconds since all were up)."""
+
+    events: list[dict[str, Any]] = field(default_factory=list)
+    """``{"t_s", "process", "event": died|restarted|gave_up|silent|responsive, ...}``."""
+    silent_s: dict[str, float] = field(default_factory=dict)
+    """Longest time each process was unresponsive [s] (only those that ever were)."""
+
+    def add(self, t: float, process: str, event: str, **extra: Any) -> None:
+        self.events.append({"t_s": round(t, 3), "process": process, "event": event} | extra)
+
+
 def run_up(
-    cfg: UpConfig, stop: threading.Event | None = None, console: TextIO | None = None
+    cfg: UpConfig,
+    stop: threading.Event | None = None,
+    console: TextIO | None = None,
+    wrap: Wrap | None = None,
+    on_tick: TickHook | None = None,
 ) -> UpResult:
-    """Run a formation; stop at ``cfg.duration`` or when ``stop`` is set; write the reports."""
+    """Run a formation; stop at ``cfg.duration`` or when ``stop`` is set; write the reports.
+
+    ``wrap(name, argv)``: the command that starts process ``name`` whose local command line is
+    ``argv`` (``swarm hosts`` starts each through ssh or ``ip netns exec``); default: ``argv``.
+    ``on_tick`` (fault injection, ``swarm chaos``) is called about every 0.1 s of the run.
+    """
+    wrap = wrap if wrap is not None else as_is
     stop = stop if stop is not None else threading.Event()
     console = console if console is not None else sys.stderr
     out = Path(cfg.out) if cfg.out else Path("runs") / time.strftime("up-%Y%m%d-%H%M%S")
@@ -272,7 +312,7 @@ def run_up(
     sup = Supervisor(out / "logs")
     env = child_env()
     router, others = procs[0], procs[1:]
-    sup.start(router.name, router.argv, env)
+    sup.start(router.name, wrap(router.name, router.argv), env)
     monitor_cfg = BusConfig(mode="client", connect=(connect_endpoint(cfg.listen),), fleet=cfg.fleet)
     bus = join_router(monitor_cfg, sup, stop)
     if bus is None:
@@ -285,7 +325,7 @@ def run_up(
     with bus:
         monitor = RunMonitor(bus, form, cfg.leader.id)
         for p in others:
-            sup.start(p.name, p.argv, env)
+            sup.start(p.name, wrap(p.name, p.argv), env)
         names = {p.name for p in procs}
         timeout = cfg.start_timeout or 20.0 + 0.5 * cfg.followers
         deadline = time.monotonic() + timeout
@@ -305,8 +345,9 @@ def run_up(
         write_json(out / "processes.json", sup.pids)
         t_start = monitor.sim_time
         cpu_start, wall_start = sup.cpu_seconds(), time.monotonic()
+        events = RunEvents()
         if not message and not stop.is_set():
-            message = _run(cfg, monitor, sup, stop, console, out)
+            message = _run(cfg, monitor, sup, stop, console, out, events, on_tick)
         cpu = _cpu_cores(cpu_start, sup.cpu_seconds(), time.monotonic() - wall_start)
         robots_side = [p.name for p in reversed(others)]
         exits = sup.stop(robots_side)
@@ -323,6 +364,7 @@ def run_up(
         if not message:
             message = "; ".join(f"{e.name} exited with status {e.returncode}" for e in bad)
     metrics["interval"] = measured_interval(metrics, cfg.duration, interrupted=stop.is_set())
+    metrics["unresponsive_s"] = {k: round(v, 2) for k, v in events.silent_s.items()}
     problems = run_problems(metrics, interrupted=stop.is_set())
     metrics["problems"] = problems
     if problems:
@@ -330,6 +372,8 @@ def run_up(
         if cfg.strict:
             exit_code = 1
     metrics["processes"] = {e.name: dataclasses.asdict(e) for e in exits}
+    metrics["restarts"] = {e.name: e.restarts for e in exits if e.restarts}
+    metrics["process_events"] = events.events
     metrics["ok"] = not bad and not problems and not message
     metrics["message"] = message
     metrics["config"] = _config_dict(cfg)
@@ -370,7 +414,8 @@ def run_problems(metrics: dict[str, Any], interrupted: bool = False) -> list[str
     """What makes a run a failed run, one phrase each (empty: none).
 
     A collision, a wall contact, a follower that never reached its target (not counted when the
-    user stopped the run early) and a simulator lost before the end.
+    user stopped the run early), a simulator lost before the end, and a process that stayed
+    unresponsive (no status for :data:`SILENT_AFTER_S`) while running.
     """
     out: list[str] = []
     for key, what in (("collisions", "collision"), ("wall_contacts", "wall contact")):
@@ -384,6 +429,8 @@ def run_problems(metrics: dict[str, Any], interrupted: bool = False) -> list[str
     ended = (metrics.get("interval") or {}).get("ended_early")
     if ended and not interrupted:
         out.append(ended)
+    for name, secs in sorted((metrics.get("unresponsive_s") or {}).items()):
+        out.append(f"{name} unresponsive for {secs:.1f} s")
     return out
 
 
@@ -394,28 +441,81 @@ def _run(
     stop: threading.Event,
     console: TextIO,
     out: Path,
+    events: RunEvents,
+    on_tick: TickHook | None = None,
 ) -> str:
-    """The supervised run itself; returns an error message, or '' if it ended normally."""
-    end = time.monotonic() + cfg.duration
-    next_table = time.monotonic() + 1.0
+    """The supervised run itself; returns an error message, or '' if it ended normally.
+
+    A dead process never takes the others down: it is reported, restarted if ``cfg.restart``
+    says so, and the run goes on; one still dead at the end fails the run.
+    """
+    start = time.monotonic()
+    end = start + cfg.duration
+    next_table = start + 1.0
     tty = console.isatty()
-    deaths: list[str] = []
+    restarter = Restarter(RestartPolicy(cfg.restart))
+    deaths: dict[str, str] = {}
+    strangers: set[str] = set()
+    silent_since: dict[str, float] = {}
+
+    def say(text: str) -> None:
+        console.write(f"swarm up: {text}\n")
+        console.flush()
+
     while not stop.is_set() and time.monotonic() < end:
         time.sleep(0.1)
+        now = time.monotonic()
         monitor.poll()
+        if on_tick is not None:
+            on_tick(now - start, sup, monitor)
         for name, rc in sup.dead():
-            # A dead process never takes the others down: report it, run on, fail at the end.
-            deaths.append(_died([(name, rc)], out))
-            console.write(f"swarm up: {deaths[-1]}\n")
-            console.flush()
+            deaths[name] = _died([(name, rc)], out)
+            at = restarter.died(name, rc, now)
+            plan = f"; restarting in {at - now:.1f} s" if at is not None else ""
+            events.add(now - start, name, "died", returncode=rc)
+            if name in restarter.gave_up:
+                events.add(now - start, name, "gave_up")
+                plan = "; restart limit hit, not restarted"
+            say(deaths[name] + plan)
+        for name in restarter.due(now):
+            pid = sup.restart(name)
+            restarter.started(name, now)
+            deaths.pop(name, None)
+            events.add(now - start, name, "restarted", pid=pid)
+            write_json(out / "processes.json", sup.pids)
+            say(f"restarted {name} (pid {pid})")
+        running = sup.running()
+        for name in sorted((set(deaths) & monitor.alive) - running - strangers):
+            # Dead here, yet its token is back: someone started it by hand. It is not ours to
+            # stop at the end, so say so (once).
+            strangers.add(name)
+            deaths[name] += "; another process not started by swarm up took its place"
+            events.add(now - start, name, "rejoined_unsupervised")
+            say(f"{name} is back but was not started by swarm up: it will not be stopped")
+        wall = time.time()
+        quiet = set(monitor.silent(running, wall, SILENT_AFTER_S))
+        for name in quiet - set(silent_since):
+            silent_since[name] = wall - SILENT_AFTER_S
+            events.add(now - start, name, "silent")
+            say(f"{name} is unresponsive: no status for {SILENT_AFTER_S:.0f} s")
+        for name in set(silent_since) - quiet:
+            _end_silence(events, name, wall - silent_since.pop(name), now - start)
         if not cfg.quiet and time.monotonic() >= next_table:
             next_table += 1.0 if tty else 5.0
             left = max(0.0, end - time.monotonic())
-            head = f"swarm up: {cfg.followers} followers, {left:5.1f} s left"
-            text = f"{head}\n{monitor.table()}\n"
+            head = f"{cfg.followers} followers, {left:5.1f} s left"
+            text = f"swarm up: {head}\n{monitor.table()}\n"
             console.write(("\x1b[H\x1b[2J" + text) if tty else text)
             console.flush()
-    return "; ".join(deaths)
+    wall, now = time.time(), time.monotonic()
+    for name, since in silent_since.items():
+        _end_silence(events, name, wall - since, now - start)
+    return "; ".join(deaths[n] for n in sorted(deaths))
+
+
+def _end_silence(events: RunEvents, name: str, secs: float, t: float) -> None:
+    events.silent_s[name] = max(events.silent_s.get(name, 0.0), secs)
+    events.add(t, name, "responsive", silent_s=round(secs, 2))
 
 
 def _cpu_cores(
@@ -445,6 +545,9 @@ def _metrics(
     m.update(
         collisions=int(sim.get("collisions", 0)) if sim else None,
         wall_contacts=int(sim.get("wall_contacts", 0)) if sim else None,
+        cmd_timeouts=int(sim.get("cmd_timeouts", 0)) if sim else None,
+        brake_ticks=sum_counter(counters, "brake_ticks", ("follower",)),
+        leader_filtered_ticks=sum_counter(counters, "safety_filtered_ticks", ("leader",)),
         ticks=sum_counter(counters, "ticks", ("follower",)),
         missed_ticks=sum_counter(counters, "missed_ticks", ("follower",)),
         leader_ticks=sum_counter(counters, "ticks", ("leader",)),

@@ -7,7 +7,7 @@ reproduced with ``swarm train --config CARD`` (the card's ``train`` section).
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -174,6 +174,11 @@ class ActorSlot:
     """Which of a run's actors this process is."""
 
     index: int = opt(0, "this actor's index, 0..actors-1 (its epsilon and seed follow from it)")
+    auto_index: bool = opt(
+        False,
+        "instead of --index, take the lowest index no live actor holds (replicas started by one "
+        "command, e.g. docker compose --scale actor=N)",
+    )
 
     def __post_init__(self) -> None:
         if isinstance(self.index, bool) or self.index < 0:
@@ -183,6 +188,35 @@ class ActorSlot:
     def id(self) -> str:
         """This actor's process id (its experience key and status name): ``actor<index>``."""
         return f"actor{self.index}"
+
+
+def claim_slot(
+    instance: str, live: Iterable[str], claimants: Iterable[str], actors: int
+) -> ActorSlot:
+    """The slot an ``--auto-index`` actor takes (pure).
+
+    Args:
+        instance: this process's claim id (random hex, unique per process).
+        live: ids of the live actor processes (``actor<i>``; other ids are ignored).
+        claimants: claim ids of the processes claiming a slot now, this one's included.
+        actors: the run's number of actors.
+
+    The free indices are those no live actor holds, lowest first; of the claimants that see
+    each other, the one with the k-th smallest claim id takes the k-th free index, so replicas
+    started together take distinct slots.
+
+    Raises:
+        ConfigError: no free slot is left for this claimant.
+    """
+    taken = set(live)
+    free = [i for i in range(actors) if ActorSlot(index=i).id not in taken]
+    rank = sum(1 for c in set(claimants) if c < instance)
+    if rank >= len(free):
+        raise ConfigError(
+            f"--auto-index: no free actor slot: {actors - len(free)} of --actors {actors} are "
+            f"live and {rank} other actors are claiming one"
+        )
+    return ActorSlot(index=free[rank])
 
 
 LEGACY_TRAIN_KEYS = {"tau": "polyak"}

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import signal
 import sys
 import time
 
@@ -90,3 +91,30 @@ def test_cpu_seconds_of_a_busy_and_an_idle_child(tmp_path) -> None:
         assert after["t/idle"] - before["t/idle"] < 0.1
     finally:
         sup.stop(sigint_timeout=1.0)
+
+
+def test_a_killed_child_is_restarted_with_its_command_and_counted(tmp_path) -> None:
+    sup = Supervisor(tmp_path)
+    pid = _start_ready(sup, "t/one", POLITE, tmp_path)
+    sup.signal("t/one", signal.SIGKILL)
+    deadline = time.monotonic() + 10
+    dead: list[tuple[str, int]] = []
+    while not dead and time.monotonic() < deadline:
+        dead = sup.dead()
+        time.sleep(0.02)
+    assert dead == [("t/one", -9)] and sup.running() == set()
+    new = sup.restart("t/one")
+    assert new != pid and sup.pids == {"t/one": new} and sup.running() == {"t/one"}
+    log = tmp_path / "t_one.log"
+    deadline = time.monotonic() + 10
+    while log.read_bytes().count(b"READY") < 2 and time.monotonic() < deadline:
+        time.sleep(0.02)
+    assert log.read_bytes().count(b"READY") == 2  # both runs' output, one log
+    assert b"restarted by the supervisor (1)" in log.read_bytes()
+    try:
+        sup.restart("t/one")
+        raise AssertionError("restarted a running child")
+    except ValueError as exc:
+        assert "still running" in str(exc)
+    (exit_,) = sup.stop(sigint_timeout=2.0)
+    assert exit_.restarts == 1 and not exit_.unexpected and exit_.signal_sent == "SIGINT"

@@ -87,3 +87,66 @@ def test_a_wheel_install_runs_the_learned_policies(tmp_path: Path, endpoint: str
     assert metrics["config"]["follower"]["policy"] == "dqn"
     assert metrics["config"]["follower"]["reach_model"] == ""  # the shipped ones
     assert not metrics["processes"]["follower/f1"]["unexpected"]
+
+
+def dockerfile_pip_steps(extras: str) -> list[list[str]]:
+    """The Dockerfile's ``pip install`` commands for build argument EXTRAS=``extras``, in order
+    (its ``if [ -n "$EXTRAS" ]`` step only when ``extras`` is set)."""
+    import shlex
+
+    text = (REPO / "infra" / "Dockerfile").read_text()
+    run = text[text.index("RUN set -e;") :].split("\nWORKDIR", 1)[0].replace("\\\n", " ")
+    steps = []
+    for part in run.split(";"):
+        part = part.strip()
+        if part.startswith("then "):
+            if not extras:
+                continue
+            part = part.removeprefix("then ").strip()
+        if part.startswith("pip install"):
+            steps.append(shlex.split(part.replace("$EXTRAS", extras)))
+    return steps
+
+
+@pytest.mark.slow
+def test_the_train_image_installs_the_cpu_torch_and_keeps_it(tmp_path: Path) -> None:
+    # The train image's steps (EXTRAS=[train]) in a fresh venv: torch alone without its
+    # dependencies, then swarm[train]. The CPU index (--index-url "$TORCH_INDEX") is left out:
+    # this machine's pip configuration finds torch 2.13.0+cpu on disk. The second step is a dry
+    # run (its resolution: a real install of every dependency would take minutes).
+    steps = dockerfile_pip_steps("[train]")
+    assert len(steps) == 2
+    assert [step[-1] for step in dockerfile_pip_steps("")] == ["."]  # the robots' image
+    torch_step, swarm_step = steps
+    assert torch_step[torch_step.index("--index-url") + 1] == "$TORCH_INDEX"
+    assert "--no-deps" in torch_step and torch_step[-1] == "torch"
+    assert swarm_step[-1] == ".[train]"
+    src = tmp_path / "src"
+    src.mkdir()
+    for name in dockerfile_sources():
+        if (REPO / name).is_dir():
+            ignore = shutil.ignore_patterns("__pycache__", "*.pyc")
+            shutil.copytree(REPO / name, src / name, ignore=ignore)
+        else:
+            shutil.copy2(REPO / name, src / name)
+    venv = tmp_path / "venv"
+    run([sys.executable, "-m", "venv", "--without-pip", str(venv)], tmp_path, 60)
+    pip = [sys.executable, "-m", "pip", "--python", str(venv / "bin" / "python")]
+    i = torch_step.index("--index-url")
+    run([*pip, *torch_step[1:i], *torch_step[i + 2 :], "-q"], src, 300)
+    probe = "import importlib.metadata as m; print(m.version('torch'))"
+    torch = run([str(venv / "bin" / "python"), "-c", probe], src, 30).stdout.strip()
+    assert torch.split("+")[0] == "2.13.0", torch
+    report = tmp_path / "report.json"
+    run([*pip, *swarm_step[1:], "-q", "--dry-run", "--report", str(report)], src, 300)
+    install = {
+        r["metadata"]["name"].lower(): r["metadata"]["version"]
+        for r in json.loads(report.read_text())["install"]
+    }
+    assert "torch" not in install, install  # the CPU build already satisfies the pin
+    assert not [n for n in install if n.startswith("nvidia")], install  # no CUDA
+    lines = (REPO / "constraints.txt").read_text().splitlines()
+    pins = dict(line.lower().split("==") for line in lines if "==" in line)
+    for name in ("tensorboard", "sympy", "networkx", "filelock", "numpy", "eclipse-zenoh"):
+        assert install.get(name) == pins[name], name
+    assert install["swarm"] == "0.1.0"

@@ -1,0 +1,426 @@
+"""``swarm chaos``: inject one fault per formation run and measure how the fleet survives it.
+
+Each fault runs its own ``swarm up`` (the same plan, ``--restart on-failure``) and strikes
+``at`` seconds after every process is up:
+
+- ``kill:<role>``: SIGKILL of one process of the role (``follower`` is f1); the supervisor
+  restarts it with its backoff, so the outage is the backoff plus the process's start-up;
+- ``stop:<role>``: SIGSTOP, then SIGCONT ``outage`` seconds later (a frozen process);
+- ``future:sense``: 0.3 s of well-formed ``sense/f1`` messages stamped a day ahead (half with
+  the header's send time ahead too);
+- ``oversize:cmd``: five 50 MB payloads on ``cmd/f1`` (memory of the router and the
+  simulator is read before and after).
+
+Per fault, from ground truth (the simulator's, which no controller reads) and the run's report:
+when the rest noticed (the process's liveliness token lost, or it went unresponsive), when every
+affected robot was below :data:`STOPPED_MPS`, when the process was back and every affected robot
+moved again, collisions, and what was lost. Times are seconds from the fault; simulator time
+maps to wall time through the leader's truth messages (same host, or NTP).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import signal
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, TextIO
+
+import numpy as np
+
+from swarm.bus import Bus
+from swarm.config import BusConfig, ConfigError, opt
+from swarm.launch.local import connect_endpoint, write_json
+from swarm.launch.monitor import RunMonitor
+from swarm.launch.supervisor import Supervisor
+from swarm.launch.up import UpConfig, UpResult, run_up
+from swarm.messages import Sense, encode, entry
+from swarm.metrics import Recording
+
+STOPPED_MPS = 0.005
+"""A robot slower than this is stopped [m/s] (the issue's goal: within 0.6 s of a fault)."""
+
+MOVING_MPS = 0.02
+"""A robot faster than this is moving again (control restored) [m/s]."""
+
+STOP_GOAL_S = 0.6
+"""Goal: every affected robot stopped this soon after the fault [s]."""
+
+RECOVERY_GOAL_S = 3.0
+"""Goal: every affected robot moving again this soon after the process is back [s]."""
+
+ROLES = ("follower", "leader", "tracker", "simulator", "router")
+KINDS = ("kill", "stop")
+HOSTILE = ("future:sense", "oversize:cmd")
+DEFAULT_FAULTS = (
+    *(f"{k}:{r}" for r in ROLES for k in KINDS if (k, r) != ("stop", "router")),
+    *HOSTILE,
+)
+"""Every fault, in the order they run (a frozen router is a cut network: left to netns)."""
+
+
+@dataclass(frozen=True)
+class ChaosConfig:
+    """The fault suite."""
+
+    faults: tuple[str, ...] = opt(DEFAULT_FAULTS, "faults to inject, one run each")
+    followers: int = opt(3, "followers of each run")
+    at: float = opt(12.0, "inject the fault this long after every process is up [s]")
+    outage: float = opt(5.0, "a stopped process is continued after this long [s]")
+    after: float = opt(10.0, "run on this long after the fault's return [s]")
+    seed: int = opt(0, "seed of each run (start positions)")
+    out: str = opt("", "report directory (default: runs/chaos-<time>)")
+    listen: str = opt("tcp/127.0.0.1:7447", "endpoint of each run's Zenoh router")
+
+    def __post_init__(self) -> None:
+        for f in self.faults:
+            kind, _, role = f.partition(":")
+            if f not in HOSTILE and (kind not in KINDS or role not in ROLES):
+                raise ConfigError(
+                    f"--faults: unknown fault {f!r}; known: {', '.join(DEFAULT_FAULTS)}"
+                )
+        for name in ("at", "outage", "after"):
+            if not (math.isfinite(getattr(self, name)) and getattr(self, name) > 0):
+                raise ConfigError(f"--{name} must be positive")
+        if self.at < 8.0:
+            raise ConfigError("--at must be >= 8 s (every follower must have reached first)")
+
+
+def process_name(role: str) -> str:
+    """The ``"<role>/<id>"`` a fault on ``role`` strikes in a ``swarm up`` run."""
+    return {
+        "follower": "follower/f1",
+        "leader": "leader/leader",
+        "tracker": "tracker/tracker",
+        "simulator": "simulator/sim",
+        "router": "router/router",
+    }[role]
+
+
+def affected_robots(fault: str, followers: int) -> list[str]:
+    """The robots that must stop after ``fault``: the faulted robot, or every robot when the
+    tracker or the router is lost (no sensing, no commands); none for the simulator (the world
+    itself stops) and for hostile messages (nothing should stop)."""
+    role = fault.partition(":")[2]
+    if fault in HOSTILE or role == "simulator":
+        return []
+    if role == "follower":
+        return ["f1"]
+    if role == "leader":
+        return ["leader"]
+    return ["leader", *(f"f{i}" for i in range(1, followers + 1))]
+
+
+def _rss_mib(pid: int) -> float | None:
+    try:
+        with open(f"/proc/{pid}/status") as f:
+            for line in f:
+                if line.startswith("VmRSS:"):
+                    return int(line.split()[1]) / 1024.0
+    except OSError:
+        return None
+    return None
+
+
+@dataclass
+class Injector:
+    """The ``on_tick`` hook of one fault's run: strikes at ``at``, returns after ``outage``."""
+
+    fault: str
+    at: float
+    outage: float
+    bus_cfg: BusConfig
+    fired_wall: float | None = None
+    fired_elapsed: float | None = None
+    returned_elapsed: float | None = None
+    returned_wall: float | None = None
+    rss_mib: dict[str, dict[str, float | None]] = field(default_factory=dict)
+    sent: int = 0
+    monitor: RunMonitor | None = None
+
+    def __call__(self, elapsed: float, sup: Supervisor, monitor: RunMonitor) -> None:
+        self.monitor = monitor
+        kind, _, role = self.fault.partition(":")
+        if self.fired_wall is None and elapsed >= self.at:
+            self.fired_wall, self.fired_elapsed = time.time(), elapsed
+            if kind == "kill":
+                sup.signal(process_name(role), signal.SIGKILL)
+            elif kind == "stop":
+                sup.signal(process_name(role), signal.SIGSTOP)
+            else:
+                self._hostile(sup)
+            return
+        if self.fired_elapsed is None or self.returned_elapsed is not None:
+            return
+        if kind == "stop" and elapsed >= self.fired_elapsed + self.outage:
+            sup.signal(process_name(role), signal.SIGCONT)
+            self.returned_elapsed, self.returned_wall = elapsed, time.time()
+        elif kind == "kill" and process_name(role) in sup.running():
+            self.returned_elapsed, self.returned_wall = elapsed, time.time()
+        elif kind not in KINDS and elapsed >= self.fired_elapsed + 1.0:
+            self.rss_mib["after"] = _rss_of(sup)
+            self.returned_elapsed, self.returned_wall = elapsed, time.time()
+
+    def _hostile(self, sup: Supervisor) -> None:
+        self.rss_mib["before"] = _rss_of(sup)
+        with Bus(self.bus_cfg, "chaos", "injector") as bus:
+            if self.fault == "future:sense":
+                key = bus.keys.sense("f1")
+                end = time.monotonic() + 0.3
+                while time.monotonic() < end:
+                    now = time.time()
+                    head = now + 86400.0 if self.sent % 2 else now
+                    e = entry("leader", 0.0, 0.3, leader=True)
+                    ahead = now + 86400.0
+                    msg = Sense(seq=self.sent, t=head, robot="f1", stamp=ahead, entries=(e,))
+                    bus.session.put(key, encode(msg))
+                    self.sent += 1
+                    time.sleep(0.01)
+            else:
+                key = bus.keys.cmd("f1")
+                blob = b"\x00" * (50 << 20)
+                for _ in range(5):
+                    bus.session.put(key, blob)
+                    self.sent += 1
+                del blob
+
+
+def _rss_of(sup: Supervisor) -> dict[str, float | None]:
+    """Resident memory [MiB] of the router and the simulator."""
+    pids = sup.pids
+    return {n: _rss_mib(pids[n]) for n in ("router/router", "simulator/sim")}
+
+
+def _speeds(rec: Recording, robot: str) -> tuple[np.ndarray, np.ndarray]:
+    """(times [s], speeds [m/s]) of ``robot`` from ground-truth positions (finite differences)."""
+    i = rec.robots.index(robot)
+    p = rec.positions[:, i]
+    ok = np.all(np.isfinite(p), axis=1)
+    t, p = rec.times[ok], p[ok]
+    if len(t) < 2:
+        return np.zeros(0), np.zeros(0)
+    dt = np.diff(t)
+    v = np.hypot(*np.diff(p, axis=0).T) / np.where(dt > 0, dt, np.inf)
+    return t[1:], v
+
+
+def stop_time(t: np.ndarray, v: np.ndarray, t_fault: float, t_until: float) -> float | None:
+    """Seconds from ``t_fault`` until the speed ``v`` went below :data:`STOPPED_MPS` and stayed
+    there up to ``t_until`` (simulator seconds); None if it never did."""
+    window = (t > t_fault) & (t <= t_until)
+    tw, vw = t[window], v[window]
+    if len(tw) == 0:
+        return None
+    moving = np.nonzero(vw >= STOPPED_MPS)[0]
+    if len(moving) == 0:
+        return float(tw[0] - t_fault)
+    last = moving[-1]
+    if last + 1 >= len(tw):
+        return None
+    return float(tw[last + 1] - t_fault)
+
+
+def moving_again(t: np.ndarray, v: np.ndarray, t_back: float) -> float | None:
+    """Seconds from ``t_back`` until the speed first exceeded :data:`MOVING_MPS`."""
+    later = np.nonzero((t > t_back) & (v > MOVING_MPS))[0]
+    return None if len(later) == 0 else float(t[later[0]] - t_back)
+
+
+def _moved(rec: Recording, robot: str, t0: float, t1: float) -> float | None:
+    """Distance [m] between ``robot``'s last position at or before ``t0`` and its first at or
+    after ``t1`` (what it moved while the monitor could not see it)."""
+    i = rec.robots.index(robot)
+    ok = np.all(np.isfinite(rec.positions[:, i]), axis=1)
+    t, p = rec.times[ok], rec.positions[ok, i]
+    before, after = np.nonzero(t <= t0)[0], np.nonzero(t >= t1)[0]
+    if len(before) == 0 or len(after) == 0:
+        return None
+    return float(np.linalg.norm(p[after[0]] - p[before[-1]]))
+
+
+def fault_row(fault: str, inj: Injector, result: UpResult, followers: int) -> dict[str, Any]:
+    """One row of the report: what ``fault`` did, measured from the run ``result``."""
+    kind, _, role = fault.partition(":")
+    m = result.metrics
+    row: dict[str, Any] = {"fault": fault, "ok": False}
+    mon = inj.monitor
+    if inj.fired_wall is None or mon is None or inj.fired_elapsed is None:
+        row["lost"] = [f"the fault was never injected: {m.get('message', '')}"]
+        return row
+    rec = Recording.load(result.out / "truth.npz")
+    t_fault = mon.sim_time_at(inj.fired_wall)
+    t_back = mon.sim_time_at(inj.returned_wall) if inj.returned_wall is not None else None
+    end = float(rec.times[-1]) if len(rec.times) else 0.0
+    name = process_name(role) if role in ROLES else None
+    # Noticed: the liveliness token lost, or the run's monitor found it unresponsive.
+    noticed = None
+    if name is not None:
+        log = mon.liveliness_log
+        lost = [w for w, n, up in log if n == name and not up and w >= inj.fired_wall]
+        silent = [
+            e["t_s"]
+            for e in m.get("process_events", [])
+            if e["process"] == name
+            and e["event"] in ("silent", "died")
+            and e["t_s"] >= inj.fired_elapsed
+        ]
+        cands = [w - inj.fired_wall for w in lost[:1]] + [s - inj.fired_elapsed for s in silent[:1]]
+        noticed = min(cands) if cands else None
+    stops: dict[str, float | None] = {}
+    moved: dict[str, float | None] = {}
+    again: dict[str, float | None] = {}
+    for robot in affected_robots(fault, followers):
+        t, v = _speeds(rec, robot)
+        until = t_back if t_back is not None else end
+        if role == "router" and t_fault is not None and t_back is not None:
+            moved[robot] = _moved(rec, robot, t_fault, t_back)  # truth travels the router too
+        elif t_fault is not None:
+            stops[robot] = stop_time(t, v, t_fault, until)
+        if t_back is not None:
+            again[robot] = moving_again(t, v, t_back)
+    row.update(
+        noticed_s=noticed,
+        stop_s=stops,
+        moved_during_outage_m=moved,
+        back_after_s=(
+            None if inj.returned_elapsed is None else inj.returned_elapsed - inj.fired_elapsed
+        ),
+        moving_again_s=again,
+        collisions=m.get("collisions"),
+        wall_contacts=m.get("wall_contacts"),
+        restarts=m.get("restarts", {}),
+        dropped_messages=m.get("dropped_messages"),
+        rss_mib=inj.rss_mib,
+        sent=inj.sent,
+    )
+    worst_stop = max((s for s in stops.values() if s is not None), default=None)
+    never = sorted(r for r, s in stops.items() if s is None)
+    lost_list: list[str] = []
+    if never:
+        lost_list.append(f"never stopped: {', '.join(never)}")
+    stuck = sorted(r for r, a in again.items() if a is None)
+    if stuck:
+        lost_list.append(f"never moved again: {', '.join(stuck)}")
+    if m.get("collisions"):
+        lost_list.append(f"{m['collisions']} collision(s)")
+    if m.get("wall_contacts"):
+        lost_list.append(f"{m['wall_contacts']} wall contact(s)")
+    dead = [n for n, e in m.get("processes", {}).items() if e.get("unexpected")]
+    if dead:
+        lost_list.append(f"dead at the end: {', '.join(sorted(dead))}")
+    if role == "simulator" and kind == "kill":
+        row["note"] = "the world's state: the restarted simulator respawns every robot"
+    reach = m.get("reach_time_s") or {}
+    unreached = sorted(f for f, t in reach.items() if t is None)
+    if unreached:
+        lost_list.append(f"never reached: {', '.join(unreached)}")
+    if fault == "oversize:cmd":
+        before, after = inj.rss_mib.get("before", {}), inj.rss_mib.get("after", {})
+        for n in before:
+            b, a = before.get(n), after.get(n)
+            if b is not None and a is not None and a > b + 20.0:
+                lost_list.append(f"{n} memory grew {a - b:.0f} MiB")
+    slowest_back = max((a for a in again.values() if a is not None), default=None)
+    row.update(
+        worst_stop_s=worst_stop,
+        worst_moving_again_s=slowest_back,
+        lost=lost_list,
+    )
+    row["ok"] = (
+        not lost_list
+        and (worst_stop is None or worst_stop <= STOP_GOAL_S)
+        and (slowest_back is None or slowest_back <= RECOVERY_GOAL_S)
+    )
+    row["run"] = str(result.out)
+    return row
+
+
+def run_chaos(
+    cfg: ChaosConfig,
+    up: UpConfig,
+    stop: threading.Event | None = None,
+    console: TextIO | None = None,
+) -> tuple[int, list[dict[str, Any]], Path]:
+    """Run every fault of ``cfg`` (one ``swarm up`` each, from ``up``); write ``chaos.json``
+    and ``chaos.md`` into ``cfg.out``; return (exit code, rows, report directory)."""
+    stop = stop if stop is not None else threading.Event()
+    out = Path(cfg.out) if cfg.out else Path("runs") / time.strftime("chaos-%Y%m%d-%H%M%S")
+    out.mkdir(parents=True, exist_ok=True)
+    rows: list[dict[str, Any]] = []
+    for fault in cfg.faults:
+        if stop.is_set():
+            break
+        duration = cfg.at + cfg.outage + cfg.after
+        run_cfg = dataclasses.replace(
+            up,
+            followers=cfg.followers,
+            duration=duration,
+            seed=cfg.seed,
+            listen=cfg.listen,
+            restart="on-failure",
+            strict=False,
+            quiet=True,
+            out=str(out / fault.replace(":", "-")),
+        )
+        bus_cfg = BusConfig(connect=(connect_endpoint(cfg.listen),), fleet=run_cfg.fleet)
+        inj = Injector(fault, cfg.at, cfg.outage, bus_cfg)
+        if console is not None:
+            console.write(f"swarm chaos: {fault} ...\n")
+            console.flush()
+        result = run_up(run_cfg, stop=stop, console=console, on_tick=inj)
+        row = fault_row(fault, inj, result, cfg.followers)
+        rows.append(row)
+        if console is not None:
+            console.write(f"swarm chaos: {summary_line(row)}\n")
+            console.flush()
+    write_json(out / "chaos.json", {"config": dataclasses.asdict(cfg), "faults": rows})
+    (out / "chaos.md").write_text(markdown(rows, cfg))
+    code = 0 if rows and all(r["ok"] for r in rows) and len(rows) == len(cfg.faults) else 1
+    return code, rows, out
+
+
+def _s(x: float | None) -> str:
+    return "-" if x is None else f"{x:.2f}"
+
+
+def summary_line(row: dict[str, Any]) -> str:
+    """One line per fault for the console."""
+    return (
+        f"{row['fault']}: {'ok' if row['ok'] else 'FAILED'}, noticed {_s(row.get('noticed_s'))} s,"
+        f" stopped {_s(row.get('worst_stop_s'))} s, moving again"
+        f" {_s(row.get('worst_moving_again_s'))} s after return, collisions"
+        f" {row.get('collisions')}; lost: {'; '.join(row.get('lost', [])) or 'nothing'}"
+    )
+
+
+def markdown(rows: list[dict[str, Any]], cfg: ChaosConfig) -> str:
+    """The report as a markdown table."""
+    lines = [
+        f"Faults at {cfg.at:g} s, {cfg.followers} followers, outage of a stopped process"
+        f" {cfg.outage:g} s. Times in seconds from the fault (stop) or from the return (moving).",
+        "",
+        "| fault | noticed | stopped (every affected robot) | back after | moving again |"
+        " collisions | lost | ok |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    for r in rows:
+        stops = r.get("stop_s") or {}
+        moved = r.get("moved_during_outage_m") or {}
+        if stops:
+            n = len(stops)
+            stop = f"{_s(r.get('worst_stop_s'))} ({n} robot{'s' if n > 1 else ''})"
+        elif moved:
+            worst = max((m for m in moved.values() if m is not None), default=None)
+            stop = f"not visible; moved <= {_s(worst)} m"
+        else:
+            stop = "n/a"
+        lost = "; ".join(r.get("lost", [])) or "nothing"
+        lines.append(
+            f"| {r['fault']} | {_s(r.get('noticed_s'))} | {stop} | {_s(r.get('back_after_s'))} |"
+            f" {_s(r.get('worst_moving_again_s'))} | {r.get('collisions')} | {lost} |"
+            f" {'yes' if r['ok'] else 'no'} |"
+        )
+    return "\n".join(lines) + "\n"
