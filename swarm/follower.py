@@ -26,7 +26,8 @@ that arrived and then :meth:`FollowerController.decide`. The controller
   for an action.
 
 Braking: no sense message accepted for ``brake_after`` (measured from its *arrival*, so a
-constant sensing latency does not count): the command is zero at once, while the mode, the
+constant sensing latency does not count; the arrival is the send time clipped to the interval
+since the previous tick, :func:`~swarm.runtime.loop.arrival_time`): the command is zero at once, while the mode, the
 estimates and the policies are kept, so the next message resumes where it left off.
 
 Lost: no accepted sense message yet, the newest one is older than ``sense_timeout`` (measured
@@ -52,6 +53,7 @@ from swarm.geometry import action_velocity, from_polar
 from swarm.messages import Sense
 from swarm.policy.base import FloatArray, Observation, Policy, PolicyMode, build_observation
 from swarm.robot import RobotSpec
+from swarm.runtime.loop import arrival_time
 
 FollowerMode = Literal["reach", "keep", "lost"]
 
@@ -188,6 +190,7 @@ class FollowerController:
         self.mode: FollowerMode = "lost"
         self._latest: _Snapshot | None = None
         self._ref_velocity: FloatArray | None = None
+        self._last_tick: float | None = None
 
     # ---------------------------------------------------------------------------------------
     # Input
@@ -249,7 +252,7 @@ class FollowerController:
             static.append(e.obstacle)
         return _Snapshot(
             stamp=sense.stamp,
-            arrival=now,
+            arrival=arrival_time(sense.t, now, self._last_tick),
             reference=reference,
             bodies=np.array(vecs, dtype=np.float64).reshape(-1, 2),
             radii=np.array(radii, dtype=np.float64),
@@ -342,6 +345,7 @@ class FollowerController:
         The command is fed to the own-velocity model.
         """
         self.counters["ticks"] += 1
+        self._last_tick = now
         snap = self._latest
         stamp = None if snap is None else snap.stamp
         obs = self.observation(now, "reach")

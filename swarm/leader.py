@@ -1,7 +1,8 @@
 """The leader's control logic, without any network: pose messages in, velocity commands out.
 
 World frame (x right, y up), metres, seconds. ``now`` is the leader's clock [s]; the pose
-timeout is measured from a pose's *arrival* (the ``now`` it was observed at), not from its stamp.
+timeout is measured from a pose's *arrival* (its send time clipped to the interval since the
+previous tick, :func:`~swarm.runtime.loop.arrival_time`), not from its stamp.
 
 Per control tick the process calls :meth:`LeaderController.observe` for the pose that arrived
 (if any) and then :meth:`LeaderController.decide`. The controller
@@ -39,6 +40,7 @@ from swarm.control.safety import filter_velocity
 from swarm.geometry import from_polar
 from swarm.messages import Pose, Sense
 from swarm.robot import RobotSpec, safe_distances
+from swarm.runtime.loop import arrival_time
 
 LeaderMode = Literal["track", "lost"]
 
@@ -115,6 +117,7 @@ class LeaderController:
         self._bodies = np.zeros((0, 2))
         self._safe = np.zeros(0)
         self._sense_arrival = -math.inf
+        self._last_tick: float | None = None
 
     def observe(self, pose: Pose, now: float) -> bool:
         """Take ``pose`` as the newest, arrived at local time ``now`` [s]; return whether it was
@@ -124,7 +127,7 @@ class LeaderController:
             return False
         if self._pose is None and self.cfg.resume_nearest:
             self.ref_time = self.path.nearest((pose.x, pose.y)) / self.cfg.speed
-        self._pose, self._arrival = pose, now
+        self._pose, self._arrival = pose, arrival_time(pose.t, now, self._last_tick)
         return True
 
     def observe_sense(self, sense: Sense, now: float) -> bool:
@@ -143,7 +146,7 @@ class LeaderController:
             self.robot.safety_distance,
             self.robot.radius,
         )
-        self._sense_arrival = now
+        self._sense_arrival = arrival_time(sense.t, now, self._last_tick)
         return True
 
     @property
@@ -161,6 +164,7 @@ class LeaderController:
     def decide(self, now: float) -> LeaderDecision:
         """One control tick at local time ``now`` [s]: a zero command when lost, else a PID step
         towards the reference (which then advances by ``dt``)."""
+        self._last_tick = now
         pose = self._pose
         if pose is None or self.is_lost(now):
             self.pid.reset()

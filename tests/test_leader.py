@@ -158,7 +158,7 @@ def test_same_commands_as_the_old_inline_loop(name: str) -> None:
         fresh = None
         if rng.random() < 0.7:  # some ticks see no fresh pose
             p = p + rng.normal(0.0, 0.01, 2)
-            fresh = pose(float(p[0]), float(p[1]), now - 0.02, seq=k)
+            fresh = pose(float(p[0]), float(p[1]), now, seq=k)  # sent now: arrival == now
         events.append((now, fresh))
     expected = _old_leader(cfg, dt, events)
     assert {e[2] for e in expected} == {"lost", "track"}

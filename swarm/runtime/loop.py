@@ -45,3 +45,16 @@ class RateLoop:
         self._next += self.period
         self.ticks += 1
         return True
+
+
+def arrival_time(sent: float, now: float, previous_poll: float | None) -> float:
+    """When a message that a loop polled at ``now`` arrived [s, this process's clock].
+
+    It arrived after the previous poll and by ``now``; within that window its send time ``sent``
+    (the header's ``t``: the same clock on one host, or NTP) is the best estimate, transport
+    latency being far below a control period. So a timeout measured from it is not stretched by
+    up to a period of polling. Without a previous poll: ``now``.
+    """
+    if previous_poll is None:
+        return now
+    return min(now, max(sent, previous_poll))

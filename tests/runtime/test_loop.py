@@ -195,3 +195,12 @@ def test_real_stop_interrupts_a_long_wait() -> None:
         timer.cancel()
     assert time.monotonic() - t0 < 2.0
     assert loop.ticks == 1
+
+
+def test_arrival_is_the_send_time_clipped_to_the_polling_window() -> None:
+    from swarm.runtime.loop import arrival_time
+
+    assert arrival_time(10.03, 10.05, 10.0) == 10.03  # sent within the window: then
+    assert arrival_time(9.5, 10.05, 10.0) == 10.0  # sent long ago (delayed): after the last poll
+    assert arrival_time(10.2, 10.05, 10.0) == 10.05  # a clock ahead: no later than now
+    assert arrival_time(10.03, 10.05, None) == 10.05  # first poll: now
