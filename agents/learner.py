@@ -8,6 +8,7 @@ import time
 
 from swarm.bus import Bus, Publisher
 from swarm.config import BusConfig
+from swarm.keys import last_part
 from swarm.launch.roles import run_role
 from swarm.learn.config import TrainConfig, with_preset
 from swarm.learn.handshake import ActorGate, actor_terms
@@ -51,6 +52,7 @@ def main(
     refusals_logged = 0
     with Bus(bus_cfg, "learner", cfg.run) as bus:
         experience = bus.subscribe(bus.keys.experience(cfg.run), Experience, capacity=256)
+        actors_alive = bus.watch_liveliness(bus.keys.alive("actor"))
         params = bus.publisher(bus.keys.params(cfg.run), Params, express=False)
         status = StatusReporter(bus)
         schedule = ParamsSchedule(cfg.publish_every)
@@ -59,6 +61,9 @@ def main(
         window = RateWindow(time.monotonic(), (session.core.updates, session.env_steps))
         last_val: dict[str, float] = {}
         while not stop.is_set() and not session.done():
+            for key, up in actors_alive.poll():
+                if not up:  # that process is gone: a restart may take its id at once
+                    gate.release(last_part(key))
             for _, msg in experience.drain():
                 if not gate.admit(msg.actor, msg.instance, msg.terms, msg.obs_size, time.time()):
                     reason = gate.refused[msg.instance]

@@ -80,6 +80,11 @@ def build_parser() -> argparse.ArgumentParser:
     train = sub.add_parser("train", help="Ape-X training: a learner and K actor processes")
     train.add_argument("--config", help="JSON/YAML file of TrainConfig keys (or a model card)")
     train.add_argument("--listen", default="tcp/127.0.0.1:7448", help="embedded router endpoint")
+    train.add_argument(
+        "--restart",
+        default="no",
+        help="no, or on-failure: restart a dead actor, and a dead learner from its checkpoint",
+    )
     add_arguments(train, TrainConfig)
     add_arguments(train, RobotSpec, "robot-")
 
@@ -269,6 +274,7 @@ def _agent_fast(name: str, rest: list[str]) -> int:
 
 
 def _train(ns: argparse.Namespace) -> int:
+    from swarm.launch.restart import RestartPolicy
     from swarm.launch.train import run_train
     from swarm.learn.config import upgrade_train_section
     from swarm.runtime.shutdown import install_stop_flag
@@ -280,7 +286,8 @@ def _train(ns: argparse.Namespace) -> int:
     data = {k: v for k, v in data.items() if k not in ("resume", "robot")}
     cfg = from_args(TrainConfig, ns, base=from_mapping(TrainConfig, data, "--config"))
     robot = from_args(RobotSpec, ns, "robot-", base=from_mapping(RobotSpec, robot_data, "--config"))
-    return run_train(cfg, robot, ns.listen, install_stop_flag())
+    RestartPolicy(ns.restart)  # a bad --restart: one line, before anything starts
+    return run_train(cfg, robot, ns.listen, install_stop_flag(), restart=ns.restart)
 
 
 def _eval(ns: argparse.Namespace) -> int:

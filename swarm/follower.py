@@ -27,8 +27,9 @@ that arrived and then :meth:`FollowerController.decide`. The controller
 
 Braking: no sense message accepted for ``brake_after`` (measured from its *arrival*, so a
 constant sensing latency does not count; the arrival is the send time clipped to the interval
-since the previous tick, :func:`~swarm.runtime.loop.arrival_time`): the command is zero at once, while the mode, the
-estimates and the policies are kept, so the next message resumes where it left off.
+since the previous tick, :func:`~swarm.runtime.loop.arrival_time`): the command is zero at
+once, while the mode, the estimates and the policies are kept, so the next message resumes
+where it left off.
 
 Lost: no accepted sense message yet, the newest one is older than ``sense_timeout`` (measured
 from its stamp, i.e. the measurement time; a message older than that on arrival is dropped as

@@ -8,8 +8,11 @@ Each fault runs its own ``swarm up`` (the same plan, ``--restart on-failure``) a
 - ``stop:<role>``: SIGSTOP, then SIGCONT ``outage`` seconds later (a frozen process);
 - ``future:sense``: 0.3 s of well-formed ``sense/f1`` messages stamped a day ahead (half with
   the header's send time ahead too);
-- ``oversize:cmd``: five 50 MB payloads on ``cmd/f1`` (memory of the router and the
-  simulator is read before and after).
+- ``oversize:cmd``: :data:`OVERSIZE_COUNT` payloads of 50 MB on ``cmd/f1`` (memory of the
+  router and the simulator is read before and after);
+- ``kill:actor``, ``kill:learner``: SIGKILL of actor0 or of the learner in a short
+  ``swarm train`` (two actors, ``--restart on-failure``: the learner comes back from its last
+  checkpoint), measured from the learner's and the actors' status messages.
 
 Per fault, from ground truth (the simulator's, which no controller reads) and the run's report:
 when the rest noticed (the process's liveliness token lost, or it went unresponsive), when every
@@ -21,6 +24,7 @@ maps to wall time through the leader's truth messages (same host, or NTP).
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 import signal
 import threading
@@ -52,12 +56,17 @@ STOP_GOAL_S = 0.6
 RECOVERY_GOAL_S = 3.0
 """Goal: every affected robot moving again this soon after the process is back [s]."""
 
+OVERSIZE_COUNT = 20
+"""Payloads of 50 MB that ``oversize:cmd`` sends (1 GB in all)."""
+
 ROLES = ("follower", "leader", "tracker", "simulator", "router")
 KINDS = ("kill", "stop")
 HOSTILE = ("future:sense", "oversize:cmd")
+TRAINING = ("kill:actor", "kill:learner")
 DEFAULT_FAULTS = (
     *(f"{k}:{r}" for r in ROLES for k in KINDS if (k, r) != ("stop", "router")),
     *HOSTILE,
+    *TRAINING,
 )
 """Every fault, in the order they run (a frozen router is a cut network: left to netns)."""
 
@@ -78,7 +87,7 @@ class ChaosConfig:
     def __post_init__(self) -> None:
         for f in self.faults:
             kind, _, role = f.partition(":")
-            if f not in HOSTILE and (kind not in KINDS or role not in ROLES):
+            if f not in HOSTILE + TRAINING and (kind not in KINDS or role not in ROLES):
                 raise ConfigError(
                     f"--faults: unknown fault {f!r}; known: {', '.join(DEFAULT_FAULTS)}"
                 )
@@ -105,7 +114,7 @@ def affected_robots(fault: str, followers: int) -> list[str]:
     tracker or the router is lost (no sensing, no commands); none for the simulator (the world
     itself stops) and for hostile messages (nothing should stop)."""
     role = fault.partition(":")[2]
-    if fault in HOSTILE or role == "simulator":
+    if fault in HOSTILE + TRAINING or role == "simulator":
         return []
     if role == "follower":
         return ["f1"]
@@ -182,7 +191,7 @@ class Injector:
             else:
                 key = bus.keys.cmd("f1")
                 blob = b"\x00" * (50 << 20)
-                for _ in range(5):
+                for _ in range(OVERSIZE_COUNT):
                     bus.session.put(key, blob)
                     self.sent += 1
                 del blob
@@ -353,6 +362,16 @@ def run_chaos(
     for fault in cfg.faults:
         if stop.is_set():
             break
+        if fault in TRAINING:
+            if console is not None:
+                console.write(f"swarm chaos: {fault} ...\n")
+                console.flush()
+            row = training_fault(fault, cfg, out / fault.replace(":", "-"), stop)
+            rows.append(row)
+            if console is not None:
+                console.write(f"swarm chaos: {summary_line(row)}\n")
+                console.flush()
+            continue
         duration = cfg.at + cfg.outage + cfg.after
         run_cfg = dataclasses.replace(
             up,
@@ -400,9 +419,11 @@ def markdown(rows: list[dict[str, Any]], cfg: ChaosConfig) -> str:
     """The report as a markdown table."""
     lines = [
         f"Faults at {cfg.at:g} s, {cfg.followers} followers, outage of a stopped process"
-        f" {cfg.outage:g} s. Times in seconds from the fault (stop) or from the return (moving).",
+        f" {cfg.outage:g} s. Times in seconds from the fault (noticed, stopped, back) or from"
+        " the return (recovered: every affected robot moving again; in training, the restarted"
+        " process reporting progress, to within its 1 s status period).",
         "",
-        "| fault | noticed | stopped (every affected robot) | back after | moving again |"
+        "| fault | noticed | stopped (every affected robot) | back after | recovered |"
         " collisions | lost | ok |",
         "| --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
@@ -424,3 +445,134 @@ def markdown(rows: list[dict[str, Any]], cfg: ChaosConfig) -> str:
             f" {'yes' if r['ok'] else 'no'} |"
         )
     return "\n".join(lines) + "\n"
+
+
+@dataclass
+class _TrainWatch:
+    """What a training fault's observer saw: status arrivals and liveliness changes."""
+
+    statuses: list[tuple[float, str, dict[str, float]]] = field(default_factory=list)
+    liveliness: list[tuple[float, str, bool]] = field(default_factory=list)
+
+
+def training_fault(
+    fault: str, cfg: ChaosConfig, out: Path, stop: threading.Event
+) -> dict[str, Any]:
+    """Run a short ``swarm train`` with ``fault`` (``kill:actor`` or ``kill:learner``) at
+    ``cfg.at`` and measure it: noticed (the token lost), back (restarted), recovered (the
+    restarted process reports progress again), and what was lost."""
+    from swarm.keys import process_of
+    from swarm.launch.train import run_train
+    from swarm.learn.config import TrainConfig
+    from swarm.messages import Status
+
+    role = fault.partition(":")[2]
+    train = TrainConfig(
+        model="reach",
+        actors=2,
+        n_envs=32,
+        learning_starts=2000,
+        eval_every_s=3.0,
+        eval_episodes=20,
+        checkpoint_every_s=2.0,
+        replay_capacity=20000,
+        minutes=(cfg.at + cfg.after + 10.0) / 60.0,
+        out=str(out),
+    )
+    target = f"learner/{train.run}" if role == "learner" else "actor/actor0"
+    watch = _TrainWatch()
+    fired: dict[str, float] = {}
+    done = threading.Event()
+
+    def observe(bus_cfg: BusConfig) -> None:
+        with Bus(bus_cfg, "chaos", "observer") as bus:
+            sts = bus.subscribe(bus.keys.status(), Status, capacity=1024)
+            alive = bus.watch_liveliness(bus.keys.alive())
+            while not done.is_set():
+                now = time.time()
+                for key, up in alive.poll():
+                    watch.liveliness.append((now, process_of(key), up))
+                for key, st in sts.drain():
+                    watch.statuses.append((now, process_of(key), dict(st.counters)))
+                time.sleep(0.05)
+
+    def on_tick(elapsed: float, sup: Supervisor) -> None:
+        if "fault" not in fired and elapsed >= cfg.at:
+            fired["fault"] = time.time()
+            sup.signal(target, signal.SIGKILL)
+        elif "fault" in fired and "back" not in fired and target in sup.running():
+            fired["back"] = time.time()
+
+    listen = cfg.listen
+    observer: threading.Thread | None = None
+    bus_cfg = BusConfig(connect=(connect_endpoint(listen),))
+
+    inner = threading.Event()  # run_train sets it when its learner ends; ours goes on
+
+    def start_observer(elapsed: float, sup: Supervisor) -> None:
+        nonlocal observer
+        if stop.is_set():
+            inner.set()
+        if observer is None:  # the router is up once the first tick runs
+            observer = threading.Thread(target=observe, args=(bus_cfg,), daemon=True)
+            observer.start()
+        on_tick(elapsed, sup)
+
+    code = run_train(
+        train, None, listen, inner, console=None, restart="on-failure", on_tick=start_observer
+    )
+    done.set()
+    if observer is not None:
+        observer.join(timeout=10.0)
+    row: dict[str, Any] = {"fault": fault, "ok": False, "run": str(out), "exit_code": code}
+    t_fault = fired.get("fault")
+    if t_fault is None:
+        row["lost"] = ["the fault was never injected"]
+        return row
+    t_back = fired.get("back")
+    lost_at = [w for w, n, up in watch.liveliness if n == target and not up and w >= t_fault]
+    back_at = [w for w, n, up in watch.liveliness if n == target and up and w >= t_fault]
+    learner = f"learner/{train.run}"
+
+    def updates_between(a: float, b: float) -> float | None:
+        vals = [c["updates"] for w, n, c in watch.statuses if n == learner and a <= w <= b]
+        return (max(vals) - min(vals)) if len(vals) >= 2 else None
+
+    before = [c for w, n, c in watch.statuses if n == learner and w < t_fault]
+    recovered = None
+    lost: list[str] = []
+    if t_back is not None:
+        counter = "env_steps" if role == "actor" else "updates"
+        later = [
+            w for w, n, c in watch.statuses if n == target and w > t_back and c.get(counter, 0) > 0
+        ]
+        recovered = (later[0] - t_back) if later else None
+        if role == "learner" and before:
+            resumed = [c["updates"] for w, n, c in watch.statuses if n == learner and w > t_back]
+            if resumed:
+                gap = before[-1]["updates"] - min(resumed)
+                if gap > 0:
+                    lost.append(f"{gap:.0f} updates since the last checkpoint")
+        if role == "actor":
+            during = updates_between(t_fault, t_back)
+            row["learner_updates_during_outage"] = during
+    else:
+        lost.append(f"{target} never came back")
+    if recovered is None and t_back is not None:
+        lost.append(f"{target} never reported progress again")
+    summary_path = out / "summary.json"
+    summary = json.loads(summary_path.read_text()) if summary_path.exists() else {}
+    row.update(
+        noticed_s=(lost_at[0] - t_fault) if lost_at else None,
+        back_after_s=None if t_back is None else t_back - t_fault,
+        rejoined_s=(back_at[0] - t_back) if back_at and t_back is not None else None,
+        worst_moving_again_s=recovered,
+        collisions=None,
+        restarts=summary.get("restarts", {}),
+        lost=lost,
+        model=(out / "model.safetensors").exists(),
+    )
+    if not row["model"]:
+        lost.append("no model exported")
+    row["ok"] = code == 0 and not lost and recovered is not None and recovered <= RECOVERY_GOAL_S
+    return row

@@ -70,9 +70,10 @@ class Supervisor:
         self._children[name] = _Child(name, proc, log, tuple(argv), env)
         return proc.pid
 
-    def restart(self, name: str) -> int:
-        """Start process ``name`` again with its argv and environment (its log is appended to);
-        return the new pid. Only a process that has exited may be restarted.
+    def restart(self, name: str, extra: Sequence[str] = ()) -> int:
+        """Start process ``name`` again with its argv (plus ``extra`` arguments this time) and
+        environment, appending to its log; return the new pid. Only a process that has exited
+        may be restarted.
 
         Raises:
             KeyError: for a name never started. ValueError: if it is still running.
@@ -83,7 +84,7 @@ class Supervisor:
         if c.log is not None:
             c.log.write(f"\n--- restarted by the supervisor ({c.restarts + 1}) ---\n".encode())
             c.log.flush()
-        c.proc = _spawn(c.argv, c.log, c.env)
+        c.proc = _spawn((*c.argv, *extra), c.log, c.env)
         c.restarts += 1
         c.unexpected = False
         c.signal_sent = "none"

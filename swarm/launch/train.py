@@ -8,15 +8,18 @@ changes nothing but throughput.
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 import sys
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any, TextIO
 
 from swarm.config import BusConfig
 from swarm.launch.local import Wrap, as_is, child_env, connect_endpoint, join_router, write_json
+from swarm.launch.restart import Restarter, RestartPolicy
 from swarm.launch.roles import role_argv
 from swarm.launch.supervisor import Exit, Supervisor
 from swarm.learn.config import ActorSlot, TrainConfig
@@ -90,11 +93,18 @@ def run_train(
     stop: threading.Event | None = None,
     console: TextIO | None = None,
     wrap: Wrap | None = None,
+    restart: str = "no",
+    on_tick: Callable[[float, Supervisor], None] | None = None,
 ) -> int:
     """Run a whole training; return 0 when the learner finished and exported a model.
 
     ``wrap``: how each process is started (:data:`~swarm.launch.local.Wrap`; default as is).
+    ``restart``: ``on-failure`` restarts a dead actor, and a dead learner from its last
+    checkpoint (``--resume``), with :class:`~swarm.launch.restart.Restarter`'s backoff; ``no``:
+    a dead learner ends the training. ``on_tick(seconds since start, supervisor)`` is called
+    about every 0.2 s (``swarm chaos``'s faults).
     """
+    restarter = Restarter(RestartPolicy(restart))
     wrap = wrap if wrap is not None else as_is
     stop = stop if stop is not None else threading.Event()
     console = console if console is not None else sys.stderr
@@ -120,11 +130,29 @@ def run_train(
         tty = console.isatty()
         last: dict[str, float] = {}
         next_line = time.monotonic() + 2.0
+        t0 = time.monotonic()
         while not stop.is_set():
             time.sleep(0.2)
+            now = time.monotonic()
+            if on_tick is not None:
+                on_tick(now - t0, sup)
             for _, st in statuses.drain():
                 last = dict(st.counters)
+            for name in restarter.due(now):
+                resume = name == learner_name and (out / "checkpoint.pt").exists()
+                pid = sup.restart(name, extra=("--resume", "true") if resume else ())
+                restarter.started(name, now)
+                write_json(out / "processes.json", sup.pids)
+                how = " from its checkpoint" if resume else ""
+                print(f"\nswarm train: restarted {name}{how} (pid {pid})", file=console)
             for name, rc in sup.dead():
+                at = restarter.died(name, rc, now)
+                if at is not None:
+                    print(
+                        f"\nswarm train: {name} died (exit {rc}); restarting in {at - now:.1f} s",
+                        file=console,
+                    )
+                    continue
                 if name == learner_name:
                     result = 0 if rc == 0 else 1
                     if rc != 0:
@@ -150,6 +178,10 @@ def run_train(
     if not summary.exists() or summary.stat().st_mtime < started:
         # The learner did not write it (it died): the supervisor's account, whatever happened.
         write_json(summary, train_failure_summary(cfg, exits, last, out))
+    restarted = {e.name: e.restarts for e in exits if e.restarts}
+    if restarted:
+        data = json.loads(summary.read_text())
+        write_json(summary, data | {"restarts": restarted})
     model = out / "model.safetensors"
     print(
         f"\nswarm train: {'model ' + str(model) if model.exists() else 'no model yet'}; "

@@ -40,6 +40,10 @@ SILENCE_S = 5.0
 restart) [s]."""
 
 
+MAX_GONE = 1024
+"""Released actor instances remembered (their late batches are taken without a claim)."""
+
+
 def actor_terms(cfg: TrainConfig, robot: RobotSpec, obs_size: int) -> dict[str, Any]:
     """What an actor's experience depends on: :data:`TERMS_FIELDS` of ``cfg`` (with its preset
     applied), the robot spec and the observation width."""
@@ -87,7 +91,8 @@ class ActorGate:
 
     Args:
         terms: the learner's own terms (:func:`actor_terms`).
-        silence_s: after this long without a batch, an actor's id is free for a new process.
+        silence_s: after this long without a batch, an actor's id is free for a new process;
+            :meth:`release` frees it at once when its process is known to be gone.
     """
 
     terms: dict[str, Any]
@@ -97,6 +102,7 @@ class ActorGate:
     refused_batches: int = 0
     """Batches dropped because their actor was refused."""
     _by_id: dict[str, _Seen] = field(default_factory=dict)
+    _gone: dict[str, None] = field(default_factory=dict)  # released instances, oldest first
 
     def admit(self, actor: str, instance: str, terms: str, obs_size: int, now: float) -> bool:
         """Whether to take a batch of ``actor`` (process ``instance``) that arrived at ``now`` [s].
@@ -106,6 +112,8 @@ class ActorGate:
         learner's; a second live process under an id that another instance has used within
         ``silence_s``.
         """
+        if instance in self._gone:
+            return True  # a batch sent before its process died: good experience, no claim
         reason = self.refused.get(instance)
         if reason is None:
             reason = self._check(actor, instance, terms, obs_size, now)
@@ -132,6 +140,15 @@ class ActorGate:
         if seen is not None and seen.instance != instance and now - seen.last < self.silence_s:
             return f"{actor}: another process already runs as {actor}"
         return None
+
+    def release(self, actor: str) -> None:
+        """The process that ran as ``actor`` is gone (its liveliness token was dropped): the id
+        is free for a new process at once, without waiting ``silence_s`` (a restart)."""
+        seen = self._by_id.pop(actor, None)
+        if seen is not None:
+            self._gone[seen.instance] = None
+            while len(self._gone) > MAX_GONE:
+                del self._gone[next(iter(self._gone))]
 
     def refusals(self, limit: int) -> tuple[str, ...]:
         """The newest ``limit`` refusals as ``'<instance> <reason>'`` (for the params message)."""

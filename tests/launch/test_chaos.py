@@ -20,6 +20,7 @@ def test_every_role_is_killed_and_frozen_and_bad_names_are_refused() -> None:
     for role in ("follower", "leader", "tracker", "simulator", "router"):
         assert f"kill:{role}" in DEFAULT_FAULTS
     assert "stop:follower" in DEFAULT_FAULTS and "future:sense" in DEFAULT_FAULTS
+    assert "kill:actor" in DEFAULT_FAULTS and "kill:learner" in DEFAULT_FAULTS
     with pytest.raises(ConfigError, match="--faults: unknown fault 'kill:bridge'"):
         ChaosConfig(faults=("kill:bridge",))
     with pytest.raises(ConfigError, match="--at"):

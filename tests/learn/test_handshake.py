@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import json
 import threading
 import time
 from pathlib import Path
@@ -125,3 +126,17 @@ def test_a_mismatched_actor_and_a_hostile_batch_never_stop_the_training(
     assert finished and results.get("learner") == 0, results  # and training went on to its end
     assert refused >= 2, seen[-3:]  # the polar actor and the hostile batch's sender
     assert updates > 0
+
+
+def test_a_released_id_is_free_for_a_restart_at_once() -> None:
+    terms = {"model": "reach", "obs_size": 20}
+    gate = ActorGate(terms, silence_s=5.0)
+    text = json.dumps(terms)
+    assert gate.admit("actor0", "old", text, 20, 100.0)
+    assert not gate.admit("actor0", "new", text, 20, 101.0)  # a twin while the old one runs
+    gate2 = ActorGate(terms, silence_s=5.0)
+    assert gate2.admit("actor0", "old", text, 20, 100.0)
+    gate2.release("actor0")  # its liveliness token went: the process is gone
+    assert gate2.admit("actor0", "old", text, 20, 100.5)  # a late batch of it: still taken
+    assert gate2.admit("actor0", "new", text, 20, 101.0)  # and the restart is not a twin
+    assert not gate2.admit("actor0", "twin", text, 20, 101.5)

@@ -40,5 +40,19 @@ def test_killed_frozen_and_flooded_processes_are_survived(tmp_path: Path, endpoi
     assert frozen["noticed_s"] is not None  # unresponsive within a few seconds
     assert all(a is not None for a in frozen["moving_again_s"].values()), frozen
     flood = rows["oversize:cmd"]
-    assert flood["sent"] == 5 and flood["lost"] == [], flood  # memory did not grow by 20 MiB
+    assert flood["sent"] == 20 and flood["lost"] == [], flood  # 1 GB, memory grew < 20 MiB
     assert flood["rss_mib"]["before"]["router/router"] is not None
+
+
+def test_a_killed_actor_is_restarted_and_training_goes_on(tmp_path: Path, endpoint: str) -> None:
+    out = tmp_path / "chaos"
+    cmd = [sys.executable, "-m", "swarm", "chaos", "--out", str(out), "--listen", endpoint]
+    cmd += ["--faults", "kill:actor", "--at", "8", "--after", "6"]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=180)
+    assert proc.returncode in (0, 1), proc.stderr
+    (row,) = json.loads((out / "chaos.json").read_text())["faults"]
+    assert row["exit_code"] == 0 and row["model"], row  # the learner finished and exported
+    assert row["restarts"] == {"actor/actor0": 1}
+    assert row["noticed_s"] is not None and row["noticed_s"] < 1.0
+    assert row["worst_moving_again_s"] is not None  # the restarted actor sends experience again
+    assert row["learner_updates_during_outage"] is None or row["learner_updates_during_outage"] >= 0
