@@ -10,6 +10,9 @@ Each fault runs its own ``swarm up`` (the same plan, ``--restart on-failure``) a
   the header's send time ahead too);
 - ``oversize:cmd``: :data:`OVERSIZE_COUNT` payloads of 50 MB on ``cmd/f1`` (memory of the
   router and the simulator is read before and after);
+- ``cut:<host>`` (with ``--hosts PLAN``, a ``swarm hosts`` plan whose hosts are network
+  namespaces): the host's link (``eth0`` in its namespace) is set down, and up again
+  ``outage`` seconds later; every robot whose process runs there must stop;
 - ``kill:actor``, ``kill:learner``: SIGKILL of actor0 or of the learner in a short
   ``swarm train`` (two actors, ``--restart on-failure``: the learner comes back from its last
   checkpoint), measured from the learner's and the actors' status messages.
@@ -29,6 +32,7 @@ import math
 import signal
 import threading
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TextIO
@@ -83,10 +87,19 @@ class ChaosConfig:
     seed: int = opt(0, "seed of each run (start positions)")
     out: str = opt("", "report directory (default: runs/chaos-<time>)")
     listen: str = opt("tcp/127.0.0.1:7447", "endpoint of each run's Zenoh router")
+    hosts: str = opt(
+        "",
+        "a swarm hosts plan (run: up) that places each formation run's processes on hosts; "
+        "cut:<host> needs one whose hosts are network namespaces",
+    )
 
     def __post_init__(self) -> None:
         for f in self.faults:
             kind, _, role = f.partition(":")
+            if kind == "cut":
+                if not self.hosts:
+                    raise ConfigError(f"--faults {f}: a link cut needs --hosts PLAN")
+                continue
             if f not in HOSTILE + TRAINING and (kind not in KINDS or role not in ROLES):
                 raise ConfigError(
                     f"--faults: unknown fault {f!r}; known: {', '.join(DEFAULT_FAULTS)}"
@@ -123,6 +136,17 @@ def affected_robots(fault: str, followers: int) -> list[str]:
     return ["leader", *(f"f{i}" for i in range(1, followers + 1))]
 
 
+def cut_robots(on_host: Sequence[str], followers: int) -> list[str]:
+    """The robots that must stop when the host running ``on_host`` is cut off: every robot if
+    the router or the tracker is there, else the leader and followers whose processes are."""
+    names = set(on_host)
+    if names & {"router/router", "tracker/tracker"}:
+        return affected_robots("kill:router", followers)
+    return [
+        n.split("/", 1)[1] for n in sorted(names) if n.split("/", 1)[0] in ("leader", "follower")
+    ]
+
+
 def _rss_mib(pid: int) -> float | None:
     try:
         with open(f"/proc/{pid}/status") as f:
@@ -149,6 +173,8 @@ class Injector:
     rss_mib: dict[str, dict[str, float | None]] = field(default_factory=dict)
     sent: int = 0
     monitor: RunMonitor | None = None
+    netns: str = ""
+    """The namespace whose link ``cut:<host>`` sets down."""
 
     def __call__(self, elapsed: float, sup: Supervisor, monitor: RunMonitor) -> None:
         self.monitor = monitor
@@ -157,6 +183,8 @@ class Injector:
             self.fired_wall, self.fired_elapsed = time.time(), elapsed
             if kind == "kill":
                 sup.signal(process_name(role), signal.SIGKILL)
+            elif kind == "cut":
+                _link(self.netns, "down")
             elif kind == "stop":
                 sup.signal(process_name(role), signal.SIGSTOP)
             else:
@@ -164,12 +192,15 @@ class Injector:
             return
         if self.fired_elapsed is None or self.returned_elapsed is not None:
             return
-        if kind == "stop" and elapsed >= self.fired_elapsed + self.outage:
-            sup.signal(process_name(role), signal.SIGCONT)
+        if kind in ("stop", "cut") and elapsed >= self.fired_elapsed + self.outage:
+            if kind == "cut":
+                _link(self.netns, "up")
+            else:
+                sup.signal(process_name(role), signal.SIGCONT)
             self.returned_elapsed, self.returned_wall = elapsed, time.time()
         elif kind == "kill" and process_name(role) in sup.running():
             self.returned_elapsed, self.returned_wall = elapsed, time.time()
-        elif kind not in KINDS and elapsed >= self.fired_elapsed + 1.0:
+        elif self.fault in HOSTILE and elapsed >= self.fired_elapsed + 1.0:
             self.rss_mib["after"] = _rss_of(sup)
             self.returned_elapsed, self.returned_wall = elapsed, time.time()
 
@@ -195,6 +226,17 @@ class Injector:
                     bus.session.put(key, blob)
                     self.sent += 1
                 del blob
+
+
+def _link(netns: str, state: str) -> None:
+    """Set the link of host namespace ``netns`` (its ``eth0``) ``up`` or ``down``."""
+    import subprocess
+
+    subprocess.run(
+        ["ip", "netns", "exec", netns, "ip", "link", "set", "dev", "eth0", state],
+        check=True,
+        capture_output=True,
+    )
 
 
 def _rss_of(sup: Supervisor) -> dict[str, float | None]:
@@ -250,8 +292,17 @@ def _moved(rec: Recording, robot: str, t0: float, t1: float) -> float | None:
     return float(np.linalg.norm(p[after[0]] - p[before[-1]]))
 
 
-def fault_row(fault: str, inj: Injector, result: UpResult, followers: int) -> dict[str, Any]:
-    """One row of the report: what ``fault`` did, measured from the run ``result``."""
+def fault_row(
+    fault: str,
+    inj: Injector,
+    result: UpResult,
+    followers: int,
+    on_host: Sequence[str] = (),
+) -> dict[str, Any]:
+    """One row of the report: what ``fault`` did, measured from the run ``result``.
+
+    ``on_host``: for ``cut:<host>``, the processes that run on that host.
+    """
     kind, _, role = fault.partition(":")
     m = result.metrics
     row: dict[str, Any] = {"fault": fault, "ok": False}
@@ -263,29 +314,30 @@ def fault_row(fault: str, inj: Injector, result: UpResult, followers: int) -> di
     t_fault = mon.sim_time_at(inj.fired_wall)
     t_back = mon.sim_time_at(inj.returned_wall) if inj.returned_wall is not None else None
     end = float(rec.times[-1]) if len(rec.times) else 0.0
-    name = process_name(role) if role in ROLES else None
-    # Noticed: the liveliness token lost, or the run's monitor found it unresponsive.
-    noticed = None
-    if name is not None:
-        log = mon.liveliness_log
-        lost = [w for w, n, up in log if n == name and not up and w >= inj.fired_wall]
-        silent = [
-            e["t_s"]
-            for e in m.get("process_events", [])
-            if e["process"] == name
-            and e["event"] in ("silent", "died")
-            and e["t_s"] >= inj.fired_elapsed
-        ]
-        cands = [w - inj.fired_wall for w in lost[:1]] + [s - inj.fired_elapsed for s in silent[:1]]
-        noticed = min(cands) if cands else None
+    names = list(on_host) if kind == "cut" else [process_name(role)] if role in ROLES else []
+    # Noticed: a liveliness token lost, or the run's monitor found a process unresponsive.
+    log = mon.liveliness_log
+    lost = [w for w, n, up in log if n in names and not up and w >= inj.fired_wall]
+    silent = [
+        e["t_s"]
+        for e in m.get("process_events", [])
+        if e["process"] in names
+        and e["event"] in ("silent", "died")
+        and e["t_s"] >= inj.fired_elapsed
+    ]
+    cands = [w - inj.fired_wall for w in lost[:1]] + [s - inj.fired_elapsed for s in silent[:1]]
+    noticed = min(cands) if cands else None
+    robots = cut_robots(on_host, followers) if kind == "cut" else affected_robots(fault, followers)
     stops: dict[str, float | None] = {}
     moved: dict[str, float | None] = {}
     again: dict[str, float | None] = {}
-    for robot in affected_robots(fault, followers):
+    for robot in robots:
         t, v = _speeds(rec, robot)
         until = t_back if t_back is not None else end
-        if role == "router" and t_fault is not None and t_back is not None:
-            moved[robot] = _moved(rec, robot, t_fault, t_back)  # truth travels the router too
+        seen = t_fault is not None and bool(np.any((t > t_fault) & (t <= until)))
+        if t_fault is not None and t_back is not None and not seen:
+            # No ground truth reached the monitor meanwhile (it travels the router too).
+            moved[robot] = _moved(rec, robot, t_fault, t_back)
         elif t_fault is not None:
             stops[robot] = stop_time(t, v, t_fault, until)
         if t_back is not None:
@@ -358,6 +410,7 @@ def run_chaos(
     stop = stop if stop is not None else threading.Event()
     out = Path(cfg.out) if cfg.out else Path("runs") / time.strftime("chaos-%Y%m%d-%H%M%S")
     out.mkdir(parents=True, exist_ok=True)
+    plan = _load_hosts(cfg) if cfg.hosts else None
     rows: list[dict[str, Any]] = []
     for fault in cfg.faults:
         if stop.is_set():
@@ -373,24 +426,38 @@ def run_chaos(
                 console.flush()
             continue
         duration = cfg.at + cfg.outage + cfg.after
-        run_cfg = dataclasses.replace(
-            up,
-            followers=cfg.followers,
-            duration=duration,
-            seed=cfg.seed,
-            listen=cfg.listen,
-            restart="on-failure",
-            strict=False,
-            quiet=True,
-            out=str(out / fault.replace(":", "-")),
+        run_out = out / fault.replace(":", "-")
+        overrides: dict[str, Any] = dict(
+            duration=duration, restart="on-failure", strict=False, quiet=True, out=str(run_out)
         )
-        bus_cfg = BusConfig(connect=(connect_endpoint(cfg.listen),), fleet=run_cfg.fleet)
-        inj = Injector(fault, cfg.at, cfg.outage, bus_cfg)
+        wrap = None
+        on_host: list[str] = []
+        if plan is not None:
+            from swarm.launch.hosts import placed_run, router_endpoint
+
+            hplan = dataclasses.replace(
+                plan, options=dataclasses.replace(plan.options, **overrides)
+            )
+            run_cfg, wrap, host_of = placed_run(hplan, run_out)
+            listen = router_endpoint(hplan, host_of["router/router"])
+            followers = run_cfg.followers
+            inj_ns = ""
+            if fault.startswith("cut:"):
+                host = plan.hosts[fault.partition(":")[2]]
+                inj_ns = host.target
+                on_host = sorted(n for n, h in host_of.items() if h.name == host.name)
+        else:
+            run_cfg = dataclasses.replace(
+                up, followers=cfg.followers, seed=cfg.seed, listen=cfg.listen, **overrides
+            )
+            listen, followers, inj_ns = cfg.listen, cfg.followers, ""
+        bus_cfg = BusConfig(connect=(connect_endpoint(listen),), fleet=run_cfg.fleet)
+        inj = Injector(fault, cfg.at, cfg.outage, bus_cfg, netns=inj_ns)
         if console is not None:
             console.write(f"swarm chaos: {fault} ...\n")
             console.flush()
-        result = run_up(run_cfg, stop=stop, console=console, on_tick=inj)
-        row = fault_row(fault, inj, result, cfg.followers)
+        result = run_up(run_cfg, stop=stop, console=console, on_tick=inj, wrap=wrap)
+        row = fault_row(fault, inj, result, followers, on_host)
         rows.append(row)
         if console is not None:
             console.write(f"swarm chaos: {summary_line(row)}\n")
@@ -399,6 +466,27 @@ def run_chaos(
     (out / "chaos.md").write_text(markdown(rows, cfg))
     code = 0 if rows and all(r["ok"] for r in rows) and len(rows) == len(cfg.faults) else 1
     return code, rows, out
+
+
+def _load_hosts(cfg: ChaosConfig) -> Any:
+    """The ``--hosts`` plan, checked against the faults (one-line errors)."""
+    from swarm.launch.hosts import load_plan
+
+    plan = load_plan(cfg.hosts)
+    if plan.run != "up":
+        raise ConfigError(f"--hosts {cfg.hosts}: run must be up for swarm chaos")
+    for f in cfg.faults:
+        kind, _, name = f.partition(":")
+        if f in TRAINING:
+            raise ConfigError(f"--faults {f}: training faults run on this machine, not --hosts")
+        if kind != "cut":
+            continue
+        host = plan.hosts.get(name)
+        if host is None:
+            raise ConfigError(f"--faults {f}: no host {name!r} in {cfg.hosts}")
+        if host.via != "netns":
+            raise ConfigError(f"--faults {f}: only a netns host's link can be cut here")
+    return plan
 
 
 def _s(x: float | None) -> str:

@@ -43,7 +43,7 @@ from types import FrameType
 from typing import Any, TextIO
 
 from swarm.config import ConfigError, from_mapping, load_file
-from swarm.launch.local import write_json
+from swarm.launch.local import Wrap, write_json
 from swarm.launch.roles import ROLES
 from swarm.learn.config import TrainConfig
 from swarm.robot import RobotSpec
@@ -485,6 +485,22 @@ def default_out(plan: HostsPlan) -> Path:
     return Path("runs") / time.strftime(f"hosts-{plan.run}-%Y%m%d-%H%M%S")
 
 
+def placed_run(plan: HostsPlan, out: str | Path) -> tuple[Any, Wrap, dict[str, Host]]:
+    """The run's config as run, the :data:`~swarm.launch.local.Wrap` that starts each process
+    on its host, and each process's host; writes ``hosts.json`` into the run's directory."""
+    placed, cfg = place(plan, out)
+    host = {p.name: p.host for p in placed}
+    out_dir = Path(cfg.out) if plan.run == "up" else Path(cfg.out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    write_json(out_dir / "hosts.json", hosts_report(placed))
+
+    def wrap(name: str, argv: Sequence[str]) -> Sequence[str]:
+        # From the command line the launcher planned (the same as place()'s: tested).
+        return launch_argv(host[name], start_argv(host[name], agent_argv(host[name], name, argv)))
+
+    return cfg, wrap, host
+
+
 def run_hosts(
     plan: HostsPlan,
     out: str | Path,
@@ -499,16 +515,7 @@ def run_hosts(
     ``hosts.json``. This machine must reach the router's host at its address. Returns the exit
     status and, for a formation run, its metrics (empty for training).
     """
-    placed, cfg = place(plan, out)
-    host = {p.name: p.host for p in placed}
-    out_dir = Path(cfg.out) if plan.run == "up" else Path(cfg.out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    write_json(out_dir / "hosts.json", hosts_report(placed))
-
-    def wrap(name: str, argv: Sequence[str]) -> Sequence[str]:
-        # From the command line the launcher planned (the same as place()'s: tested).
-        return launch_argv(host[name], start_argv(host[name], agent_argv(host[name], name, argv)))
-
+    cfg, wrap, host = placed_run(plan, out)
     listen = router_endpoint(plan, host["router/router"])
     if plan.run == "up":
         from swarm.launch.up import run_up

@@ -358,3 +358,37 @@ def test_names_fit_interfaces_and_parallel_runs_get_their_own_subnets() -> None:
             ).stdout
             assert "default" not in route  # a host reaches only its own subnet
     assert _leftovers(a.prefix) == [] and _leftovers(b.prefix) == []
+
+
+def test_a_host_cut_off_stops_its_robot_and_rejoins(tmp_path: Path, net4: Any) -> None:
+    """swarm chaos cuts h4's link (f2 runs there) for 3 s and restores it."""
+    plan = {
+        "run": "up",
+        "hosts": _hosts(net4, 4),
+        "place": {
+            "router": "h1",
+            "simulator": "h2",
+            "tracker": "h2",
+            "leader": "h3",
+            "follower": ["h3", "h4"],
+        },
+        "options": {"followers": 2, "seed": 1},
+    }
+    path = tmp_path / "plan.yaml"
+    path.write_text(yaml.safe_dump(plan))
+    out = tmp_path / "chaos"
+    cmd = [sys.executable, "-m", "swarm", "chaos", "--hosts", str(path), "--out", str(out)]
+    cmd += ["--faults", "cut:h4", "--at", "9", "--outage", "3", "--after", "5"]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=180)
+    assert proc.returncode in (0, 1), proc.stderr[-3000:]
+    (row,) = json.loads((out / "chaos.json").read_text())["faults"]
+    assert row["fault"] == "cut:h4" and row["collisions"] == 0, row
+    assert set(row["stop_s"]) == {"f2"}  # f2's commands stop reaching the simulator on h2
+    assert row["stop_s"]["f2"] is not None and row["stop_s"]["f2"] < 1.5, row
+    assert row["moving_again_s"]["f2"] is not None, row  # back once the link is
+    links = subprocess.run(
+        ["ip", "netns", "exec", net4.ns(4), "ip", "-br", "link", "show", "eth0"],
+        capture_output=True,
+        text=True,
+    ).stdout
+    assert "UP" in links  # restored
