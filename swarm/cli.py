@@ -1,4 +1,4 @@
-"""The ``swarm`` command line: up, compose, agent, inspect, bench, plot.
+"""The ``swarm`` command line: up, chaos, hosts, compose, agent, inspect, train, eval, bench, plot.
 
 Every option comes from a typed config dataclass (:mod:`swarm.config`); a bad value is a one-line
 error naming the option, with exit status 2.
