@@ -15,7 +15,11 @@ Each fault runs its own ``swarm up`` (the same plan, ``--restart on-failure``) a
   ``outage`` seconds later; every robot whose process runs there must stop;
 - ``kill:actor``, ``kill:learner``: SIGKILL of actor0 or of the learner in a short
   ``swarm train`` (two actors, ``--restart on-failure``: the learner comes back from its last
-  checkpoint), measured from the learner's and the actors' status messages.
+  checkpoint), measured from the learner's and the actors' status messages;
+- ``bad:experience``: in the same short training, ten schema-valid ``Experience`` batches of
+  16-wide observations from an actor that is not in the run, half with foreign terms and half
+  with terms that claim the run's configuration: the learner must refuse and count every one
+  and train on.
 
 Per fault, from ground truth (the simulator's, which no controller reads) and the run's report:
 when the rest noticed (the process's liveliness token lost, or it went unresponsive), when every
@@ -66,7 +70,7 @@ OVERSIZE_COUNT = 20
 ROLES = ("follower", "leader", "tracker", "simulator", "router")
 KINDS = ("kill", "stop")
 HOSTILE = ("future:sense", "oversize:cmd")
-TRAINING = ("kill:actor", "kill:learner")
+TRAINING = ("kill:actor", "kill:learner", "bad:experience")
 DEFAULT_FAULTS = (
     *(f"{k}:{r}" for r in ROLES for k in KINDS if (k, r) != ("stop", "router")),
     *HOSTILE,
@@ -564,10 +568,10 @@ def training_fault(
         eval_episodes=20,
         checkpoint_every_s=2.0,
         replay_capacity=20000,
-        minutes=(cfg.at + cfg.after + 10.0) / 60.0,
+        minutes=(cfg.at + cfg.after + 5.0) / 60.0,
         out=str(out),
     )
-    target = f"learner/{train.run}" if role == "learner" else "actor/actor0"
+    target = f"learner/{train.run}" if role in ("learner", "experience") else "actor/actor0"
     watch = _TrainWatch()
     fired: dict[str, float] = {}
     done = threading.Event()
@@ -587,6 +591,10 @@ def training_fault(
     def on_tick(elapsed: float, sup: Supervisor) -> None:
         if "fault" not in fired and elapsed >= cfg.at:
             fired["fault"] = time.time()
+            if role == "experience":
+                _bad_experience(bus_cfg, train)
+                fired["back"] = time.time()
+                return
             sup.signal(target, signal.SIGKILL)
         elif "fault" in fired and "back" not in fired and target in sup.running():
             fired["back"] = time.time()
@@ -635,6 +643,8 @@ def training_fault(
             w for w, n, c in watch.statuses if n == target and w > t_back and c.get(counter, 0) > 0
         ]
         recovered = (later[0] - t_back) if later else None
+        if role == "experience":
+            recovered = 0.0 if later else None  # nothing went away
         if role == "learner" and before:
             resumed = [c["updates"] for w, n, c in watch.statuses if n == learner and w > t_back]
             if resumed:
@@ -648,10 +658,19 @@ def training_fault(
         lost.append(f"{target} never came back")
     if recovered is None and t_back is not None:
         lost.append(f"{target} never reported progress again")
+    if role == "experience":
+        refused = [c.get("refused_batches", 0) for w, n, c in watch.statuses if n == learner]
+        row["refused_batches"] = max(refused) if refused else None
+        if not refused or max(refused) < BAD_BATCHES:
+            lost.append(f"refused {max(refused) if refused else 0} of {BAD_BATCHES} bad batches")
+        after = updates_between(t_fault, math.inf)
+        row["learner_updates_after"] = after
+        if not after:
+            lost.append("the learner stopped updating")
     summary_path = out / "summary.json"
     summary = json.loads(summary_path.read_text()) if summary_path.exists() else {}
     row.update(
-        noticed_s=(lost_at[0] - t_fault) if lost_at else None,
+        noticed_s=(lost_at[0] - t_fault) if lost_at and role != "experience" else None,
         back_after_s=None if t_back is None else t_back - t_fault,
         rejoined_s=(back_at[0] - t_back) if back_at and t_back is not None else None,
         worst_moving_again_s=recovered,
@@ -664,3 +683,46 @@ def training_fault(
         lost.append("no model exported")
     row["ok"] = code == 0 and not lost and recovered is not None and recovered <= RECOVERY_GOAL_S
     return row
+
+
+BAD_BATCHES = 10
+"""Schema-valid but mismatched experience batches that ``bad:experience`` sends."""
+
+
+def _bad_experience(bus_cfg: BusConfig, train: Any) -> None:
+    """Publish :data:`BAD_BATCHES` batches of 16-wide observations as actor ``actor9``: half
+    with foreign terms, half with the run's own terms at that width."""
+    from swarm.learn.config import with_preset
+    from swarm.learn.handshake import actor_terms
+    from swarm.messages import Experience
+    from swarm.robot import RobotSpec
+
+    n, d = 8, 16
+    rng = np.random.default_rng(0)
+    arrays = {
+        "obs": rng.normal(size=(n, d)),
+        "action": rng.integers(0, 8, n),
+        "reward": rng.normal(size=n),
+        "next_obs": rng.normal(size=(n, d)),
+        "discount": np.full(n, 0.99),
+        "priority": np.ones(n),
+    }
+    claimed = json.dumps(actor_terms(with_preset(train), RobotSpec(), d), sort_keys=True)
+    with Bus(bus_cfg, "chaos", "experience") as bus:
+        key = bus.keys.experience(train.run, "actor9")
+        for i in range(BAD_BATCHES):
+            msg = Experience(
+                seq=i,
+                t=time.time(),
+                **Experience.pack(arrays),
+                params_version=-1,
+                env_steps=n * (i + 1),
+                episodes=0,
+                epsilon=1.0,
+                success_rate=0.0,
+                instance=f"chaos{i % 2}",
+                terms=claimed if i % 2 else json.dumps({"model": "keep"}),
+                actor="actor9",
+            )
+            bus.session.put(key, encode(msg))
+            time.sleep(0.05)

@@ -21,6 +21,9 @@ def test_every_role_is_killed_and_frozen_and_bad_names_are_refused() -> None:
         assert f"kill:{role}" in DEFAULT_FAULTS
     assert "stop:follower" in DEFAULT_FAULTS and "future:sense" in DEFAULT_FAULTS
     assert "kill:actor" in DEFAULT_FAULTS and "kill:learner" in DEFAULT_FAULTS
+    assert "bad:experience" in DEFAULT_FAULTS
+    with pytest.raises(ConfigError, match="--faults cut:h2: a link cut needs --hosts PLAN"):
+        ChaosConfig(faults=("cut:h2",))
     with pytest.raises(ConfigError, match="--faults: unknown fault 'kill:bridge'"):
         ChaosConfig(faults=("kill:bridge",))
     with pytest.raises(ConfigError, match="--at"):

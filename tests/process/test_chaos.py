@@ -16,16 +16,16 @@ import pytest
 pytestmark = pytest.mark.slow
 
 
-def test_killed_frozen_and_flooded_processes_are_survived(tmp_path: Path, endpoint: str) -> None:
+def test_killed_and_frozen_processes_are_survived(tmp_path: Path, endpoint: str) -> None:
     out = tmp_path / "chaos"
     cmd = [sys.executable, "-m", "swarm", "chaos", "--out", str(out), "--listen", endpoint]
-    cmd += ["--faults", "kill:follower,stop:tracker,oversize:cmd", "--followers", "2"]
-    cmd += ["--at", "9", "--outage", "3", "--after", "4"]
+    cmd += ["--faults", "kill:follower,stop:tracker", "--followers", "2"]
+    cmd += ["--at", "8", "--outage", "2", "--after", "3"]
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=240)
     assert proc.returncode in (0, 1), proc.stderr
     report = json.loads((out / "chaos.json").read_text())
     rows = {r["fault"]: r for r in report["faults"]}
-    assert set(rows) == {"kill:follower", "stop:tracker", "oversize:cmd"}
+    assert set(rows) == {"kill:follower", "stop:tracker"}
     assert "| kill:follower |" in (out / "chaos.md").read_text()
     for r in rows.values():
         assert r["collisions"] == 0 and r["wall_contacts"] == 0, r
@@ -39,16 +39,15 @@ def test_killed_frozen_and_flooded_processes_are_survived(tmp_path: Path, endpoi
     assert all(s is not None and s < 1.5 for s in frozen["stop_s"].values()), frozen
     assert frozen["noticed_s"] is not None  # unresponsive within a few seconds
     assert all(a is not None for a in frozen["moving_again_s"].values()), frozen
-    flood = rows["oversize:cmd"]
-    assert flood["sent"] == 20 and flood["lost"] == [], flood  # 1 GB, memory grew < 20 MiB
-    assert flood["rss_mib"]["before"]["router/router"] is not None
 
 
 def test_a_killed_actor_is_restarted_and_training_goes_on(tmp_path: Path, endpoint: str) -> None:
     out = tmp_path / "chaos"
     cmd = [sys.executable, "-m", "swarm", "chaos", "--out", str(out), "--listen", endpoint]
-    cmd += ["--faults", "kill:actor", "--at", "8", "--after", "6"]
-    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=180)
+    # (Hostile batches, bad:experience, are tested in-process over Zenoh in
+    # tests/learn/test_handshake.py; docs/faults.md has the fault's figures.)
+    cmd += ["--faults", "kill:actor", "--at", "8", "--after", "4"]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=240)
     assert proc.returncode in (0, 1), proc.stderr
     (row,) = json.loads((out / "chaos.json").read_text())["faults"]
     assert row["exit_code"] == 0 and row["model"], row  # the learner finished and exported

@@ -106,10 +106,12 @@ def _hosts(net: Any, n: int) -> dict[str, Any]:
     return {f"h{i}": {"address": net.address(i), "netns": net.ns(i)} for i in range(1, n + 1)}
 
 
-def test_a_formation_on_four_hosts(tmp_path: Path, net4: Any) -> None:
-    plan = {
+def _four_host_formation(net: Any, options: dict[str, Any]) -> dict[str, Any]:
+    """Router on h1, simulator and tracker on h2, the leader and the first followers on h3, the
+    rest on h4."""
+    return {
         "run": "up",
-        "hosts": _hosts(net4, 4),
+        "hosts": _hosts(net, 4),
         "place": {
             "router": "h1",
             "simulator": "h2",
@@ -117,8 +119,12 @@ def test_a_formation_on_four_hosts(tmp_path: Path, net4: Any) -> None:
             "leader": "h3",
             "follower": ["h3", "h4"],
         },
-        "options": {"followers": 3, "duration": 25, "seed": 1, "quiet": True},
+        "options": options,
     }
+
+
+def test_a_formation_on_four_hosts(tmp_path: Path, net4: Any) -> None:
+    plan = _four_host_formation(net4, {"followers": 3, "duration": 25, "seed": 1, "quiet": True})
     proc, out = _swarm_hosts(plan, tmp_path)
     try:
         pids = _wait_processes(out, proc, 60)
@@ -361,24 +367,13 @@ def test_names_fit_interfaces_and_parallel_runs_get_their_own_subnets() -> None:
 
 
 def test_a_host_cut_off_stops_its_robot_and_rejoins(tmp_path: Path, net4: Any) -> None:
-    """swarm chaos cuts h4's link (f2 runs there) for 3 s and restores it."""
-    plan = {
-        "run": "up",
-        "hosts": _hosts(net4, 4),
-        "place": {
-            "router": "h1",
-            "simulator": "h2",
-            "tracker": "h2",
-            "leader": "h3",
-            "follower": ["h3", "h4"],
-        },
-        "options": {"followers": 2, "seed": 1},
-    }
+    """swarm chaos cuts h4's link (f2 runs there) for 2 s and restores it."""
+    plan = _four_host_formation(net4, {"followers": 2, "seed": 1})
     path = tmp_path / "plan.yaml"
     path.write_text(yaml.safe_dump(plan))
     out = tmp_path / "chaos"
     cmd = [sys.executable, "-m", "swarm", "chaos", "--hosts", str(path), "--out", str(out)]
-    cmd += ["--faults", "cut:h4", "--at", "9", "--outage", "3", "--after", "5"]
+    cmd += ["--faults", "cut:h4", "--at", "8", "--outage", "2", "--after", "3"]
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=180)
     assert proc.returncode in (0, 1), proc.stderr[-3000:]
     (row,) = json.loads((out / "chaos.json").read_text())["faults"]
