@@ -133,7 +133,9 @@ def test_the_train_image_installs_the_cpu_torch_and_keeps_it(tmp_path: Path) -> 
     run([sys.executable, "-m", "venv", "--without-pip", str(venv)], tmp_path, 60)
     pip = [sys.executable, "-m", "pip", "--python", str(venv / "bin" / "python")]
     i = torch_step.index("--index-url")
-    run([*pip, *torch_step[1:i], *torch_step[i + 2 :], "-q"], src, 300)
+    # --no-compile: byte-compiling torch's sources is most of the install's time here (45 s of
+    # 60); what is installed, and what the next step then resolves, is the same.
+    run([*pip, *torch_step[1:i], *torch_step[i + 2 :], "-q", "--no-compile"], src, 300)
     probe = "import importlib.metadata as m; print(m.version('torch'))"
     torch = run([str(venv / "bin" / "python"), "-c", probe], src, 30).stdout.strip()
     assert torch.split("+")[0] == "2.13.0", torch

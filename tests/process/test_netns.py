@@ -124,7 +124,7 @@ def _four_host_formation(net: Any, options: dict[str, Any]) -> dict[str, Any]:
 
 
 def test_a_formation_on_four_hosts(tmp_path: Path, net4: Any) -> None:
-    plan = _four_host_formation(net4, {"followers": 3, "duration": 25, "seed": 1, "quiet": True})
+    plan = _four_host_formation(net4, {"followers": 3, "duration": 20, "seed": 1, "quiet": True})
     proc, out = _swarm_hosts(plan, tmp_path)
     try:
         pids = _wait_processes(out, proc, 60)

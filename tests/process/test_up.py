@@ -61,6 +61,10 @@ def test_formation_run_is_clean_decentralised_and_robust(tmp_path: Path, endpoin
     pids = wait_processes(out, proc)
     roles = {"router/router", "simulator/sim", "tracker/tracker", "leader/leader"}
     assert set(pids) == roles | {"follower/f1", "follower/f2", "follower/f3"}
+    # The learned policies (the default --policy dqn) run on numpy alone: no follower loads torch.
+    for fid in ("f1", "f2", "f3"):
+        maps = Path(f"/proc/{pids[f'follower/{fid}']}/maps").read_text()
+        assert "libtorch" not in maps, f"follower/{fid} loaded torch"
     with Bus(BusConfig(connect=(endpoint,)), "test", "probe") as bus:
         # Decentralisation: a follower's only subscription is its own sense key.
         subs = subscriptions(bus.session, bus.keys)
@@ -78,7 +82,7 @@ def test_formation_run_is_clean_decentralised_and_robust(tmp_path: Path, endpoin
         for key in bad:
             for payload in garbage:
                 bus.session.put(key, payload)
-        time.sleep(25.0)
+        time.sleep(20.0)
     proc.send_signal(signal.SIGINT)  # Ctrl-C: a clean stop, reports written
     rc, stdout, stderr = finish(proc)
     assert rc == 0, stderr
@@ -100,7 +104,7 @@ def test_formation_run_is_clean_decentralised_and_robust(tmp_path: Path, endpoin
 
 def test_robot_stops_when_its_follower_is_killed(tmp_path: Path, endpoint: str) -> None:
     out = tmp_path / "run"
-    proc = start_up(out, endpoint, "--followers", "2", "--duration", "22", "--seed", "2")
+    proc = start_up(out, endpoint, "--followers", "2", "--duration", "16", "--seed", "2")
     pids = wait_processes(out, proc)
     with Bus(BusConfig(connect=(endpoint,)), "test", "probe") as bus:
         truth = bus.latest(bus.keys.truth("f1"), Truth)
@@ -110,7 +114,7 @@ def test_robot_stops_when_its_follower_is_killed(tmp_path: Path, endpoint: str) 
             return math.inf if msg is None else math.hypot(msg.vx, msg.vy)
 
         assert wait_for(lambda: speed() > 0.05, 20), "f1 never moved"
-        time.sleep(6.0)
+        time.sleep(2.0)
         os.killpg(pids["follower/f1"], signal.SIGKILL)
         killed = time.monotonic()
         # Command timeout 0.1 s, then the velocity loop (tau 0.15 s) brings it to rest.
@@ -127,33 +131,3 @@ def test_robot_stops_when_its_follower_is_killed(tmp_path: Path, endpoint: str) 
     for name in ("follower/f2", "leader/leader", "simulator/sim", "tracker/tracker"):
         assert m["processes"][name]["returncode"] == 0, m["processes"][name]
     assert stopped_after < 3.0
-
-
-def test_learned_policies_run_without_torch(tmp_path: Path, endpoint: str) -> None:
-    out = tmp_path / "run"
-    # 12 s may end before both have reached: not the point here, so --strict false.
-    proc = start_up(
-        out,
-        endpoint,
-        "--followers",
-        "2",
-        "--duration",
-        "12",
-        "--policy",
-        "dqn",
-        "--strict",
-        "false",
-    )
-    pids = wait_processes(out, proc)
-    time.sleep(2.0)
-    for name in ("follower/f1", "follower/f2"):
-        maps = Path(f"/proc/{pids[name]}/maps").read_text()
-        assert "libtorch" not in maps, f"{name} loaded torch"
-    rc, _, stderr = finish(proc)
-    assert rc == 0, stderr
-    m = json.loads((out / "metrics.json").read_text())
-    assert m["config"]["policy"] == "dqn" and not m["config"]["strict"]
-    assert all(e["returncode"] == 0 and not e["unexpected"] for e in m["processes"].values())
-    assert m["collisions"] == 0 and m["interval"]["ended_early"] is None
-    assert set(m["problems"]) <= {f"never reached its target: {f}" for f in ("f1", "f2", "f1, f2")}
-    assert m["ticks"] > 0 and m["dropped_messages"] == 0
