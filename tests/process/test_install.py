@@ -45,9 +45,8 @@ def run(cmd: list[str], cwd: Path, timeout: float) -> subprocess.CompletedProces
     return proc
 
 
-@pytest.mark.slow
-def test_a_wheel_install_runs_the_learned_policies(tmp_path: Path, endpoint: str) -> None:
-    # The sources the Dockerfile copies, built and installed (not editable) into a fresh venv.
+def copy_sources_and_venv(tmp_path: Path) -> tuple[Path, Path]:
+    """The sources the Dockerfile copies, in ``tmp_path/src``, and a fresh venv without pip."""
     src = tmp_path / "src"
     src.mkdir()
     for name in dockerfile_sources():
@@ -58,6 +57,13 @@ def test_a_wheel_install_runs_the_learned_policies(tmp_path: Path, endpoint: str
             shutil.copy2(REPO / name, src / name)
     venv = tmp_path / "venv"
     run([sys.executable, "-m", "venv", "--without-pip", str(venv)], tmp_path, 60)
+    return src, venv
+
+
+@pytest.mark.slow
+def test_a_wheel_install_runs_the_learned_policies(tmp_path: Path, endpoint: str) -> None:
+    # The sources the Dockerfile copies, built and installed (not editable) into a fresh venv.
+    src, venv = copy_sources_and_venv(tmp_path)
     python = venv / "bin" / "python"
     pip = [sys.executable, "-m", "pip", "--python", str(python), "install", "-q", "--no-deps"]
     run([*pip, "-c", str(src / "constraints.txt"), str(src)], tmp_path, 240)
@@ -121,16 +127,7 @@ def test_the_train_image_installs_the_cpu_torch_and_keeps_it(tmp_path: Path) -> 
     assert torch_step[torch_step.index("--index-url") + 1] == "$TORCH_INDEX"
     assert "--no-deps" in torch_step and torch_step[-1] == "torch"
     assert swarm_step[-1] == ".[train]"
-    src = tmp_path / "src"
-    src.mkdir()
-    for name in dockerfile_sources():
-        if (REPO / name).is_dir():
-            ignore = shutil.ignore_patterns("__pycache__", "*.pyc")
-            shutil.copytree(REPO / name, src / name, ignore=ignore)
-        else:
-            shutil.copy2(REPO / name, src / name)
-    venv = tmp_path / "venv"
-    run([sys.executable, "-m", "venv", "--without-pip", str(venv)], tmp_path, 60)
+    src, venv = copy_sources_and_venv(tmp_path)
     pip = [sys.executable, "-m", "pip", "--python", str(venv / "bin" / "python")]
     i = torch_step.index("--index-url")
     # --no-compile: byte-compiling torch's sources is most of the install's time here (45 s of
