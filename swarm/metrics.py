@@ -53,6 +53,13 @@ class Recording:
         )
         return Recording(times, positions, tuple(robots))
 
+    def track(self, robot: str) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """``robot``'s recorded samples: times (k,) [s] and positions (k, 2) [m, world frame],
+        only where it was seen (finite)."""
+        p = self.positions[:, self.robots.index(robot)]
+        ok = np.all(np.isfinite(p), axis=1)
+        return self.times[ok], p[ok]
+
     def save(self, path: Path) -> None:
         """Write as ``.npz`` (arrays ``times``, ``positions``, ``robots``)."""
         with open(path, "wb") as f:  # a file object: numpy adds no ".npz" to the name

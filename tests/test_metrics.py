@@ -266,3 +266,11 @@ def test_sum_counter() -> None:
     assert sum_counter({}, "dropped") == 0
     total = sum_counter({"a/1": {"x": 2.5}, "a/2": {"x": 2.5}}, "x")
     assert total == 5 and isinstance(total, int)
+
+
+def test_track_is_one_robots_samples_where_it_was_seen() -> None:
+    rows = [(0.0, "a", 1.0, 2.0), (0.0, "b", 5.0, 5.0), (0.1, "b", 5.1, 5.0), (0.2, "a", 1.2, 2.0)]
+    rec = Recording.from_rows(rows, ("a", "b"))
+    t, p = rec.track("a")
+    assert t.tolist() == [0.0, 0.2] and p.tolist() == [[1.0, 2.0], [1.2, 2.0]]
+    assert rec.track("b")[0].tolist() == [0.0, 0.1]

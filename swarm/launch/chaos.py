@@ -251,10 +251,7 @@ def _rss_of(sup: Supervisor) -> dict[str, float | None]:
 
 def _speeds(rec: Recording, robot: str) -> tuple[np.ndarray, np.ndarray]:
     """(times [s], speeds [m/s]) of ``robot`` from ground-truth positions (finite differences)."""
-    i = rec.robots.index(robot)
-    p = rec.positions[:, i]
-    ok = np.all(np.isfinite(p), axis=1)
-    t, p = rec.times[ok], p[ok]
+    t, p = rec.track(robot)
     if len(t) < 2:
         return np.zeros(0), np.zeros(0)
     dt = np.diff(t)
@@ -287,9 +284,7 @@ def moving_again(t: np.ndarray, v: np.ndarray, t_back: float) -> float | None:
 def _moved(rec: Recording, robot: str, t0: float, t1: float) -> float | None:
     """Distance [m] between ``robot``'s last position at or before ``t0`` and its first at or
     after ``t1`` (what it moved while the monitor could not see it)."""
-    i = rec.robots.index(robot)
-    ok = np.all(np.isfinite(rec.positions[:, i]), axis=1)
-    t, p = rec.times[ok], rec.positions[ok, i]
+    t, p = rec.track(robot)
     before, after = np.nonzero(t <= t0)[0], np.nonzero(t >= t1)[0]
     if len(before) == 0 or len(after) == 0:
         return None
