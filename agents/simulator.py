@@ -34,6 +34,9 @@ def main(
 ) -> int:
     """Step the world at ``sim.physics_hz``, publish truth at ``sim.truth_hz``.
 
+    Commands come from ``cmd/*`` (``hw/cmd/*``, the emulated Spheros' motion, with
+    ``sim.hardware``).
+
     Every robot is ``robot`` (radius, velocity loop). With ``sim.camera`` set, also render the
     overhead camera (``camera_model``, ``render``) at ``sim.camera_fps`` on ``camera/<sim.camera>``.
     """
@@ -51,7 +54,8 @@ def main(
     steps = max(1, round(sim.physics_hz / sim.truth_hz))
     robots = set(sim.robots)
     with World(arena, sim, spawn, robot) as world, Bus(bus_cfg, "simulator", "sim") as bus:
-        cmds = bus.subscribe(bus.keys.cmd(), Cmd, capacity=8 * len(robots) + 64)
+        cmd_key = bus.keys.hw_cmd() if sim.hardware else bus.keys.cmd()
+        cmds = bus.subscribe(cmd_key, Cmd, capacity=8 * len(robots) + 64)
         truth = {r: bus.publisher(bus.keys.truth(r), Truth) for r in sim.robots}
         status = StatusReporter(bus)
         loop = RateLoop(sim.truth_hz, stop if sim.realtime else threading.Event())

@@ -19,6 +19,7 @@ import logging
 import threading
 import time
 from collections import Counter, deque
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, Generic, TypeVar
 
@@ -159,8 +160,16 @@ class Subscription(Generic[M]):
     capacity 1 it is a latest-value subscription.
     """
 
-    def __init__(self, bus: Bus, key: str, cls: type[M], capacity: int) -> None:
+    def __init__(
+        self,
+        bus: Bus,
+        key: str,
+        cls: type[M],
+        capacity: int,
+        on_message: Callable[[str, M], None] | None = None,
+    ) -> None:
         self.key = key
+        self._on_message = on_message
         self.cls = cls
         self._stats = bus.stats
         self._skew = bus.cfg.max_clock_skew
@@ -194,6 +203,11 @@ class Subscription(Generic[M]):
             if len(self._queue) == self._queue.maxlen and self._queue.maxlen > 1:
                 self.overwritten += 1
             self._queue.append((key, msg))
+        if self._on_message is not None:
+            try:
+                self._on_message(key, msg)
+            except Exception:  # a handler's bug must not reach Zenoh's thread
+                log.exception("handler of %s failed", key)
 
     def drain(self) -> list[tuple[str, M]]:
         """Every ``(key, message)`` received since the last drain, oldest first."""
@@ -262,13 +276,26 @@ class Bus:
         self._declared.append(pub)
         return pub
 
-    def latest(self, key: str, cls: type[M]) -> Subscription[M]:
-        """Latest-value subscription: only the newest sample waits."""
-        return self.subscribe(key, cls, capacity=1)
+    def latest(
+        self, key: str, cls: type[M], on_message: Callable[[str, M], None] | None = None
+    ) -> Subscription[M]:
+        """Latest-value subscription: only the newest sample waits.
 
-    def subscribe(self, key: str, cls: type[M], capacity: int = 1024) -> Subscription[M]:
-        """Subscription keeping up to ``capacity`` samples between drains."""
-        sub = Subscription(self, key, cls, capacity)
+        ``on_message(key, msg)``, if given, is called with each valid message on Zenoh's
+        callback thread: it must not block nor call Zenoh (hand the message on and return).
+        """
+        return self.subscribe(key, cls, capacity=1, on_message=on_message)
+
+    def subscribe(
+        self,
+        key: str,
+        cls: type[M],
+        capacity: int = 1024,
+        on_message: Callable[[str, M], None] | None = None,
+    ) -> Subscription[M]:
+        """Subscription keeping up to ``capacity`` samples between drains (see :meth:`latest`
+        for ``on_message``)."""
+        sub = Subscription(self, key, cls, capacity, on_message)
         self._declared.append(sub)
         return sub
 

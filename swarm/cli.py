@@ -105,6 +105,11 @@ def build_parser() -> argparse.ArgumentParser:
         add_arguments(cal, cls, prefix)
     add_arguments(cal, DetectorConfig, "detect-")
 
+    estop = sub.add_parser("stop", help="emergency stop: every bridge stops and holds every robot")
+    add_arguments(estop, BusConfig)
+    estop.add_argument("--release", action="store_true", help="release a stop instead")
+    estop.add_argument("--reason", default="swarm stop", help="text the bridges log")
+
     ins = sub.add_parser("inspect", help="list a run's live processes and their subscriptions")
     add_arguments(ins, BusConfig)
     ins.add_argument("--json", action="store_true", help="print JSON")
@@ -366,6 +371,31 @@ def _inspect(ns: argparse.Namespace) -> int:
     return 0
 
 
+STOP_REPEATS = 5
+"""``swarm stop`` sends its message this many times, 50 ms apart (a bridge that joins late or a
+lost sample still gets one)."""
+
+
+def _stop(ns: argparse.Namespace) -> int:
+    import time
+
+    from swarm.bus import Bus
+    from swarm.messages import Stop
+
+    bus_cfg = from_args(BusConfig, ns)
+    if not (bus_cfg.connect or bus_cfg.listen or bus_cfg.multicast):
+        raise UsageError("--connect must name the fleet's router, e.g. tcp/127.0.0.1:7447")
+    with Bus(bus_cfg, "stop", "cli") as bus:
+        pub = bus.publisher(bus.keys.stop(), Stop)
+        bridges = bus.live_ids("bridge", timeout=1.0)
+        for _ in range(STOP_REPEATS):
+            pub.send(engaged=not ns.release, reason=ns.reason[:256])
+            time.sleep(0.05)
+    what = "released" if ns.release else "engaged"
+    print(f"swarm stop: {what}; bridges listening: {', '.join(sorted(bridges)) or 'none'}")
+    return 0 if bridges else 1
+
+
 def _bench(ns: argparse.Namespace) -> int:
     from swarm import bench
 
@@ -468,6 +498,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         "chaos": _chaos,
         "agent": _agent,
         "inspect": _inspect,
+        "stop": _stop,
         "calibrate": _calibrate,
         "bench": _bench,
         "train": _train,

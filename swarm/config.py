@@ -118,6 +118,11 @@ class SimConfig:
     camera_fps: float = opt(30.0, "frame rate of the rendered camera [Hz]")
     camera_encoding: str = opt("raw", "frame encoding on the bus: raw, jpeg or png")
     jpeg_quality: int = opt(90, "JPEG quality of camera frames [1..100]")
+    hardware: bool = opt(
+        False,
+        "drive the robots from hw/cmd/* and hw/led/* (what emulated Spheros execute: swarm up "
+        "--robots emulated) instead of cmd/* and led/*",
+    )
 
     def __post_init__(self) -> None:
         if not self.robots:

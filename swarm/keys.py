@@ -50,6 +50,18 @@ class Keys:
         """LED colour of one robot."""
         return f"{self.root}/led/{self._part(robot, 'robot')}"
 
+    def hw_cmd(self, robot: str = "*") -> str:
+        """The velocity an emulated robot's firmware is executing (emulator -> simulator)."""
+        return f"{self.root}/hw/cmd/{self._part(robot, 'robot')}"
+
+    def hw_led(self, robot: str = "*") -> str:
+        """The LED colour an emulated robot shows (emulator -> simulator)."""
+        return f"{self.root}/hw/led/{self._part(robot, 'robot')}"
+
+    def stop(self) -> str:
+        """Fleet-wide emergency stop (``swarm stop``): every bridge stops every robot."""
+        return f"{self.root}/stop"
+
     def camera(self, cam: str = "*") -> str:
         """Frames of one camera."""
         return f"{self.root}/camera/{self._part(cam, 'camera')}"

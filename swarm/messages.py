@@ -280,6 +280,19 @@ class Led(Message):
 
 
 @dataclass(frozen=True)
+class Stop(Message):
+    """Fleet-wide emergency stop (``stop``, sent by ``swarm stop``).
+
+    Engaged, every bridge stops every robot and ignores commands until a release.
+    """
+
+    engaged: bool = spec(_bool, "true: stop every robot and hold it; false: release the hold")
+    reason: str = spec(_text(256), "who stopped the fleet, and why")
+
+    family: ClassVar[str] = "stop"
+
+
+@dataclass(frozen=True)
 class Status(Message):
     """Health and counters of one process (``status/<role>/<id>``), about once a second."""
 
@@ -507,6 +520,7 @@ MESSAGE_TYPES: tuple[type[Message], ...] = (
     Sense,
     Cmd,
     Led,
+    Stop,
     Frame,
     Status,
     Experience,

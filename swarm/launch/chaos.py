@@ -69,6 +69,9 @@ OVERSIZE_COUNT = 20
 
 ROLES = ("follower", "leader", "tracker", "simulator", "router")
 KINDS = ("kill", "stop")
+HARDWARE = ("kill:bridge", "stop:bridge", "kill:sphero-emulator")
+"""Faults of the bridge and the emulated Spheros: only with ``robots: emulated`` in --config
+(a bridge that dies leaves each robot to its own motion timeout)."""
 HOSTILE = ("future:sense", "oversize:cmd")
 TRAINING = ("kill:actor", "kill:learner", "bad:experience")
 DEFAULT_FAULTS = (
@@ -104,7 +107,7 @@ class ChaosConfig:
                 if not self.hosts:
                     raise ConfigError(f"--faults {f}: a link cut needs --hosts PLAN")
                 continue
-            if f not in HOSTILE + TRAINING and (kind not in KINDS or role not in ROLES):
+            if f not in HOSTILE + TRAINING + HARDWARE and (kind not in KINDS or role not in ROLES):
                 raise ConfigError(
                     f"--faults: unknown fault {f!r}; known: {', '.join(DEFAULT_FAULTS)}"
                 )
@@ -123,6 +126,8 @@ def process_name(role: str) -> str:
         "tracker": "tracker/tracker",
         "simulator": "simulator/sim",
         "router": "router/router",
+        "bridge": "bridge/bridge",
+        "sphero-emulator": "sphero-emulator/emulator",
     }[role]
 
 

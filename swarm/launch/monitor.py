@@ -16,7 +16,7 @@ import numpy as np
 from swarm.bus import Bus
 from swarm.formations import Formation
 from swarm.keys import process_of
-from swarm.messages import Status, Truth
+from swarm.messages import Pose, Status, Truth
 
 
 @dataclass
@@ -36,11 +36,17 @@ SIM_RESTART_S = 1.0
 class RunMonitor:
     """Collects a run's liveliness, statuses and ground truth from the bus."""
 
-    def __init__(self, bus: Bus, formation: Formation, leader: str) -> None:
+    def __init__(self, bus: Bus, formation: Formation, leader: str, source: str = "truth") -> None:
+        """``source``: ``truth`` (the simulator's ground truth) or ``pose`` (the tracker's
+        estimates, with real robots: the run's clock is then the poses' stamps, from the first)."""
         self.formation = formation
         self.leader = leader
         keys = bus.keys
         self._truth = bus.subscribe(keys.truth(), Truth, capacity=1 << 16)
+        self._poses = (
+            bus.subscribe(keys.pose(), Pose, capacity=1 << 16) if source == "pose" else None
+        )
+        self._pose_t0: float | None = None
         self._status = bus.subscribe(keys.status(), Status, capacity=4096)
         self._alive = bus.watch_liveliness(keys.alive())
         self._bus = bus
@@ -69,7 +75,7 @@ class RunMonitor:
         now = time.time()
         for key, up in self._alive.poll():
             self.liveliness_log.append((now, process_of(key), up))
-        for _, msg in self._truth.drain():
+        for msg in self._truth_messages():
             t = msg.sim_time + self._sim_offset
             if t < self.sim_time - SIM_RESTART_S:
                 # A restarted simulator counts from zero again: keep the run's time axis going.
@@ -88,6 +94,16 @@ class RunMonitor:
             view.last_status = now
         for fid, err in self.current_errors().items():
             self._errors[fid].append(err)
+
+    def _truth_messages(self) -> list[Truth]:
+        out = [m for _, m in self._truth.drain()]
+        if self._poses is not None:
+            for _, p in self._poses.drain():
+                if self._pose_t0 is None:
+                    self._pose_t0 = p.stamp
+                t = max(0.0, p.stamp - self._pose_t0)
+                out.append(Truth(p.seq, p.t, p.robot, p.x, p.y, p.vx, p.vy, t))
+        return out
 
     def sim_time_at(self, wall: float) -> float | None:
         """Simulator time [s] at wall-clock moment ``wall`` [s], interpolated between the

@@ -113,6 +113,18 @@ ROLES: dict[str, Role] = {
             "one follower: its own sense message in, one of 8 headings out",
         ),
         Role(
+            "bridge",
+            "agents.bridge",
+            (Section("bridge", "swarm.bridge.config:BridgeConfig"),),
+            "the Sphero bridge: cmd/led in, Sphero API packets out over Bluetooth LE or TCP",
+        ),
+        Role(
+            "sphero-emulator",
+            "agents.sphero_emulator",
+            (Section("emulator", "swarm.bridge.config:EmulatorConfig"),),
+            "emulated Spheros: spherov2's TCP adapter protocol in, robot motion to the simulator",
+        ),
+        Role(
             "learner",
             "agents.learner",
             (_ROBOT, _TRAIN),

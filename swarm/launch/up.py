@@ -18,6 +18,8 @@ from pathlib import Path
 from typing import Any, TextIO
 
 from swarm import formations, trajectory
+from swarm.bridge import inventory as inv
+from swarm.bridge.config import BridgeConfig, EmulatorConfig, emulated_name
 from swarm.camera.model import CameraModel
 from swarm.config import (
     ArenaConfig,
@@ -62,8 +64,18 @@ class UpConfig:
     policy: str = opt("dqn", "follower policy: dqn (the models in models/) or baseline")
     camera: str = opt(
         "truth",
-        "positions from: truth (simulator ground truth plus modelled errors) or synthetic "
-        "(the simulator renders the overhead camera and the tracker runs the camera pipeline)",
+        "positions from: truth (simulator ground truth plus modelled errors), synthetic "
+        "(the simulator renders the overhead camera and the tracker runs the camera pipeline), "
+        "or, with --robots INVENTORY, a camera DEVICE index or a video FILE",
+    )
+    robots: str = opt(
+        "sim",
+        "what carries the commands: sim (the simulator takes cmd/* itself), emulated "
+        "(followers -> bridge -> emulated Spheros, spherov2's bytes -> simulator), or an "
+        "inventory file (real Spheros through the bridge; no simulator; needs --camera DEVICE)",
+    )
+    emulator_serve: str = opt(
+        "127.0.0.1:50004", "--robots emulated: HOST:PORT of the emulated Spheros' TCP server"
     )
     duration: float = opt(30.0, "run time after every process is up [s]")
     seed: int = opt(0, "seed of start positions and sensing noise")
@@ -97,14 +109,41 @@ class UpConfig:
     sort: SortConfig = field(default_factory=SortConfig)
     kf: RobotFilterConfig = field(default_factory=RobotFilterConfig)
     identify: IdentifyConfig = field(default_factory=IdentifyConfig)
+    bridge: BridgeConfig = field(default_factory=BridgeConfig)
+    """The bridge (--robots emulated or an inventory)."""
+    emulator: EmulatorConfig = field(default_factory=EmulatorConfig)
+    """The emulated Spheros (--robots emulated)."""
+
+    @property
+    def real(self) -> bool:
+        """Whether the run drives real robots from an inventory (no simulator)."""
+        return self.robots not in ("sim", "emulated")
 
     def __post_init__(self) -> None:
         if not 1 <= self.followers <= 200:
             raise ConfigError(f"--followers must be in 1..200, got {self.followers}")
         if not self.duration > 0:
             raise ConfigError(f"--duration must be positive, got {self.duration}")
-        if self.camera not in ("truth", "synthetic"):
-            raise ConfigError(f"--camera must be truth or synthetic, got {self.camera!r}")
+        if self.robots in ("sim", "emulated"):
+            if self.camera not in ("truth", "synthetic"):
+                raise ConfigError(f"--camera must be truth or synthetic, got {self.camera!r}")
+        elif not self.robots.endswith((".yaml", ".yml", ".json")):
+            raise ConfigError(
+                f"--robots must be sim, emulated or an inventory file (.yaml), got {self.robots!r}"
+            )
+        elif self.camera in ("truth", "synthetic"):
+            raise ConfigError(
+                f"--camera {self.camera} needs a simulator: with --robots {self.robots} give a "
+                "camera DEVICE index (such as 0) or a video FILE"
+            )
+        elif not self.tracker.calibration:
+            raise ConfigError(
+                "--tracker-calibration must name the camera's calibration file with real robots "
+                "(make it with swarm calibrate --camera DEVICE)"
+            )
+        host, sep, port = self.emulator_serve.rpartition(":")
+        if not (sep and host and port.isdigit() and 0 < int(port) < 65536):
+            raise ConfigError(f"--emulator-serve must be HOST:PORT, got {self.emulator_serve!r}")
         RestartPolicy(self.restart)  # validates --restart
         if not self.listen.startswith(("tcp/", "udp/", "quic/", "tls/", "unixsock-stream/")):
             raise ConfigError(
@@ -125,6 +164,8 @@ UP_SECTIONS: tuple[tuple[str, type, str, tuple[str, ...]], ...] = (
     ("sort", SortConfig, "sort-", ()),
     ("kf", RobotFilterConfig, "kf-", ()),
     ("identify", IdentifyConfig, "identify-", ()),
+    ("bridge", BridgeConfig, "bridge-", ("id", "inventory", "robots", "adapter", "report")),
+    ("emulator", EmulatorConfig, "emulator-", ("id", "serve", "robots", "seed")),
 )
 """The sections of :class:`UpConfig` (``--config`` file section, class, option prefix, fields
 that ``swarm up`` sets itself per process and so does not offer as options)."""
@@ -186,12 +227,13 @@ def fit_leader(cfg: UpConfig, form: formations.Formation) -> LeaderConfig:
 
 
 def plan(
-    cfg: UpConfig, calibration: str = "calibration.json"
+    cfg: UpConfig, calibration: str = "calibration.json", inventory: str = "inventory.yaml"
 ) -> tuple[formations.Formation, list[ProcessPlan]]:
     """The formation and every process of a run, in start order (pure).
 
     ``calibration``: the camera calibration file the tracker loads with ``--camera synthetic``
-    (unless ``cfg.tracker.calibration`` names one).
+    (unless ``cfg.tracker.calibration`` names one). ``inventory``: the bridge's inventory with
+    ``--robots emulated`` (:func:`emulated_inventory` writes it).
     """
     form = formations.resolve(cfg.formation, cfg.followers, cfg.spacing, cfg.leader.id)
     cfg = dataclasses.replace(cfg, leader=fit_leader(cfg, form))
@@ -207,8 +249,11 @@ def plan(
         leader_start=(float(start[0]), float(start[1])),
         seed=cfg.seed,
         camera=CAMERA_ID if cfg.camera == "synthetic" else "",
+        hardware=cfg.robots == "emulated",
     )
     tracker = dataclasses.replace(cfg.tracker, leader=cfg.leader.id, seed=cfg.seed)
+    if cfg.real:
+        tracker = dataclasses.replace(tracker, camera=cfg.camera, cam=CAMERA_ID, robots=robots)
     if cfg.camera == "synthetic":
         tracker = dataclasses.replace(
             tracker,
@@ -224,17 +269,32 @@ def plan(
     def proc(name: str, role: str, bus: BusConfig, **sections: Any) -> ProcessPlan:
         return ProcessPlan(name, tuple(role_argv(role, bus, sections)))
 
-    procs = [
-        proc("router/router", "router", router),
-        proc(
-            "simulator/sim",
-            "simulator",
-            client,
-            **world,
-            sim=sim,
-            camera_model=camera_model(cfg),
-            render=render_config(cfg),
-        ),
+    procs = [proc("router/router", "router", router)]
+    if cfg.robots == "emulated":
+        emulator = dataclasses.replace(
+            cfg.emulator, serve=cfg.emulator_serve, robots=robots, seed=cfg.seed
+        )
+        procs.append(proc("sphero-emulator/emulator", "sphero-emulator", client, emulator=emulator))
+    if not cfg.real:
+        procs.append(
+            proc(
+                "simulator/sim",
+                "simulator",
+                client,
+                **world,
+                sim=sim,
+                camera_model=camera_model(cfg),
+                render=render_config(cfg),
+            )
+        )
+    if cfg.robots != "sim":
+        bridge = dataclasses.replace(
+            cfg.bridge,
+            inventory=inventory if cfg.robots == "emulated" else cfg.robots,
+            robots=robots,
+        )
+        procs.append(proc(f"bridge/{bridge.id}", "bridge", client, bridge=bridge))
+    procs += [
         proc("tracker/tracker", "tracker", client, **world, tracker=tracker, **pipeline),
         proc(f"leader/{leader.id}", "leader", client, robot=cfg.robot, leader=leader),
     ]
@@ -248,6 +308,18 @@ def plan(
         )
         procs.append(proc(f"follower/{fid}", "follower", client, robot=cfg.robot, follower=fcfg))
     return form, procs
+
+
+def emulated_inventory(cfg: UpConfig, robots: tuple[str, ...]) -> inv.Inventory:
+    """The bridge's inventory of a ``--robots emulated`` run: every robot by its emulated name,
+    calibrated as the emulator's robots nominally are (true calibrations differ only with
+    ``--emulator-heading-spread`` or ``--emulator-gain-spread``: then run swarm calibrate
+    bridge, as on a real rig)."""
+    cal = inv.Calibration(0.0, cfg.emulator.speed_per_mps)
+    return inv.Inventory(
+        tuple(inv.RobotEntry(r, name=emulated_name(r), calibration=cal) for r in robots),
+        adapter=f"tcp://{cfg.emulator_serve}",
+    )
 
 
 def camera_model(cfg: UpConfig) -> CameraModel:
@@ -305,7 +377,13 @@ def run_up(
         calibrate_synthetic(camera_model(cfg), render_config(cfg), cfg.detect, cfg.arena).save(
             calibration
         )
-    form, procs = plan(cfg, str(calibration))
+    inventory = out / "inventory.yaml"
+    if cfg.robots == "emulated":
+        form0 = formations.resolve(cfg.formation, cfg.followers, cfg.spacing, cfg.leader.id)
+        emulated_inventory(cfg, (cfg.leader.id, *form0.ids)).save(inventory)
+    form, procs = plan(cfg, str(calibration), str(inventory))
+    if cfg.real:
+        inv.load(cfg.robots).require([cfg.leader.id, *form.ids], f"--robots {cfg.robots}")
     cfg = dataclasses.replace(  # as run, for the report
         cfg, leader=fit_leader(cfg, form), camera_model=camera_model(cfg), render=render_config(cfg)
     )
@@ -323,7 +401,7 @@ def run_up(
     message = ""
     exit_code = 0
     with bus:
-        monitor = RunMonitor(bus, form, cfg.leader.id)
+        monitor = RunMonitor(bus, form, cfg.leader.id, "pose" if cfg.real else "truth")
         for p in others:
             sup.start(p.name, wrap(p.name, p.argv), env)
         names = {p.name for p in procs}
@@ -429,6 +507,9 @@ def run_problems(metrics: dict[str, Any], interrupted: bool = False) -> list[str
     ended = (metrics.get("interval") or {}).get("ended_early")
     if ended and not interrupted:
         out.append(ended)
+    never = sorted(r for r, c in (metrics.get("bridge") or {}).items() if not c.get("connects"))
+    if never:
+        out.append(f"never connected through the bridge: {', '.join(never)}")
     for name, secs in sorted((metrics.get("unresponsive_s") or {}).items()):
         out.append(f"{name} unresponsive for {secs:.1f} s")
     return out
@@ -554,6 +635,8 @@ def _metrics(
         leader_missed_ticks=sum_counter(counters, "missed_ticks", ("leader",)),
         latency_ms=latency_summary(monitor.latencies("follower")),
         leader_latency_ms=latency_summary(monitor.latencies("leader")),
+        bridge_latency_ms=latency_summary(monitor.latencies("bridge")),
+        bridge=bridge_links(counters, cfg.bridge.id) if cfg.robots != "sim" else None,
         dropped_messages=sum_counter(counters, "dropped"),
         dropped_by_process={k: int(v.get("dropped", 0)) for k, v in counters.items()},
         tracker=counters.get("tracker/tracker", {}),
@@ -562,6 +645,23 @@ def _metrics(
         sim_time_s=monitor.sim_time - t_start,
     )
     return m
+
+
+def bridge_links(counters: dict[str, dict[str, float]], bridge_id: str) -> dict[str, Any]:
+    """Each robot's newest link counters from ``status/bridge/<robot>`` (the bridge's own
+    process status left out), with ``link`` as its state's name."""
+    from swarm.bridge.worker import LINK_STATES
+
+    out: dict[str, Any] = {}
+    for name, c in counters.items():
+        role, _, robot = name.partition("/")
+        if role != "bridge" or robot == bridge_id:
+            continue
+        link = int(c.get("link", 0))
+        out[robot] = {k: v for k, v in c.items() if k != "link"} | {
+            "link": LINK_STATES[link] if 0 <= link < len(LINK_STATES) else "unknown"
+        }
+    return out
 
 
 def _config_dict(cfg: UpConfig) -> dict[str, Any]:

@@ -44,7 +44,11 @@ class CameraFeed:
         self._positions: dict[str, tuple[float, float]] = {}
         self._stamp = 0.0
         self._leds: dict[str, Led] = {}  # newest LED message per robot (absent: lit white)
-        self._leds_sub = bus.subscribe(bus.keys.led(), Led, capacity=16 * len(sim.robots) + 64)
+        self._leds_sub = bus.subscribe(
+            bus.keys.hw_led() if sim.hardware else bus.keys.led(),
+            Led,
+            capacity=16 * len(sim.robots) + 64,
+        )
         self._pub = bus.publisher(bus.keys.camera(sim.camera), Frame, express=False)
         self._robots = set(sim.robots)
         self.frames = 0
