@@ -90,7 +90,11 @@ def build_parser() -> argparse.ArgumentParser:
 
     _add_eval_parser(sub)
 
-    cal = sub.add_parser("calibrate", help="fit and save the camera calibration (pixels -> world)")
+    cal = sub.add_parser(
+        "calibrate",
+        help="fit and save the camera calibration (pixels -> world); swarm calibrate bridge: a "
+        "robot's heading offset and speed gain",
+    )
     cal.add_argument(
         "--camera", default="synthetic", help="synthetic, a video FILE, or a camera DEVICE index"
     )
@@ -480,9 +484,109 @@ def _plot(ns: argparse.Namespace) -> int:
     return 0
 
 
+def calibrate_bridge_parser() -> argparse.ArgumentParser:
+    """``swarm calibrate bridge``: a robot's heading offset and speed gain into the inventory."""
+    p = _Parser(
+        prog="swarm calibrate bridge",
+        description="measure one robot's heading offset and speed gain (camera), or aim it by "
+        "hand with its back LED; the result is written into the inventory",
+    )
+    p.add_argument("--inventory", required=True, help="the fleet's inventory file")
+    p.add_argument("--robot", required=True, help="id of the robot to calibrate")
+    p.add_argument(
+        "--method",
+        default="camera",
+        choices=("camera", "aim"),
+        help="camera (needs a tracker "
+        "publishing pose/<robot>: swarm agent tracker) or aim (back LED, by eye)",
+    )
+    p.add_argument("--units", default="25,45", help="speed steps [Sphero speed units]")
+    p.add_argument("--drive", type=float, default=1.5, help="length of each drive [s]")
+    p.add_argument("--out", default="", help="inventory to write (default: --inventory)")
+    p.add_argument("--log-level", default="WARNING", help="Python logging level")
+    add_arguments(p, BusConfig)
+    add_arguments(p, ArenaConfig)
+    return p
+
+
+def _calibrate_bridge(argv: list[str]) -> int:
+    from swarm.bridge import inventory as inv
+    from swarm.bridge.calibrate import CalibrationFailed, CalibrationRun, aim, calibrate_robot
+    from swarm.bridge.link import LinkError, LinkStats, ble_adapter, tcp_adapter
+    from swarm.bridge.sphero import SpheroRobot
+    from swarm.bus import Bus
+    from swarm.messages import Pose
+
+    ns = calibrate_bridge_parser().parse_args(argv)
+    logging.basicConfig(level=ns.log_level.upper(), format="%(asctime)s %(name)s: %(message)s")
+    try:
+        units = tuple(int(u) for u in ns.units.split(","))
+    except ValueError:
+        raise UsageError(f"--units must be integers like 25,45: {ns.units!r}") from None
+    if not units or not all(1 <= u <= 255 for u in units):
+        raise UsageError(f"--units must be in 1..255: {ns.units!r}")
+    if not (0.2 <= ns.drive <= 10.0):
+        raise UsageError(f"--drive must be in 0.2..10 s, got {ns.drive}")
+    fleet = inv.load(ns.inventory)
+    entry = fleet.entry(ns.robot)
+    arena = from_args(ArenaConfig, ns)
+    stats = LinkStats()
+    endpoint = inv.tcp_endpoint(fleet.adapter)
+    adapter = tcp_adapter(*endpoint, stats=stats) if endpoint else ble_adapter(stats=stats)
+    try:
+        robot = SpheroRobot(entry, adapter, stats)
+    except (LinkError, TimeoutError) as exc:
+        raise UsageError(f"--robot {ns.robot}: cannot connect to {entry.label}: {exc}") from None
+    info: dict[str, Any] = {}
+    try:
+        if ns.method == "aim":
+
+            def ask(heading: int) -> str:
+                return input(
+                    f"{ns.robot} turned to {heading} deg: degrees to turn further (clockwise), "
+                    "or Enter when its back LED points to the world's -x: "
+                )
+
+            cal = aim(robot, ask)
+        else:
+            bus_cfg = from_args(BusConfig, ns)
+            run = CalibrationRun(
+                units=units,
+                drive_s=ns.drive,
+                center=(arena.arena_width / 2, arena.arena_height / 2),
+            )
+            with Bus(bus_cfg, "calibrate", ns.robot) as bus:
+                sub = bus.subscribe(bus.keys.pose(ns.robot), Pose, capacity=8192)
+
+                def poses() -> list[tuple[float, float, float]]:
+                    return [(p.stamp, p.x, p.y) for _, p in sub.drain()]
+
+                try:
+                    cal, info = calibrate_robot(robot, poses, run)
+                except CalibrationFailed as exc:
+                    raise UsageError(f"--robot {ns.robot}: {exc}") from None
+    finally:
+        robot.close()
+    out = ns.out or ns.inventory
+    fleet.with_calibration(ns.robot, cal).save(out)
+    speeds = ", ".join(f"{v:.3f}" for v in info.get("speeds_mps", []))
+    print(
+        f"{out}: {ns.robot} heading_offset_deg {cal.heading_offset_deg:.1f}, speed_per_mps "
+        f"{cal.speed_per_mps:.1f}"
+        + (f" (speeds {speeds} m/s at units {ns.units})" if speeds else "")
+    )
+    return 0
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``swarm`` console script."""
     raw = list(sys.argv[1:] if argv is None else argv)
+    if raw[:2] == ["calibrate", "bridge"]:
+        try:
+            return _calibrate_bridge(raw[2:])
+        except (ConfigError, UsageError) as exc:
+            print(f"swarm calibrate bridge: error: {exc}", file=sys.stderr)
+            return 2
     if len(raw) >= 2 and raw[0] == "agent":
         from swarm.launch.roles import ROLES
 

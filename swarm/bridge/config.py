@@ -39,7 +39,7 @@ class BridgeConfig:
         "pause after each packet written to one robot [s] (spherov2's default: 0.06; the "
         "bridge sends only the newest command, so a slower link drops stale ones)",
     )
-    response_timeout: float = opt(0.5, "a command unanswered this long counts as a timeout [s]")
+    response_timeout: float = opt(0.25, "a command unanswered this long counts as a timeout [s]")
     op_timeout: float = opt(2.0, "deadline of one link operation (connect, write) [s]")
     scan_timeout: float = opt(5.0, "scan this long for a Sphero found by name [s]")
     stagger: float = opt(

@@ -17,6 +17,9 @@ from typing import Any
 from swarm.bridge.inventory import RobotEntry
 from swarm.bridge.link import Device, LinkError, LinkStats
 
+SETUP_TRIES = 3
+"""Each set-up command is sent up to this many times while its answer is lost."""
+
 
 class RobotNotFound(LinkError):
     """No Sphero of that name answered a scan (spherov2's ``ToyNotFoundError``)."""
@@ -67,7 +70,7 @@ class SpheroRobot:
         stats: LinkStats,
         *,
         write_interval: float = 0.02,
-        response_timeout: float = 0.5,
+        response_timeout: float = 0.25,
         scan_timeout: float = 5.0,
         motion_timeout: float = 1.0,
     ) -> None:
@@ -92,16 +95,33 @@ class SpheroRobot:
         self._open = True
         try:
             self._check()
-            toy.set_stabilization(True)
-            toy.set_back_led_brightness(0)
+            setup: list[tuple[Any, tuple[Any, ...]]] = [
+                (toy.set_stabilization, (True,)),
+                (toy.set_back_led_brightness, (0,)),
+            ]
             if motion_timeout > 0:
-                toy.set_motion_timeout(round(motion_timeout * 1000))
-                toy.set_temporary_options(Options(False, False, False, False, True, False, False))
-            toy.roll(0, 0, RollModes.STOP, self._reverse)
-            self._check()
+                options = Options(False, False, False, False, True, False, False)
+                setup += [
+                    (toy.set_motion_timeout, (round(motion_timeout * 1000),)),
+                    (toy.set_temporary_options, (options,)),
+                ]
+            setup.append((toy.roll, (0, 0, RollModes.STOP, self._reverse)))
+            for call, args in setup:
+                self._retry(call, args)
         except BaseException:
             self.close()
             raise
+
+    def _retry(self, call: Any, args: tuple[Any, ...], tries: int = SETUP_TRIES) -> None:
+        """A set-up command, sent again if its answer is lost (a noisy link still works)."""
+        for i in range(tries):
+            self._check()
+            try:
+                call(*args)
+                return
+            except TimeoutError:
+                if i == tries - 1:
+                    raise
 
     def _check(self) -> None:
         why = self.healthy()
@@ -133,9 +153,9 @@ class SpheroRobot:
         self._toy.set_back_led_brightness(back_led)
         self._toy.roll(0, heading % 360, self._modes.CALIBRATE, self._reverse)
 
-    def set_heading_zero(self, heading: int) -> None:
-        """Make the robot's current ``heading`` [deg] its new heading 0 (after aiming)."""
-        self._toy.set_heading(heading % 360)
+    def set_heading_zero(self) -> None:
+        """Make the direction the robot faces now its heading 0 (after :meth:`aim`)."""
+        self._toy.set_heading(0)
         self._toy.set_back_led_brightness(0)
 
     def close(self) -> None:

@@ -69,8 +69,9 @@ class WorkerSettings:
     """Read the battery this often [s]."""
     keepalive: float = 1.0
     """A stopped robot is sent its stop again this often, so a dead link is found [s]."""
-    max_timeouts: int = 3
-    """Reconnect after this many consecutive unanswered commands."""
+    max_timeouts: int = 10
+    """Reconnect after this many consecutive unanswered commands (a lost answer, e.g. a
+    corrupt one, is not a lost link: the robot still got the command)."""
 
 
 def backoff(attempt: int, initial: float, most: float) -> float:
