@@ -21,7 +21,7 @@ from swarm.bridge.config import emulated_name
 from swarm.bridge.emulator import emulated_fleet
 from swarm.bus import Bus
 from swarm.config import BusConfig
-from swarm.messages import Cmd, Led, Status
+from swarm.messages import Cmd, Led, Status, Truth
 
 pytestmark = pytest.mark.slow
 
@@ -317,3 +317,49 @@ def test_calibrate_bridge_measures_heading_offset_and_speed_gain(
     err = (cal.heading_offset_deg - want.heading_offset_deg + 180.0) % 360.0 - 180.0
     assert abs(err) < 4.0, (cal, want, done.stdout)
     assert abs(cal.speed_per_mps / want.speed_per_mps - 1.0) < 0.08, (cal, want, done.stdout)
+
+
+@pytest.mark.timeout(240)
+def test_formation_through_emulated_hardware_and_a_killed_follower_stops(
+    tmp_path: Path, endpoint: str
+) -> None:
+    """followers -> bridge -> emulated Spheros (spherov2's bytes) -> simulator -> tracker."""
+    out = tmp_path / "run"
+    port = free_port()
+    argv = [sys.executable, "-m", "swarm", "up", "--robots", "emulated", "--out", str(out)]
+    argv += ["--listen", endpoint, "--emulator-serve", f"127.0.0.1:{port}", "--quiet"]
+    argv += ["--duration", "28", "--seed", "1"]
+    proc = subprocess.Popen(
+        argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True
+    )
+    try:
+        assert wait_for(lambda: (out / "processes.json").exists() or proc.poll() is not None, 90)
+        pids = json.loads((out / "processes.json").read_text())
+        assert {"bridge/bridge", "sphero-emulator/emulator", "simulator/sim"} <= set(pids)
+        with Bus(BusConfig(connect=(endpoint,)), "test", "probe") as bus:
+            truth = bus.latest(bus.keys.truth("f1"), Truth)
+            time.sleep(22.0)
+            os.kill(pids["follower/f1"], signal.SIGKILL)
+            killed = time.monotonic()
+
+            def still() -> bool:
+                t = truth.poll()
+                return t is not None and math.hypot(t.vx, t.vy) < 0.005
+
+            assert wait_for(still, 3.0), "f1 kept moving after its follower died"
+            stopped = time.monotonic() - killed
+        proc.communicate(timeout=90)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.communicate()
+    m = json.loads((out / "metrics.json").read_text())
+    assert stopped < 0.5 + 0.6, f"f1 stopped {stopped:.2f} s after its follower died"
+    assert m["collisions"] == 0
+    assert all(m["reach_time_s"][f] is not None for f in ("f1", "f2", "f3")), m["reach_time_s"]
+    for f in ("f2", "f3"):  # the same generous bound as the simulator's own run
+        assert m["per_follower"][f]["error_m"]["mean"] < 0.05, m["per_follower"]
+    assert set(m["bridge"]) == {"leader", "f1", "f2", "f3"}
+    assert all(link["connects"] == 1 for link in m["bridge"].values()), m["bridge"]
+    assert m["bridge_latency_ms"]["p99"] is not None
+    assert "follower/f1" in m["message"]  # a dead process fails the run
