@@ -139,6 +139,7 @@ def _add_eval_parser(sub: Any) -> None:
 def _bench_kinds() -> dict[str, tuple[type, str]]:
     """Each ``swarm bench`` kind: its config class and its one-line help."""
     from swarm import bench
+    from swarm.bench_bridge import BridgeBenchConfig
     from swarm.tracking.bench import TrackerBenchConfig
 
     return {
@@ -153,6 +154,10 @@ def _bench_kinds() -> dict[str, tuple[type, str]]:
         "tracker": (TrackerBenchConfig, "camera pipeline: MOTA, IDF1, error, ms per frame"),
         "learner": (bench.LearnerBenchConfig, "Double-DQN updates/s: torch vs a numpy reference"),
         "actor": (bench.ActorBenchConfig, "environment transitions/s of one actor's vector env"),
+        "bridge": (
+            BridgeBenchConfig,
+            "bridge on emulated Spheros: command latency, stop time, formation error vs sim",
+        ),
     }
 
 
@@ -163,7 +168,7 @@ def _add_bench_parsers(sub: Any) -> None:
     for name, (cls, text) in _bench_kinds().items():
         b = kinds.add_parser(name, help=text)
         add_arguments(b, cls)
-        if name in ("formation", "scale", "tracker"):
+        if name in ("formation", "scale", "tracker", "bridge"):
             what = "report" if name == "tracker" else "summary"
             b.add_argument("--json", action="store_true", help=f"print the {what} as JSON")
 
@@ -404,6 +409,13 @@ def _bench(ns: argparse.Namespace) -> int:
     from swarm import bench
 
     cfg: Any = from_args(_bench_kinds()[ns.bench][0], ns)
+    if ns.bench == "bridge":
+        from swarm.bench_bridge import bridge_table, run_bridge_bench
+        from swarm.runtime.shutdown import install_stop_flag
+
+        summary = run_bridge_bench(cfg, install_stop_flag())
+        print(json.dumps(summary, indent=2) if ns.json else bridge_table(summary))
+        return 0
     if isinstance(cfg, bench.FormationBenchConfig | bench.ScaleBenchConfig):
         from swarm.runtime.shutdown import install_stop_flag
 

@@ -363,3 +363,9 @@ def test_formation_through_emulated_hardware_and_a_killed_follower_stops(
     assert all(link["connects"] == 1 for link in m["bridge"].values()), m["bridge"]
     assert m["bridge_latency_ms"]["p99"] is not None
     assert "follower/f1" in m["message"]  # a dead process fails the run
+
+
+def test_the_example_inventory_loads() -> None:
+    example = inv.load(Path(__file__).parents[2] / "infra" / "inventory.example.yaml")
+    assert example.ids == ("leader", "f1", "f2", "f3")
+    assert example.entry("f2").address == "C4:7E:11:22:33:44"
