@@ -12,6 +12,7 @@ from typing import Any
 
 import pytest
 
+from swarm.bridge.config import BridgeConfig, EmulatorConfig
 from swarm.config import (
     ArenaConfig,
     BusConfig,
@@ -48,6 +49,43 @@ NON_DEFAULT: list[Any] = [
         camera_fps=15.0,
         camera_encoding="jpeg",
         jpeg_quality=75,
+        hardware=True,
+    ),
+    BridgeConfig(
+        id="bridge2",
+        inventory="lab.yaml",
+        robots=("f1", "f2"),
+        adapter="tcp://127.0.0.1:50005",
+        cmd_timeout=0.3,
+        max_speed=0.5,
+        write_interval=0.06,
+        response_timeout=0.4,
+        op_timeout=3.0,
+        scan_timeout=8.0,
+        stagger=1.0,
+        retry_initial=1.0,
+        retry_max=20.0,
+        max_attempts=4,
+        motion_timeout=2.0,
+        battery_every=30.0,
+        report="bridge.json",
+    ),
+    EmulatorConfig(
+        id="emu2",
+        serve="127.0.0.1:50010",
+        robots=("f1", "f2"),
+        rate_hz=100.0,
+        speed_per_mps=150.0,
+        heading_spread=45.0,
+        gain_spread=0.1,
+        seed=4,
+        battery_v=7.2,
+        not_found=("f2",),
+        drop_after=5.0,
+        delay=0.01,
+        corrupt=0.1,
+        bad_checksum=0.05,
+        connect_fail=0.2,
     ),
     TrackerConfig(
         leader="lead",
@@ -371,7 +409,7 @@ def test_configs_are_frozen() -> None:
 
 
 def test_to_dict_is_json_ready() -> None:
-    cfg = NON_DEFAULT[4]  # BusConfig, with tuples
+    cfg = next(c for c in NON_DEFAULT if isinstance(c, BusConfig))  # with tuples
     data = to_dict(cfg)
     assert data["connect"] == ["tcp/127.0.0.1:7447", "udp/127.0.0.2:7448"]
     assert from_mapping(BusConfig, json.loads(json.dumps(data))) == cfg

@@ -35,6 +35,7 @@ from swarm.messages import (
     Sense,
     SenseEntry,
     Status,
+    Stop,
     Truth,
     decode,
     encode,
@@ -68,6 +69,10 @@ def _cmd(source_stamp: float | None = T0 - 0.03) -> Cmd:
 
 def _led() -> Led:
     return Led(seq=0, t=T0, robot="f2", r=255, g=0, b=17, brightness=0.75)
+
+
+def _stop() -> Stop:
+    return Stop(seq=3, t=T0, engaged=True, reason="swarm stop from the rig's laptop")
 
 
 def _status() -> Status:
@@ -150,6 +155,7 @@ VALID: dict[str, Message] = {
     "cmd": _cmd(),
     "cmd-no-source": _cmd(None),
     "led": _led(),
+    "stop": _stop(),
     "status": _status(),
     "status-no-mode": dataclasses.replace(
         _status(), role="tracker", id="tracker", mode=None, counters={}, latency_ms=()

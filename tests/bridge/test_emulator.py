@@ -210,6 +210,17 @@ def test_a_closed_sphero_robot_stops_and_frees_the_link(fleet: Fleet) -> None:
     assert again.healthy() == ""
 
 
+@pytest.mark.xfail(
+    strict=True,
+    raises=RuntimeError,
+    reason="library bug: EmulatorServer.close() joins its accept thread, which only __enter__ "
+    "starts: RuntimeError('cannot join thread before it is started')",
+)
+def test_a_server_that_never_started_closes() -> None:
+    server = EmulatorServer(emulated_fleet(("f1",), GAIN))
+    server.close()
+
+
 # ---- (c) the robot model, byte for byte ----
 
 

@@ -133,6 +133,16 @@ def test_every_mistake_is_one_line_naming_it(tmp_path: Path, text: str, problem:
     assert problem in message, message
 
 
+@pytest.mark.xfail(
+    strict=True,
+    reason="library bug: parse() strips every 'inventory: ' from the message, so a file named "
+    "'inventory' loses its name: 'inventory /dir/adapter must be ...'",
+)
+def test_an_adapter_mistake_names_a_file_called_inventory(tmp_path: Path) -> None:
+    message = load_error(write(tmp_path, "adapter: usb\nrobots:\n  a: SK-1\n", "inventory"))
+    assert f"{tmp_path / 'inventory'}: adapter must be ble" in message
+
+
 def test_a_missing_file_is_one_line(tmp_path: Path) -> None:
     message = load_error(tmp_path / "nowhere.yaml")
     assert "cannot read" in message and "No such file" in message

@@ -219,6 +219,33 @@ def test_framer_drops_a_corrupt_command_and_keeps_the_next() -> None:
     assert framer.corrupt == 1
 
 
+def inflated_length() -> bytes:
+    """A response whose DLEN byte has one bit flipped upwards (2 -> 18), as a noisy link does."""
+    bad = bytearray(Response(Mrsp.OK, 5, b"\x01").build())
+    bad[4] ^= 0x10
+    return bytes(bad)
+
+
+def test_framer_recovers_from_an_inflated_length_byte() -> None:
+    goods = [Response(Mrsp.OK, seq).build() for seq in (6, 7, 8)]
+    framer = Framer("robot")
+    out = feed_all(framer, [inflated_length(), *goods])
+    assert out == goods  # nothing valid is lost for good
+    assert framer.corrupt == 1
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="library bug: a corrupt packet whose DLEN grew holds back the valid packets behind "
+    "it until enough bytes arrive to fill the bogus length (Framer doc: 'one bad packet costs "
+    "only itself')",
+)
+def test_an_inflated_length_byte_costs_only_its_own_packet() -> None:
+    good = Response(Mrsp.OK, 6).build()
+    framer = Framer("robot")
+    assert framer.feed(inflated_length() + good) == [good]
+
+
 def test_framer_skips_junk_before_a_packet() -> None:
     good = Response(Mrsp.OK, 1, b"\x05").build()
     framer = Framer("robot")

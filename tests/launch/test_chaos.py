@@ -24,8 +24,8 @@ def test_every_role_is_killed_and_frozen_and_bad_names_are_refused() -> None:
     assert "bad:experience" in DEFAULT_FAULTS
     with pytest.raises(ConfigError, match="--faults cut:h2: a link cut needs --hosts PLAN"):
         ChaosConfig(faults=("cut:h2",))
-    with pytest.raises(ConfigError, match="--faults: unknown fault 'kill:bridge'"):
-        ChaosConfig(faults=("kill:bridge",))
+    with pytest.raises(ConfigError, match="--faults: unknown fault 'kill:drone'"):
+        ChaosConfig(faults=("kill:drone",))
     with pytest.raises(ConfigError, match="--at"):
         ChaosConfig(at=3.0)
 
