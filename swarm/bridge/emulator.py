@@ -331,6 +331,7 @@ class EmulatorServer:
         self._closing = threading.Event()
         self._conns: set[socket.socket] = set()
         self._conns_lock = threading.Lock()
+        self._connect_lock = threading.Lock()
         self._thread = threading.Thread(target=self._accept, name="emulator-accept", daemon=True)
 
     def __enter__(self) -> EmulatorServer:
@@ -350,7 +351,8 @@ class EmulatorServer:
             conns = list(self._conns)
         for c in conns:
             _shut(c)
-        self._thread.join(timeout=2.0)
+        if self._thread.is_alive():
+            self._thread.join(timeout=2.0)
 
     def _chance(self, p: float) -> bool:
         if p <= 0:
@@ -451,6 +453,10 @@ class EmulatorServer:
             _shut(conn)
 
     def _connect(self, address: str) -> tuple[EmulatedSphero | None, str]:
+        with self._connect_lock:  # two hosts racing for one robot: one wins
+            return self._connect_locked(address)
+
+    def _connect_locked(self, address: str) -> tuple[EmulatedSphero | None, str]:
         robot = self.robots.get(address)
         if robot is None or robot.robot in self.faults.not_found:
             self.counters.refused += 1

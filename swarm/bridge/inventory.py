@@ -220,7 +220,7 @@ def parse(data: Any, where: str = "inventory") -> Inventory:
     try:
         return Inventory(tuple(entries), adapter)
     except ConfigError as exc:
-        raise ConfigError(f"{where}: {exc}".replace("inventory: ", "")) from None
+        raise ConfigError(f"{where}: {str(exc).removeprefix('inventory: ')}") from None
 
 
 def _robot(rid: str, raw: Any, where: str) -> RobotEntry:

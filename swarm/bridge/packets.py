@@ -197,7 +197,14 @@ class Framer:
                 del self._buf[:start]
             size = self._packet_size()
             if size is None:
-                break  # the rest has not arrived yet
+                # The rest has not arrived yet, or this start's length byte is corrupt (too
+                # big): a whole valid packet further on means the latter; resynchronise there.
+                later = self._later_packet()
+                if later is None:
+                    break
+                self.corrupt += 1
+                del self._buf[:later]
+                continue
             packet = bytes(self._buf[:size])
             if checksum(packet[2:-1]) == packet[-1]:
                 out.append(packet)
@@ -223,6 +230,21 @@ class Framer:
         elif len(self._buf) > 1:
             self.skipped_bytes += len(self._buf) - 1
             del self._buf[:-1]
+        return None
+
+    def _later_packet(self) -> int | None:
+        """Offset of the first whole packet with a right checksum after the current start."""
+        whole = self._buf
+        for j in range(1, len(whole) - 1):
+            if whole[j] != SOP1 or whole[j + 1] not in (SOP2_ANSWER, SOP2_ASYNC):
+                continue
+            self._buf = whole[j:]
+            try:
+                size = self._packet_size()
+            finally:
+                self._buf = whole
+            if size is not None and checksum(whole[j + 2 : j + size - 1]) == whole[j + size - 1]:
+                return j
         return None
 
     def _packet_size(self) -> int | None:

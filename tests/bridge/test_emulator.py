@@ -168,7 +168,8 @@ def test_sphero_robot_connects_and_sets_the_robot_up(fleet: Fleet) -> None:
     f1 = fleet.robot("f1")
     assert robot.healthy() == "" and f1.connected
     assert f1.motion_timeout_armed and f1.stabilized and f1.back_led == 0
-    assert f1.last_roll() is not None and f1.last_roll().speed == 0  # type: ignore[union-attr]
+    setup_stop = f1.last_roll()  # the set-up ends with a stop
+    assert setup_stop is not None and setup_stop.speed == 0
     robot.roll(60, 90)
     robot.led(0, 40, 200)
     assert robot.battery() == (pytest.approx(7.9), "ok")
@@ -210,12 +211,6 @@ def test_a_closed_sphero_robot_stops_and_frees_the_link(fleet: Fleet) -> None:
     assert again.healthy() == ""
 
 
-@pytest.mark.xfail(
-    strict=True,
-    raises=RuntimeError,
-    reason="library bug: EmulatorServer.close() joins its accept thread, which only __enter__ "
-    "starts: RuntimeError('cannot join thread before it is started')",
-)
 def test_a_server_that_never_started_closes() -> None:
     server = EmulatorServer(emulated_fleet(("f1",), GAIN))
     server.close()

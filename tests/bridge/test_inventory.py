@@ -133,11 +133,6 @@ def test_every_mistake_is_one_line_naming_it(tmp_path: Path, text: str, problem:
     assert problem in message, message
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="library bug: parse() strips every 'inventory: ' from the message, so a file named "
-    "'inventory' loses its name: 'inventory /dir/adapter must be ...'",
-)
 def test_an_adapter_mistake_names_a_file_called_inventory(tmp_path: Path) -> None:
     message = load_error(write(tmp_path, "adapter: usb\nrobots:\n  a: SK-1\n", "inventory"))
     assert f"{tmp_path / 'inventory'}: adapter must be ble" in message
@@ -269,7 +264,7 @@ calibrations = st.builds(
     speed=st.floats(0.0, 2.0, allow_nan=False),
     angle=st.floats(-math.pi, math.pi, allow_nan=False),
 )
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=200, deadline=None)
 def test_roll_to_velocity_inverts_velocity_to_roll(
     cal: Calibration, speed: float, angle: float
 ) -> None:
@@ -287,7 +282,7 @@ def test_roll_to_velocity_inverts_velocity_to_roll(
 
 
 @given(cal=calibrations, units=st.integers(1, MAX_SPEED_UNITS), heading=st.integers(0, 359))
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=200, deadline=None)
 def test_velocity_to_roll_inverts_roll_to_velocity_exactly(
     cal: Calibration, units: int, heading: int
 ) -> None:

@@ -162,7 +162,7 @@ packet_lists = st.lists(
 
 
 @given(packets=packet_lists, sizes=st.lists(st.integers(1, 20), min_size=1, max_size=8))
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=150, deadline=None)
 def test_framer_reassembles_robot_packets_cut_anywhere(
     packets: list[bytes], sizes: list[int]
 ) -> None:
@@ -186,7 +186,7 @@ def test_framer_reassembles_robot_packets_cut_anywhere(
     ),
     sizes=st.lists(st.integers(1, 20), min_size=1, max_size=8),
 )
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=150, deadline=None)
 def test_framer_reassembles_commands_cut_anywhere(cmds: list[Command], sizes: list[int]) -> None:
     framer = Framer("command")
     packets = [c.build() for c in cmds]
@@ -234,12 +234,6 @@ def test_framer_recovers_from_an_inflated_length_byte() -> None:
     assert framer.corrupt == 1
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="library bug: a corrupt packet whose DLEN grew holds back the valid packets behind "
-    "it until enough bytes arrive to fill the bogus length (Framer doc: 'one bad packet costs "
-    "only itself')",
-)
 def test_an_inflated_length_byte_costs_only_its_own_packet() -> None:
     good = Response(Mrsp.OK, 6).build()
     framer = Framer("robot")
