@@ -49,7 +49,7 @@ class BridgeConfig:
     retry_max: float = opt(8.0, "longest wait between connection attempts [s]")
     max_attempts: int = opt(0, "give a robot up after this many failed attempts in a row; 0: never")
     motion_timeout: float = opt(
-        1.0,
+        0.5,
         "arm the robot's own motion timeout: it stops by itself this long after the last "
         "roll, even if the bridge dies [s]; 0: leave the robot's setting",
     )

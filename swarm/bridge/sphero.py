@@ -72,7 +72,7 @@ class SpheroRobot:
         write_interval: float = 0.02,
         response_timeout: float = 0.25,
         scan_timeout: float = 5.0,
-        motion_timeout: float = 1.0,
+        motion_timeout: float = 0.5,
     ) -> None:
         from spherov2.commands.sphero import ReverseFlags, RollModes
         from spherov2.listeners.sphero import Options
