@@ -167,3 +167,67 @@ def test_a_run_with_a_collision_or_an_unreached_follower_is_a_failed_run() -> No
     bad["interval"] = measured_interval(bad, 30.0, interrupted=True)
     assert bad["interval"]["ended_early"].startswith("stopped by a signal")
     assert run_problems(bad, interrupted=True) == ["1 collision", "2 wall contacts"]
+
+
+def _argv(procs: list, name: str) -> list[str]:
+    return list(next(p for p in procs if p.name == name).argv)
+
+
+def _value(argv: list[str], option: str) -> str:
+    return next(a.split("=", 1)[1] for a in argv if a.startswith(option + "="))
+
+
+def test_emulated_robots_put_the_bridge_and_the_emulator_before_the_simulator() -> None:
+    cfg = UpConfig(robots="emulated", emulator_serve="127.0.0.1:50123", seed=4)
+    _, procs = plan(cfg, inventory="/run/inventory.yaml")
+    names = [p.name for p in procs]
+    assert names[:5] == [
+        "router/router",
+        "sphero-emulator/emulator",
+        "simulator/sim",
+        "bridge/bridge",
+        "tracker/tracker",
+    ]
+    sim = _argv(procs, "simulator/sim")
+    assert _value(sim, "--hardware") == "True"
+    emu = _argv(procs, "sphero-emulator/emulator")
+    assert _value(emu, "--serve") == "127.0.0.1:50123"
+    assert _value(emu, "--robots") == "leader,f1,f2,f3"
+    bridge = _argv(procs, "bridge/bridge")
+    assert _value(bridge, "--inventory") == "/run/inventory.yaml"
+    assert _value(bridge, "--robots") == "leader,f1,f2,f3"
+    # The plain simulator run has neither, and its simulator reads cmd/* itself.
+    _, plain = plan(UpConfig())
+    assert [p.name for p in plain if p.name.startswith(("bridge", "sphero"))] == []
+    assert not any(a.startswith("--hardware") for a in _argv(plain, "simulator/sim"))
+
+
+def test_real_robots_have_no_simulator_and_a_camera_tracker() -> None:
+    cfg = UpConfig(
+        robots="lab.yaml",
+        camera="0",
+        tracker=dataclasses.replace(UpConfig().tracker, calibration="cal.json"),
+    )
+    _, procs = plan(cfg)
+    names = [p.name for p in procs]
+    assert "simulator/sim" not in names and "sphero-emulator/emulator" not in names
+    assert _value(_argv(procs, "bridge/bridge"), "--inventory") == "lab.yaml"
+    tracker = _argv(procs, "tracker/tracker")
+    assert _value(tracker, "--camera") == "0"
+    assert _value(tracker, "--calibration") == "cal.json"
+    assert _value(tracker, "--robots") == "leader,f1,f2,f3"
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "needle"),
+    [
+        ({"robots": "drones"}, "--robots must be sim, emulated or an inventory file"),
+        ({"robots": "lab.yaml"}, "--camera truth needs a simulator"),
+        ({"robots": "lab.yaml", "camera": "0"}, "--tracker-calibration must name"),
+        ({"robots": "emulated", "camera": "0"}, "--camera must be truth or synthetic"),
+        ({"robots": "emulated", "emulator_serve": "nowhere"}, "--emulator-serve must be"),
+    ],
+)
+def test_bad_robot_options_are_one_line_naming_the_option(kwargs: dict, needle: str) -> None:
+    with pytest.raises(ConfigError, match=needle):
+        UpConfig(**kwargs)
