@@ -87,6 +87,22 @@ def _gate(cb: Callback, stats: LinkStats) -> Callable[[Any, bytes | bytearray], 
     return on_data
 
 
+def _recorded_write(stats: LinkStats, uuid: str, send: Callable[[], object]) -> None:
+    """One characteristic write, counted. spherov2 writes from its own packet thread, where an
+    exception would only kill that thread: a failure is recorded in ``stats.error`` (which the
+    bridge's worker checks after each call) instead of raised."""
+    try:
+        send()
+    except LinkError as exc:
+        with stats.lock:
+            stats.error = stats.error or str(exc)
+        return
+    with stats.lock:
+        stats.writes += 1
+        if uuid == COMMAND_UUID:
+            stats.last_ack = time.time()
+
+
 # --------------------------------------------------------------------------------------------
 # spherov2's TCP adapter protocol
 # --------------------------------------------------------------------------------------------
@@ -273,19 +289,9 @@ def tcp_adapter(
             self._request(OP_SET_CALLBACK, _u16(len(raw)) + raw)
 
         def write(self, uuid: str, data: bytes | bytearray) -> None:
-            # spherov2 writes from its own packet thread, where an exception would only kill
-            # that thread: a failed write is recorded in stats.error, which the worker checks.
             raw = uuid.encode("ascii")
-            try:
-                self._request(OP_WRITE, _u16(len(raw)) + raw + _u16(len(data)) + bytes(data))
-            except LinkError as exc:
-                with counters.lock:
-                    counters.error = counters.error or str(exc)
-                return
-            with counters.lock:
-                counters.writes += 1
-                if uuid == COMMAND_UUID:
-                    counters.last_ack = time.time()
+            frame = _u16(len(raw)) + raw + _u16(len(data)) + bytes(data)
+            _recorded_write(counters, uuid, lambda: self._request(OP_WRITE, frame))
 
         def close(self) -> None:
             self._closed = True
@@ -384,16 +390,10 @@ def ble_adapter(*, stats: LinkStats | None = None, op_timeout: float = 5.0) -> t
             self._do(self._client.start_notify(uuid, lambda char, data: gate(char, data)))
 
         def write(self, uuid: str, data: bytes | bytearray) -> None:
-            try:  # recorded, not raised: see TcpAdapter.write
-                self._do(self._client.write_gatt_char(uuid, bytes(data), True))
-            except LinkError as exc:
-                with counters.lock:
-                    counters.error = counters.error or str(exc)
-                return
-            with counters.lock:
-                counters.writes += 1
-                if uuid == COMMAND_UUID:
-                    counters.last_ack = time.time()
+            payload = bytes(data)
+            _recorded_write(
+                counters, uuid, lambda: self._do(self._client.write_gatt_char(uuid, payload, True))
+            )
 
         def close(self) -> None:
             with contextlib.suppress(LinkError):
