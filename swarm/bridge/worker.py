@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import logging
 import math
+import random
 import threading
 import time
 from collections.abc import Callable
@@ -72,6 +73,10 @@ class WorkerSettings:
     max_timeouts: int = 10
     """Reconnect after this many consecutive unanswered commands (a lost answer, e.g. a
     corrupt one, is not a lost link: the robot still got the command)."""
+
+
+JITTER = 0.25
+"""Each backoff is lengthened by up to this fraction, drawn per robot."""
 
 
 def backoff(attempt: int, initial: float, most: float) -> float:
@@ -132,6 +137,7 @@ class RobotWorker(threading.Thread):
         self._heading = 0
         self._moving = False
         self._timeouts_in_row = 0
+        self._rng = random.Random(robot)
 
     # ---- called from the bridge's main thread (or Zenoh's callback thread): never block ----
 
@@ -213,7 +219,10 @@ class RobotWorker(threading.Thread):
                     self.state = "failed"
                     log.error("%s: giving up after %d attempts: %s", self.robot, failures, exc)
                     return
+                # Jitter spreads robots that lost one adapter together over the backoff window,
+                # so they do not all reconnect at once (as the staggered start does at first).
                 wait = backoff(failures, self._cfg.retry_initial, self._cfg.retry_max)
+                wait *= 1.0 + JITTER * self._rng.random()
                 self.state = "retrying"
                 log.warning("%s: connect failed (%s); retrying in %.1f s", self.robot, exc, wait)
                 self._quit.wait(wait)
