@@ -26,6 +26,9 @@ import numpy as np
 
 from swarm.bridge.inventory import Calibration
 
+REFRESH_S = 0.1
+"""A drive's roll is sent again this often [s] (well inside any motion timeout)."""
+
 PoseSample = tuple[float, float, float]
 """(stamp [s], x [m], y [m], world frame) of one pose of the calibrated robot."""
 
@@ -108,8 +111,14 @@ def calibrate_robot(
         before = poses()
         if not before:
             raise CalibrationFailed("no pose of the robot: is the tracker running and seeing it?")
-        robot.roll(units, heading)
-        sleep(run.drive_s)
+        # The roll is repeated while driving, as a controller's would be: the robot's own
+        # motion timeout (armed by the bridge) stops it otherwise.
+        driven = 0.0
+        while driven < run.drive_s:
+            robot.roll(units, heading)
+            step = min(REFRESH_S, run.drive_s - driven)
+            sleep(step)
+            driven += step
         robot.roll(0, heading)
         during = poses()
         sleep(run.rest_s)

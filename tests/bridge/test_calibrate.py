@@ -43,19 +43,24 @@ def test_speed_gain_is_the_least_squares_slope_through_the_origin() -> None:
 
 
 class _Track:
-    """A robot with a hidden calibration that moves at once at its roll's velocity."""
+    """A robot with a hidden calibration that moves at once at its roll's velocity, and stops
+    by itself 0.5 s after its last roll (the motion timeout the bridge arms)."""
 
     def __init__(self, truth: Calibration, start: tuple[float, float]) -> None:
         self.truth, self.t, self.x, self.y = truth, 0.0, start[0], start[1]
         self.v = (0.0, 0.0)
+        self.last_roll = 0.0
         self.pending: list[tuple[float, float, float]] = []
 
     def roll(self, speed: int, heading: int) -> None:
         self.v = roll_to_velocity(speed, heading, self.truth) if speed else (0.0, 0.0)
+        self.last_roll = self.t
 
     def sleep(self, dt: float) -> None:
         for _ in range(round(dt * 30)):
             self.t += 1 / 30
+            if self.t - self.last_roll > 0.5:
+                self.v = (0.0, 0.0)
             self.x += self.v[0] / 30
             self.y += self.v[1] / 30
             self.pending.append((self.t, self.x, self.y))
