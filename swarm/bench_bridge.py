@@ -105,7 +105,7 @@ def run_link_bench(cfg: BridgeBenchConfig, out: Path, stop: threading.Event) -> 
     with Bus(router, "router", "bench"):
         emu = _spawn(
             ["agents.sphero_emulator", "--connect", endpoint, "--serve",
-             f"127.0.0.1:{emu_port}", "--robots", ",".join(ids), "--rate-hz", "200"],
+             f"127.0.0.1:{emu_port}", "--robots", ",".join(ids), "--rate-hz", "50"],
             out / "emulator.log",
         )  # fmt: skip
         bridge = _spawn(

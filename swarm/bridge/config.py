@@ -86,7 +86,9 @@ class EmulatorConfig:
     id: str = opt("emulator", "process id")
     serve: str = opt(f"127.0.0.1:{EMULATOR_PORT}", "HOST:PORT of the TCP adapter server")
     robots: tuple[str, ...] = opt((), "robot ids to emulate (names SK-<id>)")
-    rate_hz: float = opt(50.0, "publish each robot's motion at this rate [Hz]")
+    rate_hz: float = opt(
+        50.0, "publish each robot's motion at this rate [Hz], and at once when a write changes it"
+    )
     speed_per_mps: float = opt(127.5, "true speed units per m/s of every emulated robot")
     heading_spread: float = opt(
         0.0, "each robot's true heading 0 is drawn from [-spread, spread] world degrees"

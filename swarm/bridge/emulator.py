@@ -319,8 +319,12 @@ class EmulatorServer:
         port: int = 0,
         faults: Faults | None = None,
         seed: int = 0,
+        on_write: Callable[[EmulatedSphero], None] | None = None,
     ) -> None:
+        """``on_write(robot)``: called on the link's thread after each write to a robot (a
+        robot acts on a roll when it arrives: the caller republishes its motion then)."""
         self.robots = {r.address: r for r in robots}
+        self._on_write = on_write
         self.faults = faults if faults is not None else Faults()
         self.counters = ServerCounters()
         self._rng = random.Random(seed)
@@ -435,6 +439,8 @@ class EmulatorServer:
                             answers = robot.write(arg, data)
                         except ValueError:
                             answers = []
+                        if self._on_write is not None:
+                            self._on_write(robot)
                         send(bytes([RE_OK, seq]))
                         for packet in answers:
                             self._notify(send, packet)

@@ -258,13 +258,35 @@ def velocity_to_roll(
     The speed is clamped to ``max_speed_mps`` [m/s]; a speed that rounds to 0 units is 0 (a
     stop), with heading 0 (the caller keeps its last heading for a stop).
     """
+    exact, heading = exact_roll(vx, vy, cal, max_speed_mps)
+    units = min(MAX_SPEED_UNITS, round(exact))
+    return (units, heading) if units > 0 else (0, 0)
+
+
+def exact_roll(vx: float, vy: float, cal: Calibration, max_speed_mps: float) -> tuple[float, int]:
+    """:func:`velocity_to_roll` before the speed is rounded: (speed [units, not rounded],
+    heading [deg]); (0.0, 0) for no motion."""
     v = min(math.hypot(vx, vy), max_speed_mps)
-    units = min(MAX_SPEED_UNITS, round(v * cal.speed_per_mps))
-    if units <= 0:
-        return 0, 0
+    exact = min(float(MAX_SPEED_UNITS), v * cal.speed_per_mps)
+    if exact <= 0.0:
+        return 0.0, 0
     world = math.degrees(math.atan2(vy, vx))
-    heading = round(cal.heading_offset_deg - world) % 360
-    return units, heading
+    return exact, round(cal.heading_offset_deg - world) % 360
+
+
+def dither(exact: float, residual: float) -> tuple[int, float]:
+    """Whole speed units for a wanted ``exact`` speed [units], carrying the rounding error.
+
+    A roll's speed is a whole number of units (about 8 mm/s each): rounding alone makes a robot
+    up to half a unit too slow or too fast for as long as the command holds. Carrying the
+    remainder (``residual``, from the previous roll; start with 0) from roll to roll makes the
+    average speed the wanted one, the robot's own velocity loop smoothing the steps
+    (first-order sigma-delta). Returns (units 0..255, the new residual).
+    """
+    if exact <= 0.0:
+        return 0, 0.0
+    units = min(MAX_SPEED_UNITS, max(0, math.floor(exact + residual + 0.5)))
+    return units, min(0.5, max(-0.5, residual + exact - units))
 
 
 def roll_to_velocity(units: int, heading: int, cal: Calibration) -> tuple[float, float]:

@@ -23,7 +23,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Protocol
 
-from swarm.bridge.inventory import Calibration, velocity_to_roll
+from swarm.bridge.inventory import Calibration, dither, exact_roll
 
 log = logging.getLogger(__name__)
 
@@ -137,6 +137,7 @@ class RobotWorker(threading.Thread):
         self._heading = 0
         self._moving = False
         self._timeouts_in_row = 0
+        self._residual = 0.0
         self._rng = random.Random(robot)
 
     # ---- called from the bridge's main thread (or Zenoh's callback thread): never block ----
@@ -264,7 +265,8 @@ class RobotWorker(threading.Thread):
                 self._cmd_new = self._led_new = False
             fresh = cmd is not None and not estop and now - cmd.arrived <= cfg.cmd_timeout
             if fresh and new and cmd is not None:
-                speed, heading = velocity_to_roll(cmd.vx, cmd.vy, self.calibration, cfg.max_speed)
+                exact, heading = exact_roll(cmd.vx, cmd.vy, self.calibration, cfg.max_speed)
+                speed, self._residual = dither(exact, self._residual)
                 heading = heading if speed else self._heading
                 self._send(robot, speed, heading)
                 self._note_latency(robot, cmd.sent)

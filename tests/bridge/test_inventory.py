@@ -15,6 +15,7 @@ from swarm.bridge.inventory import (
     Calibration,
     Inventory,
     RobotEntry,
+    dither,
     load,
     parse,
     roll_to_velocity,
@@ -288,3 +289,28 @@ def test_velocity_to_roll_inverts_roll_to_velocity_exactly(
 ) -> None:
     vx, vy = roll_to_velocity(units, heading, cal)
     assert velocity_to_roll(vx, vy, cal, math.inf) == (units, heading)
+
+
+@given(st.floats(0.0, 255.0))
+def test_dithered_units_average_to_the_wanted_speed(exact: float) -> None:
+    residual, total, n = 0.0, 0, 200
+    for _ in range(n):
+        units, residual = dither(exact, residual)
+        assert abs(units - exact) < 1.0 and -0.5 <= residual <= 0.5
+        total += units
+    assert abs(total / n - exact) <= 0.5 / n + 1e-9
+
+
+def test_dither_of_no_motion_is_a_stop_and_forgets_its_residual() -> None:
+    assert dither(0.0, 0.4) == (0, 0.0)
+    assert dither(15.3, 0.0)[0] == 15
+    units = [u for u, _ in _run_dither(15.3, 10)]
+    assert units.count(16) == 3 and units.count(15) == 7
+
+
+def _run_dither(exact: float, n: int) -> list[tuple[int, float]]:
+    out, residual = [], 0.0
+    for _ in range(n):
+        units, residual = dither(exact, residual)
+        out.append((units, residual))
+    return out
