@@ -240,6 +240,14 @@ def up_summary(followers: int, m: dict[str, Any], out: str) -> str:
         f"{_fmt(lat.get('p99'), 1)} ms, missed ticks {m.get('missed_ticks')}/{m.get('ticks')}, "
         f"dropped {m.get('dropped_messages')}"
     )
+    links = m.get("bridge")
+    if links:
+        up = sum(1 for c in links.values() if c.get("connects", 0) > 0)
+        bridge = m.get("bridge_latency_ms") or {}
+        line += (
+            f", bridge: {up}/{len(links)} robots connected, cmd -> packet p99 "
+            f"{_fmt(bridge.get('p99'), 1)} ms"
+        )
     interval = m.get("interval") or {}
     if interval.get("ended_early"):
         to_s = interval.get("to_s")

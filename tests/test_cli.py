@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from swarm.bus import Bus
-from swarm.cli import build_parser, main
+from swarm.cli import build_parser, main, up_summary
 from swarm.config import BusConfig
 from swarm.messages import Sense
 
@@ -285,3 +285,14 @@ def test_the_summary_line_says_when_the_figures_cover_less_than_the_run() -> Non
     assert "formation error mean 0.004 m" in full and "measured over" not in full
     m["interval"] = {"to_s": 15.2, "duration_s": 30.0, "ended_early": "the simulator was lost"}
     assert "measured over 15.2 s of 30 s only; report in runs/x" in up_summary(3, m, "runs/x")
+
+
+def test_the_summary_line_of_a_run_through_the_bridge_names_its_links() -> None:
+    m = {
+        "formation_error_m": {"mean": 0.004, "p95": 0.008},
+        "bridge": {"leader": {"connects": 1.0, "link": "closed"}, "f1": {"connects": 0.0}},
+        "bridge_latency_ms": {"p50": 2.5, "p99": 5.25},
+    }
+    line = up_summary(1, m, "runs/x")
+    assert "bridge: 1/2 robots connected, cmd -> packet p99 5.2 ms" in line
+    assert "bridge" not in up_summary(1, {}, "runs/x").split("report")[0]
