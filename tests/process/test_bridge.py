@@ -323,12 +323,13 @@ def test_calibrate_bridge_measures_heading_offset_and_speed_gain(
 def test_formation_through_emulated_hardware_and_a_killed_follower_stops(
     tmp_path: Path, endpoint: str
 ) -> None:
-    """followers -> bridge -> emulated Spheros (spherov2's bytes) -> simulator -> tracker."""
+    """followers -> bridge -> emulated Spheros (spherov2's bytes) -> simulator -> camera ->
+    tracker, which identifies each robot by lighting its LED through the bridge."""
     out = tmp_path / "run"
     port = free_port()
     argv = [sys.executable, "-m", "swarm", "up", "--robots", "emulated", "--out", str(out)]
     argv += ["--listen", endpoint, "--emulator-serve", f"127.0.0.1:{port}", "--quiet"]
-    argv += ["--duration", "28", "--seed", "1"]
+    argv += ["--duration", "28", "--seed", "1", "--camera", "synthetic"]  # LEDs via the bridge
     proc = subprocess.Popen(
         argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True
     )
@@ -361,6 +362,8 @@ def test_formation_through_emulated_hardware_and_a_killed_follower_stops(
         assert m["per_follower"][f]["error_m"]["mean"] < 0.05, m["per_follower"]
     assert set(m["bridge"]) == {"leader", "f1", "f2", "f3"}
     assert all(link["connects"] == 1 for link in m["bridge"].values()), m["bridge"]
+    # The tracker identified the robots by their LEDs, lit through the bridge.
+    assert all(link["led_writes"] >= 2 for link in m["bridge"].values()), m["bridge"]
     assert m["bridge_latency_ms"]["p99"] is not None
     assert "follower/f1" in m["message"]  # a dead process fails the run
 
