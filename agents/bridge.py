@@ -15,11 +15,11 @@ from swarm.bridge.config import BridgeConfig
 from swarm.bridge.link import LinkStats, ble_adapter, tcp_adapter
 from swarm.bridge.sphero import SpheroRobot
 from swarm.bridge.worker import RobotWorker, WorkerSettings
-from swarm.bus import Bus
+from swarm.bus import Bus, Publisher
 from swarm.config import BusConfig, ConfigError
 from swarm.keys import last_part
 from swarm.launch.roles import run_role
-from swarm.messages import Cmd, Led, Status, Stop
+from swarm.messages import MAX_LATENCY_SAMPLES, Cmd, Led, Status, Stop
 from swarm.runtime.loop import RateLoop
 from swarm.runtime.shutdown import install_stop_flag
 from swarm.runtime.status import StatusReporter
@@ -104,15 +104,7 @@ def main(bus_cfg: BusConfig, *, bridge: BridgeConfig, stop: threading.Event | No
         loop = RateLoop(1.0, stop)
         while loop.wait():
             for rid, w in workers.items():
-                status_of = w.snapshot() | _link_counters(stats[rid])
-                links[rid].send(
-                    role="bridge",
-                    id=rid,
-                    state=_state(w),
-                    counters=status_of,
-                    mode=None,
-                    latency_ms=tuple(w.take_latencies()[-256:]),
-                )
+                _send_link(links[rid], w, stats[rid], _state(w))
             status.maybe_publish(counters=_counters(workers, unknown[0]))
         for w in workers.values():
             w.stop()
@@ -120,14 +112,7 @@ def main(bus_cfg: BusConfig, *, bridge: BridgeConfig, stop: threading.Event | No
         for w in workers.values():
             w.join(timeout=max(0.0, deadline - time.monotonic()))
         for rid, w in workers.items():
-            links[rid].send(
-                role="bridge",
-                id=rid,
-                state="stopping",
-                counters=w.snapshot() | _link_counters(stats[rid]),
-                mode=None,
-                latency_ms=(),
-            )
+            _send_link(links[rid], w, stats[rid], "stopping")
         status.final(_counters(workers, unknown[0]))
     report = exit_report(workers, stats)
     for line in report["lines"]:
@@ -150,6 +135,18 @@ def _connector(entry: inv.RobotEntry, adapter: type, stats: LinkStats, cfg: Brid
         )
 
     return connect
+
+
+def _send_link(pub: Publisher[Status], w: RobotWorker, stats: LinkStats, state: str) -> None:
+    """One robot's status on ``status/bridge/<robot>``, with the latencies since the last."""
+    pub.send(
+        role="bridge",
+        id=w.robot,
+        state=state,
+        counters=w.snapshot() | _link_counters(stats),
+        mode=None,
+        latency_ms=tuple(w.take_latencies()[-MAX_LATENCY_SAMPLES:]),
+    )
 
 
 def _state(w: RobotWorker) -> str:

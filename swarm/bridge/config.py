@@ -12,6 +12,16 @@ EMULATOR_PORT = 50004
 """spherov2's default TCP adapter port, which the emulator listens on by default."""
 
 
+def host_port(text: str, allow_zero: bool = False) -> tuple[str, int] | None:
+    """(host, port) of ``HOST:PORT`` (brackets of an IPv6 host removed); None if it is not one.
+    Port 0 (any free port) only with ``allow_zero``."""
+    host, sep, port = text.rpartition(":")
+    if not (sep and host and port.isdigit()):
+        return None
+    n = int(port)
+    return (host.strip("[]"), n) if (allow_zero or n > 0) and n < 65536 else None
+
+
 def _positive(value: float, name: str, zero_ok: bool = False) -> None:
     ok = math.isfinite(value) and (value >= 0 if zero_ok else value > 0)
     if not ok:
@@ -106,8 +116,7 @@ class EmulatorConfig:
     def __post_init__(self) -> None:
         if not ID_PATTERN.match(self.id):
             raise ConfigError(f"--id must match {ID_PATTERN.pattern}: {self.id!r}")
-        host, sep, port = self.serve.rpartition(":")
-        if not (sep and host and port.isdigit() and 0 <= int(port) < 65536):
+        if host_port(self.serve, allow_zero=True) is None:
             raise ConfigError(f"--serve must be HOST:PORT, got {self.serve!r}")
         for r in (*self.robots, *self.not_found):
             if not ID_PATTERN.match(r):
@@ -128,8 +137,9 @@ class EmulatorConfig:
     @property
     def host_port(self) -> tuple[str, int]:
         """(host, port) to listen on."""
-        host, _, port = self.serve.rpartition(":")
-        return host.strip("[]"), int(port)
+        where = host_port(self.serve, allow_zero=True)
+        assert where is not None  # checked in __post_init__
+        return where
 
 
 def emulated_name(robot: str) -> str:

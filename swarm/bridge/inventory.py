@@ -26,6 +26,7 @@ from typing import Any
 
 import yaml
 
+from swarm.bridge.config import host_port
 from swarm.config import ConfigError
 from swarm.messages import ID_PATTERN
 
@@ -143,10 +144,9 @@ def tcp_endpoint(adapter: str) -> tuple[str, int] | None:
     """(host, port) of a ``tcp://HOST:PORT`` adapter; None for ``ble``; ConfigError otherwise."""
     if adapter == "ble":
         return None
-    if adapter.startswith("tcp://"):
-        host, sep, port = adapter[len("tcp://") :].rpartition(":")
-        if sep and host and port.isdigit() and 0 < int(port) < 65536:
-            return host.strip("[]"), int(port)
+    where = host_port(adapter.removeprefix("tcp://")) if adapter.startswith("tcp://") else None
+    if where is not None:
+        return where
     raise ConfigError(f"inventory: adapter must be ble or tcp://HOST:PORT, got {adapter!r}")
 
 

@@ -46,6 +46,9 @@ class Robot(Protocol):
     def healthy(self) -> str:
         """'' while the link is up, else why it failed (a link may fail between calls)."""
 
+    def last_ack(self) -> float:
+        """When the link last acknowledged a roll [s, Unix epoch] (command latency's end)."""
+
     def close(self) -> None:
         """Stop the robot if the link still works, and close the link (never raises)."""
 
@@ -313,8 +316,7 @@ class RobotWorker(threading.Thread):
         return out
 
     def _note_latency(self, robot: Robot, sent: float) -> None:
-        acked = getattr(robot, "last_ack", None)
-        at = acked() if callable(acked) else time.time()
+        at = robot.last_ack()
         with self._lock:
             if len(self._latency) < 4096:
                 self._latency.append(max(0.0, (at - sent) * 1000.0))

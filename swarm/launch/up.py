@@ -19,7 +19,7 @@ from typing import Any, TextIO
 
 from swarm import formations, trajectory
 from swarm.bridge import inventory as inv
-from swarm.bridge.config import BridgeConfig, EmulatorConfig, emulated_name
+from swarm.bridge.config import BridgeConfig, EmulatorConfig, emulated_name, host_port
 from swarm.camera.model import CameraModel
 from swarm.config import (
     ArenaConfig,
@@ -141,8 +141,7 @@ class UpConfig:
                 "--tracker-calibration must name the camera's calibration file with real robots "
                 "(make it with swarm calibrate --camera DEVICE)"
             )
-        host, sep, port = self.emulator_serve.rpartition(":")
-        if not (sep and host and port.isdigit() and 0 < int(port) < 65536):
+        if host_port(self.emulator_serve) is None:
             raise ConfigError(f"--emulator-serve must be HOST:PORT, got {self.emulator_serve!r}")
         RestartPolicy(self.restart)  # validates --restart
         if not self.listen.startswith(("tcp/", "udp/", "quic/", "tls/", "unixsock-stream/")):
@@ -378,10 +377,9 @@ def run_up(
             calibration
         )
     inventory = out / "inventory.yaml"
-    if cfg.robots == "emulated":
-        form0 = formations.resolve(cfg.formation, cfg.followers, cfg.spacing, cfg.leader.id)
-        emulated_inventory(cfg, (cfg.leader.id, *form0.ids)).save(inventory)
     form, procs = plan(cfg, str(calibration), str(inventory))
+    if cfg.robots == "emulated":  # before any process starts: the bridge reads it
+        emulated_inventory(cfg, (cfg.leader.id, *form.ids)).save(inventory)
     if cfg.real:
         inv.load(cfg.robots).require([cfg.leader.id, *form.ids], f"--robots {cfg.robots}")
     cfg = dataclasses.replace(  # as run, for the report

@@ -60,6 +60,9 @@ class FakeRobot:
         self._note("battery")
         return self.battery_level
 
+    def last_ack(self) -> float:
+        return time.time()
+
     def healthy(self) -> str:
         return self.error
 
