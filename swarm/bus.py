@@ -28,6 +28,8 @@ import zenoh
 from swarm.config import BusConfig
 from swarm.keys import Keys, last_part
 from swarm.messages import Frame, Message, MessageError, Status, decode, encode
+from swarm.security.acl import AclError, identity_of
+from swarm.security.profile import Profile, ProfileError
 
 log = logging.getLogger(__name__)
 
@@ -38,15 +40,33 @@ class BusError(RuntimeError):
     """The Zenoh session could not be opened or used."""
 
 
-def zenoh_config(cfg: BusConfig) -> zenoh.Config:
+def zenoh_config(cfg: BusConfig, identity: str = "") -> zenoh.Config:
     """Build a Zenoh config: the optional file first, then the explicit options on top.
 
-    Multicast scouting is off unless ``cfg.multicast``: processes connect to explicit endpoints.
+    With ``cfg.secure`` the file is the profile's config of ``identity`` (its certificate, and
+    the router's access control), with the certificate paths resolved under the profile as it is
+    now. Multicast scouting is off unless ``cfg.multicast``: processes connect to explicit
+    endpoints.
     """
+    path, what = cfg.zenoh_config, "--zenoh-config"
+    secure: dict[str, Any] = {}
+    if cfg.secure:
+        try:
+            profile = Profile.load(cfg.secure)
+            if profile.fleet != cfg.fleet:
+                raise ProfileError(
+                    f"--secure {profile.root} is for fleet {profile.fleet!r}, not {cfg.fleet!r}"
+                )
+            path, what = str(profile.files_of(identity)[2]), "--secure"
+            secure = profile.settings(identity, router=cfg.mode == "router")
+        except ProfileError as exc:
+            raise BusError(str(exc)) from None
     try:
-        conf = zenoh.Config.from_file(cfg.zenoh_config) if cfg.zenoh_config else zenoh.Config()
+        conf = zenoh.Config.from_file(path) if path else zenoh.Config()
+        for key, value in secure.items():
+            conf.insert_json5(key, json.dumps(value))
     except Exception as exc:  # zenoh raises ZError and OSError-like errors
-        raise BusError(f"--zenoh-config {cfg.zenoh_config}: {exc}") from None
+        raise BusError(f"{what} {path}: {exc}") from None
     conf.insert_json5("mode", json.dumps(cfg.mode))
     conf.insert_json5("scouting/multicast/enabled", json.dumps(cfg.multicast))
     conf.insert_json5("transport/link/rx/max_message_size", json.dumps(cfg.max_message_size))
@@ -256,15 +276,26 @@ class Bus:
     def __exit__(self, *exc: object) -> None:
         self.close()
 
+    @property
+    def identity(self) -> str:
+        """The certificate identity of this process under ``--secure`` (``""`` without)."""
+        if not self.cfg.secure:
+            return ""
+        try:
+            return identity_of(self.role, self.ident)
+        except AclError as exc:
+            raise BusError(str(exc)) from None
+
     def open(self) -> None:
         """Open the session and declare ``alive/<role>/<id>``."""
-        conf = zenoh_config(self.cfg)
+        conf = zenoh_config(self.cfg, self.identity)
         try:
             self._session = zenoh.open(conf)
         except Exception as exc:
             where = ",".join(self.cfg.connect or self.cfg.listen) or "(no endpoint)"
+            who = f" as {self.identity}" if self.cfg.secure else ""
             raise BusError(
-                f"cannot open a Zenoh {self.cfg.mode} session at {where}: {exc}"
+                f"cannot open a Zenoh {self.cfg.mode} session at {where}{who}: {exc}"
             ) from None
         self._token = self.session.liveliness().declare_token(
             self.keys.alive(self.role, self.ident)

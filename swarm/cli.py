@@ -1,4 +1,5 @@
-"""The ``swarm`` command line: up, chaos, hosts, compose, agent, inspect, train, eval, bench, plot.
+"""The ``swarm`` command line: up, chaos, hosts, compose, agent, inspect, train, eval, bench, plot,
+secure.
 
 Every option comes from a typed config dataclass (:mod:`swarm.config`); a bad value is a one-line
 error naming the option, with exit status 2.
@@ -81,6 +82,9 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--config", help="JSON/YAML file of TrainConfig keys (or a model card)")
     train.add_argument("--listen", default="tcp/127.0.0.1:7448", help="embedded router endpoint")
     train.add_argument(
+        "--secure", default="", help="secure profile directory (swarm secure init): mutual TLS"
+    )
+    train.add_argument(
         "--restart",
         default="no",
         help="no, or on-failure: restart a dead actor, and a dead learner from its checkpoint",
@@ -120,11 +124,94 @@ def build_parser() -> argparse.ArgumentParser:
 
     _add_bench_parsers(sub)
     _add_hosts_parser(sub)
+    _add_secure_parser(sub)
 
     plot = sub.add_parser("plot", help="draw a run's paths and formation error from its --out")
     plot.add_argument("run", help="a run directory written by swarm up --out")
     plot.add_argument("--output", default="", help="PNG path (default: RUN/run.png)")
     return root
+
+
+def _add_secure_parser(sub: Any) -> None:
+    """``swarm secure init|issue|show|export``: the mutual-TLS profile (docs/security.md)."""
+    sec = sub.add_parser("secure", help="make the secure profile: a CA, certificates, Zenoh ACL")
+    verbs = sec.add_subparsers(dest="verb", required=True, parser_class=_Parser)
+    init = verbs.add_parser("init", help="make a CA and one certificate per process identity")
+    init.add_argument("dir", help="profile directory to write")
+    init.add_argument("--followers", type=int, default=3, help="followers f1..fN")
+    init.add_argument("--robots", default="", help="follower ids a,b,c instead of f1..fN")
+    init.add_argument("--leader", default="leader", help="the leader's robot id")
+    init.add_argument("--actors", type=int, default=2, help="actors actor0..actor<K-1>")
+    init.add_argument("--bridges", default="bridge", help="bridge ids a,b (empty: none)")
+    init.add_argument("--emulators", default="emulator", help="sphero-emulator ids (empty: none)")
+    init.add_argument("--fleet", default="default", help="the fleet the ACL's keys are under")
+    init.add_argument(
+        "--host", action="append", default=[], help="a name or address of the router's host"
+    )
+    init.add_argument("--days", type=int, default=365, help="certificate validity [days]")
+    init.add_argument("--force", action="store_true", help="replace a profile in DIR")
+    iss = verbs.add_parser("issue", help="add identities, or renew their certificates")
+    iss.add_argument("dir", help="profile directory")
+    iss.add_argument("identities", nargs="*", help="identities, e.g. follower/f4 actor/actor2")
+    iss.add_argument("--all", action="store_true", help="renew every identity's certificate")
+    iss.add_argument("--host", action="append", default=[], help="add a router host name")
+    iss.add_argument("--days", type=int, default=365, help="certificate validity [days]")
+    show = verbs.add_parser("show", help="list the identities and when each certificate expires")
+    show.add_argument("dir", help="profile directory")
+    exp = verbs.add_parser("export", help="copy what one host needs (never the CA's key)")
+    exp.add_argument("dir", help="profile directory")
+    exp.add_argument("out", help="directory to write")
+    exp.add_argument("identities", nargs="+", help="the identities that host runs")
+
+
+def _secure(ns: argparse.Namespace) -> int:
+    from swarm.security import make
+    from swarm.security.acl import AclError
+    from swarm.security.pki import PkiError
+    from swarm.security.profile import ProfileError
+
+    def ids(text: str) -> tuple[str, ...]:
+        return tuple(p for p in text.split(",") if p)
+
+    try:
+        if ns.verb == "init":
+            if not 0 <= ns.followers <= 500 or not 0 <= ns.actors <= 500:
+                raise UsageError("--followers and --actors must be in 0..500")
+            identities = make.default_identities(
+                ns.followers,
+                ns.leader,
+                ids(ns.robots),
+                ns.actors,
+                ids(ns.bridges),
+                ids(ns.emulators),
+            )
+            profile = make.init(Path(ns.dir), identities, ns.fleet, ns.host, ns.days, ns.force)
+            print(
+                f"swarm secure: profile for fleet {profile.fleet!r} in {profile.root}: CA and "
+                f"{len(profile.identities)} certificates ({ns.days} days); keep "
+                f"{profile.ca_key} offline"
+            )
+        elif ns.verb == "issue":
+            from swarm.security.profile import Profile
+
+            wanted = list(Profile.load(ns.dir).identities) if ns.all else ns.identities
+            if not wanted and not ns.host:
+                raise UsageError("issue: name identities, or give --all or --host")
+            profile = make.issue(Path(ns.dir), wanted, ns.days, ns.host)
+            print(f"swarm secure: issued {', '.join(wanted) or 'router'} in {profile.root}")
+        elif ns.verb == "show":
+            for identity, info in make.show(Path(ns.dir)):
+                hosts = f"  hosts {','.join(info.hosts)}" if info.hosts else ""
+                print(
+                    f"{identity:28s} expires {info.not_after:%Y-%m-%d} "
+                    f"({info.days_left():.0f} days){hosts}"
+                )
+        else:
+            part = make.export(Path(ns.dir), ns.identities, Path(ns.out))
+            print(f"swarm secure: {', '.join(part.identities)} exported to {part.root}")
+    except (ProfileError, PkiError, AclError) as exc:
+        raise UsageError(str(exc)) from None
+    return 0
 
 
 def _add_eval_parser(sub: Any) -> None:
@@ -309,7 +396,9 @@ def _train(ns: argparse.Namespace) -> int:
     cfg = from_args(TrainConfig, ns, base=from_mapping(TrainConfig, data, "--config"))
     robot = from_args(RobotSpec, ns, "robot-", base=from_mapping(RobotSpec, robot_data, "--config"))
     RestartPolicy(ns.restart)  # a bad --restart: one line, before anything starts
-    return run_train(cfg, robot, ns.listen, install_stop_flag(), restart=ns.restart)
+    return run_train(
+        cfg, robot, ns.listen, install_stop_flag(), restart=ns.restart, secure=ns.secure
+    )
 
 
 def _eval(ns: argparse.Namespace) -> int:
@@ -629,6 +718,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         "eval": _eval,
         "plot": _plot,
         "hosts": _hosts,
+        "secure": _secure,
     }
     prog = f"swarm {ns.command}" + (f" {ns.role}" if ns.command == "agent" else "")
     try:

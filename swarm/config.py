@@ -68,6 +68,11 @@ class BusConfig:
         "oversized payload costs no memory [bytes] (the largest valid message, a camera frame, "
         "is 16 MiB)",
     )
+    secure: str = opt(
+        "",
+        "secure profile directory (swarm secure init): mutual TLS with this process's "
+        "certificate, tls/ endpoints only, the router enforcing each identity's access control",
+    )
 
     def __post_init__(self) -> None:
         if not 1 << 16 <= self.max_message_size <= 1 << 30:
@@ -82,6 +87,23 @@ class BusConfig:
             raise ConfigError(
                 f"--fleet must be a non-empty name without '/' or '*': {self.fleet!r}"
             )
+        if self.secure:
+            self._check_secure()
+
+    def _check_secure(self) -> None:
+        if self.zenoh_config:
+            raise ConfigError("--zenoh-config cannot be combined with --secure (the profile's)")
+        if self.mode == "peer":
+            raise ConfigError(
+                "--mode peer cannot be used with --secure: clients reach each other only "
+                "through the router, which enforces the access control"
+            )
+        if self.multicast:
+            raise ConfigError("--multicast cannot be used with --secure: connect to the router")
+        for name, endpoints in (("--connect", self.connect), ("--listen", self.listen)):
+            for e in endpoints:
+                if not e.startswith("tls/"):
+                    raise ConfigError(f"{name} must be a tls/ endpoint with --secure, got {e!r}")
 
 
 @dataclass(frozen=True)
@@ -99,6 +121,12 @@ class ArenaConfig:
         _positive(self.arena_height, "--arena-height")
 
 
+MAX_COMMAND_SPEED_M_S = 0.5
+"""A robot's maximum commanded speed [m/s]: the default of the simulator's and the bridge's
+``--max-speed``, above the leader's PID limit (``LeaderConfig.max_speed``, 0.3) and a follower's
+action speed (``RobotSpec.speed``, 0.12)."""
+
+
 @dataclass(frozen=True)
 class SimConfig:
     """The PyBullet simulator process."""
@@ -109,7 +137,11 @@ class SimConfig:
     seed: int = opt(0, "seed of the followers' random start positions")
     physics_hz: float = opt(250.0, "physics rate [Hz] (>= 240)")
     truth_hz: float = opt(50.0, "ground-truth publish rate [Hz]")
-    max_speed: float = opt(1.0, "commanded speeds are clipped to this [m/s]")
+    max_speed: float = opt(
+        MAX_COMMAND_SPEED_M_S,
+        "the robot's maximum commanded speed: a faster command is scaled down to it, keeping "
+        "its direction, and counted (cmd_clamped) [m/s]",
+    )
     cmd_timeout: float = opt(
         0.1, "a robot with no valid command for this long brakes to a stop [s] (2 control periods)"
     )

@@ -12,8 +12,10 @@ from pathlib import Path
 from typing import Any
 
 from swarm.bus import Bus, BusError
-from swarm.config import BusConfig
+from swarm.config import BusConfig, ConfigError
 from swarm.launch.supervisor import Supervisor
+from swarm.security.acl import AclError, identity_of
+from swarm.security.profile import Profile, ProfileError
 
 Wrap = Callable[[str, Sequence[str]], Sequence[str]]
 """How a launcher starts each process: ``(name, local command line) -> the command line to run``
@@ -28,6 +30,50 @@ def as_is(name: str, argv: Sequence[str]) -> Sequence[str]:
 def connect_endpoint(listen: str) -> str:
     """The endpoint a local process dials to reach a router listening on ``listen``."""
     return listen.replace("0.0.0.0", "127.0.0.1").replace("[::]", "[::1]")
+
+
+def run_buses(listen: str, fleet: str, secure: str = "") -> tuple[BusConfig, BusConfig]:
+    """The router's and every other process's bus config of a run on this machine.
+
+    With a ``secure`` profile the run is on TLS: a ``tcp/`` ``listen`` becomes ``tls/`` on the
+    same address, and every process authenticates with its own certificate.
+
+    Raises:
+        ConfigError: with ``secure``, a ``listen`` that is neither tcp/ nor tls/.
+    """
+    if secure:
+        if listen.startswith("tcp/"):
+            listen = "tls/" + listen.removeprefix("tcp/")
+        elif not listen.startswith("tls/"):
+            raise ConfigError(f"--listen must be a tcp/ or tls/ endpoint with --secure: {listen!r}")
+    router = BusConfig(mode="router", listen=(listen,), fleet=fleet, secure=secure)
+    client = BusConfig(
+        mode="client", connect=(connect_endpoint(listen),), fleet=fleet, secure=secure
+    )
+    return router, client
+
+
+def check_profile(secure: str, fleet: str, processes: Sequence[str]) -> None:
+    """Refuse a run whose ``secure`` profile lacks a process's certificate, before it starts.
+
+    ``processes``: ``"<role>/<id>"`` names; the launcher's own ``supervisor`` is added.
+
+    Raises:
+        ConfigError: one line naming the profile and every missing identity.
+    """
+    try:
+        profile = Profile.load(secure)
+        if profile.fleet != fleet:
+            raise ProfileError(f"--secure {profile.root} is for fleet {profile.fleet!r}")
+        needed = ["supervisor"]
+        for name in processes:
+            role, _, ident = name.partition("/")
+            needed.append(identity_of(role, ident))
+        profile.require(list(dict.fromkeys(needed)))
+        for identity in dict.fromkeys(needed):
+            profile.files_of(identity)
+    except (ProfileError, AclError) as exc:
+        raise ConfigError(str(exc)) from None
 
 
 def child_env() -> dict[str, str]:

@@ -17,8 +17,15 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any, TextIO
 
-from swarm.config import BusConfig
-from swarm.launch.local import Wrap, as_is, child_env, connect_endpoint, join_router, write_json
+from swarm.launch.local import (
+    Wrap,
+    as_is,
+    check_profile,
+    child_env,
+    join_router,
+    run_buses,
+    write_json,
+)
 from swarm.launch.restart import Restarter, RestartPolicy
 from swarm.launch.roles import role_argv
 from swarm.launch.supervisor import Exit, Supervisor
@@ -28,11 +35,17 @@ from swarm.robot import RobotSpec
 
 
 def plan_train(
-    cfg: TrainConfig, listen: str, fleet: str = "default", robot: RobotSpec | None = None
+    cfg: TrainConfig,
+    listen: str,
+    fleet: str = "default",
+    robot: RobotSpec | None = None,
+    secure: str = "",
 ) -> list[tuple[str, list[str]]]:
-    """Process names and command lines of a training run, in start order."""
-    router = BusConfig(mode="router", listen=(listen,), fleet=fleet)
-    client = BusConfig(mode="client", connect=(connect_endpoint(listen),), fleet=fleet)
+    """Process names and command lines of a training run, in start order.
+
+    ``secure``: a profile directory (the run on TLS, each process with its certificate).
+    """
+    router, client = run_buses(listen, fleet, secure)
     spec = robot if robot is not None else RobotSpec()
     procs = [
         ("router/router", role_argv("router", router, {})),
@@ -95,8 +108,13 @@ def run_train(
     wrap: Wrap | None = None,
     restart: str = "no",
     on_tick: Callable[[float, Supervisor], None] | None = None,
+    secure: str = "",
 ) -> int:
     """Run a whole training; return 0 when the learner finished and exported a model.
+
+    ``secure``: a profile directory (``swarm secure init``): every process on mutual TLS with
+    its own certificate; a profile without the run's certificates is refused before anything
+    starts (ConfigError).
 
     ``wrap``: how each process is started (:data:`~swarm.launch.local.Wrap`; default as is).
     ``restart``: ``on-failure`` restarts a dead actor, and a dead learner from its last
@@ -110,12 +128,14 @@ def run_train(
     console = console if console is not None else sys.stderr
     out = Path(cfg.out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    procs = plan_train(cfg, listen, robot=robot)
+    procs = plan_train(cfg, listen, robot=robot, secure=secure)
+    if secure:
+        check_profile(secure, "default", [name for name, _ in procs])
     sup = Supervisor(out / "logs")
     started = time.time()
     env = child_env()
     sup.start(procs[0][0], wrap(*procs[0]), env=env)
-    bus = join_router(BusConfig(mode="client", connect=(connect_endpoint(listen),)), sup, stop)
+    bus = join_router(run_buses(listen, "default", secure)[1], sup, stop)
     if bus is None:
         sup.stop()
         print(f"swarm train: error: router did not start: see {out / 'logs'}", file=console)

@@ -38,7 +38,15 @@ from swarm.config import (
     parse_obstacles,
     to_dict,
 )
-from swarm.launch.local import Wrap, as_is, child_env, connect_endpoint, join_router, write_json
+from swarm.launch.local import (
+    Wrap,
+    as_is,
+    check_profile,
+    child_env,
+    join_router,
+    run_buses,
+    write_json,
+)
 from swarm.launch.monitor import RunMonitor
 from swarm.launch.restart import Restarter, RestartPolicy
 from swarm.launch.roles import role_argv
@@ -81,6 +89,11 @@ class UpConfig:
     seed: int = opt(0, "seed of start positions and sensing noise")
     out: str = opt("", "report directory (default: runs/up-<time>)")
     listen: str = opt("tcp/127.0.0.1:7447", "endpoint of the embedded Zenoh router")
+    secure: str = opt(
+        "",
+        "secure profile directory (swarm secure init): every process on mutual TLS with its own "
+        "certificate, the router enforcing each one's access control; tcp/ --listen becomes tls/",
+    )
     fleet: str = opt("default", "fleet name: all keys live under swarm/<fleet>/")
     quiet: bool = opt(False, "no live table")
     start_timeout: float = opt(0.0, "wait this long for every process [s]; 0: 20 s + 0.5 s each")
@@ -239,8 +252,7 @@ def plan(
     path = trajectory.make(cfg.trajectory, cfg.leader.resolved_size, cfg.leader.resolved_center)
     start, _ = path.reference(0.0, cfg.leader.speed)
     robots = (cfg.leader.id, *form.ids)
-    router = BusConfig(mode="router", listen=(cfg.listen,), fleet=cfg.fleet)
-    client = BusConfig(mode="client", connect=(connect_endpoint(cfg.listen),), fleet=cfg.fleet)
+    router, client = run_buses(cfg.listen, cfg.fleet, cfg.secure)
     sim = dataclasses.replace(
         cfg.sim,
         robots=robots,
@@ -378,6 +390,8 @@ def run_up(
         )
     inventory = out / "inventory.yaml"
     form, procs = plan(cfg, str(calibration), str(inventory))
+    if cfg.secure:
+        check_profile(cfg.secure, cfg.fleet, [p.name for p in procs])
     if cfg.robots == "emulated":  # before any process starts: the bridge reads it
         emulated_inventory(cfg, (cfg.leader.id, *form.ids)).save(inventory)
     if cfg.real:
@@ -389,8 +403,7 @@ def run_up(
     env = child_env()
     router, others = procs[0], procs[1:]
     sup.start(router.name, wrap(router.name, router.argv), env)
-    monitor_cfg = BusConfig(mode="client", connect=(connect_endpoint(cfg.listen),), fleet=cfg.fleet)
-    bus = join_router(monitor_cfg, sup, stop)
+    bus = join_router(run_buses(cfg.listen, cfg.fleet, cfg.secure)[1], sup, stop)
     if bus is None:
         exits = sup.stop()
         return _fail(
