@@ -75,14 +75,17 @@ def main(bus_cfg: BusConfig, *, bridge: BridgeConfig, stop: threading.Event | No
             w = workers.get(last_part(key))
             if w is None:
                 unknown[0] += 1
+                bus.stats.count_dropped("cmd", f"{key}: no such robot on this bridge")
                 return
             w.command(msg.vx, msg.vy, msg.t)
 
         def on_led(key: str, msg: Led) -> None:
             w = workers.get(last_part(key))
-            if w is not None:
-                s = msg.brightness
-                w.set_led(round(msg.r * s), round(msg.g * s), round(msg.b * s))
+            if w is None:
+                bus.stats.count_dropped("led", f"{key}: no such robot on this bridge")
+                return
+            s = msg.brightness
+            w.set_led(round(msg.r * s), round(msg.g * s), round(msg.b * s))
 
         def on_stop(key: str, msg: Stop) -> None:
             log.warning(
@@ -169,6 +172,8 @@ def _counters(workers: dict[str, RobotWorker], unknown: int) -> dict[str, float]
         "connected": float(sum(w.state == "connected" for w in workers.values())),
         "never_connected": float(sum(not w.ever_connected for w in workers.values())),
         "watchdog_stops": float(sum(w.watchdog_stops for w in workers.values())),
+        "cmd_clamped": float(sum(w.cmd_clamped for w in workers.values())),
+        "cmd_refused": float(sum(w.cmd_refused for w in workers.values())),
         "unknown_robot_cmd": float(unknown),
     }
 

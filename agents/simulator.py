@@ -35,7 +35,8 @@ def main(
     """Step the world at ``sim.physics_hz``, publish truth at ``sim.truth_hz``.
 
     Commands come from ``cmd/*`` (``hw/cmd/*``, the emulated Spheros' motion, with
-    ``sim.hardware``).
+    ``sim.hardware``); either way the world bounds them to ``sim.max_speed`` and refuses
+    non-finite ones (``cmd_clamped``, ``cmd_refused`` in the status).
 
     Every robot is ``robot`` (radius, velocity loop). With ``sim.camera`` set, also render the
     overhead camera (``camera_model``, ``render``) at ``sim.camera_fps`` on ``camera/<sim.camera>``.
@@ -104,6 +105,9 @@ def _counters(
         "collisions": world.collisions,
         "wall_contacts": world.wall_contacts,
         "cmd_timeouts": world.cmd_timeouts,
+        # Totals only: a status carries at most 64 counters, too few for two per robot.
+        "cmd_clamped": sum(world.cmd_clamped.values()),
+        "cmd_refused": sum(world.cmd_refused.values()),
         "unknown_robot_cmd": misaddressed,
     }
 

@@ -83,12 +83,16 @@ def main(
         poses: dict[str, Publisher[Pose]] = {}
         senses: dict[str, Publisher[Sense]] = {}
         latest: dict[str, tuple[Truth, float]] = {}
+        known = set(cfg.robots)
         delay = DelayLine(cfg.delay)
         status = StatusReporter(bus)
         loop = RateLoop(cfg.rate_hz, stop)
         while loop.wait():
             now = time.time()
-            for _, msg in truths.drain():
+            for key, msg in truths.drain():
+                if known and msg.robot not in known:
+                    bus.stats.count_dropped("truth", f"{key}: no such robot in this run")
+                    continue
                 latest[msg.robot] = (msg, now)
             states = {
                 r: BodyState(m.x, m.y, m.vx, m.vy)

@@ -27,7 +27,7 @@ import zenoh
 
 from swarm.config import BusConfig
 from swarm.keys import Keys, last_part
-from swarm.messages import Frame, Message, MessageError, Status, decode, encode
+from swarm.messages import Experience, Frame, Message, MessageError, Status, decode, encode
 from swarm.security.acl import AclError, identity_of
 from swarm.security.profile import Profile, ProfileError
 
@@ -158,12 +158,15 @@ def check_addressing(key: str, msg: Message) -> None:
     """Raise :class:`MessageError` unless the message belongs to the key it arrived on.
 
     A robot-keyed message (``.../<family>/<robot>``) must name that robot; a status message
-    (``.../status/<role>/<id>``) that role and id; a frame (``.../camera/<cam>``) that camera.
+    (``.../status/<role>/<id>``) that role and id; a frame (``.../camera/<cam>``) that camera;
+    an experience batch (``.../experience/<actor>``) that actor.
     """
     parts = key.split("/")
     robot = getattr(msg, "robot", None)
     if isinstance(msg, Frame) and parts[-1] != msg.cam:
         raise MessageError(f"{key}: frame of camera {msg.cam!r} on another camera's key")
+    if isinstance(msg, Experience) and parts[-1] != msg.actor:
+        raise MessageError(f"{key}: experience of actor {msg.actor!r} on another actor's key")
     if isinstance(msg, Status):
         if parts[-2:] != [msg.role, msg.id]:
             raise MessageError(f"{key}: status of {msg.role}/{msg.id} on another key")

@@ -1,5 +1,5 @@
 """The ``swarm`` command line: up, chaos, hosts, compose, agent, inspect, train, eval, bench, plot,
-secure.
+secure, fuzz.
 
 Every option comes from a typed config dataclass (:mod:`swarm.config`); a bad value is a one-line
 error naming the option, with exit status 2.
@@ -126,6 +126,12 @@ def build_parser() -> argparse.ArgumentParser:
     _add_hosts_parser(sub)
     _add_secure_parser(sub)
 
+    from swarm.runtime.fuzz import FuzzConfig
+
+    fz = sub.add_parser("fuzz", help="publish hostile payloads on every subscribed key of a fleet")
+    add_arguments(fz, BusConfig)
+    add_arguments(fz, FuzzConfig)
+
     plot = sub.add_parser("plot", help="draw a run's paths and formation error from its --out")
     plot.add_argument("run", help="a run directory written by swarm up --out")
     plot.add_argument("--output", default="", help="PNG path (default: RUN/run.png)")
@@ -211,6 +217,26 @@ def _secure(ns: argparse.Namespace) -> int:
             print(f"swarm secure: {', '.join(part.identities)} exported to {part.root}")
     except (ProfileError, PkiError, AclError) as exc:
         raise UsageError(str(exc)) from None
+    return 0
+
+
+def _fuzz(ns: argparse.Namespace) -> int:
+    from swarm.bus import Bus
+    from swarm.runtime.fuzz import FuzzConfig, fuzz
+    from swarm.runtime.shutdown import install_stop_flag
+
+    bus_cfg, cfg = from_args(BusConfig, ns), from_args(FuzzConfig, ns)
+    if not (bus_cfg.connect or bus_cfg.listen):
+        raise UsageError("--connect must name the fleet's router (fuzz only a fleet of your own)")
+    with Bus(bus_cfg, "fuzz", "cli") as bus:
+        report = fuzz(bus, cfg, install_stop_flag()).to_json()
+    text = json.dumps(report, indent=2)
+    if cfg.report:
+        Path(cfg.report).write_text(text + "\n")
+    else:
+        print(text)
+    keys, sent = len(report["sent"]), report["sent_total"]
+    print(f"swarm fuzz: {sent} payloads on {keys} keys", file=sys.stderr)
     return 0
 
 
@@ -719,6 +745,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         "plot": _plot,
         "hosts": _hosts,
         "secure": _secure,
+        "fuzz": _fuzz,
     }
     prog = f"swarm {ns.command}" + (f" {ns.role}" if ns.command == "agent" else "")
     try:

@@ -202,7 +202,11 @@ class TrackerConfig:
     delay: float = opt(0.0, "sensing latency added before publishing [s]")
     truth_timeout: float = opt(0.5, "a robot whose truth is older than this is not seen [s]")
     seed: int = opt(0, "seed of the sensing noise")
-    robots: tuple[str, ...] = opt((), "camera mode: ids of the robots to identify and track")
+    robots: tuple[str, ...] = opt(
+        (),
+        "ids of the run's robots: camera mode identifies and tracks them; truth mode drops (and "
+        "counts) the truth of any other robot (empty: every robot that has truth)",
+    )
     cam: str = opt("cam0", "camera mode: camera id (frames on camera/<cam>, status id)")
     calibration: str = opt("", "camera mode: calibration JSON file (swarm calibrate)")
     frame_timeout: float = opt(0.5, "camera mode: with no frame for this long, stop publishing [s]")

@@ -71,6 +71,15 @@ class MessageError(ValueError):
 Check = Callable[[Any, str], Any]
 
 
+def _show(x: Any) -> str:
+    """A received value for an error message: short, and never recursive (the repr of a list
+    nested a thousand deep raises RecursionError)."""
+    if x is None or isinstance(x, str | bytes | int | float):
+        text = repr(x)
+        return text if len(text) <= 80 else f"{text[:77]}..."
+    return f"a {type(x).__name__}"
+
+
 def _real(lo: float, hi: float) -> Check:
     def check(x: Any, name: str) -> float:
         if isinstance(x, bool) or not isinstance(x, int | float):
@@ -98,7 +107,7 @@ def _int(lo: int, hi: int) -> Check:
 
 def _ident(x: Any, name: str) -> str:
     if not isinstance(x, str) or not ID_PATTERN.match(x):
-        raise MessageError(f"{name}: not a valid id: {x!r}")
+        raise MessageError(f"{name}: not a valid id: {_show(x)}")
     return x
 
 
@@ -124,7 +133,7 @@ def _bool(x: Any, name: str) -> bool:
 def _choice(options: tuple[str, ...]) -> Check:
     def check(x: Any, name: str) -> str:
         if x not in options:
-            raise MessageError(f"{name}: {x!r} not one of {options}")
+            raise MessageError(f"{name}: {_show(x)} not one of {options}")
         return str(x)
 
     return check
@@ -154,7 +163,7 @@ def _counters(x: Any, name: str) -> dict[str, float]:
     out: dict[str, float] = {}
     for k, val in x.items():
         if not isinstance(k, str) or not ID_PATTERN.match(k):
-            raise MessageError(f"{name}: bad counter name {k!r}")
+            raise MessageError(f"{name}: bad counter name {_show(k)}")
         out[k] = _real(-1e15, 1e15)(val, f"{name}.{k}")
     return out
 
@@ -458,13 +467,11 @@ class Params(Message):
 
     def arrays(self) -> dict[str, Any]:
         """The tensors as validated float32 numpy arrays, by name."""
-        import numpy as np
-
         if not len(self.names) == len(self.shapes) == len(self.tensors):
             raise MessageError("params: names, shapes and tensors differ in length")
         out: dict[str, Any] = {}
         for name, shape, blob in zip(self.names, self.shapes, self.tensors, strict=True):
-            count = int(np.prod(shape))
+            count = math.prod(shape)  # exact: np.prod wraps around past 2**63
             out[name] = _finite_array(blob, "<f4", count, f"params.{name}").reshape(shape)
         return out
 
@@ -592,7 +599,9 @@ def decode(cls: type[M], payload: bytes | bytearray | memoryview) -> M:
         raise MessageError(f"{cls.family}: expected a map, got {type(data).__name__}")
     version = data.get("v")
     if type(version) is not int or version != SCHEMA_VERSION:  # True == 1 == 1.0 in Python
-        raise MessageError(f"{cls.family}: schema version {version!r}, expected {SCHEMA_VERSION}")
+        raise MessageError(
+            f"{cls.family}: schema version {_show(version)}, expected {SCHEMA_VERSION}"
+        )
     return _build(cls, data, cls.family)
 
 

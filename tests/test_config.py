@@ -57,7 +57,7 @@ NON_DEFAULT: list[Any] = [
         robots=("f1", "f2"),
         adapter="tcp://127.0.0.1:50005",
         cmd_timeout=0.3,
-        max_speed=0.5,
+        max_speed=0.4,
         write_interval=0.06,
         response_timeout=0.4,
         op_timeout=3.0,
@@ -179,8 +179,15 @@ def test_every_field_is_away_from_its_default(cfg: Any) -> None:
     assert all(
         getattr(cfg, f.name) != getattr(default, f.name)
         for f in dataclasses.fields(cfg)
-        if f.name not in ("camera", "headings")  # headings: 8 is the only value supported
+        # headings: 8 is the only value supported; secure excludes peer mode, a Zenoh config
+        # file and multicast, which the BusConfig above has (test_a_secure_bus_round_trips)
+        if f.name not in ("camera", "headings", "secure")
     )
+
+
+def test_a_secure_bus_round_trips() -> None:
+    cfg = BusConfig(connect=("tls/127.0.0.1:7447",), fleet="lab", secure="/etc/swarm/profile")
+    assert _from_argv(BusConfig, to_argv(cfg)) == cfg
 
 
 @pytest.mark.parametrize("cfg", NON_DEFAULT, ids=lambda c: type(c).__name__)

@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import contextlib
+import copy
 import dataclasses
 import math
 import re
+import struct
 from typing import Any
 
 import msgpack
@@ -569,6 +571,207 @@ def test_arbitrary_maps_raise_only_message_error(cls: type[Message], extra: dict
         decode(cls, _pack(base))
 
 
+# --------------------------------------------------------------------------------------------
+# Mutation fuzzing: a valid message of every type, broken one way at a time
+# --------------------------------------------------------------------------------------------
+
+
+@dataclasses.dataclass(frozen=True)
+class _Raw:
+    """msgpack bytes spliced into a payload as they are: what msgpack's packer will not write
+    (nesting past its limit, a float32 NaN) or what is cheaper to pack once."""
+
+    data: bytes
+
+
+def _header(n: int, small: int, short: bytes, long: bytes) -> bytes:
+    if n < 16:
+        return bytes([small | n])
+    return short + n.to_bytes(2, "big") if n < 1 << 16 else long + n.to_bytes(4, "big")
+
+
+def _pack_tree(x: Any) -> bytes:
+    """msgpack of ``x`` with any :class:`_Raw` inside it spliced in."""
+    if isinstance(x, _Raw):
+        return x.data
+    if isinstance(x, dict):
+        body = b"".join(_pack_tree(k) + _pack_tree(v) for k, v in x.items())
+        return _header(len(x), 0x80, b"\xde", b"\xdf") + body
+    if isinstance(x, list):
+        return _header(len(x), 0x90, b"\xdc", b"\xdd") + b"".join(_pack_tree(v) for v in x)
+    return _pack(x)
+
+
+_DEEP = 1000
+"""Nesting the unpacker still accepts (at 1024 it raises StackError, which decode reports)."""
+
+_HOSTILE: tuple[Any, ...] = (
+    math.nan,
+    math.inf,
+    -math.inf,
+    _Raw(b"\xca" + struct.pack(">f", math.nan)),  # float32 NaN and inf: packb writes float64
+    _Raw(b"\xca" + struct.pack(">f", -math.inf)),
+    2**63,
+    2**64 - 1,
+    -(2**63),  # -2**70 and beyond have no msgpack encoding: packb raises OverflowError
+    _Raw(b"\x91" * 100 + b"\xc0"),
+    _Raw(b"\x91" * _DEEP + b"\xc0"),
+    _Raw(b"\x91" * 100_000 + b"\xc0"),
+    _Raw(b"\x81\xa1k" * 100 + b"\xc0"),
+    _Raw(b"\x81\xa1k" * _DEEP + b"\xc0"),
+    _Raw(b"\x81\xa3f1x" * _DEEP + b"\xc0"),  # nested maps under a valid id as key
+    "x" * 100_000,
+    "f1\x00",
+    "",
+    _Raw(_pack([0.0] * 100_000)),
+    _Raw(_pack([math.nan] * 100_000)),
+    _Raw(_pack(list(range(100_000)))),
+    _Raw(_pack({f"c{i}": 0 for i in range(5_000)})),  # a long map: slow to unpack, so shorter
+    b"\x00" * 16,
+    b"",
+    None,
+    True,
+    False,
+    [],
+    {},
+    [math.nan],
+    {"rx": math.inf},
+    [[2**63]],
+    msgpack.ExtType(5, b"x"),
+    msgpack.Timestamp(0),
+)
+"""Values that a hostile or broken sender may put in any field."""
+
+
+def _paths(tree: Any, prefix: tuple[Any, ...] = ()) -> list[tuple[Any, ...]]:
+    """The path (keys and indices from the root) of every value inside ``tree``."""
+    if isinstance(tree, dict):
+        items: Any = tree.items()
+    else:
+        items = enumerate(tree) if isinstance(tree, list) else ()
+    out: list[tuple[Any, ...]] = []
+    for k, v in items:
+        out.append((*prefix, k))
+        out.extend(_paths(v, (*prefix, k)))
+    return out
+
+
+def _containers(tree: Any) -> list[tuple[Any, ...]]:
+    """The paths of ``tree`` and of every map and list inside it."""
+    return [()] + [p for p in _paths(tree) if isinstance(_at(tree, p), dict | list)]
+
+
+def _at(tree: Any, path: tuple[Any, ...]) -> Any:
+    for k in path:
+        tree = tree[k]
+    return tree
+
+
+def _replaced(tree: Any, path: tuple[Any, ...], value: Any) -> Any:
+    out = copy.deepcopy(tree)
+    _at(out, path[:-1])[path[-1]] = value
+    return out
+
+
+def _assert_finite(x: Any, where: str) -> None:
+    if isinstance(x, float):
+        assert math.isfinite(x), where
+    elif isinstance(x, Message):
+        for f in dataclasses.fields(x):
+            _assert_finite(getattr(x, f.name), f"{where}.{f.name}")
+    elif isinstance(x, tuple | list):
+        for i, v in enumerate(x):
+            _assert_finite(v, f"{where}[{i}]")
+    elif isinstance(x, dict):
+        for k, v in x.items():
+            _assert_finite(v, f"{where}.{k}")
+
+
+def _rejected_or_sound(cls: type[Message], payload: bytes) -> None:
+    """decode raises MessageError (anything else fails the test), or returns a message whose
+    every number is finite and that passes its own validation again (the documented limits)."""
+    try:
+        msg = decode(cls, payload)
+    except MessageError:
+        return
+    assert type(msg) is cls
+    _assert_finite(msg, cls.family)
+    assert decode(cls, encode(msg)) == msg
+
+
+_garbage_keys = st.text(max_size=8) | st.sampled_from(["v", "seq", "robot"])
+_garbage_leaves = st.sampled_from(_HOSTILE) | st.floats() | st.integers(-(2**63), 2**64 - 1)
+_garbage = st.recursive(
+    _garbage_leaves | st.text(max_size=8),
+    lambda children: (
+        st.lists(children, max_size=4) | st.dictionaries(_garbage_keys, children, max_size=4)
+    ),
+    max_leaves=12,
+)
+
+
+@pytest.mark.timeout(60)
+@settings(max_examples=200, deadline=None)
+@given(data=st.data())
+def test_a_truncated_message_is_rejected(data: st.DataObject) -> None:
+    msg = VALID[data.draw(st.sampled_from(sorted(VALID)), label="message")]
+    payload = encode(msg)
+    cut = data.draw(st.integers(0, len(payload) - 1), label="cut")
+    with pytest.raises(MessageError):  # a proper prefix of a map is never a whole one
+        decode(type(msg), payload[:cut])
+
+
+@pytest.mark.timeout(60)
+@settings(max_examples=200, deadline=None)
+@given(data=st.data())
+def test_a_field_replaced_by_a_hostile_value_is_rejected_or_sound(data: st.DataObject) -> None:
+    msg = VALID[data.draw(st.sampled_from(sorted(VALID)), label="message")]
+    wire = _wire(msg)
+    path = data.draw(st.sampled_from(_paths(wire)), label="path")
+    value = data.draw(st.sampled_from(_HOSTILE), label="value")
+    _rejected_or_sound(type(msg), _pack_tree(_replaced(wire, path, value)))
+
+
+@pytest.mark.timeout(60)
+def test_every_top_level_field_of_every_type_survives_every_hostile_value() -> None:
+    # The exhaustive companion of the property above, for the fields a sender fills directly.
+    for cls in MESSAGE_TYPES:
+        msg = next(m for m in VALID.values() if type(m) is cls)
+        wire = _wire(msg)
+        for key in wire:
+            for value in _HOSTILE:
+                _rejected_or_sound(type(msg), _pack_tree(_replaced(wire, (key,), value)))
+
+
+@pytest.mark.timeout(60)
+@settings(max_examples=200, deadline=None)
+@given(data=st.data())
+def test_nested_garbage_added_anywhere_is_rejected_or_sound(data: st.DataObject) -> None:
+    msg = VALID[data.draw(st.sampled_from(sorted(VALID)), label="message")]
+    wire = _wire(msg)
+    where = data.draw(st.sampled_from(_containers(wire)), label="where")
+    garbage = data.draw(_garbage, label="garbage")
+    tree = copy.deepcopy(wire)
+    box = _at(tree, where)
+    if isinstance(box, dict):
+        keys = st.text(max_size=8) | st.sampled_from(sorted(box)) if box else st.text(max_size=8)
+        box[data.draw(keys, label="key")] = garbage
+    else:
+        box.insert(data.draw(st.integers(0, len(box)), label="index"), garbage)
+    _rejected_or_sound(type(msg), _pack_tree(tree))
+
+
+@pytest.mark.parametrize(
+    ("name", "key"), [("cmd", "v"), ("cmd", "robot"), ("status", "state"), ("status", "mode")]
+)
+def test_a_value_nested_a_thousand_deep_is_rejected(name: str, key: str) -> None:
+    # Found by the fuzzing above: the error message's repr of such a value raised RecursionError.
+    msg = VALID[name]
+    payload = _pack_tree(_replaced(_wire(msg), (key,), _Raw(b"\x91" * _DEEP + b"\xc0")))
+    with pytest.raises(MessageError, match="a list"):
+        decode(type(msg), payload)
+
+
 _ids = st.from_regex(r"\A[A-Za-z0-9_.\-]{1,64}\Z")
 _coords = st.floats(-MAX_COORD_M, MAX_COORD_M, allow_nan=False)
 _speeds = st.floats(-MAX_SPEED_M_S, MAX_SPEED_M_S, allow_nan=False)
@@ -636,6 +839,8 @@ def test_experience_cross_field_checks(change: dict[str, Any], error: str) -> No
         ({"shapes": [[2, 4], [2]]}, "params.fc0.weight"),
         ({"names": ["fc0.weight"]}, "differ in length"),
         ({"shapes": [[2, 3], [0]]}, "outside"),
+        # 2**64 elements: np.prod wrapped around to 0, and an empty tensor passed the check.
+        ({"shapes": [[2**16] * 4, [2]], "tensors": [b"", bytes(8)]}, "params.fc0.weight"),
         ({"tensors": [np.full(6, np.inf, "<f4").tobytes(), bytes(8)]}, "not finite"),
     ],
 )

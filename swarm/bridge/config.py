@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from swarm.config import ConfigError, opt
+from swarm.config import MAX_COMMAND_SPEED_M_S, ConfigError, opt
 from swarm.messages import ID_PATTERN
 
 EMULATOR_PORT = 50004
@@ -43,7 +43,11 @@ class BridgeConfig:
     robots: tuple[str, ...] = opt((), "ids of the robots to drive (default: every inventory robot)")
     adapter: str = opt("", "override the inventory's adapter: ble or tcp://HOST:PORT")
     cmd_timeout: float = opt(0.5, "stop a robot whose newest command is this old [s]")
-    max_speed: float = opt(1.0, "commands are clamped to this ground speed [m/s]")
+    max_speed: float = opt(
+        MAX_COMMAND_SPEED_M_S,
+        "the robot's maximum commanded speed: a faster command is driven at it, in its "
+        "direction, and counted (cmd_clamped); the roll is also clamped to 255 units [m/s]",
+    )
     write_interval: float = opt(
         0.02,
         "pause after each packet written to one robot [s] (spherov2's default: 0.06; the "

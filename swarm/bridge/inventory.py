@@ -265,7 +265,9 @@ def velocity_to_roll(
 
 def exact_roll(vx: float, vy: float, cal: Calibration, max_speed_mps: float) -> tuple[float, int]:
     """:func:`velocity_to_roll` before the speed is rounded: (speed [units, not rounded],
-    heading [deg]); (0.0, 0) for no motion."""
+    heading [deg]); (0.0, 0) for no motion. Raises ValueError for a non-finite velocity."""
+    if not (math.isfinite(vx) and math.isfinite(vy)):
+        raise ValueError(f"velocity ({vx}, {vy}) is not finite")
     v = min(math.hypot(vx, vy), max_speed_mps)
     exact = min(float(MAX_SPEED_UNITS), v * cal.speed_per_mps)
     if exact <= 0.0:

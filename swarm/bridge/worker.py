@@ -3,9 +3,12 @@
 A :class:`RobotWorker` is a thread that owns one robot's link. It connects (after a staggered
 start, with retries and exponential backoff), then drives: the newest velocity command becomes a
 roll (through the robot's calibration), LED changes become LED writes, the battery is read now
-and then, and a watchdog stops the robot when commands stop for ``cmd_timeout``. A link that
-fails is closed and connected again, in the same process. What the worker is doing is in
-:meth:`RobotWorker.snapshot`, which the bridge publishes on ``status/bridge/<robot>``.
+and then, and a watchdog stops the robot when commands stop for ``cmd_timeout``. A command
+faster than ``max_speed`` is driven at that speed (counted: ``cmd_clamped``); one with a
+non-finite velocity is refused (``cmd_refused``) and changes nothing, so the watchdog stops the
+robot as if it had never come. A link that fails is closed and connected again, in the same
+process. What the worker is doing is in :meth:`RobotWorker.snapshot`, which the bridge
+publishes on ``status/bridge/<robot>``.
 
 The link itself is a :class:`Robot` made by a ``connect`` callable, so the worker runs the
 same against a real Sphero (spherov2 over Bluetooth LE), an emulated one (spherov2's TCP
@@ -24,6 +27,7 @@ from dataclasses import dataclass
 from typing import Protocol
 
 from swarm.bridge.inventory import Calibration, dither, exact_roll
+from swarm.config import MAX_COMMAND_SPEED_M_S
 
 log = logging.getLogger(__name__)
 
@@ -59,8 +63,8 @@ class WorkerSettings:
 
     cmd_timeout: float = 0.5
     """Stop a robot whose newest command arrived this long ago [s]."""
-    max_speed: float = 1.0
-    """Commands are clamped to this ground speed [m/s]."""
+    max_speed: float = MAX_COMMAND_SPEED_M_S
+    """The robot's maximum commanded speed: faster commands are clamped to it [m/s]."""
     start_delay: float = 0.0
     """Wait this long before the first connection attempt (staggered starts) [s]."""
     retry_initial: float = 0.5
@@ -134,6 +138,10 @@ class RobotWorker(threading.Thread):
         self.watchdog_stops = 0
         self.timeouts = 0
         self.led_writes = 0
+        self.cmd_clamped = 0
+        """Commands faster than ``max_speed`` (driven at ``max_speed``)."""
+        self.cmd_refused = 0
+        """Commands with a non-finite velocity (refused: nothing is sent for them)."""
         self.battery_v = math.nan
         self.battery_state = ""
         self._latency: list[float] = []
@@ -146,8 +154,17 @@ class RobotWorker(threading.Thread):
     # ---- called from the bridge's main thread (or Zenoh's callback thread): never block ----
 
     def command(self, vx: float, vy: float, sent: float) -> None:
-        """A new velocity command [m/s, world frame] sent at ``sent`` [s, Unix epoch]."""
+        """A new velocity command [m/s, world frame] sent at ``sent`` [s, Unix epoch].
+
+        A non-finite velocity is refused (counted; the previous command and its age stand).
+        """
+        if not (math.isfinite(vx) and math.isfinite(vy)):
+            with self._lock:
+                self.cmd_refused += 1
+            return
         with self._lock:
+            if math.hypot(vx, vy) > self._cfg.max_speed:
+                self.cmd_clamped += 1
             self._cmd = _Command(vx, vy, sent, self._clock())
             self._cmd_new = True
         self._wake.set()
@@ -197,6 +214,8 @@ class RobotWorker(threading.Thread):
             "watchdog_stops": float(self.watchdog_stops),
             "timeouts": float(self.timeouts),
             "led_writes": float(self.led_writes),
+            "cmd_clamped": float(self.cmd_clamped),
+            "cmd_refused": float(self.cmd_refused),
         }
         if math.isfinite(self.battery_v):
             out["battery_v"] = self.battery_v

@@ -41,6 +41,7 @@ class RunMonitor:
         estimates, with real robots: the run's clock is then the poses' stamps, from the first)."""
         self.formation = formation
         self.leader = leader
+        self._robots = {leader, *formation.ids}
         keys = bus.keys
         self._truth = bus.subscribe(keys.truth(), Truth, capacity=1 << 16)
         self._poses = (
@@ -66,6 +67,11 @@ class RunMonitor:
         self._errors: dict[str, deque[float]] = {f: deque(maxlen=10) for f in formation.ids}
 
     @property
+    def dropped(self) -> int:
+        """Messages this supervisor's own session dropped (malformed, or of no robot of the run)."""
+        return int(self._bus.stats.counters()["dropped"])
+
+    @property
     def alive(self) -> set[str]:
         """``"<role>/<id>"`` of every process whose liveliness token is up."""
         return {process_of(k) for k in self._alive.alive}
@@ -76,6 +82,11 @@ class RunMonitor:
         for key, up in self._alive.poll():
             self.liveliness_log.append((now, process_of(key), up))
         for msg in self._truth_messages():
+            if msg.robot not in self._robots:
+                self._bus.stats.count_dropped(
+                    "truth", f"truth of {msg.robot!r}: no such robot in this run"
+                )
+                continue
             t = msg.sim_time + self._sim_offset
             if t < self.sim_time - SIM_RESTART_S:
                 # A restarted simulator counts from zero again: keep the run's time axis going.

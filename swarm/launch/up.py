@@ -262,15 +262,14 @@ def plan(
         camera=CAMERA_ID if cfg.camera == "synthetic" else "",
         hardware=cfg.robots == "emulated",
     )
-    tracker = dataclasses.replace(cfg.tracker, leader=cfg.leader.id, seed=cfg.seed)
+    tracker = dataclasses.replace(cfg.tracker, leader=cfg.leader.id, seed=cfg.seed, robots=robots)
     if cfg.real:
-        tracker = dataclasses.replace(tracker, camera=cfg.camera, cam=CAMERA_ID, robots=robots)
+        tracker = dataclasses.replace(tracker, camera=cfg.camera, cam=CAMERA_ID)
     if cfg.camera == "synthetic":
         tracker = dataclasses.replace(
             tracker,
             camera="synthetic",
             cam=CAMERA_ID,
-            robots=robots,
             calibration=tracker.calibration or calibration,
         )
     leader = dataclasses.replace(cfg.leader, trajectory=cfg.trajectory)
@@ -638,6 +637,8 @@ def _metrics(
         collisions=int(sim.get("collisions", 0)) if sim else None,
         wall_contacts=int(sim.get("wall_contacts", 0)) if sim else None,
         cmd_timeouts=int(sim.get("cmd_timeouts", 0)) if sim else None,
+        cmd_clamped=int(sim.get("cmd_clamped", 0)) if sim else None,
+        cmd_refused=int(sim.get("cmd_refused", 0)) if sim else None,
         brake_ticks=sum_counter(counters, "brake_ticks", ("follower",)),
         leader_filtered_ticks=sum_counter(counters, "safety_filtered_ticks", ("leader",)),
         ticks=sum_counter(counters, "ticks", ("follower",)),
@@ -648,8 +649,9 @@ def _metrics(
         leader_latency_ms=latency_summary(monitor.latencies("leader")),
         bridge_latency_ms=latency_summary(monitor.latencies("bridge")),
         bridge=bridge_links(counters, cfg.bridge.id) if cfg.robots != "sim" else None,
-        dropped_messages=sum_counter(counters, "dropped"),
-        dropped_by_process={k: int(v.get("dropped", 0)) for k, v in counters.items()},
+        dropped_messages=sum_counter(counters, "dropped") + monitor.dropped,
+        dropped_by_process={k: int(v.get("dropped", 0)) for k, v in counters.items()}
+        | {"supervisor/up": monitor.dropped},
         tracker=counters.get("tracker/tracker", {}),
         control_processes=sorted(k for k in counters if k.split("/", 1)[0] in control),
         duration_s=cfg.duration,

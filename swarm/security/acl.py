@@ -32,7 +32,7 @@ PER_PROCESS_ROLES = ("leader", "follower", "actor", "bridge", "sphero-emulator")
 ROLE_IDENTITIES = ("router", "simulator", "tracker", "learner", "supervisor", "operator")
 """Identities that stand for a whole role: one certificate serves its process in any run."""
 
-OPERATOR_ROLES = ("inspect", "stop", "chaos", "calibrate", "bench")
+OPERATOR_ROLES = ("inspect", "stop", "chaos", "calibrate", "bench", "fuzz")
 """Roles of the command-line tools: they authenticate as ``operator``."""
 
 

@@ -99,6 +99,11 @@ class World:
         self._v_cmd = np.zeros((n, 2))
         self._t_cmd = np.full(n, -math.inf)
         self._stale = np.ones(n, dtype=bool)
+        self.cmd_clamped = dict.fromkeys(self._robots, 0)
+        """Per robot: commands faster than ``sim.max_speed``, executed at that speed."""
+        self.cmd_refused = dict.fromkeys(self._robots, 0)
+        """Per robot: commands with a non-finite velocity, refused (the previous command holds,
+        and times out as before)."""
         self.cmd_timeouts = 0
         """Times a robot's non-zero command went older than ``sim.cmd_timeout`` (the watchdog
         braked it): a dead or frozen sender, or commands late by more than the timeout."""
@@ -219,24 +224,35 @@ class World:
         """Physics time step [s] (1 / physics_hz)."""
         return self._dt
 
-    def set_command(self, robot: str, vx: float, vy: float, t: float) -> None:
+    def set_command(self, robot: str, vx: float, vy: float, t: float) -> bool:
         """Command velocity (vx, vy) [m/s, world frame] to ``robot``, received at sim time t [s].
 
-        A speed above ``sim.max_speed`` is scaled down to it, keeping the direction. The command
-        holds until the next one or until it is older than ``sim.cmd_timeout``.
+        A speed above ``sim.max_speed`` is scaled down to it, keeping the direction, and counted
+        in :attr:`cmd_clamped`. A non-finite velocity is refused and counted in
+        :attr:`cmd_refused`: the previous command holds, with its own receipt time, so it
+        times out as if this one had never come. An accepted command holds until the next one
+        or until it is older than ``sim.cmd_timeout``. Returns whether it was accepted.
 
         Raises:
             KeyError: for an unknown robot.
-            ValueError: for a non-finite velocity or time.
+            ValueError: for a non-finite time (the caller's clock, not the command's sender).
         """
         i = self._index[robot]
-        if not (math.isfinite(vx) and math.isfinite(vy) and math.isfinite(t)):
-            raise ValueError(f"command to {robot!r} must be finite: ({vx}, {vy}) at {t}")
-        speed = math.hypot(vx, vy)
-        if speed > self._sim.max_speed:
-            vx, vy = vx * self._sim.max_speed / speed, vy * self._sim.max_speed / speed
+        if not math.isfinite(t):
+            raise ValueError(f"command to {robot!r} received at a non-finite time {t}")
+        if not (math.isfinite(vx) and math.isfinite(vy)):
+            self.cmd_refused[robot] += 1
+            return False
+        limit = self._sim.max_speed
+        if math.hypot(vx, vy) > limit:  # inf for huge components: normalise first
+            big = max(abs(vx), abs(vy))
+            ux, uy = vx / big, vy / big
+            norm = math.hypot(ux, uy)
+            vx, vy = ux / norm * limit, uy / norm * limit
+            self.cmd_clamped[robot] += 1
         self._v_cmd[i] = (vx, vy)
         self._t_cmd[i] = t
+        return True
 
     def stopped_by_timeout(self, robot: str) -> bool:
         """Whether ``robot`` was commanded and its last command is now older than the timeout.

@@ -245,6 +245,19 @@ def test_zero_and_tiny_velocities_are_a_stop() -> None:
     assert velocity_to_roll(0.5, 0.5, NOMINAL, 0.0) == (0, 0)
 
 
+@pytest.mark.parametrize(
+    ("vx", "vy"), [(math.nan, 0.0), (0.0, math.inf), (math.inf, math.nan), (-math.inf, 0.0)]
+)
+def test_a_non_finite_velocity_has_no_roll(vx: float, vy: float) -> None:
+    # math.hypot(inf, nan) is inf: without the check, a NaN heading would reach round().
+    with pytest.raises(ValueError, match="not finite"):
+        velocity_to_roll(vx, vy, NOMINAL, 0.5)
+
+
+def test_a_huge_velocity_is_clamped_in_its_direction() -> None:
+    assert velocity_to_roll(1.7e308, -1.7e308, NOMINAL, 0.5) == (round(0.5 * 127.5), 45)
+
+
 def test_roll_to_velocity_of_known_rolls() -> None:
     assert roll_to_velocity(0, 123, NOMINAL) == (0.0, 0.0)
     vx, vy = roll_to_velocity(60, 90, NOMINAL)

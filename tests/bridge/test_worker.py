@@ -2,16 +2,22 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import threading
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
+from typing import Any
 
 import pytest
 
-from swarm.bridge.inventory import Calibration
+from agents import bridge
+from swarm.bridge.config import BridgeConfig
+from swarm.bridge.inventory import MAX_SPEED_UNITS, Calibration
+from swarm.bridge.link import LinkStats
 from swarm.bridge.worker import LINK_STATES, Robot, RobotWorker, WorkerSettings, backoff
+from swarm.messages import Status, decode, encode
 
 pytestmark = pytest.mark.timeout(30)
 
@@ -248,6 +254,106 @@ def test_the_battery_is_read(start: Callable[..., RobotWorker]) -> None:
     w = connected(fake, start)
     wait_until(lambda: w.battery_state == "low")
     assert w.battery_v == 6.8 and w.snapshot()["battery_v"] == 6.8
+
+
+# ---- bounds: the robot's maximum speed, non-finite commands ----
+
+BOUNDED = dataclasses.replace(FAST, max_speed=0.5)
+
+
+def test_the_workers_speed_limit_is_the_bridges_option() -> None:
+    assert WorkerSettings().max_speed == BridgeConfig().max_speed == 0.5
+
+
+def test_a_5_m_s_command_is_driven_at_max_speed_in_its_direction_and_counted(
+    start: Callable[..., RobotWorker],
+) -> None:
+    fake = FakeRobot()
+    w = connected(fake, start, settings=BOUNDED)
+    w.command(3.0, 4.0, time.time())  # 5 m/s at atan2(4, 3) = 53.13 deg
+    wait_until(fake.moving)
+    assert fake.moving()[0].args == (50, round(30.0 - math.degrees(math.atan2(4.0, 3.0))) % 360)
+    w.command(0.0, -5.0, time.time())
+    wait_until(lambda: len(fake.moving()) == 2)
+    assert fake.moving()[1].args == (50, 120)  # 0.5 m/s * 100 units, world -y: 30 + 90 deg
+    w.command(0.5, 0.0, time.time())  # at the bound: not clamped
+    wait_until(lambda: len(fake.moving()) == 3)
+    assert fake.moving()[2].args == (50, 30)
+    assert w.cmd_clamped == 2 and w.cmd_refused == 0
+    snap = w.snapshot()
+    assert snap["cmd_clamped"] == 2.0 and snap["cmd_refused"] == 0.0
+
+
+def test_the_roll_is_still_clamped_to_255_units(start: Callable[..., RobotWorker]) -> None:
+    fake = FakeRobot()
+    w = connected(fake, start, settings=BOUNDED, calibration=Calibration(0.0, 600.0))
+    w.command(0.45, 0.0, time.time())  # within max_speed, but 270 units
+    wait_until(fake.moving)
+    assert fake.moving()[0].args == (MAX_SPEED_UNITS, 0)
+    assert w.cmd_clamped == 0
+
+
+def test_a_non_finite_command_is_refused_counted_and_the_watchdog_stops_the_robot(
+    start: Callable[..., RobotWorker],
+) -> None:
+    fake = FakeRobot()
+    w = connected(fake, start, settings=BOUNDED)
+    sent = time.monotonic()
+    w.command(0.2, 0.0, time.time())
+    wait_until(fake.moving)
+    bad = ((math.nan, 0.0), (0.0, math.inf), (-math.inf, math.nan))
+    refused = 0
+    end = sent + 2 * BOUNDED.cmd_timeout
+    while time.monotonic() < end:  # non-finite commands keep coming: none counts as one
+        w.command(*bad[refused % 3], time.time())
+        refused += 1
+        time.sleep(0.01)
+    assert w.watchdog_stops == 1
+    assert [c.args for c in fake.moving()] == [(20, 30)]  # nothing new was sent for them
+    stop = fake.rolls()[-1]
+    assert stop.args == (0, 30)
+    assert stop.t - sent <= BOUNDED.cmd_timeout + 0.1  # timed from the last valid command
+    assert w.command_age() >= 2 * BOUNDED.cmd_timeout - 0.05
+    assert w.cmd_refused == refused and w.cmd_clamped == 0
+    assert w.snapshot()["cmd_refused"] == float(refused)
+
+
+def test_refused_commands_never_move_a_robot(start: Callable[..., RobotWorker]) -> None:
+    fake = FakeRobot()
+    w = connected(fake, start, settings=BOUNDED)
+    for _ in range(10):
+        w.command(math.inf, math.inf, time.time())
+        time.sleep(0.01)
+    assert fake.moving() == [] and w.cmd_refused == 10
+    assert math.isinf(w.command_age()) and "cmd_age_s" not in w.snapshot()
+
+
+@dataclass
+class FakePublisher:
+    sent: list[dict[str, Any]] = field(default_factory=list)
+
+    def send(self, **fields: Any) -> None:
+        self.sent.append(fields)
+
+
+def test_clamped_and_refused_counts_reach_the_bridges_status(
+    start: Callable[..., RobotWorker],
+) -> None:
+    fake = FakeRobot()
+    w = connected(fake, start, settings=BOUNDED)
+    w.command(5.0, 0.0, time.time())
+    w.command(math.nan, 0.0, time.time())
+    w.command(math.nan, 1.0, time.time())
+    pub = FakePublisher()
+    bridge._send_link(pub, w, LinkStats(), "running")  # type: ignore[arg-type]
+    (link,) = pub.sent
+    assert link["id"] == "f1"
+    assert decode(Status, encode(Status(seq=0, t=time.time(), **link))).counters == link["counters"]
+    assert link["counters"]["cmd_clamped"] == 1.0 and link["counters"]["cmd_refused"] == 2.0
+    totals = bridge._counters({"f1": w}, 0)
+    assert totals["cmd_clamped"] == 1.0 and totals["cmd_refused"] == 2.0
+    report = bridge.exit_report({"f1": w}, {"f1": LinkStats()})
+    assert report["robots"]["f1"]["cmd_clamped"] == 1 and report["robots"]["f1"]["cmd_refused"] == 2
 
 
 # ---- connecting and reconnecting ----

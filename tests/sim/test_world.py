@@ -4,13 +4,19 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import threading
 import time
 
 import numpy as np
 import pytest
 
-from swarm.config import ArenaConfig, ConfigError, SimConfig
+from agents import simulator
+from swarm.bridge.config import BridgeConfig
+from swarm.bus import Bus
+from swarm.config import MAX_COMMAND_SPEED_M_S, ArenaConfig, BusConfig, ConfigError, SimConfig
+from swarm.messages import Cmd, Status
 from swarm.robot import RobotSpec
+from swarm.runtime.loop import RateLoop
 from swarm.sim.dynamics import velocity_loop_step
 from swarm.sim.spawn import spawn_positions
 from swarm.sim.world import RobotState, World
@@ -56,6 +62,99 @@ def test_speed_is_clipped_to_max_speed() -> None:
         s = world.states()["a"]
     assert math.hypot(s.vx, s.vy) == pytest.approx(SIM.max_speed, abs=1e-3)
     assert math.atan2(s.vy, s.vx) == pytest.approx(math.atan2(4.0, 3.0), abs=1e-3)
+
+
+def test_the_robots_maximum_speed_is_one_value_for_simulator_and_bridge() -> None:
+    assert SimConfig().max_speed == BridgeConfig().max_speed == MAX_COMMAND_SPEED_M_S == 0.5
+    # Above what the controllers command: the leader's PID limit, a follower's action speed.
+    assert MAX_COMMAND_SPEED_M_S > 0.3 and RobotSpec().speed < MAX_COMMAND_SPEED_M_S
+
+
+def test_a_5_m_s_command_runs_at_max_speed_in_its_direction_and_is_counted() -> None:
+    with World(ARENA, SIM, {"a": (0.5, 1.0), "b": (1.5, 1.0)}) as world:
+        assert world.set_command("a", 3.0, -4.0, world.time)
+        vx, vy = world.commanded_velocity("a")
+        assert math.hypot(vx, vy) == pytest.approx(SIM.max_speed, rel=1e-12)
+        assert (vx, vy) == pytest.approx((0.6 * SIM.max_speed, -0.8 * SIM.max_speed), rel=1e-12)
+        assert world.cmd_clamped == {"a": 1, "b": 0} and world.cmd_refused == {"a": 0, "b": 0}
+        world.set_command("a", SIM.max_speed, 0.0, world.time)  # at the bound: not clamped
+        world.set_command("b", 0.0, 0.3, world.time)
+        assert world.commanded_velocity("a") == (SIM.max_speed, 0.0)
+        assert world.cmd_clamped == {"a": 1, "b": 0}
+        # Components so large that their norm overflows still keep their direction.
+        world.set_command("b", -1.7e308, 1.7e308, world.time)
+        vx, vy = world.commanded_velocity("b")
+        h = SIM.max_speed / math.sqrt(2.0)
+        assert (vx, vy) == pytest.approx((-h, h), rel=1e-12)
+        assert world.cmd_clamped == {"a": 1, "b": 1}
+        _drive(world, {"a": (0.0, 5.0)}, 1.5)
+        s = world.states()["a"]
+        assert world.cmd_clamped["a"] == 1 + round(1.5 / (5 * world.dt))
+    assert (s.vx, s.vy) == pytest.approx((0.0, SIM.max_speed), abs=1e-4)
+
+
+def test_a_non_finite_command_is_refused_counted_and_does_not_reset_the_timeout() -> None:
+    with World(ARENA, SIM, {"a": (0.5, 1.0), "b": (1.5, 1.0)}) as world:
+        assert world.set_command("a", 0.3, 0.0, world.time)
+        steps = round(SIM.cmd_timeout / world.dt)
+        world.step(steps - 5)
+        for vx, vy in ((math.nan, 0.0), (0.0, math.inf), (-math.inf, math.nan)):
+            assert not world.set_command("a", vx, vy, world.time)
+        assert not world.set_command("b", math.nan, math.nan, world.time)
+        assert world.cmd_refused == {"a": 3, "b": 1} and world.cmd_clamped == {"a": 0, "b": 0}
+        assert world.commanded_velocity("a") == (0.3, 0.0)  # the previous command holds
+        assert world.commanded_velocity("b") == (0.0, 0.0)  # never commanded: still zero
+        world.step(10)  # past the timeout of the last valid command, not of the refused ones
+        assert world.stopped_by_timeout("a") and world.cmd_timeouts == 1
+        assert world.commanded_velocity("a") == (0.0, 0.0)
+        assert not world.stopped_by_timeout("b")
+        s = world.states()
+    assert all(math.isfinite(v) for st in s.values() for v in (st.x, st.y, st.vx, st.vy))
+
+
+def test_clamped_and_refused_commands_are_in_the_simulators_counters() -> None:
+    with World(ARENA, SIM, {"a": (0.5, 1.0), "b": (1.5, 1.0)}) as world:
+        world.set_command("a", 5.0, 0.0, world.time)
+        world.set_command("b", 0.0, -5.0, world.time)
+        world.set_command("b", math.inf, 0.0, world.time)
+        counters = simulator._counters(world, RateLoop(1.0, threading.Event()), 0, None)
+    assert counters["cmd_clamped"] == 2 and counters["cmd_refused"] == 1
+
+
+@pytest.mark.timeout(60)
+@pytest.mark.parametrize("hardware", [False, True])
+def test_a_clamped_command_reaches_the_simulators_status(
+    client_cfg: BusConfig, hardware: bool
+) -> None:
+    """The real simulator loop on a real bus: cmd/* (hw/cmd/* with --hardware) is bounded."""
+    sim = SimConfig(robots=("leader", "f1"), truth_hz=50.0, hardware=hardware)
+    stop = threading.Event()
+    run = threading.Thread(
+        target=simulator.main,
+        args=(client_cfg,),
+        kwargs={"arena": ARENA, "robot": ROBOT, "sim": sim, "stop": stop},
+    )
+    with Bus(client_cfg, "test", "probe") as bus:
+        status = bus.latest(bus.keys.status("simulator", "sim"), Status)
+        key = bus.keys.hw_cmd("f1") if hardware else bus.keys.cmd("f1")
+        cmd = bus.publisher(key, Cmd)
+        run.start()
+        try:
+            end = time.monotonic() + 20.0
+            seen: Status | None = None
+            while time.monotonic() < end:
+                cmd.send(robot="f1", vx=5.0, vy=0.0, source_stamp=None)
+                m = status.poll()
+                if m is not None and m.counters.get("cmd_clamped", 0.0) >= 1.0:
+                    seen = m
+                    break
+                time.sleep(0.05)
+        finally:
+            stop.set()
+            run.join(timeout=10.0)
+    assert not run.is_alive()
+    assert seen is not None, "no status counted a clamped command"
+    assert seen.counters["cmd_refused"] == 0.0  # the decoder lets no non-finite value through
 
 
 def test_zero_command_does_not_drift_over_10_s() -> None:
@@ -190,7 +289,9 @@ def test_unknown_robot_and_bad_commands() -> None:
         with pytest.raises(KeyError):
             world.stopped_by_timeout("nobody")
         with pytest.raises(ValueError):
-            world.set_command("a", math.nan, 0.0, 0.0)
+            world.set_command("a", 0.1, 0.0, math.nan)  # the caller's clock, not a sender's
+        assert not world.set_command("a", math.nan, 0.0, 0.0)  # refused, counted, no raise
+        assert world.cmd_refused == {"a": 1}
 
 
 def test_spawn_outside_the_arena_raises() -> None:
