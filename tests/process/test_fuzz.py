@@ -1,0 +1,203 @@
+"""Fuzzing live runs: ``swarm fuzz`` on every key some process subscribes to, while a simulated
+formation, a formation through the bridge and emulated Spheros, and a training run go on.
+
+Nothing may crash, each process must count exactly the payloads it got as dropped, the formation
+must hold its error bound, and no process may grow by more than a bounded amount of memory.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from swarm.bus import Bus
+from swarm.config import BusConfig
+from swarm.messages import Status
+from tests.conftest import free_port
+
+pytestmark = pytest.mark.slow
+
+RSS_GROWTH_LIMIT_MIB = 64.0
+"""Largest growth of a process's resident memory over the fuzzing (1 MiB payloads included)."""
+
+
+def rss_mib(pid: int) -> float:
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+        if line.startswith("VmRSS:"):
+            return int(line.split()[1]) / 1024.0
+    return 0.0
+
+
+def wait_file(path: Path, proc: subprocess.Popen[bytes], timeout: float) -> None:
+    deadline = time.monotonic() + timeout
+    while not path.exists():
+        assert proc.poll() is None, proc.communicate()[1].decode()[-3000:]
+        assert time.monotonic() < deadline, f"{path} never appeared"
+        time.sleep(0.1)
+
+
+def run_fuzz(endpoint: str, report: Path, duration: float, seed: int) -> dict[str, object]:
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "swarm",
+            "fuzz",
+            "--connect",
+            endpoint,
+            "--duration",
+            str(duration),
+            "--rate-hz",
+            "150",
+            "--seed",
+            str(seed),
+            "--report",
+            str(report),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert proc.returncode == 0, proc.stderr
+    data: dict[str, object] = json.loads(report.read_text())
+    return data
+
+
+def fuzz_formation(tmp_path: Path, *extra: str) -> tuple[dict, dict, dict[str, float]]:
+    """A formation run fuzzed for 8 s in its middle: (metrics, fuzz report, RSS growth)."""
+    out = tmp_path / "run"
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    up = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "swarm",
+            "up",
+            "--out",
+            str(out),
+            "--listen",
+            endpoint,
+            "--quiet",
+            "--followers",
+            "2",
+            "--duration",
+            "30",
+            *extra,
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        start_new_session=True,
+    )
+    try:
+        wait_file(out / "processes.json", up, 90)
+        pids = json.loads((out / "processes.json").read_text())
+        time.sleep(3.0)
+        before = {n: rss_mib(p) for n, p in pids.items()}
+        report = run_fuzz(endpoint, tmp_path / "fuzz.json", 8.0, seed=1)
+        growth = {n: rss_mib(p) - before[n] for n, p in pids.items()}
+        _, err = up.communicate(timeout=120)
+    finally:
+        if up.poll() is None:
+            os.killpg(up.pid, signal.SIGKILL)
+    assert up.returncode == 0, err.decode()[-3000:]
+    return json.loads((out / "metrics.json").read_text()), report, growth
+
+
+def check_run(metrics: dict, report: dict, growth: dict[str, float]) -> None:
+    assert metrics["ok"], metrics["problems"]
+    for name, e in metrics["processes"].items():
+        assert e["returncode"] == 0, (name, e)  # nothing crashed
+    assert metrics["collisions"] == 0
+    assert metrics["formation_error_m"]["mean"] < 0.05  # the unfuzzed run's bound
+    expected = report["expected_drops"]
+    assert report["sent_total"] > 500 and expected
+    got = {p: metrics["dropped_by_process"].get(p) for p in expected}
+    assert got == expected, "a process dropped a fuzzed payload without counting it"
+    assert metrics["cmd_refused"] == 0  # no fuzzed command ever reached the world
+    for name, mib in growth.items():
+        assert mib < RSS_GROWTH_LIMIT_MIB, f"{name} grew by {mib:.0f} MiB under fuzzing"
+
+
+def test_a_fuzzed_formation_run_counts_every_drop_and_holds(tmp_path: Path) -> None:
+    metrics, report, growth = fuzz_formation(tmp_path)
+    check_run(metrics, report, growth)
+    keys = set(report["sent"])
+    for role_key in ("cmd/f1", "cmd/fuzz-unknown", "sense/f1", "pose/leader", "truth/f2"):
+        assert f"swarm/default/{role_key}" in keys, sorted(keys)
+    assert {"simulator/sim", "tracker/tracker", "leader/leader", "supervisor/up"} <= set(
+        report["expected_drops"]
+    )
+
+
+def test_a_fuzzed_run_through_the_bridge_counts_every_drop_and_holds(tmp_path: Path) -> None:
+    metrics, report, growth = fuzz_formation(
+        tmp_path, "--robots", "emulated", "--emulator-serve", f"127.0.0.1:{free_port()}"
+    )
+    check_run(metrics, report, growth)
+    keys = set(report["sent"])
+    for role_key in ("cmd/f1", "led/f2", "stop", "hw/cmd/f1", "hw/cmd/fuzz-unknown"):
+        assert f"swarm/default/{role_key}" in keys, sorted(keys)
+    assert "bridge/bridge" in report["expected_drops"]
+
+
+def test_a_fuzzed_training_run_counts_every_drop_and_finishes(tmp_path: Path) -> None:
+    out = tmp_path / "train"
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    small = ["--model", "reach", "--actors", "2", "--n-envs", "32", "--learning-starts", "2000"]
+    small += ["--eval-every-s", "3", "--eval-episodes", "20", "--replay-capacity", "20000"]
+    train = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "swarm",
+            "train",
+            *small,
+            "--steps",
+            "150000",
+            "--out",
+            str(out),
+            "--listen",
+            endpoint,
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        start_new_session=True,
+    )
+    try:
+        wait_file(out / "processes.json", train, 90)
+        with Bus(BusConfig(connect=(endpoint,)), "inspect", "observer") as bus:
+            statuses = bus.subscribe(bus.keys.status(), Status)
+            time.sleep(3.0)  # the actors are streaming
+            report = run_fuzz(endpoint, tmp_path / "fuzz.json", 6.0, seed=2)
+            expected = {
+                p: n
+                for p, n in report["expected_drops"].items()
+                if p.split("/")[0] in ("learner", "actor")
+            }
+            newest: dict[str, float] = {}
+            deadline = time.monotonic() + 10
+            while time.monotonic() < deadline and any(
+                newest.get(p) != n for p, n in expected.items()
+            ):
+                for _, st in statuses.drain():
+                    newest[f"{st.role}/{st.id}"] = st.counters.get("dropped", 0.0)
+                time.sleep(0.2)
+        _, err = train.communicate(timeout=240)
+    finally:
+        if train.poll() is None:
+            os.killpg(train.pid, signal.SIGKILL)
+    assert train.returncode == 0, err.decode()[-3000:]
+    assert any(p.startswith("learner/") for p in expected)
+    assert {"actor/actor0", "actor/actor1"} <= set(expected)
+    keys = set(report["sent"])
+    assert any(k.endswith("/params") for k in keys) and any("/experience/" in k for k in keys)
+    assert {p: newest.get(p) for p in expected} == {p: float(n) for p, n in expected.items()}
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["env_steps"] >= 150000
