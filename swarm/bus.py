@@ -70,6 +70,7 @@ def zenoh_config(cfg: BusConfig, identity: str = "") -> zenoh.Config:
     conf.insert_json5("mode", json.dumps(cfg.mode))
     conf.insert_json5("scouting/multicast/enabled", json.dumps(cfg.multicast))
     conf.insert_json5("transport/link/rx/max_message_size", json.dumps(cfg.max_message_size))
+    conf.insert_json5("transport/shared_memory/enabled", json.dumps(cfg.shared_memory))
     if cfg.mode == "router":
         # Read-only admin space: lets `swarm inspect` and the tests list who subscribes to what.
         conf.insert_json5("adminspace/enabled", "true")

@@ -139,7 +139,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _add_secure_parser(sub: Any) -> None:
-    """``swarm secure init|issue|show|export``: the mutual-TLS profile (docs/security.md)."""
+    """``swarm secure init|issue|revoke|show|export``: the mutual-TLS profile (docs/security.md)."""
     sec = sub.add_parser("secure", help="make the secure profile: a CA, certificates, Zenoh ACL")
     verbs = sec.add_subparsers(dest="verb", required=True, parser_class=_Parser)
     init = verbs.add_parser("init", help="make a CA and one certificate per process identity")
@@ -162,6 +162,9 @@ def _add_secure_parser(sub: Any) -> None:
     iss.add_argument("--all", action="store_true", help="renew every identity's certificate")
     iss.add_argument("--host", action="append", default=[], help="add a router host name")
     iss.add_argument("--days", type=int, default=365, help="certificate validity [days]")
+    rev = verbs.add_parser("revoke", help="take identities out of the profile and its ACL")
+    rev.add_argument("dir", help="profile directory")
+    rev.add_argument("identities", nargs="+", help="identities, e.g. follower/f4")
     show = verbs.add_parser("show", help="list the identities and when each certificate expires")
     show.add_argument("dir", help="profile directory")
     exp = verbs.add_parser("export", help="copy what one host needs (never the CA's key)")
@@ -205,6 +208,12 @@ def _secure(ns: argparse.Namespace) -> int:
                 raise UsageError("issue: name identities, or give --all or --host")
             profile = make.issue(Path(ns.dir), wanted, ns.days, ns.host)
             print(f"swarm secure: issued {', '.join(wanted) or 'router'} in {profile.root}")
+        elif ns.verb == "revoke":
+            profile = make.revoke(Path(ns.dir), ns.identities)
+            print(
+                f"swarm secure: revoked {', '.join(ns.identities)}; restart the router to apply "
+                f"{profile.zenoh_file('router')}"
+            )
         elif ns.verb == "show":
             for identity, info in make.show(Path(ns.dir)):
                 hosts = f"  hosts {','.join(info.hosts)}" if info.hosts else ""
@@ -253,6 +262,7 @@ def _bench_kinds() -> dict[str, tuple[type, str]]:
     """Each ``swarm bench`` kind: its config class and its one-line help."""
     from swarm import bench
     from swarm.bench_bridge import BridgeBenchConfig
+    from swarm.bench_security import SecurityBenchConfig
     from swarm.tracking.bench import TrackerBenchConfig
 
     return {
@@ -271,6 +281,10 @@ def _bench_kinds() -> dict[str, tuple[type, str]]:
             BridgeBenchConfig,
             "bridge on emulated Spheros: command latency, stop time, formation error vs sim",
         ),
+        "security": (
+            SecurityBenchConfig,
+            "latency and formation error plain vs mutual TLS + ACL; fuzzed runs",
+        ),
     }
 
 
@@ -281,7 +295,7 @@ def _add_bench_parsers(sub: Any) -> None:
     for name, (cls, text) in _bench_kinds().items():
         b = kinds.add_parser(name, help=text)
         add_arguments(b, cls)
-        if name in ("formation", "scale", "tracker", "bridge"):
+        if name in ("formation", "scale", "tracker", "bridge", "security"):
             what = "report" if name == "tracker" else "summary"
             b.add_argument("--json", action="store_true", help=f"print the {what} as JSON")
 
@@ -538,6 +552,13 @@ def _bench(ns: argparse.Namespace) -> int:
 
         summary = run_bridge_bench(cfg, install_stop_flag())
         print(json.dumps(summary, indent=2) if ns.json else bridge_table(summary))
+        return 0
+    if ns.bench == "security":
+        from swarm.bench_security import run_security_bench, security_table
+        from swarm.runtime.shutdown import install_stop_flag
+
+        summary = run_security_bench(cfg, install_stop_flag())
+        print(json.dumps(summary, indent=2) if ns.json else security_table(summary))
         return 0
     if isinstance(cfg, bench.FormationBenchConfig | bench.ScaleBenchConfig):
         from swarm.runtime.shutdown import install_stop_flag

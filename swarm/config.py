@@ -68,6 +68,12 @@ class BusConfig:
         "oversized payload costs no memory [bytes] (the largest valid message, a camera frame, "
         "is 16 MiB)",
     )
+    shared_memory: bool = opt(
+        False,
+        "Zenoh's shared-memory transport between processes of one host (off by default: a "
+        "receiver keeps each sending process's 16 MiB pool mapped for its whole life, "
+        "eclipse-zenoh/zenoh#2787, so restarted or hostile senders grow every receiver)",
+    )
     secure: str = opt(
         "",
         "secure profile directory (swarm secure init): mutual TLS with this process's "

@@ -140,6 +140,7 @@ NON_DEFAULT: list[Any] = [
         listen=("tcp/0.0.0.0:7450",),
         zenoh_config="/etc/zenoh.json5",
         multicast=True,
+        shared_memory=True,
         fleet="lab",
         max_clock_skew=0.25,
         max_message_age=30.0,

@@ -1,4 +1,4 @@
-"""Make, extend, renew and export secure profiles (``swarm secure init|issue|show|export``).
+"""Make, extend, renew, revoke and export secure profiles (``swarm secure ...``).
 
 See :mod:`swarm.security.profile` for the directory layout. ``init`` makes the CA and every
 identity's certificate; ``issue`` adds identities or renews their certificates under the same CA
@@ -113,6 +113,29 @@ def issue(
     )
     for identity in new:
         _issue_one(profile, ca, ca_key, identity, days)
+    _write_router_config(profile)
+    _write_manifest(profile)
+    return profile
+
+
+def revoke(root: Path, identities: Iterable[str]) -> Profile:
+    """Take ``identities`` out of the profile: their files are deleted and the router's ACL no
+    longer names them, so once the router restarts their certificates (still signed by the CA:
+    Zenoh checks no revocation list) connect to a router that lets them do nothing."""
+    profile = Profile.load(root)
+    gone = _identities(identities)
+    profile.require(gone)
+    if "router" in gone:
+        raise ProfileError("revoke: the router's identity cannot be revoked (make a new profile)")
+    for identity in gone:
+        for path in (profile.cert(identity), profile.key(identity), profile.zenoh_file(identity)):
+            path.unlink(missing_ok=True)
+    profile = Profile(
+        profile.root,
+        profile.fleet,
+        tuple(i for i in profile.identities if i not in gone),
+        profile.hosts,
+    )
     _write_router_config(profile)
     _write_manifest(profile)
     return profile

@@ -50,6 +50,30 @@ def test_formation_runs_through_the_camera_pipeline(tmp_path: Path, endpoint: st
         for i in range(WRONG_FRAMES):
             wrong.send(cam="cam0", index=i, stamp=time.time(), **frame_fields(small))
             time.sleep(0.2)
+    # Then hostile payloads on every key some process subscribes to, camera/cam0 and led/*
+    # among them (tests/process/test_fuzz.py does the same on the other kinds of run).
+    fuzz = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "swarm",
+            "fuzz",
+            "--connect",
+            endpoint,
+            "--duration",
+            "4",
+            "--rate-hz",
+            "100",
+            "--report",
+            str(tmp_path / "fuzz.json"),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert fuzz.returncode == 0, fuzz.stderr
+    report = json.loads((tmp_path / "fuzz.json").read_text())
+    assert {"swarm/default/camera/cam0", "swarm/default/led/f1"} <= set(report["sent"])
     rc, _, stderr = finish(proc)
     assert rc == 0, stderr
     m = json.loads((out / "metrics.json").read_text())
@@ -61,7 +85,9 @@ def test_formation_runs_through_the_camera_pipeline(tmp_path: Path, endpoint: st
     assert tracker["identified"] == 3 and tracker["frames"] > 300, tracker
     # Frames are latest-value: a newer frame may replace a bad one before it is read.
     assert 1 <= tracker["bad_frames"] <= WRONG_FRAMES, tracker
-    assert m["dropped_by_process"]["tracker/tracker"] == len(garbage)
+    expected = dict(report["expected_drops"])
+    expected["tracker/tracker"] += len(garbage)  # and the fuzzed payloads, each counted
+    assert {p: m["dropped_by_process"].get(p) for p in expected} == expected
     assert (out / "calibration.json").exists()
     pngs = sorted(debug.glob("frame-*.png"))
     assert pngs and cv2.imread(str(pngs[-1])).shape == (960, 1280, 3)

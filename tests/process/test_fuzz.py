@@ -16,16 +16,23 @@ import time
 from pathlib import Path
 
 import pytest
+import zenoh
 
 from swarm.bus import Bus
 from swarm.config import BusConfig
-from swarm.messages import Status
+from swarm.keys import Keys
+from swarm.messages import MAX_MESSAGE_BYTES, Status
 from tests.conftest import free_port
 
 pytestmark = pytest.mark.slow
 
-RSS_GROWTH_LIMIT_MIB = 64.0
-"""Largest growth of a process's resident memory over the fuzzing (1 MiB payloads included)."""
+RSS_GROWTH_LIMIT_MIB = 32.0
+"""Largest growth of a process's resident memory over the fuzzing (measured 3-8 MiB: buffers
+that 1 MiB payloads once needed)."""
+
+RSS_SECOND_HALF_LIMIT_MIB = 8.0
+"""Largest growth over the second half of the fuzzing: memory that stopped growing (measured
+under 2 MiB)."""
 
 
 def rss_mib(pid: int) -> float:
@@ -43,7 +50,7 @@ def wait_file(path: Path, proc: subprocess.Popen[bytes], timeout: float) -> None
         time.sleep(0.1)
 
 
-def run_fuzz(endpoint: str, report: Path, duration: float, seed: int) -> dict[str, object]:
+def run_fuzz(endpoint: str, report: Path, duration: float, seed: int) -> dict:
     proc = subprocess.run(
         [
             sys.executable,
@@ -66,11 +73,24 @@ def run_fuzz(endpoint: str, report: Path, duration: float, seed: int) -> dict[st
         timeout=120,
     )
     assert proc.returncode == 0, proc.stderr
-    data: dict[str, object] = json.loads(report.read_text())
+    data: dict = json.loads(report.read_text())
     return data
 
 
-def fuzz_formation(tmp_path: Path, *extra: str) -> tuple[dict, dict, dict[str, float]]:
+def merged(reports: list[dict]) -> dict:
+    sent: dict[str, int] = {}
+    expected: dict[str, int] = {}
+    for r in reports:
+        for key, cases in r["sent"].items():
+            sent[key] = sent.get(key, 0) + sum(cases.values())
+        for proc, n in r["expected_drops"].items():
+            expected[proc] = expected.get(proc, 0) + n
+    return {"sent": sent, "sent_total": sum(sent.values()), "expected_drops": expected}
+
+
+def fuzz_formation(
+    tmp_path: Path, *extra: str
+) -> tuple[dict, dict, dict[str, tuple[float, float]]]:
     """A formation run fuzzed for 8 s in its middle: (metrics, fuzz report, RSS growth)."""
     out = tmp_path / "run"
     endpoint = f"tcp/127.0.0.1:{free_port()}"
@@ -99,9 +119,13 @@ def fuzz_formation(tmp_path: Path, *extra: str) -> tuple[dict, dict, dict[str, f
         wait_file(out / "processes.json", up, 90)
         pids = json.loads((out / "processes.json").read_text())
         time.sleep(3.0)
-        before = {n: rss_mib(p) for n, p in pids.items()}
-        report = run_fuzz(endpoint, tmp_path / "fuzz.json", 8.0, seed=1)
-        growth = {n: rss_mib(p) - before[n] for n, p in pids.items()}
+        rss = [{n: rss_mib(p) for n, p in pids.items()}]
+        reports = []
+        for half in (1, 2):  # memory that stops growing in the second half is bounded
+            reports.append(run_fuzz(endpoint, tmp_path / f"fuzz{half}.json", 4.0, seed=half))
+            rss.append({n: rss_mib(p) for n, p in pids.items()})
+        report = merged(reports)
+        growth = {n: (rss[2][n] - rss[0][n], rss[2][n] - rss[1][n]) for n in pids}
         _, err = up.communicate(timeout=120)
     finally:
         if up.poll() is None:
@@ -110,7 +134,7 @@ def fuzz_formation(tmp_path: Path, *extra: str) -> tuple[dict, dict, dict[str, f
     return json.loads((out / "metrics.json").read_text()), report, growth
 
 
-def check_run(metrics: dict, report: dict, growth: dict[str, float]) -> None:
+def check_run(metrics: dict, report: dict, growth: dict[str, tuple[float, float]]) -> None:
     assert metrics["ok"], metrics["problems"]
     for name, e in metrics["processes"].items():
         assert e["returncode"] == 0, (name, e)  # nothing crashed
@@ -121,8 +145,9 @@ def check_run(metrics: dict, report: dict, growth: dict[str, float]) -> None:
     got = {p: metrics["dropped_by_process"].get(p) for p in expected}
     assert got == expected, "a process dropped a fuzzed payload without counting it"
     assert metrics["cmd_refused"] == 0  # no fuzzed command ever reached the world
-    for name, mib in growth.items():
-        assert mib < RSS_GROWTH_LIMIT_MIB, f"{name} grew by {mib:.0f} MiB under fuzzing"
+    for name, (total, second) in growth.items():
+        assert total < RSS_GROWTH_LIMIT_MIB, f"{name} grew by {total:.0f} MiB under fuzzing"
+        assert second < RSS_SECOND_HALF_LIMIT_MIB, f"{name} still grows: {second:.0f} MiB"
 
 
 def test_a_fuzzed_formation_run_counts_every_drop_and_holds(tmp_path: Path) -> None:
@@ -201,3 +226,37 @@ def test_a_fuzzed_training_run_counts_every_drop_and_finishes(tmp_path: Path) ->
     assert {p: newest.get(p) for p in expected} == {p: float(n) for p, n in expected.items()}
     summary = json.loads((out / "summary.json").read_text())
     assert summary["env_steps"] >= 150000
+
+
+def test_senders_that_come_and_go_do_not_grow_a_robot_process(router: str) -> None:
+    """Each session that sends a large payload once cost every receiver 16 MiB for good while
+    Zenoh's shared-memory transport was on (eclipse-zenoh/zenoh#2787): now off by default."""
+    follower = subprocess.Popen(
+        [sys.executable, "-m", "agents.follower", "--connect", router, "--id", "f1"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        start_new_session=True,
+    )
+    try:
+        keys = Keys("default")
+        with Bus(BusConfig(connect=(router,)), "test", "probe") as probe:
+            deadline = time.monotonic() + 30
+            while "f1" not in probe.live_ids("follower", timeout=0.5):
+                assert follower.poll() is None and time.monotonic() < deadline
+        rss = []
+        for session in range(6):
+            with Bus(BusConfig(connect=(router,)), "fuzz", f"s{session}") as bus:
+                pub = bus.session.declare_publisher(
+                    keys.sense("f1"), congestion_control=zenoh.CongestionControl.BLOCK
+                )
+                time.sleep(0.3)
+                for _ in range(5):
+                    pub.put(b"\x00" * (MAX_MESSAGE_BYTES + 1024))
+                time.sleep(0.3)
+                pub.undeclare()
+            rss.append(rss_mib(follower.pid))
+        assert follower.poll() is None
+        assert rss[-1] - rss[1] < 8.0, f"the follower grew with each sender: {rss} MiB"
+    finally:
+        follower.send_signal(signal.SIGINT)
+        follower.communicate(timeout=30)

@@ -7,6 +7,7 @@ run and a training run under the profile.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import subprocess
 import sys
@@ -44,9 +45,9 @@ def other_ca(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return root
 
 
-@pytest.fixture(scope="module")
-def tls_router(profile: Path) -> Iterator[str]:
-    """The router role as its own process, on TLS with the profile; yields its endpoint."""
+@contextlib.contextmanager
+def router_process(profile: Path) -> Iterator[str]:
+    """The router role as its own process, on TLS with ``profile``; yields its endpoint."""
     endpoint = f"tls/127.0.0.1:{free_port()}"
     argv = [sys.executable, "-m", "agents.router", "--mode", "router", "--listen", endpoint]
     proc = subprocess.Popen(
@@ -70,6 +71,12 @@ def tls_router(profile: Path) -> Iterator[str]:
         proc.terminate()
         _, err = proc.communicate(timeout=20)
         assert proc.returncode == 0, err.decode()[-2000:]
+
+
+@pytest.fixture(scope="module")
+def tls_router(profile: Path) -> Iterator[str]:
+    with router_process(profile) as endpoint:
+        yield endpoint
 
 
 def client(profile: Path, endpoint: str) -> BusConfig:
@@ -250,25 +257,19 @@ def test_a_process_whose_profile_lacks_its_certificate_says_so(
     assert proc.returncode != 0 and "no profile.json" in proc.stderr
 
 
-def test_a_formation_run_works_unchanged_under_the_profile(tmp_path: Path, profile: Path) -> None:
+@pytest.mark.parametrize("robots", ["sim", "emulated"])
+def test_a_formation_run_works_unchanged_under_the_profile(
+    tmp_path: Path, profile: Path, robots: str
+) -> None:
+    """The simulated formation, and the one through the bridge and emulated Spheros (the
+    bridge's and the emulator's identities), on mutual TLS and the ACL."""
     out = tmp_path / "run"
-    cmd = [sys.executable, "-m", "swarm", "up", "--out", str(out), "--quiet", "--secure"]
-    port = free_port()
-    proc = subprocess.run(
-        [
-            *cmd,
-            str(profile),
-            "--followers",
-            "2",
-            "--duration",
-            "20",
-            "--listen",
-            f"tcp/127.0.0.1:{port}",
-        ],
-        capture_output=True,
-        text=True,
-        timeout=180,
-    )
+    argv = [sys.executable, "-m", "swarm", "up", "--out", str(out), "--quiet", "--secure"]
+    argv += [str(profile), "--followers", "2", "--duration", "20", "--robots", robots]
+    argv += ["--listen", f"tcp/127.0.0.1:{free_port()}"]
+    if robots == "emulated":
+        argv += ["--emulator-serve", f"127.0.0.1:{free_port()}"]
+    proc = subprocess.run(argv, capture_output=True, text=True, timeout=180)
     assert proc.returncode == 0, proc.stderr[-3000:]
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["ok"] and metrics["collisions"] == 0
@@ -354,3 +355,72 @@ def test_the_operator_may_inspect_the_router(profile: Path, tls_router: str) -> 
         )
     assert proc.returncode == 0, proc.stderr
     assert json.loads(proc.stdout).get("follower/f1") == [KEYS.sense("f1")]
+
+
+def test_a_revoked_identity_connects_but_can_do_nothing(tmp_path: Path) -> None:
+    root = tmp_path / "profile"
+    make.init(root, make.default_identities(followers=2, actors=0))
+    make.revoke(root, ["follower/f2"])
+    with (
+        router_process(root) as endpoint,
+        Bus(client(root, endpoint), "inspect", "observer") as obs_bus,
+    ):
+        obs = Observer(obs_bus)
+        # A certificate of the same CA for the revoked identity, as its old host still holds.
+        session = zenoh.open(_as_identity(root, endpoint, tmp_path / "old"))
+        try:
+            time.sleep(0.5)
+            _burst(session, KEYS.cmd("f2"), b"\x00")
+        finally:
+            session.close()
+        with Bus(client(root, endpoint), "follower", "f1") as f1:
+            time.sleep(0.5)
+            _burst(f1.session, KEYS.cmd("f1"), b"\x00")
+            assert wait_for(lambda: KEYS.cmd("f1") in obs.seen(), 5)
+        assert KEYS.cmd("f2") not in obs.seen()
+
+
+def _as_identity(root: Path, endpoint: str, work: Path) -> zenoh.Config:
+    """A client config with a CA-signed certificate whose identity (follower/f2) the profile
+    no longer names, as a revoked robot still has."""
+    from swarm.security import pki
+
+    ca, ca_key = pki.read_cert(root / "ca.crt"), pki.read_key(root / "ca.key")
+    cert, key = pki.issue(ca, ca_key, "follower/f2", 1)
+    work.mkdir()
+    pki.write_cert(work / "f2.crt", cert)
+    pki.write_key(work / "f2.key", key)
+    conf = _plain(endpoint)
+    tls = "transport/link/tls"
+    for name, value in (
+        ("root_ca_certificate", root / "ca.crt"),
+        ("connect_certificate", work / "f2.crt"),
+        ("connect_private_key", work / "f2.key"),
+    ):
+        conf.insert_json5(f"{tls}/{name}", json.dumps(str(value)))
+    conf.insert_json5(f"{tls}/enable_mtls", "true")
+    return conf
+
+
+def test_the_emergency_stop_under_the_profile(profile: Path, tls_router: str) -> None:
+    with Bus(client(profile, tls_router), "bridge", "bridge") as bridge:
+        got: list[str] = []
+        bridge.session.declare_subscriber(KEYS.stop(), lambda s: got.append(str(s.key_expr)))
+        proc = subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "swarm",
+                "stop",
+                "--connect",
+                tls_router,
+                "--secure",
+                str(profile),
+            ],
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
+        assert wait_for(lambda: bool(got), 5)
+    assert proc.returncode == 0, proc.stderr
+    assert "bridges listening: bridge" in proc.stdout

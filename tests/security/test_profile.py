@@ -167,3 +167,19 @@ def test_the_command_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) ->
     assert main(["secure", "init", str(tmp_path / "h"), "--host", "bad host!"]) == 2
     assert "--host" in capsys.readouterr().err
     assert main(["secure", "export", str(root), str(tmp_path / "x"), "follower/f2"]) == 0
+
+
+def test_revoke_removes_the_identity_from_the_files_and_the_acl(tmp_path: Path) -> None:
+    root = tmp_path / "p"
+    make.init(root, make.default_identities(followers=2, actors=0))
+    profile = make.revoke(root, ["follower/f2"])
+    assert "follower/f2" not in Profile.load(root).identities
+    assert not profile.cert("follower/f2").exists() and not profile.key("follower/f2").exists()
+    acl = json.loads(profile.zenoh_file("router").read_text())["access_control"]
+    assert "follower/f2" not in {s["id"] for s in acl["subjects"]}
+    assert not any(r["id"].startswith("follower/f2:") for r in acl["rules"])
+    with pytest.raises(ProfileError, match="cannot be revoked"):
+        make.revoke(root, ["router"])
+    with pytest.raises(ProfileError, match="no certificate for follower/f2"):
+        make.revoke(root, ["follower/f2"])
+    assert main(["secure", "revoke", str(root), "follower/f1"]) == 0
