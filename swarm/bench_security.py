@@ -128,7 +128,8 @@ def fuzz_run(cfg: SecurityBenchConfig, kind: str, out: Path, port: int) -> dict[
     if kind == "train":
         argv = [*py, "train", "--model", "reach", "--actors", "2", "--n-envs", "32"]
         argv += ["--learning-starts", "2000", "--eval-every-s", "3", "--eval-episodes", "20"]
-        argv += ["--steps", "200000", "--out", str(run_dir), "--listen", endpoint]
+        argv += ["--replay-capacity", "20000", "--steps", "600000"]  # lasts past the fuzzing
+        argv += ["--out", str(run_dir), "--listen", endpoint]
     else:
         argv = [*py, "up", "--followers", str(cfg.followers), "--quiet", "--seed", str(cfg.seed)]
         argv += ["--duration", f"{cfg.fuzz_seconds + 25:g}", "--out", str(run_dir)]

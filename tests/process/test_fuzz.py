@@ -185,7 +185,7 @@ def test_a_fuzzed_training_run_counts_every_drop_and_finishes(tmp_path: Path) ->
             "train",
             *small,
             "--steps",
-            "150000",
+            "400000",
             "--out",
             str(out),
             "--listen",
@@ -225,7 +225,7 @@ def test_a_fuzzed_training_run_counts_every_drop_and_finishes(tmp_path: Path) ->
     assert any(k.endswith("/params") for k in keys) and any("/experience/" in k for k in keys)
     assert {p: newest.get(p) for p in expected} == {p: float(n) for p, n in expected.items()}
     summary = json.loads((out / "summary.json").read_text())
-    assert summary["env_steps"] >= 150000
+    assert summary["env_steps"] >= 400000
 
 
 def test_senders_that_come_and_go_do_not_grow_a_robot_process(router: str) -> None:
