@@ -26,6 +26,7 @@ WRONG_FRAMES = 5
 """Valid frames of the wrong size that the test publishes among the simulator's."""
 
 sys.path.insert(0, str(Path(__file__).parent))
+from test_fuzz import run_fuzz  # noqa: E402
 from test_up import finish, start_up, wait_for, wait_processes  # noqa: E402
 
 
@@ -52,27 +53,7 @@ def test_formation_runs_through_the_camera_pipeline(tmp_path: Path, endpoint: st
             time.sleep(0.2)
     # Then hostile payloads on every key some process subscribes to, camera/cam0 and led/*
     # among them (tests/process/test_fuzz.py does the same on the other kinds of run).
-    fuzz = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "swarm",
-            "fuzz",
-            "--connect",
-            endpoint,
-            "--duration",
-            "4",
-            "--rate-hz",
-            "100",
-            "--report",
-            str(tmp_path / "fuzz.json"),
-        ],
-        capture_output=True,
-        text=True,
-        timeout=60,
-    )
-    assert fuzz.returncode == 0, fuzz.stderr
-    report = json.loads((tmp_path / "fuzz.json").read_text())
+    report = run_fuzz(endpoint, tmp_path / "fuzz.json", 4.0, seed=0)
     assert {"swarm/default/camera/cam0", "swarm/default/led/f1"} <= set(report["sent"])
     rc, _, stderr = finish(proc)
     assert rc == 0, stderr

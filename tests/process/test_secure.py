@@ -185,32 +185,26 @@ def test_a_subscriber_receives_only_what_its_identity_may_read(
     assert set(wide) <= {KEYS.sense("f1")}
 
 
+def status_of(role: str, ident: str) -> Status:
+    return Status(
+        seq=0,
+        t=time.time(),
+        role=role,
+        id=ident,
+        state="running",
+        counters={},
+        mode=None,
+        latency_ms=(),
+    )
+
+
 def test_status_of_another_process_is_refused(profile: Path, tls_router: str) -> None:
     with Bus(client(profile, tls_router), "inspect", "observer") as obs_bus:
         obs = Observer(obs_bus)
         with Bus(client(profile, tls_router), "follower", "f2") as f2:
             time.sleep(0.5)
-            fake = Status(
-                seq=0,
-                t=time.time(),
-                role="follower",
-                id="f1",
-                state="running",
-                counters={},
-                mode=None,
-                latency_ms=(),
-            )
+            fake, own = (status_of("follower", i) for i in ("f1", "f2"))
             _burst(f2.session, KEYS.status("follower", "f1"), encode(fake))
-            own = Status(
-                seq=0,
-                t=time.time(),
-                role="follower",
-                id="f2",
-                state="running",
-                counters={},
-                mode=None,
-                latency_ms=(),
-            )
             _burst(f2.session, KEYS.status("follower", "f2"), encode(own))
             assert wait_for(lambda: KEYS.status("follower", "f2") in obs.seen(), 5)
         seen = obs.seen()
