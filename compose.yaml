@@ -40,7 +40,7 @@ services:
               "--render-seed=0"]
   tracker:
     <<: *swarm
-    command: ["swarm", "agent", "tracker", "--connect=tcp/router:7447"]
+    command: ["swarm", "agent", "tracker", "--connect=tcp/router:7447", "--robots=leader,f1,f2,f3"]
   leader:
     <<: *swarm
     command: ["swarm", "agent", "leader", "--connect=tcp/router:7447", "--size=0.5",

@@ -10,11 +10,11 @@ import pytest
 from swarm import formations, trajectory
 from swarm.camera.model import CameraModel
 from swarm.config import ArenaConfig, ConfigError, LeaderConfig, RenderConfig
+from swarm.launch.local import connect_endpoint
 from swarm.launch.up import (
     ARENA_MARGIN_M,
     UpConfig,
     camera_model,
-    connect_endpoint,
     fit_leader,
     plan,
     render_config,
