@@ -15,7 +15,7 @@ import numpy as np
 from swarm.bus import Bus
 from swarm.config import BusConfig, ConfigError
 from swarm.launch.roles import run_role
-from swarm.learn.apex import Actor, ActorConfig
+from swarm.learn.actor import Actor, ActorConfig
 from swarm.learn.config import ActorSlot, TrainConfig, claim_slot, with_preset
 from swarm.learn.handshake import actor_terms, refusal_for, terms_text
 from swarm.learn.schedule import transition_budget

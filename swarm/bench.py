@@ -341,7 +341,7 @@ def run_actor_bench(cfg: ActorBenchConfig) -> dict[str, Any]:
 
     import numpy as np
 
-    from swarm.learn.apex import Actor, ActorConfig
+    from swarm.learn.actor import Actor, ActorConfig
     from swarm.learn.config import TrainConfig
     from swarm.learn.numpy_mlp import init_params
     from swarm.learn.setup import make_env

@@ -26,7 +26,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 if TYPE_CHECKING:
-    from swarm.learn.ddqn import DDQNConfig
+    from swarm.learn.hyper import DDQNConfig
 
 F32 = NDArray[np.float32]
 Params = dict[str, F32]

@@ -4,10 +4,9 @@ from __future__ import annotations
 
 from typing import Any
 
-from swarm.learn.apex import LearnerConfig
 from swarm.learn.config import TrainConfig
-from swarm.learn.ddqn import DDQNConfig
 from swarm.learn.env import EnvConfig, FormationEnv
+from swarm.learn.hyper import DDQNConfig, LearnerConfig
 from swarm.learn.rewards import ShapedReward
 from swarm.policy.shield import ShieldParams
 from swarm.robot import RobotSpec

@@ -197,6 +197,9 @@ def test_a_fuzzed_training_run_counts_every_drop_and_finishes(tmp_path: Path) ->
     )
     try:
         wait_file(out / "processes.json", train, 90)
+        pids = json.loads((out / "processes.json").read_text())
+        for name in ("actor/actor0", "actor/actor1"):  # lean actors: numpy inference only
+            assert "libtorch" not in Path(f"/proc/{pids[name]}/maps").read_text(), name
         with Bus(BusConfig(connect=(endpoint,)), "inspect", "observer") as bus:
             statuses = bus.subscribe(bus.keys.status(), Status)
             time.sleep(3.0)  # the actors are streaming

@@ -1,0 +1,178 @@
+"""An Ape-X actor: its own vector env, its own exploration rate, prioritized n-step experience.
+
+Runs the network with numpy alone (:func:`swarm.policy.dqn.mlp_forward`, the followers' own
+inference), so an actor process, and a cluster node that runs only actors, needs no torch
+(checked by import-linter). After Horgan et al., *Distributed Prioritized Experience Replay*
+(2018): actor i of N explores with its own epsilon, eps_i = 0.4^(1 + 7 i / (N - 1)) (or the
+paper's per-episode decay), builds n-step transitions, and computes their initial priorities with
+its own copy of the network, so the learner never has to. The learner's side is
+:mod:`swarm.learn.apex`.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from swarm.geometry import N_ACTIONS
+from swarm.learn.config import PAPER_PRESET
+from swarm.learn.env import FormationEnv
+from swarm.learn.replay import NStepAccumulator
+from swarm.policy.dqn import mlp_forward
+from swarm.policy.shield import mask_of_obs, masked_argmax
+
+Arrays = dict[str, NDArray[Any]]
+
+
+def apex_epsilon(index: int, n_actors: int, base: float = 0.4, alpha: float = 7.0) -> float:
+    """Ape-X's fixed exploration rate of actor ``index`` of ``n_actors``."""
+    if not 0 <= index < max(1, n_actors):
+        raise ValueError(f"actor index {index} outside 0..{n_actors - 1}")
+    if n_actors <= 1:
+        return base
+    return float(base ** (1.0 + alpha * index / (n_actors - 1)))
+
+
+@dataclass(frozen=True)
+class ActorConfig:
+    """Exploration and batching of one actor."""
+
+    index: int = 0
+    n_actors: int = 1
+    epsilon: str = "apex"
+    """"apex" (fixed eps_i) or "paper" (1 -> 0.05, x0.9975 per finished episode, per env)."""
+    n_step: int = 3
+    gamma: float = 0.99
+    batch_transitions: int = 1024
+    """Transitions per experience message."""
+
+
+class Actor:
+    """Steps its own vector env with epsilon-greedy actions of its local network copy."""
+
+    def __init__(self, env: FormationEnv, cfg: ActorConfig, seed: int = 0) -> None:
+        self.env = env
+        self.cfg = cfg
+        self.rng = np.random.default_rng(seed)
+        self.params: Arrays | None = None
+        self.params_version = -1
+        self.env_steps = 0
+        self.episodes = 0
+        self._episodes_per_env = np.zeros(env.cfg.n_envs, dtype=np.int64)
+        self._obs, _ = env.reset(seed=seed)
+        self._nstep = NStepAccumulator(env.cfg.n_envs, cfg.n_step, cfg.gamma)
+        self._pending: list[Arrays] = []
+        self._pending_n = 0
+        self._recent: deque[bool] = deque(maxlen=200)
+
+    def fits(self, params: Arrays) -> bool:
+        """Whether ``params`` is a network this actor can act with: its input as wide as the
+        env's observations, one output per action."""
+        first, last = params.get("fc0.weight"), None
+        i = 0
+        while f"fc{i}.weight" in params:
+            last = params[f"fc{i}.weight"]
+            i += 1
+        return (
+            first is not None
+            and last is not None
+            and first.ndim == 2
+            and last.ndim == 2
+            and first.shape[1] == self.env.observation_size
+            and last.shape[0] == N_ACTIONS
+        )
+
+    def set_params(self, params: Arrays, version: int) -> None:
+        """Act with ``params`` from now on (the learner's version ``version``)."""
+        self.params = params
+        self.params_version = version
+
+    def epsilon(self) -> NDArray[np.float64]:
+        """Current exploration rate of each env, shape (n_envs,)."""
+        n = self.env.cfg.n_envs
+        if self.params is None:
+            return np.ones(n)
+        if self.cfg.epsilon == "paper":
+            p = PAPER_PRESET
+            return np.maximum(p.eps_end, p.eps_start * p.eps_decay**self._episodes_per_env)
+        return np.full(n, apex_epsilon(self.cfg.index, self.cfg.n_actors))
+
+    def _q(self, obs: NDArray[np.float32]) -> NDArray[np.float32]:
+        assert self.params is not None
+        return mlp_forward(self.params, obs)
+
+    def act(self, obs: NDArray[np.float32]) -> NDArray[np.int64]:
+        """Epsilon-greedy actions for a batch of observations.
+
+        With the env's shield both the random and the greedy action are among the safe ones
+        (uniform among them; the masked argmax).
+        """
+        n = len(obs)
+        if self.env.cfg.shield:
+            mask = mask_of_obs(obs)
+            random = np.argmax(np.where(mask, self.rng.random((n, 8)), -1.0), axis=-1)
+        else:
+            random = self.rng.integers(0, 8, n)
+        if self.params is None:
+            return random
+        q = self._q(obs)
+        greedy = masked_argmax(q, mask) if self.env.cfg.shield else np.argmax(q, axis=-1)
+        explore = self.rng.random(n) < self.epsilon()
+        return np.where(explore, random, greedy)
+
+    def step(self) -> None:
+        """One step of every env; completed n-step transitions join the pending batch."""
+        actions = self.act(self._obs)
+        next_obs, reward, terminated, truncated, info = self.env.step(actions)
+        true_next = next_obs.copy()
+        done = terminated | truncated
+        if done.any():
+            true_next[done] = info["final_obs"][done]
+            self._episodes_per_env += done
+            self.episodes += int(done.sum())
+            if self.env.cfg.task == "reach":
+                self._recent.extend(bool(s) for s in info["success"][done])
+            else:
+                self._recent.extend(not bool(c) for c in info["collision"][done])
+        out = self._nstep.push(self._obs, actions, reward, true_next, terminated, truncated)
+        if out is not None and len(out["obs"]):
+            self._pending.append(out)
+            self._pending_n += len(out["obs"])
+        self._obs = next_obs
+        self.env_steps += len(actions)
+
+    def priorities(self, t: Arrays) -> NDArray[np.float32]:
+        """Initial priorities |TD error| from the local network (1 before any parameters)."""
+        n = len(t["obs"])
+        if self.params is None:
+            return np.ones(n, dtype=np.float32)
+        q = self._q(t["obs"])
+        q_next = self._q(t["next_obs"])
+        if self.env.cfg.shield:
+            best = masked_argmax(q_next, mask_of_obs(t["next_obs"]))
+        else:
+            best = np.argmax(q_next, axis=-1)
+        target = t["reward"] + t["discount"] * q_next[np.arange(n), best]
+        return np.abs(target - q[np.arange(n), t["action"]]).astype(np.float32)
+
+    def collect(self) -> Arrays:
+        """Step until a full batch of transitions is ready and return it (with priorities)."""
+        while self._pending_n < self.cfg.batch_transitions:
+            self.step()
+        merged = {k: np.concatenate([p[k] for p in self._pending]) for k in self._pending[0]}
+        take = self.cfg.batch_transitions
+        batch = {k: v[:take] for k, v in merged.items()}
+        rest = {k: v[take:] for k, v in merged.items()}
+        self._pending = [rest] if len(rest["obs"]) else []
+        self._pending_n = len(rest["obs"])
+        batch["priority"] = self.priorities(batch)
+        return batch
+
+    @property
+    def success_rate(self) -> float:
+        """Share of recent episodes that succeeded (reach) or ended without collision (keep)."""
+        return float(np.mean(self._recent)) if self._recent else 0.0
