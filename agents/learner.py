@@ -11,6 +11,7 @@ from swarm.config import BusConfig
 from swarm.keys import last_part
 from swarm.launch.roles import run_role
 from swarm.learn.config import TrainConfig, with_preset
+from swarm.learn.ddqn import check_device
 from swarm.learn.handshake import ActorGate, actor_terms
 from swarm.learn.schedule import ParamsSchedule, RateWindow
 from swarm.learn.trainer import TrainingSession
@@ -42,6 +43,7 @@ def main(
     Exits 0 by itself when the run is complete (``swarm train`` then stops the actors).
     """
     cfg = train
+    check_device(cfg.device)  # no CUDA device: one line, exit 2, before joining the bus
     stop = stop if stop is not None else install_stop_flag()
     import torch
 

@@ -436,6 +436,10 @@ def _train(ns: argparse.Namespace) -> int:
     cfg = from_args(TrainConfig, ns, base=from_mapping(TrainConfig, data, "--config"))
     robot = from_args(RobotSpec, ns, "robot-", base=from_mapping(RobotSpec, robot_data, "--config"))
     RestartPolicy(ns.restart)  # a bad --restart: one line, before anything starts
+    if cfg.device != "cpu":  # no such GPU: one line, before anything starts
+        from swarm.learn.ddqn import check_device
+
+        check_device(cfg.device)
     return run_train(
         cfg, robot, ns.listen, install_stop_flag(), restart=ns.restart, secure=ns.secure
     )

@@ -7,6 +7,7 @@ reproduced with ``swarm train --config CARD`` (the card's ``train`` section).
 from __future__ import annotations
 
 import dataclasses
+import re
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from typing import Any
@@ -64,6 +65,9 @@ class TrainConfig:
     minutes: float = opt(0.0, "stop after this many minutes of training (0: no limit)")
     steps: int = opt(0, "stop after this many environment steps over all actors (0: none)")
     seed: int = opt(0, "seed of the learner and (offset per actor) of the actors")
+    device: str = opt(
+        "cpu", "the learner's torch device: cpu, cuda or cuda:N (actors always run numpy)"
+    )
     state: str = opt("paper", "network input: paper (8 numbers) or extended (adds ref. velocity)")
     encoding: str = opt("unit", "state encoding: unit (direction + distance), polar or cartesian")
     reward: str = opt("shaped", "reward: shaped or paper (as the source paper writes it)")
@@ -117,6 +121,8 @@ class TrainConfig:
             raise ConfigError(f"--actors must be in 1..64, got {self.actors}")
         if self.minutes < 0 or self.steps < 0:
             raise ConfigError("--minutes and --steps must be >= 0")
+        if not re.fullmatch(r"cpu|cuda(:\d+)?", self.device):
+            raise ConfigError(f"--device must be cpu, cuda or cuda:N, got {self.device!r}")
         checks = {
             "state": ("paper", "extended"),
             "encoding": ("polar", "cartesian", "unit"),

@@ -49,6 +49,7 @@ import torch.nn.functional as F
 from numpy.typing import NDArray
 from torch import Tensor, nn
 
+from swarm.config import ConfigError
 from swarm.learn.hyper import DDQNConfig
 from swarm.learn.numpy_mlp import BatchLike, ddqn_targets_np, init_params, param_names
 
@@ -146,9 +147,37 @@ class UpdateResult:
     """Global gradient 2-norm before clipping."""
 
 
-def _f32(a: NDArray[Any]) -> Tensor:
-    """A float32 tensor sharing memory with ``a`` when it already is contiguous float32."""
-    return torch.from_numpy(np.ascontiguousarray(a, dtype=np.float32))
+def _f32(a: NDArray[Any], device: torch.device | None = None) -> Tensor:
+    """A float32 tensor of ``a`` on ``device`` (on the CPU it shares memory with ``a`` when that
+    already is contiguous float32)."""
+    t = torch.from_numpy(np.ascontiguousarray(a, dtype=np.float32))
+    return t if device is None or device.type == "cpu" else t.to(device)
+
+
+def check_device(device: str) -> torch.device:
+    """``device`` as a torch device that this machine has.
+
+    Raises:
+        ConfigError: one line naming ``--device``: not a device, or no CUDA device here.
+    """
+    try:
+        dev = torch.device(device)
+    except RuntimeError:
+        raise ConfigError(f"--device must be cpu, cuda or cuda:N, got {device!r}") from None
+    if dev.type == "cuda":
+        if not torch.cuda.is_available():
+            build = "built without CUDA" if torch.version.cuda is None else "finds no GPU"
+            raise ConfigError(
+                f"--device {device}: no CUDA device here (torch {torch.__version__} {build}); "
+                "use --device cpu"
+            )
+        if dev.index is not None and dev.index >= torch.cuda.device_count():
+            raise ConfigError(
+                f"--device {device}: this machine has {torch.cuda.device_count()} CUDA devices"
+            )
+    elif dev.type != "cpu":
+        raise ConfigError(f"--device must be cpu, cuda or cuda:N, got {device!r}")
+    return dev
 
 
 def _relu_backward(grad: Tensor, out: Tensor) -> Tensor:
@@ -198,6 +227,11 @@ class DDQNLearner:
 
     def __init__(self, cfg: DDQNConfig) -> None:
         self.cfg = cfg
+        self.device = check_device(cfg.device)
+        with self.device:  # every tensor made here lives on the learner's device
+            self._build(cfg)
+
+    def _build(self, cfg: DDQNConfig) -> None:
         self.updates = 0
         self._adam_t = 0
         self.names = param_names(len(cfg.hidden) + 1)
@@ -252,12 +286,12 @@ class DDQNLearner:
     def params(self) -> Params:
         """The online network's parameters: float32 numpy copies, in :attr:`names` order."""
         sd = self.online.state_dict()
-        return {k: sd[k].detach().numpy().astype(np.float32, copy=True) for k in self.names}
+        return {k: sd[k].detach().cpu().numpy().astype(np.float32, copy=True) for k in self.names}
 
     def target_params(self) -> Params:
         """The target network's parameters, as :meth:`params`."""
         sd = self.target.state_dict()
-        return {k: sd[k].detach().numpy().astype(np.float32, copy=True) for k in self.names}
+        return {k: sd[k].detach().cpu().numpy().astype(np.float32, copy=True) for k in self.names}
 
     def _check(self, params: dict[str, NDArray[Any]]) -> None:
         missing = [k for k in self.names if k not in params]
@@ -283,7 +317,7 @@ class DDQNLearner:
     def q_values(self, obs: NDArray[Any]) -> F32:
         """Online Q-values (n, n_actions) of states ``obs`` (n, obs_size) [numpy float32]."""
         with torch.no_grad():
-            return self.online(_f32(obs)).numpy()
+            return self.online(_f32(obs, self.device)).cpu().numpy()
 
     # -- the update -------------------------------------------------------------------------
 
@@ -317,19 +351,20 @@ class DDQNLearner:
     def _update_autograd(self, batch: BatchLike) -> UpdateResult:
         cfg = self.cfg
         assert self._opt is not None
-        obs = _f32(batch.obs)
-        next_obs = _f32(batch.next_obs)
-        action = torch.from_numpy(np.asarray(batch.action, dtype=np.int64))
+        dev = self.device
+        obs = _f32(batch.obs, dev)
+        next_obs = _f32(batch.next_obs, dev)
+        action = torch.from_numpy(np.asarray(batch.action, dtype=np.int64)).to(dev)
         with torch.no_grad():
             y = ddqn_targets(
                 self.online(next_obs),
                 self.target(next_obs),
-                _f32(batch.reward),
-                _f32(batch.discount),
+                _f32(batch.reward, dev),
+                _f32(batch.discount, dev),
                 self._next_mask(batch),
             )
         q_sa = self.online(obs).gather(1, action[:, None]).squeeze(1)
-        weight = _f32(batch.weight)
+        weight = _f32(batch.weight, self.device)
         if cfg.loss == "mse":
             per = F.mse_loss(q_sa, y, reduction="none")
         else:
@@ -343,7 +378,7 @@ class DDQNLearner:
         td = (y - q_sa).detach()
         return UpdateResult(
             loss=float(loss.item()),
-            td_error=td.numpy().copy(),
+            td_error=td.cpu().numpy().copy(),
             q_mean=float(q_sa.detach().mean().item()),
             grad_norm=float(norm.item()),
         )
@@ -353,12 +388,13 @@ class DDQNLearner:
         if not self.cfg.masked:
             return None
         k = self.cfg.n_actions
-        return torch.from_numpy(np.asarray(batch.next_obs)[:, -k:] > 0.5)
+        return torch.from_numpy(np.asarray(batch.next_obs)[:, -k:] > 0.5).to(self.device)
 
     def _buffers(self, n: int) -> _Work:
         work = self._work.get(n)
         if work is None:
-            work = _Work(n, self.cfg)
+            with self.device:
+                work = _Work(n, self.cfg)
             self._work[n] = work
         return work
 
@@ -379,12 +415,17 @@ class DDQNLearner:
                 h.relu_()
                 ht.relu_()
         y = ddqn_targets(
-            w.h_next[last], ht, _f32(batch.reward), _f32(batch.discount), self._next_mask(batch)
+            w.h_next[last],
+            ht,
+            _f32(batch.reward, self.device),
+            _f32(batch.discount, self.device),
+            self._next_mask(batch),
         )
-        action = torch.from_numpy(np.asarray(batch.action, dtype=np.int64)).unsqueeze(1)
+        action = torch.from_numpy(np.asarray(batch.action, dtype=np.int64)).to(self.device)
+        action = action.unsqueeze(1)
         q_sa = w.h_obs[last].gather(1, action).squeeze(1)
         td = y.sub_(q_sa)  # y is a fresh tensor: reuse it as td = y - Q(s, a)
-        weight = _f32(batch.weight)
+        weight = _f32(batch.weight, self.device)
         # dloss/dQ(s, a) into the last layer's delta, 0 for the other actions.
         dtd = w.dtd
         if cfg.loss == "mse":
@@ -415,7 +456,7 @@ class DDQNLearner:
         self._adam_step()
         return UpdateResult(
             loss=loss,
-            td_error=td.numpy().copy(),
+            td_error=td.cpu().numpy().copy(),
             q_mean=float(q_sa.mean().item()),
             grad_norm=grad_norm,
         )
@@ -440,8 +481,8 @@ class DDQNLearner:
         ``config`` as a dict.
         """
         if self.cfg.engine == "fused":
-            m = {k: v.numpy().copy() for k, v in self._views(self._m).items()}
-            v = {k: t.numpy().copy() for k, t in self._views(self._v).items()}
+            m = {k: v.cpu().numpy().copy() for k, v in self._views(self._m).items()}
+            v = {k: t.cpu().numpy().copy() for k, t in self._views(self._v).items()}
             step = self._adam_t
         else:
             assert self._opt is not None
@@ -450,8 +491,8 @@ class DDQNLearner:
             for k, p in self.online.named_parameters():
                 st = self._opt.state.get(p, {})
                 zero = np.zeros(self.shapes[k], dtype=np.float32)
-                m[k] = st["exp_avg"].numpy().copy() if st else zero
-                v[k] = st["exp_avg_sq"].numpy().copy() if st else zero.copy()
+                m[k] = st["exp_avg"].cpu().numpy().copy() if st else zero
+                v[k] = st["exp_avg_sq"].cpu().numpy().copy() if st else zero.copy()
                 step = int(st["step"].item()) if st else 0
         return {
             "online": self.params(),
@@ -488,6 +529,6 @@ class DDQNLearner:
                 for k, p in self.online.named_parameters():
                     self._opt.state[p] = {
                         "step": torch.tensor(float(step)),
-                        "exp_avg": torch.tensor(np.asarray(state["adam_m"][k], np.float32)),
-                        "exp_avg_sq": torch.tensor(np.asarray(state["adam_v"][k], np.float32)),
+                        "exp_avg": _f32(state["adam_m"][k], self.device).clone(),
+                        "exp_avg_sq": _f32(state["adam_v"][k], self.device).clone(),
                     }

@@ -49,6 +49,9 @@ class DDQNConfig:
     masked: bool = False
     """The last ``n_actions`` entries of every state are the shield's mask (1.0 allowed): the
     target's argmax runs over the allowed next actions."""
+    device: str = "cpu"
+    """Torch device of the networks, the replay's batches on their way in and the update
+    (``cpu``, ``cuda``, ``cuda:N``); checked when the learner is built."""
 
     def __post_init__(self) -> None:
         if self.obs_size < 1 or self.n_actions < 1 or not self.hidden:

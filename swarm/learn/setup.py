@@ -56,6 +56,7 @@ def ddqn_config(cfg: TrainConfig, obs_size: int) -> DDQNConfig:
         n_step=cfg.n_step,
         seed=cfg.seed,
         masked=cfg.shield,
+        device=cfg.device,
     )
 
 

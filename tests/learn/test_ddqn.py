@@ -413,3 +413,41 @@ def test_a_fresh_learner_differs_from_a_restored_one() -> None:
 
 
 # ------------------------------------------------------------------------- config, preset
+
+
+def test_the_learner_device_is_checked_with_a_one_line_error() -> None:
+    import subprocess
+    import sys
+
+    from swarm.config import ConfigError
+    from swarm.learn.config import TrainConfig
+    from swarm.learn.ddqn import check_device
+
+    assert check_device("cpu").type == "cpu"
+    with pytest.raises(ConfigError, match="--device must be cpu, cuda or cuda:N"):
+        check_device("tpu")
+    with pytest.raises(ConfigError, match="--device must be cpu, cuda or cuda:N"):
+        TrainConfig(device="gpu")
+    learner = DDQNLearner(DDQNConfig(obs_size=8, device="cpu"))
+    assert learner.device.type == "cpu"
+    if torch.cuda.is_available():  # pragma: no cover - no GPU on the development machines
+        return
+    with pytest.raises(ConfigError, match="--device cuda: no CUDA device here"):
+        DDQNLearner(DDQNConfig(obs_size=8, device="cuda"))
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "agents.learner",
+            "--device",
+            "cuda",
+            "--connect",
+            "tcp/127.0.0.1:9",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and "--device cuda: no CUDA device here" in lines[0], proc.stderr
