@@ -12,6 +12,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import math
@@ -28,6 +29,7 @@ from typing import Any
 from swarm.bus import Bus, Subscription
 from swarm.config import BusConfig, ConfigError, opt
 from swarm.launch.local import child_env
+from swarm.launch.supervisor import rss_mib
 from swarm.launch.up import UpConfig, run_up
 from swarm.messages import Status
 from swarm.runtime.fuzz import CASES
@@ -101,14 +103,13 @@ def run_pairs(
     return rows
 
 
-def _rss_mib(pid: int) -> float:
-    try:
-        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-            if line.startswith("VmRSS:"):
-                return int(line.split()[1]) / 1024.0
-    except OSError:
-        pass
-    return math.nan
+def _rss(pids: dict[str, int]) -> dict[str, float]:
+    """Resident memory [MiB] of each process, NaN for one that is gone."""
+    out = {}
+    for name, pid in pids.items():
+        mib = rss_mib(pid)
+        out[name] = math.nan if mib is None else mib
+    return out
 
 
 def _wait_file(path: Path, proc: subprocess.Popen[bytes], timeout: float) -> bool:
@@ -120,8 +121,11 @@ def _wait_file(path: Path, proc: subprocess.Popen[bytes], timeout: float) -> boo
     return True
 
 
-def fuzz_run(cfg: SecurityBenchConfig, kind: str, out: Path, port: int) -> dict[str, Any]:
-    """One run of ``kind`` (``sim``, ``emulated`` or ``train``) fuzzed in its middle."""
+def fuzz_run(
+    cfg: SecurityBenchConfig, kind: str, out: Path, port: int, serve_port: int | None = None
+) -> dict[str, Any]:
+    """One run of ``kind`` (``sim``, ``emulated`` or ``train``) fuzzed in its middle, its router
+    on ``port`` (and, ``emulated``, the emulated Spheros on ``serve_port``, default port + 1)."""
     endpoint = f"tcp/127.0.0.1:{port}"
     run_dir = out / f"fuzz-{kind}"
     py = [sys.executable, "-m", "swarm"]
@@ -135,7 +139,8 @@ def fuzz_run(cfg: SecurityBenchConfig, kind: str, out: Path, port: int) -> dict[
         argv += ["--duration", f"{cfg.fuzz_seconds + 25:g}", "--out", str(run_dir)]
         argv += ["--listen", endpoint, "--robots", kind]
         if kind == "emulated":
-            argv += ["--emulator-serve", f"127.0.0.1:{port + 1}"]
+            serve = serve_port if serve_port is not None else port + 1
+            argv += ["--emulator-serve", f"127.0.0.1:{serve}"]
     run_dir.mkdir(parents=True, exist_ok=True)
     with (run_dir / "launcher.log").open("wb") as log:
         proc = subprocess.Popen(
@@ -147,58 +152,21 @@ def fuzz_run(cfg: SecurityBenchConfig, kind: str, out: Path, port: int) -> dict[
             result["error"] = f"the run never started: see {run_dir / 'launcher.log'}"
             return result
         pids: dict[str, int] = json.loads((run_dir / "processes.json").read_text())
-        observer = (
-            Bus(BusConfig(connect=(endpoint,)), "inspect", "bench") if kind == "train" else None
-        )
-        statuses = None
-        if observer is not None:  # a training run's drops: from its processes' statuses
-            observer.open()
-            statuses = observer.subscribe(observer.keys.status(), Status)
-        time.sleep(3.0)
-        rss = [{n: _rss_mib(p) for n, p in pids.items()}]
-        reports = []
-        for half in (1, 2):  # two halves: memory that stops growing is bounded
-            report_path = run_dir / f"fuzz-{half}.json"
-            fz = subprocess.run(
-                [
-                    *py,
-                    "fuzz",
-                    "--connect",
-                    endpoint,
-                    "--duration",
-                    f"{cfg.fuzz_seconds / 2:g}",
-                    "--rate-hz",
-                    f"{cfg.fuzz_rate_hz:g}",
-                    "--seed",
-                    str(cfg.seed + half),
-                    "--report",
-                    str(report_path),
-                ],
-                capture_output=True,
-                text=True,
-                timeout=cfg.fuzz_seconds + 60,
-                env=child_env(),
-            )
-            if fz.returncode != 0:
-                result["error"] = f"swarm fuzz failed: {fz.stderr.strip()[-500:]}"
+        with contextlib.ExitStack() as stack:
+            statuses = None
+            if kind == "train":  # a training run's drops: from its processes' statuses
+                observer = stack.enter_context(
+                    Bus(BusConfig(connect=(endpoint,)), "inspect", "bench")
+                )
+                statuses = observer.subscribe(observer.keys.status(), Status)
+            report = _fuzz_halves(cfg, endpoint, run_dir, pids, result)
+            if report is None:
                 return result
-            reports.append(json.loads(report_path.read_text()))
-            rss.append({n: _rss_mib(p) for n, p in pids.items()})
-        report = _merge(reports)
-        result["rss_growth_mib"] = {n: rss[2][n] - rss[0][n] for n in pids}
-        result["rss_growth_second_half_mib"] = {n: rss[2][n] - rss[1][n] for n in pids}
-        result["sent"] = report["sent"]
-        result["sent_total"] = report["sent_total"]
-        result["expected_drops"] = report["expected_drops"]
-        if observer is not None and statuses is not None:
-            result["counted_drops"] = _status_drops(statuses, report["expected_drops"])
-            observer.close()
-            observer = None
+            if statuses is not None:
+                result["counted_drops"] = _status_drops(statuses, report["expected_drops"])
         rc = proc.wait(timeout=300 if kind == "train" else cfg.fuzz_seconds + 120)
         result["returncode"] = rc
     finally:
-        if observer is not None:
-            observer.close()
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
             proc.wait()
@@ -217,6 +185,41 @@ def fuzz_run(cfg: SecurityBenchConfig, kind: str, out: Path, port: int) -> dict[
         result["env_steps"] = summary.get("env_steps")
         result["crashed"] = [] if rc == 0 else ["swarm train exited " + str(rc)]
     return result
+
+
+def _fuzz_halves(
+    cfg: SecurityBenchConfig,
+    endpoint: str,
+    run_dir: Path,
+    pids: dict[str, int],
+    result: dict[str, Any],
+) -> dict[str, Any] | None:
+    """``swarm fuzz`` twice, ``cfg.fuzz_seconds / 2`` each, 3 s into the run, each process's
+    memory read before and after each half (memory that stops growing is bounded); fills
+    ``result`` and returns the merged report, None (and ``result["error"]``) if one failed."""
+    time.sleep(3.0)
+    rss = [_rss(pids)]
+    reports = []
+    for half in (1, 2):
+        report_path = run_dir / f"fuzz-{half}.json"
+        argv = [sys.executable, "-m", "swarm", "fuzz", "--connect", endpoint]
+        argv += ["--duration", f"{cfg.fuzz_seconds / 2:g}", "--rate-hz", f"{cfg.fuzz_rate_hz:g}"]
+        argv += ["--seed", str(cfg.seed + half), "--report", str(report_path)]
+        fz = subprocess.run(
+            argv, capture_output=True, text=True, timeout=cfg.fuzz_seconds + 60, env=child_env()
+        )
+        if fz.returncode != 0:
+            result["error"] = f"swarm fuzz failed: {fz.stderr.strip()[-500:]}"
+            return None
+        reports.append(json.loads(report_path.read_text()))
+        rss.append(_rss(pids))
+    report = _merge(reports)
+    result["rss_growth_mib"] = {n: rss[2][n] - rss[0][n] for n in pids}
+    result["rss_growth_second_half_mib"] = {n: rss[2][n] - rss[1][n] for n in pids}
+    result["sent"] = report["sent"]
+    result["sent_total"] = report["sent_total"]
+    result["expected_drops"] = report["expected_drops"]
+    return report
 
 
 def _merge(reports: list[dict[str, Any]]) -> dict[str, Any]:

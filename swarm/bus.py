@@ -52,11 +52,7 @@ def zenoh_config(cfg: BusConfig, identity: str = "") -> zenoh.Config:
     secure: dict[str, Any] = {}
     if cfg.secure:
         try:
-            profile = Profile.load(cfg.secure)
-            if profile.fleet != cfg.fleet:
-                raise ProfileError(
-                    f"--secure {profile.root} is for fleet {profile.fleet!r}, not {cfg.fleet!r}"
-                )
+            profile = Profile.load(cfg.secure, cfg.fleet)
             path, what = str(profile.files_of(identity)[2]), "--secure"
             secure = profile.settings(identity, router=cfg.mode == "router")
         except ProfileError as exc:

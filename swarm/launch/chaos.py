@@ -47,7 +47,7 @@ from swarm.bus import Bus
 from swarm.config import BusConfig, ConfigError, opt
 from swarm.launch.local import connect_endpoint, write_json
 from swarm.launch.monitor import RunMonitor
-from swarm.launch.supervisor import Supervisor
+from swarm.launch.supervisor import Supervisor, rss_mib
 from swarm.launch.up import UpConfig, UpResult, run_up
 from swarm.messages import Sense, encode, entry
 from swarm.metrics import Recording
@@ -156,17 +156,6 @@ def cut_robots(on_host: Sequence[str], followers: int) -> list[str]:
     ]
 
 
-def _rss_mib(pid: int) -> float | None:
-    try:
-        with open(f"/proc/{pid}/status") as f:
-            for line in f:
-                if line.startswith("VmRSS:"):
-                    return int(line.split()[1]) / 1024.0
-    except OSError:
-        return None
-    return None
-
-
 @dataclass
 class Injector:
     """The ``on_tick`` hook of one fault's run: strikes at ``at``, returns after ``outage``."""
@@ -251,7 +240,7 @@ def _link(netns: str, state: str) -> None:
 def _rss_of(sup: Supervisor) -> dict[str, float | None]:
     """Resident memory [MiB] of the router and the simulator."""
     pids = sup.pids
-    return {n: _rss_mib(pids[n]) for n in ("router/router", "simulator/sim")}
+    return {n: rss_mib(pids[n]) for n in ("router/router", "simulator/sim")}
 
 
 def _speeds(rec: Recording, robot: str) -> tuple[np.ndarray, np.ndarray]:

@@ -62,9 +62,7 @@ def check_profile(secure: str, fleet: str, processes: Sequence[str]) -> None:
         ConfigError: one line naming the profile and every missing identity.
     """
     try:
-        profile = Profile.load(secure)
-        if profile.fleet != fleet:
-            raise ProfileError(f"--secure {profile.root} is for fleet {profile.fleet!r}")
+        profile = Profile.load(secure, fleet)
         needed = ["supervisor"]
         for name in processes:
             role, _, ident = name.partition("/")

@@ -18,6 +18,18 @@ from pathlib import Path
 from typing import IO
 
 
+def rss_mib(pid: int) -> float | None:
+    """Resident memory [MiB] of process ``pid`` (Linux /proc), None if it is gone."""
+    try:
+        with open(f"/proc/{pid}/status") as f:
+            for line in f:
+                if line.startswith("VmRSS:"):
+                    return int(line.split()[1]) / 1024.0
+    except OSError:
+        return None
+    return None
+
+
 @dataclass(frozen=True)
 class Exit:
     """How one supervised process ended."""

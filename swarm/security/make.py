@@ -18,7 +18,7 @@ from cryptography.hazmat.primitives.asymmetric import ec
 
 from swarm.keys import Keys
 from swarm.security import pki
-from swarm.security.acl import check_identity, file_stem
+from swarm.security.acl import check_identity
 from swarm.security.profile import PROFILE_FILE, Profile, ProfileError, settings_json
 
 CA_DAYS = 3650
@@ -173,11 +173,9 @@ def show(root: Path) -> list[tuple[str, pki.CertInfo]]:
 
 
 def _identities(identities: Iterable[str]) -> list[str]:
-    out = list(dict.fromkeys(check_identity(i) for i in identities))
-    stems = [file_stem(i) for i in out]
-    if len(set(stems)) != len(stems):  # pragma: no cover - role names hold no '.'
-        raise ProfileError("two identities share a file name")
-    return out
+    """Checked identities, each once, in order (their file stems are distinct: role names
+    hold no ``.``)."""
+    return list(dict.fromkeys(check_identity(i) for i in identities))
 
 
 def _hosts(hosts: Iterable[str]) -> tuple[str, ...]:

@@ -68,11 +68,12 @@ class Profile:
         return self.root / "zenoh" / f"{file_stem(identity)}.json5"
 
     @classmethod
-    def load(cls, root: str | Path) -> Profile:
-        """Read ``root/profile.json``.
+    def load(cls, root: str | Path, fleet: str | None = None) -> Profile:
+        """Read ``root/profile.json``; with ``fleet``, the profile must be that fleet's.
 
         Raises:
-            ProfileError: no such directory or file, or a malformed one (one line naming it).
+            ProfileError: no such directory or file, a malformed one, or one of another fleet
+                (one line naming it).
         """
         root = Path(root).resolve()
         path = root / PROFILE_FILE
@@ -95,6 +96,8 @@ class Profile:
             if isinstance(exc, ProfileError):
                 raise
             raise ProfileError(f"{path}: malformed ({exc})") from None
+        if fleet is not None and profile.fleet != fleet:
+            raise ProfileError(f"--secure {root} is for fleet {profile.fleet!r}, not {fleet!r}")
         return profile
 
     def manifest(self) -> dict[str, Any]:

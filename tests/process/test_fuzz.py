@@ -18,9 +18,11 @@ from pathlib import Path
 import pytest
 import zenoh
 
+from swarm.bench_security import SecurityBenchConfig, fuzz_run
 from swarm.bus import Bus
 from swarm.config import BusConfig
 from swarm.keys import Keys
+from swarm.launch.supervisor import rss_mib
 from swarm.messages import MAX_MESSAGE_BYTES, Status
 from tests.conftest import free_port
 
@@ -33,13 +35,6 @@ that 1 MiB payloads once needed)."""
 RSS_SECOND_HALF_LIMIT_MIB = 8.0
 """Largest growth over the second half of the fuzzing: memory that stopped growing (measured
 under 2 MiB)."""
-
-
-def rss_mib(pid: int) -> float:
-    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-        if line.startswith("VmRSS:"):
-            return int(line.split()[1]) / 1024.0
-    return 0.0
 
 
 def wait_file(path: Path, proc: subprocess.Popen[bytes], timeout: float) -> None:
@@ -77,82 +72,32 @@ def run_fuzz(endpoint: str, report: Path, duration: float, seed: int) -> dict:
     return data
 
 
-def merged(reports: list[dict]) -> dict:
-    sent: dict[str, int] = {}
-    expected: dict[str, int] = {}
-    for r in reports:
-        for key, cases in r["sent"].items():
-            sent[key] = sent.get(key, 0) + sum(cases.values())
-        for proc, n in r["expected_drops"].items():
-            expected[proc] = expected.get(proc, 0) + n
-    return {"sent": sent, "sent_total": sum(sent.values()), "expected_drops": expected}
+def fuzz_formation(tmp_path: Path, kind: str) -> dict:
+    """``swarm bench security``'s fuzzed run of ``kind`` (2 followers, 2 x 4 s of fuzzing)."""
+    cfg = SecurityBenchConfig(followers=2, fuzz_seconds=8.0, fuzz_rate_hz=150.0, seed=1)
+    result: dict = fuzz_run(cfg, kind, tmp_path, free_port(), serve_port=free_port())
+    assert "error" not in result, result["error"]
+    return result
 
 
-def fuzz_formation(
-    tmp_path: Path, *extra: str
-) -> tuple[dict, dict, dict[str, tuple[float, float]]]:
-    """A formation run fuzzed for 8 s in its middle: (metrics, fuzz report, RSS growth)."""
-    out = tmp_path / "run"
-    endpoint = f"tcp/127.0.0.1:{free_port()}"
-    up = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "swarm",
-            "up",
-            "--out",
-            str(out),
-            "--listen",
-            endpoint,
-            "--quiet",
-            "--followers",
-            "2",
-            "--duration",
-            "30",
-            *extra,
-        ],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        start_new_session=True,
-    )
-    try:
-        wait_file(out / "processes.json", up, 90)
-        pids = json.loads((out / "processes.json").read_text())
-        time.sleep(3.0)
-        rss = [{n: rss_mib(p) for n, p in pids.items()}]
-        reports = []
-        for half in (1, 2):  # memory that stops growing in the second half is bounded
-            reports.append(run_fuzz(endpoint, tmp_path / f"fuzz{half}.json", 4.0, seed=half))
-            rss.append({n: rss_mib(p) for n, p in pids.items()})
-        report = merged(reports)
-        growth = {n: (rss[2][n] - rss[0][n], rss[2][n] - rss[1][n]) for n in pids}
-        _, err = up.communicate(timeout=120)
-    finally:
-        if up.poll() is None:
-            os.killpg(up.pid, signal.SIGKILL)
-    assert up.returncode == 0, err.decode()[-3000:]
-    return json.loads((out / "metrics.json").read_text()), report, growth
-
-
-def check_run(metrics: dict, report: dict, growth: dict[str, tuple[float, float]]) -> None:
-    assert metrics["ok"], metrics["problems"]
-    for name, e in metrics["processes"].items():
-        assert e["returncode"] == 0, (name, e)  # nothing crashed
-    assert metrics["collisions"] == 0
-    assert metrics["formation_error_m"]["mean"] < 0.05  # the unfuzzed run's bound
-    expected = report["expected_drops"]
-    assert report["sent_total"] > 500 and expected
-    got = {p: metrics["dropped_by_process"].get(p) for p in expected}
-    assert got == expected, "a process dropped a fuzzed payload without counting it"
-    assert metrics["cmd_refused"] == 0  # no fuzzed command ever reached the world
-    for name, (total, second) in growth.items():
+def check_run(r: dict) -> None:
+    assert r["returncode"] == 0 and r["ok"], r["problems"]
+    assert r["crashed"] == []  # every process exited 0, none by an unexpected signal
+    assert r["collisions"] == 0
+    assert r["formation_error_m"]["mean"] < 0.05  # the unfuzzed run's bound
+    expected = r["expected_drops"]
+    assert r["sent_total"] > 500 and expected
+    assert r["counted_drops"] == expected, "a process dropped a fuzzed payload uncounted"
+    assert r["cmd_refused"] == 0  # no fuzzed command ever reached the world
+    for name, total in r["rss_growth_mib"].items():
+        second = r["rss_growth_second_half_mib"][name]
         assert total < RSS_GROWTH_LIMIT_MIB, f"{name} grew by {total:.0f} MiB under fuzzing"
         assert second < RSS_SECOND_HALF_LIMIT_MIB, f"{name} still grows: {second:.0f} MiB"
 
 
 def test_a_fuzzed_formation_run_counts_every_drop_and_holds(tmp_path: Path) -> None:
-    metrics, report, growth = fuzz_formation(tmp_path)
-    check_run(metrics, report, growth)
+    report = fuzz_formation(tmp_path, "sim")
+    check_run(report)
     keys = set(report["sent"])
     for role_key in ("cmd/f1", "cmd/fuzz-unknown", "sense/f1", "pose/leader", "truth/f2"):
         assert f"swarm/default/{role_key}" in keys, sorted(keys)
@@ -162,10 +107,8 @@ def test_a_fuzzed_formation_run_counts_every_drop_and_holds(tmp_path: Path) -> N
 
 
 def test_a_fuzzed_run_through_the_bridge_counts_every_drop_and_holds(tmp_path: Path) -> None:
-    metrics, report, growth = fuzz_formation(
-        tmp_path, "--robots", "emulated", "--emulator-serve", f"127.0.0.1:{free_port()}"
-    )
-    check_run(metrics, report, growth)
+    report = fuzz_formation(tmp_path, "emulated")
+    check_run(report)
     keys = set(report["sent"])
     for role_key in ("cmd/f1", "led/f2", "stop", "hw/cmd/f1", "hw/cmd/fuzz-unknown"):
         assert f"swarm/default/{role_key}" in keys, sorted(keys)
@@ -257,7 +200,9 @@ def test_senders_that_come_and_go_do_not_grow_a_robot_process(router: str) -> No
                     pub.put(b"\x00" * (MAX_MESSAGE_BYTES + 1024))
                 time.sleep(0.3)
                 pub.undeclare()
-            rss.append(rss_mib(follower.pid))
+            mib = rss_mib(follower.pid)
+            assert mib is not None, "the follower is gone"
+            rss.append(mib)
         assert follower.poll() is None
         assert rss[-1] - rss[1] < 8.0, f"the follower grew with each sender: {rss} MiB"
     finally:
