@@ -126,11 +126,11 @@ def run_train(
     wrap = wrap if wrap is not None else as_is
     stop = stop if stop is not None else threading.Event()
     console = console if console is not None else sys.stderr
+    procs = plan_train(cfg, listen, robot=robot, secure=secure)
+    if secure:  # a profile without a process's certificate: refused before anything
+        check_profile(secure, "default", [name for name, _ in procs])
     out = Path(cfg.out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    procs = plan_train(cfg, listen, robot=robot, secure=secure)
-    if secure:
-        check_profile(secure, "default", [name for name, _ in procs])
     sup = Supervisor(out / "logs")
     started = time.time()
     env = child_env()

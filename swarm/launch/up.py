@@ -380,6 +380,8 @@ def run_up(
     wrap = wrap if wrap is not None else as_is
     stop = stop if stop is not None else threading.Event()
     console = console if console is not None else sys.stderr
+    if cfg.secure:  # a profile without a process's certificate: refused before anything
+        check_profile(cfg.secure, cfg.fleet, [p.name for p in plan(cfg)[1]])
     out = Path(cfg.out) if cfg.out else Path("runs") / time.strftime("up-%Y%m%d-%H%M%S")
     out.mkdir(parents=True, exist_ok=True)
     calibration = out / "calibration.json"
@@ -389,8 +391,6 @@ def run_up(
         )
     inventory = out / "inventory.yaml"
     form, procs = plan(cfg, str(calibration), str(inventory))
-    if cfg.secure:
-        check_profile(cfg.secure, cfg.fleet, [p.name for p in procs])
     if cfg.robots == "emulated":  # before any process starts: the bridge reads it
         emulated_inventory(cfg, (cfg.leader.id, *form.ids)).save(inventory)
     if cfg.real:

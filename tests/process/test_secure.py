@@ -295,7 +295,7 @@ def test_a_run_whose_profile_lacks_a_follower_is_refused_before_it_starts(
     )
     assert proc.returncode == 2
     assert "no certificate for follower/f3" in proc.stderr
-    assert not (tmp_path / "r" / "processes.json").exists()
+    assert not (tmp_path / "r").exists()  # nothing written, nothing started
 
 
 def test_a_training_run_works_under_the_profile(tmp_path: Path, profile: Path) -> None:
