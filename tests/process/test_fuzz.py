@@ -74,7 +74,7 @@ def run_fuzz(endpoint: str, report: Path, duration: float, seed: int) -> dict:
 
 def fuzz_formation(tmp_path: Path, kind: str) -> dict:
     """``swarm bench security``'s fuzzed run of ``kind`` (2 followers, 2 x 4 s of fuzzing)."""
-    cfg = SecurityBenchConfig(followers=2, fuzz_seconds=8.0, fuzz_rate_hz=150.0, seed=1)
+    cfg = SecurityBenchConfig(followers=2, fuzz_seconds=8.0, fuzz_rate_hz=150.0, seed=0)
     result: dict = fuzz_run(cfg, kind, tmp_path, free_port(), serve_port=free_port())
     assert "error" not in result, result["error"]
     return result
