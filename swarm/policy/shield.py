@@ -73,8 +73,9 @@ class ShieldParams:
         )
 
 
-def _mask_of(clearance: FloatArray) -> BoolArray:
-    """Safe where clearance >= 0; where none is, only the argmax (ties to the lowest index)."""
+def mask_of_clearance(clearance: FloatArray) -> BoolArray:
+    """The mask of smallest clearances (..., 8) [m]: safe where clearance >= 0; where none is,
+    only the argmax (ties to the lowest index)."""
     safe = clearance >= 0.0
     none = ~safe.any(axis=-1)
     if none.any():
@@ -90,7 +91,7 @@ def shield_mask(obs: Observation, params: ShieldParams | None = None) -> BoolArr
     """Safe headings of one observation, shape (8,) bool (at least one True)."""
     p = params if params is not None else ShieldParams()
     bp = BaselineParams(tau=p.tau, lookahead_steps=p.lookahead_steps, substeps=p.substeps)
-    return _mask_of(predicted_clearance(obs, bp))
+    return mask_of_clearance(predicted_clearance(obs, bp))
 
 
 def shield_masks(
@@ -141,7 +142,7 @@ def shield_masks(
     safe_d = safe_distances(rad, stat, safety_distance, robot_radius)  # (n, B)
     clearance = dist.min(axis=-1) - safe_d[:, None, :]  # (n, 8, B)
     clearance = np.where(vis[:, None, :], clearance, np.inf).min(axis=-1)  # (n, 8)
-    return _mask_of(clearance)
+    return mask_of_clearance(clearance)
 
 
 def masked_argmax(q: ArrayLike, mask: ArrayLike) -> NDArray[np.int64]:

@@ -161,6 +161,37 @@ def test_determinism_for_a_seed() -> None:
 # ---------------------------------------------------------------------------------------------
 
 
+def _starts_seen(env: FormationEnv, actions: Any, steps: int) -> list[tuple[float, ...]]:
+    """The leader position and the offset of every episode start, in the order handed out."""
+    env.reset(seed=5)
+    seen = [tuple(r) for r in np.hstack([env.leader_position, env.offset])]
+    for _ in range(steps):
+        _, _, terminated, truncated, _ = env.step(actions(env))
+        done = np.flatnonzero(terminated | truncated)
+        seen += [tuple(r) for r in np.hstack([env.leader_position, env.offset])[done]]
+    return seen
+
+
+def test_pooled_starts_are_the_unpooled_first_and_the_same_whatever_the_policy() -> None:
+    """With ``start_pool`` (the default) the first reset's starts are those of a draw per reset,
+    and every later start comes from the same stream in the same order, whichever episodes end
+    when (no sensing randomisation here); the pool is refilled as it runs out."""
+    pooled, unpooled = make(n_envs=16), make(n_envs=16, start_pool=False)
+    np.testing.assert_array_equal(pooled.reset(seed=5)[0], unpooled.reset(seed=5)[0])
+    rng = np.random.default_rng(1)
+    a = _starts_seen(make(n_envs=16, max_steps=40), heading_to_target_actions, 200)
+    b = _starts_seen(make(n_envs=16, max_steps=40), lambda e: random_actions(rng, 16), 200)
+    assert min(len(a), len(b)) > 3 * 16  # refilled more than twice
+    common = min(len(a), len(b))
+    assert a[:common] == b[:common]
+    # A draw per reset: the starts depend on which episodes ended when.
+    c = _starts_seen(make(n_envs=16, max_steps=40, start_pool=False), heading_to_target_actions, 200)
+    d = _starts_seen(
+        make(n_envs=16, max_steps=40, start_pool=False), lambda e: random_actions(rng, 16), 200
+    )
+    assert c[:16] == d[:16] and c[: min(len(c), len(d))] != d[: min(len(c), len(d))]
+
+
 def test_auto_reset_and_final_obs() -> None:
     env = make(n_envs=32, max_steps=5, encoding="polar")
     env.reset(seed=1)

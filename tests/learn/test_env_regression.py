@@ -2,7 +2,9 @@
 
 The expected figures were computed with the single-module ``swarm/learn/env.py`` (before issue
 8's refactor) from the same configurations, seeds and actions: a change of any random draw, its
-order or the arithmetic of a step shows here. Counts must match exactly, sums to 1e-9.
+order or the arithmetic of a step shows here. Counts must match exactly, sums to 1e-9. The env
+draws each reset's starts as that code did (``start_pool=False``); the pool's own test is in
+tests/learn/test_env.py.
 """
 
 from __future__ import annotations
@@ -124,7 +126,7 @@ COUNTS = ("terminated", "truncated", "success", "collision")
 def rollout(kw: dict[str, Any]) -> dict[str, float]:
     """80 steps alternating random actions (their own seed) and heading straight for the
     target; sums of what the env returned, the final positions and the episode counts."""
-    env = FormationEnv(EnvConfig(**kw))
+    env = FormationEnv(EnvConfig(**({"start_pool": False} | kw)))  # each reset draws, as then
     obs0, _ = env.reset()
     rng = np.random.default_rng(7)
     out: dict[str, float] = {"obs0": float(np.sum(obs0, dtype=np.float64)), "reward": 0.0}

@@ -140,6 +140,10 @@ class EnvConfig:
     shield: bool = False
     """Append the safety shield's mask of safe headings (:mod:`swarm.policy.shield`, 8 entries,
     1.0 safe) to every observation; :attr:`FormationEnv.action_mask` holds it as bools."""
+    start_pool: bool = True
+    """Draw episode starts ``n_envs`` at a time and hand them out in order (resets of a few
+    envs cost one draw's overhead per ``n_envs`` episodes, not one per step; the first reset's
+    starts are the same either way). False: each reset draws its own, as before issue 12."""
     seed: int = 0
     """Seed of every random draw of the environment (three streams: episode starts, motion
     noise, per-step sensing noise; see :meth:`FormationEnv.reset`)."""

@@ -41,6 +41,9 @@ from swarm.trajectory import PolylineBatch
 
 __all__ = ["FormationEnv"]
 
+_START_FIELDS = dataclasses.fields(WorldState)
+"""Every field of an episode start: arrays whose first axis is the episode."""
+
 
 class FormationEnv:
     """Vectorised formation environment (see :mod:`swarm.learn.env`).
@@ -184,6 +187,8 @@ class FormationEnv:
         self._rng = np.random.default_rng(starts)
         self._rng_motion = np.random.default_rng(motion)
         self._rng_sense = np.random.default_rng(sensing)
+        self._pool: WorldState | None = None
+        self._pool_at = 0
 
     def step(
         self, actions: ArrayLike
@@ -397,10 +402,28 @@ class FormationEnv:
         near = np.take_along_axis(rel, idx[..., None], axis=1)
         return near, ok
 
+    def _starts(self, count: int) -> WorldState:
+        """The next ``count`` episode starts: from the pool (refilled ``n_envs`` at a time from
+        the episode-start stream) with ``cfg.start_pool``, else drawn now."""
+        if not self.cfg.start_pool:
+            return self._scenarios.draw(self._rng, count)
+        parts, left = [], count
+        while left:
+            if self._pool is None or self._pool_at >= self.n_envs:
+                self._pool, self._pool_at = self._scenarios.draw(self._rng, self.n_envs), 0
+            take = min(left, self.n_envs - self._pool_at)
+            rows = slice(self._pool_at, self._pool_at + take)
+            parts.append({f.name: getattr(self._pool, f.name)[rows] for f in _START_FIELDS})
+            self._pool_at += take
+            left -= take
+        if len(parts) == 1:
+            return WorldState(**{k: v.copy() for k, v in parts[0].items()})
+        return WorldState(**{k: np.concatenate([p[k] for p in parts]) for k in parts[0]})
+
     def _reset_envs(self, idx: IntArray) -> None:
         """Start new episodes in envs ``idx`` (state, sensing, delay line, observation); every
         draw comes from the episode-start stream."""
-        w, start = self._w, self._scenarios.draw(self._rng, len(idx))
+        w, start = self._w, self._starts(len(idx))
         for f in dataclasses.fields(start):  # the new episodes' rows of the world state
             getattr(w, f.name)[idx] = getattr(start, f.name)
         self._steps[idx] = 0

@@ -17,6 +17,7 @@ import math
 
 import numpy as np
 
+from swarm.learn.env import jit
 from swarm.learn.env.config import (
     CIRCLE,
     POLYLINE,
@@ -109,6 +110,22 @@ def random_walk_leader(
     if cfg.leader_turn_std > 0:
         h = h + cfg.leader_turn_std * math.sqrt(dt) * rng.standard_normal(len(h))
     c, s = np.cos(h), np.sin(h)
+    if jit.turn_leaders(
+        w.bodies,
+        1 + m,
+        w.offset,
+        w.radii,
+        w.active,
+        c,
+        s,
+        w.leader_lo,
+        w.leader_hi,
+        radius=cfg.robot.radius,
+        gap=SPAWN_GAP,
+        turn_at_cylinders=bool(k) and cfg.task == "reach",
+    ):
+        vel = cfg.leader_speed * np.stack([c, s], axis=1)
+        return np.arctan2(s, c), vel, pos + vel * dt
     if k and cfg.task == "reach":
         # Turn back from the cylinder whose clearance the leader or its target point violates
         # most steeply: mirror the heading about that surface normal.
@@ -168,11 +185,6 @@ def others_command(cfg: EnvConfig, w: WorldState, rng: np.random.Generator) -> F
     if m == 0:
         return np.zeros((n, 0, 2))
     dt = cfg.robot.dt
-    pos = w.bodies[:, 1 : 1 + m]
-    err = w.bodies[:, None, 0] + w.others_offset - pos
-    slot = w.leader_vel[:, None, :] + cfg.others_gain * err
-    norm = np.hypot(slot[..., 0], slot[..., 1])
-    slot *= np.minimum(1.0, cfg.robot.speed / np.maximum(norm, 1e-12))[..., None]
     # The walk is drawn for every robot every step (a policy-independent amount of noise).
     h = w.others_heading
     if cfg.leader_turn_std > 0:
@@ -181,6 +193,30 @@ def others_command(cfg: EnvConfig, w: WorldState, rng: np.random.Generator) -> F
     c, s = np.cos(h), np.sin(h)
     lo = cfg.robot.radius + SPAWN_GAP
     hx, hy = cfg.arena_width - lo, cfg.arena_height - lo
+    fast = jit.others_commands(
+        w.bodies,
+        m,
+        w.others_offset,
+        w.leader_vel,
+        w.follower,
+        w.active,
+        w.others_slot,
+        c,
+        s,
+        walls=(lo, hx, hy),
+        gain=cfg.others_gain,
+        speed=cfg.robot.speed,
+        walk_speed=cfg.others_walk_speed,
+        yield_radius=cfg.yield_radius if cfg.others_yield else None,
+    )
+    if fast is not None:
+        w.others_heading = np.arctan2(s, c)
+        return fast
+    pos = w.bodies[:, 1 : 1 + m]
+    err = w.bodies[:, None, 0] + w.others_offset - pos
+    slot = w.leader_vel[:, None, :] + cfg.others_gain * err
+    norm = np.hypot(slot[..., 0], slot[..., 1])
+    slot *= np.minimum(1.0, cfg.robot.speed / np.maximum(norm, 1e-12))[..., None]
     c = np.where(((pos[..., 0] <= lo) & (c < 0)) | ((pos[..., 0] >= hx) & (c > 0)), -c, c)
     s = np.where(((pos[..., 1] <= lo) & (s < 0)) | ((pos[..., 1] >= hy) & (s > 0)), -s, s)
     w.others_heading = np.arctan2(s, c)
@@ -212,8 +248,25 @@ def move_robots(
         w.follower += follower_cmd * robot.dt
         others += others_cmd * robot.dt
         return
+    cmd3 = np.concatenate([follower_cmd[:, None, :], others_cmd], axis=1)
+    if (
+        w.follower.flags.c_contiguous
+        and w.bodies.flags.c_contiguous
+        and w.vel.flags.c_contiguous
+        and jit.move_lagged(
+            w.follower,
+            w.bodies,
+            w.vel,
+            cmd3,
+            dt=robot.dt,
+            substeps=cfg.lag_substeps,
+            tau=robot.velocity_tau,
+            accel_limit=robot.accel_limit,
+        )
+    ):
+        return
     h = robot.dt / cfg.lag_substeps
-    cmd = np.concatenate([follower_cmd[:, None, :], others_cmd], axis=1).reshape(-1, 2)
+    cmd = cmd3.reshape(-1, 2)
     v = w.vel.reshape(-1, 2)
     for _ in range(cfg.lag_substeps):
         v = velocity_loop_step(v, cmd, h, robot.velocity_tau, robot.accel_limit)

@@ -8,7 +8,8 @@ reference velocity is estimated as the runtime's :class:`~swarm.follower.Followe
 does, ``(r1 - r0 + own displacement) / dt`` low-pass filtered with ``velocity_filter_tau``.
 The measurements then become the raw state (:func:`swarm.policy.features.raw_features`), the
 network input (:func:`~swarm.policy.features.encode`) and, with ``shield``, the shield's mask
-(:func:`swarm.policy.shield.shield_masks`).
+(:func:`swarm.policy.shield.shield_masks`, compiled by :mod:`swarm.learn.env.jit` where numba
+is installed).
 """
 
 from __future__ import annotations
@@ -19,9 +20,10 @@ import numpy as np
 
 from swarm.geometry import N_ACTIONS
 from swarm.learn.env.config import EnvConfig, FloatArray, IntArray
+from swarm.learn.env.jit import observe_unit, shield_masks
 from swarm.learn.env.state import WorldState
 from swarm.policy.features import encode, encoded_size, raw_features, state_size
-from swarm.policy.shield import shield_masks, with_mask
+from swarm.policy.shield import with_mask
 
 Rows = slice | IntArray
 """Which episodes: ``slice(None)`` (all) or an index array."""
@@ -162,8 +164,7 @@ class Sensing:
         self.cur_rel[idx] = rel
         self.cur_vis[idx] = vis
         self.cur_vel[idx] = vel
-        raw = raw_features(rel, vis, w.radii[idx], w.offset[idx], vel, cfg.state)
-        self.raw[idx] = raw
+        mask = None
         if cfg.shield:
             robot = cfg.robot
             mask = shield_masks(
@@ -180,6 +181,17 @@ class Sensing:
                 params=cfg.shield_params,
             )
             self.mask[idx] = mask
+        fast = (
+            observe_unit(rel, vis, w.radii[idx], w.offset[idx], vel, cfg.state, mask)
+            if cfg.encoding == "unit"
+            else None
+        )
+        if fast is not None:
+            self.raw[idx], self.obs[idx] = fast
+            return
+        raw = raw_features(rel, vis, w.radii[idx], w.offset[idx], vel, cfg.state)
+        self.raw[idx] = raw
+        if mask is not None:
             self.obs[idx] = with_mask(encode(raw, cfg.encoding), mask)
         else:
             self.obs[idx] = encode(raw, cfg.encoding)
