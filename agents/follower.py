@@ -8,7 +8,7 @@ import time
 
 from swarm.bus import Bus
 from swarm.config import BusConfig, FollowerConfig
-from swarm.follower import FollowerController
+from swarm.follower import FollowerController, reference_filter
 from swarm.launch.roles import run_role
 from swarm.messages import Cmd, Sense
 from swarm.policy.registry import make_policies
@@ -41,6 +41,7 @@ def main(
         keep,
         robot=robot,
         velocity_filter_tau=cfg.velocity_filter_tau,
+        reference_filter=reference_filter(cfg),
         max_clock_skew=bus_cfg.max_clock_skew,
     )
     with Bus(bus_cfg, "follower", cfg.id) as bus:

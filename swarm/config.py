@@ -346,8 +346,20 @@ class FollowerConfig:
         "and estimates are kept until --sense-timeout [s]",
     )
     velocity_filter_tau: float = opt(
-        0.5, "low-pass time constant of the reference-velocity estimate [s]"
+        0.5, "lowpass: time constant of the reference-velocity estimate [s]"
     )
+    reference_filter: str = opt(
+        "kalman",
+        "reference estimate: kalman (constant-velocity Kalman filter of its position and "
+        "velocity) or lowpass (raw vector, low-pass velocity)",
+    )
+    reference_coast: float = opt(
+        0.25,
+        "a sense message that misses the reference: predict it from its last sight for up to "
+        "this long, then lost (0: lost at once) [s]",
+    )
+    reference_noise: float = opt(0.01, "kalman: std of one sensed reference position [m]")
+    reference_accel: float = opt(0.1, "kalman: std of the reference's acceleration [m/s^2]")
 
     def __post_init__(self) -> None:
         if len(self.offset) != 2:
@@ -361,6 +373,16 @@ class FollowerConfig:
         if self.brake_after > self.sense_timeout:
             raise ConfigError("--brake-after must not exceed --sense-timeout")
         _positive(self.velocity_filter_tau, "--velocity-filter-tau")
+        if self.reference_filter not in ("kalman", "lowpass"):
+            raise ConfigError(
+                f"--reference-filter must be kalman or lowpass, got {self.reference_filter!r}"
+            )
+        if not (math.isfinite(self.reference_coast) and self.reference_coast >= 0):
+            raise ConfigError(f"--reference-coast must be >= 0, got {self.reference_coast}")
+        if self.reference_coast > self.sense_timeout:
+            raise ConfigError("--reference-coast must not exceed --sense-timeout")
+        _positive(self.reference_noise, "--reference-noise")
+        _positive(self.reference_accel, "--reference-accel")
         if self.follow == self.id:
             raise ConfigError("--follow must name another robot than --id")
 

@@ -50,6 +50,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from swarm.config import FollowerConfig
+from swarm.control.reference import ReferenceKalman
 from swarm.geometry import action_velocity, from_polar
 from swarm.messages import Sense
 from swarm.policy.base import FloatArray, Observation, Policy, PolicyMode, build_observation
@@ -142,6 +143,8 @@ class _Snapshot:
     radii: FloatArray  # (k,) [m]
     static: np.ndarray  # (k,) bool
     reference_index: int | None
+    reference_seen: float | None = None  # stamp of the reference's last measurement [s]
+    predicted: bool = False  # the reference is predicted: this message missed it
 
 
 class FollowerController:
@@ -154,7 +157,11 @@ class FollowerController:
         keep: policy of the keep mode (the keeping model; default: the reach policy).
         robot: the robot and its control loop: speed, control period, safety distance, radius
             and the velocity loop's time constant (the own-velocity model).
-        velocity_filter_tau: time constant of the reference-velocity low-pass filter [s].
+        velocity_filter_tau: time constant of the reference-velocity low-pass filter [s] (used
+            without ``reference_filter``).
+        reference_filter: a Kalman filter of the reference's position and velocity
+            (:class:`~swarm.control.reference.ReferenceKalman`); None: the raw sensed vector and
+            the low-pass velocity estimate.
         predict_to_now: predict the observation from the sense stamp to ``now``.
         max_clock_skew: a sense message stamped more than this ahead of ``now`` is dropped [s].
     """
@@ -167,6 +174,7 @@ class FollowerController:
         *,
         robot: RobotSpec | None = None,
         velocity_filter_tau: float = 0.5,
+        reference_filter: ReferenceKalman | None = None,
         predict_to_now: bool = True,
         max_clock_skew: float = 0.5,
     ) -> None:
@@ -180,6 +188,7 @@ class FollowerController:
         self.offset = np.asarray(cfg.offset, dtype=np.float64)
         self.robot = robot if robot is not None else RobotSpec()
         self.velocity_filter_tau = velocity_filter_tau
+        self.reference_filter = reference_filter
         self.predict_to_now = predict_to_now
         if not (math.isfinite(max_clock_skew) and max_clock_skew > 0):
             raise ValueError(f"max_clock_skew must be positive, got {max_clock_skew}")
@@ -201,6 +210,8 @@ class FollowerController:
         """Forget everything (sense, estimates, mode); the policies are reset too."""
         self._latest = None
         self._ref_velocity = None
+        if self.reference_filter is not None:
+            self.reference_filter.reset()
         self.mode = "lost"
         self.model.reset()
         for policy in self.policies.values():
@@ -230,7 +241,12 @@ class FollowerController:
             self.counters["stale"] += 1
             return False
         snap = self._snapshot(sense, now)
-        self._update_reference_velocity(prev, snap)
+        if snap.reference is None:
+            snap = self._coast(prev, snap)
+        if self.reference_filter is not None:
+            snap = self._filter_reference(prev, snap, self.reference_filter)
+        else:
+            self._update_reference_velocity(prev, snap)
         self._latest = snap
         self.counters["accepted"] += 1
         return True
@@ -259,11 +275,73 @@ class FollowerController:
             radii=np.array(radii, dtype=np.float64),
             static=np.array(static, dtype=bool),
             reference_index=ref_index,
+            reference_seen=sense.stamp if reference is not None else None,
         )
+
+    def _coast(self, prev: _Snapshot | None, snap: _Snapshot) -> _Snapshot:
+        """A message that misses the reference: the reference predicted from its last sight
+        (``reference_coast`` at most ago) by the velocity estimate, added as a body; else the
+        message as it is (lost)."""
+        if prev is None or prev.reference is None or prev.reference_seen is None:
+            return snap
+        if snap.stamp - prev.reference_seen > self.cfg.reference_coast:
+            return snap
+        kf = self.reference_filter
+        if kf is not None and kf.started:
+            own = self.model.displacement(snap.stamp)
+            px, py = kf.predict(snap.stamp)
+            reference = np.array([px - own[0], py - own[1]])
+        else:
+            own = self.model.displacement(snap.stamp) - self.model.displacement(prev.stamp)
+            reference = prev.reference + self.reference_velocity * (snap.stamp - prev.stamp) - own
+        radius = (
+            float(prev.radii[prev.reference_index])
+            if prev.reference_index is not None
+            else self.robot.radius
+        )
+        return dataclasses.replace(
+            snap,
+            reference=reference,
+            bodies=np.vstack([snap.bodies, reference[None, :]]),
+            radii=np.append(snap.radii, radius),
+            static=np.append(snap.static, False),
+            reference_index=len(snap.bodies),
+            reference_seen=prev.reference_seen,
+            predicted=True,
+        )
+
+    def _filter_reference(
+        self, prev: _Snapshot | None, snap: _Snapshot, kf: ReferenceKalman
+    ) -> _Snapshot:
+        """The snapshot with its reference vector filtered (also as a body); the velocity
+        estimate from the same filter. A gap longer than ``sense_timeout`` or a message without
+        the reference restarts the filter."""
+        if snap.reference is None:
+            kf.reset()
+            self._ref_velocity = None
+            return snap
+        if snap.predicted:  # nothing measured: the estimate stands
+            return snap
+        if prev is None or snap.stamp - prev.stamp > self.cfg.sense_timeout:
+            kf.reset()
+        first = not kf.started
+        own = self.model.displacement(snap.stamp)
+        px, py, vx, vy = kf.update(
+            snap.stamp, snap.reference[0] + own[0], snap.reference[1] + own[1]
+        )
+        self._ref_velocity = None if first else np.array([vx, vy])
+        reference = np.array([px - own[0], py - own[1]])
+        bodies = snap.bodies
+        if snap.reference_index is not None:
+            bodies = bodies.copy()
+            bodies[snap.reference_index] = reference
+        return dataclasses.replace(snap, reference=reference, bodies=bodies)
 
     def _update_reference_velocity(self, prev: _Snapshot | None, snap: _Snapshot) -> None:
         if snap.reference is None:
             self._ref_velocity = None
+            return
+        if snap.predicted:  # nothing measured: the estimate stands
             return
         if prev is None or prev.reference is None:
             return
@@ -379,3 +457,10 @@ class FollowerController:
         vx, vy = action_velocity(action, self.robot.speed)
         self.model.command(now, (vx, vy))
         return Decision(vx, vy, action, mode, distance, stamp)
+
+
+def reference_filter(cfg: FollowerConfig) -> ReferenceKalman | None:
+    """The reference estimate ``cfg`` asks for: its Kalman filter, or None for ``lowpass``."""
+    if cfg.reference_filter == "lowpass":
+        return None
+    return ReferenceKalman(cfg.reference_noise, cfg.reference_accel)

@@ -15,7 +15,12 @@ import numpy as np
 import pytest
 
 from swarm.config import ConfigError, FollowerConfig
-from swarm.follower import Decision, FirstOrderVelocityModel, FollowerController
+from swarm.follower import (
+    Decision,
+    FirstOrderVelocityModel,
+    FollowerController,
+    reference_filter,
+)
 from swarm.geometry import bearing_distance
 from swarm.messages import Sense, SenseEntry, entry
 from swarm.policy.base import Observation
@@ -224,7 +229,7 @@ def test_head_on_safety_filter_alone_prevents_collision(offset_y: float) -> None
 
 
 def test_lost_reference_gives_zero_velocity() -> None:
-    ctl = controller()
+    ctl = controller(reference_coast=0.0)  # a message without the reference: lost at once
     ctl.observe(sense(T0, [leader_at(0.5, 0.5)]), T0)
     assert ctl.decide(T0).mode == "reach"
     other = entry("f2", 0.0, 0.4)
@@ -233,6 +238,76 @@ def test_lost_reference_gives_zero_velocity() -> None:
     assert (d.vx, d.vy, d.action, d.mode, d.target_distance) == (0.0, 0.0, None, "lost", None)
     assert d.source_stamp == T0 + DT
     assert ctl.counters["lost_ticks"] == 1
+
+
+@pytest.mark.parametrize("kalman", [False, True])
+def test_a_message_that_misses_the_reference_coasts_then_is_lost(kalman: bool) -> None:
+    """The reference predicted from its last sight by its velocity (the other bodies as
+    sensed), for up to ``reference_coast``; then lost."""
+    args: dict[str, object] = dict(id="f1", offset=(0.0, -0.3), follow="leader")
+    cfg = FollowerConfig(reference_coast=0.25, **args)  # type: ignore[arg-type]
+    policy = Recorder()
+    kf = reference_filter(cfg) if kalman else None
+    ctl = FollowerController(cfg, policy, reference_filter=kf, predict_to_now=False)
+    v = np.array([0.08, 0.0])
+    # The leader 0.5 m ahead moving at v; the recorder drives +x at 0.12 m/s.
+    me, leader = np.zeros(2), np.array([0.5, 0.0])
+    for k in range(40):
+        t = T0 + k * DT
+        ctl.observe(sense(t, [leader_at(*(leader - me))]), t)
+        d = ctl.decide(t)
+        me, leader = me + ctl.own_velocity(t) * DT, leader + v * DT
+    other = entry("f2", math.pi / 2, 0.4)
+    for k in range(40, 44):  # 0.2 s of messages without the leader
+        t = T0 + k * DT
+        assert ctl.observe(sense(t, [other]), t)
+        d = ctl.decide(t)
+        assert d.mode != "lost" and d.action == 0, k
+        obs = policy.seen[-1]
+        assert np.linalg.norm(obs.reference - (leader - me)) < 0.01, k  # predicted
+        assert len(obs.obstacles) == 2  # f2 as sensed, and the predicted leader
+        me, leader = me + ctl.own_velocity(t) * DT, leader + v * DT
+    t = T0 + 46 * DT  # 0.35 s since the last sight
+    ctl.observe(sense(t, [other]), t)
+    d = ctl.decide(t)
+    assert d.mode == "lost" and (d.vx, d.vy) == (0.0, 0.0)
+
+
+def test_the_kalman_estimate_is_closer_than_the_raw_sensing_under_noise() -> None:
+    """A leader on a circle sensed with 2 cm of noise: the filtered reference vector is within
+    about half the raw error and its velocity within 2 cm/s of the truth."""
+    cfg = FollowerConfig(id="f1", offset=(0.0, -0.3), follow="leader")
+    rng = np.random.default_rng(0)
+    ctl = FollowerController(cfg, Recorder(), reference_filter=reference_filter(cfg))
+    raw_err, kf_err, v_err = [], [], []
+    me = np.zeros(2)
+    for k in range(400):
+        t = T0 + k * DT
+        a = 0.16 * k * DT  # 0.08 m/s on a circle of radius 0.5 m
+        leader = np.array([0.5 * math.cos(a), 0.5 * math.sin(a)]) + np.array([1.0, 0.0])
+        truth = leader - me
+        noisy = truth + rng.normal(0.0, 0.02, 2)
+        ctl.observe(sense(t, [leader_at(*noisy)]), t)
+        ctl.decide(t)
+        me = me + ctl.own_velocity(t) * DT
+        if k > 100:
+            est = ctl._latest.reference  # type: ignore[union-attr]
+            raw_err.append(np.linalg.norm(noisy - truth))
+            kf_err.append(np.linalg.norm(est - truth))
+            lv = 0.08 * np.array([-math.sin(a), math.cos(a)])
+            v_err.append(np.linalg.norm(ctl.reference_velocity - lv))
+    assert np.mean(kf_err) < 0.5 * np.mean(raw_err)
+    assert np.mean(v_err) < 0.02
+
+
+def test_bad_reference_filter_options_are_refused() -> None:
+    with pytest.raises(ConfigError, match="--reference-filter"):
+        FollowerConfig(reference_filter="median")
+    with pytest.raises(ConfigError, match="--reference-coast"):
+        FollowerConfig(reference_coast=0.6, sense_timeout=0.5)
+    with pytest.raises(ConfigError, match="--reference-noise"):
+        FollowerConfig(reference_noise=0.0)
+    assert reference_filter(FollowerConfig(reference_filter="lowpass")) is None
 
 
 def test_no_sense_at_all_is_lost() -> None:
@@ -281,7 +356,7 @@ def test_brake_after_must_not_exceed_the_sense_timeout() -> None:
 
 def test_hysteresis_and_resume_in_reaching_after_lost() -> None:
     policy = Recorder()
-    ctl = controller(policy, offset=(0.0, -0.3), reach_in=0.05, reach_out=0.15)
+    ctl = controller(policy, offset=(0.0, -0.3), reach_in=0.05, reach_out=0.15, reference_coast=0.0)
     modes = []
     # target distance = |leader + offset| with the leader at (x, 0.3): target at (x, 0)
     for k, x in enumerate([0.06, 0.049, 0.1, 0.149, 0.151, 0.1, 0.049]):
