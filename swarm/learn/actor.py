@@ -1,6 +1,6 @@
 """An Ape-X actor: its own vector env, its own exploration rate, prioritized n-step experience.
 
-Runs the network with numpy alone (:func:`swarm.policy.dqn.mlp_forward`, the followers' own
+Runs the network with numpy alone (:func:`swarm.policy.dqn.layers_forward`, the followers' own
 inference), so an actor process, and a cluster node that runs only actors, needs no torch
 (checked by import-linter). After Horgan et al., *Distributed Prioritized Experience Replay*
 (2018): actor i of N explores with its own epsilon, eps_i = 0.4^(1 + 7 i / (N - 1)) (or the
@@ -22,7 +22,7 @@ from swarm.geometry import N_ACTIONS
 from swarm.learn.config import PAPER_PRESET
 from swarm.learn.env import FormationEnv
 from swarm.learn.replay import NStepAccumulator
-from swarm.policy.dqn import mlp_forward
+from swarm.policy.dqn import Layers, layers_forward, mlp_layers
 from swarm.policy.shield import mask_of_obs, masked_argmax
 
 Arrays = dict[str, NDArray[Any]]
@@ -59,11 +59,13 @@ class Actor:
         self.cfg = cfg
         self.rng = np.random.default_rng(seed)
         self.params: Arrays | None = None
+        self._layers: Layers = []
         self.params_version = -1
         self.env_steps = 0
         self.episodes = 0
         self._episodes_per_env = np.zeros(env.cfg.n_envs, dtype=np.int64)
         self._obs, _ = env.reset(seed=seed)
+        self._q_obs: NDArray[np.float32] | None = None  # Q(self._obs) under self.params
         self._nstep = NStepAccumulator(env.cfg.n_envs, cfg.n_step, cfg.gamma)
         self._pending: list[Arrays] = []
         self._pending_n = 0
@@ -90,6 +92,8 @@ class Actor:
         """Act with ``params`` from now on (the learner's version ``version``)."""
         self.params = params
         self.params_version = version
+        self._layers = mlp_layers(params)
+        self._q_obs = None  # computed with the previous parameters
 
     def epsilon(self) -> NDArray[np.float64]:
         """Current exploration rate of each env, shape (n_envs,)."""
@@ -103,7 +107,7 @@ class Actor:
 
     def _q(self, obs: NDArray[np.float32]) -> NDArray[np.float32]:
         assert self.params is not None
-        return mlp_forward(self.params, obs)
+        return layers_forward(self._layers, obs)
 
     def act(self, obs: NDArray[np.float32]) -> NDArray[np.int64]:
         """Epsilon-greedy actions for a batch of observations.
@@ -111,34 +115,56 @@ class Actor:
         With the env's shield both the random and the greedy action are among the safe ones
         (uniform among them; the masked argmax).
         """
+        return self._act(obs, None if self.params is None else self._q(obs))
+
+    def _act(self, obs: NDArray[np.float32], q: NDArray[np.float32] | None) -> NDArray[np.int64]:
+        """:meth:`act` with the Q-values ``q`` of ``obs`` given (None: no parameters yet)."""
         n = len(obs)
         if self.env.cfg.shield:
             mask = mask_of_obs(obs)
             random = np.argmax(np.where(mask, self.rng.random((n, 8)), -1.0), axis=-1)
         else:
             random = self.rng.integers(0, 8, n)
-        if self.params is None:
+        if q is None:
             return random
-        q = self._q(obs)
         greedy = masked_argmax(q, mask) if self.env.cfg.shield else np.argmax(q, axis=-1)
         explore = self.rng.random(n) < self.epsilon()
         return np.where(explore, random, greedy)
 
     def step(self) -> None:
-        """One step of every env; completed n-step transitions join the pending batch."""
-        actions = self.act(self._obs)
+        """One step of every env; completed n-step transitions join the pending batch.
+
+        Each observation's Q-values are computed once: for acting on it, and carried with it
+        through the n-step accumulator (8 more columns, NaN before any parameters) for the
+        initial priorities, so a transition costs one forward pass, not three."""
+        q = None
+        if self.params is not None:
+            q = self._q_obs if self._q_obs is not None else self._q(self._obs)
+        actions = self._act(self._obs, q)
         next_obs, reward, terminated, truncated, info = self.env.step(actions)
         true_next = next_obs.copy()
         done = terminated | truncated
+        q_next = None if self.params is None else self._q(next_obs)
+        self._q_obs = q_next
+        q_true = None if q_next is None else q_next.copy()
         if done.any():
             true_next[done] = info["final_obs"][done]
+            if q_true is not None:
+                q_true[done] = self._q(true_next[done])
             self._episodes_per_env += done
             self.episodes += int(done.sum())
             if self.env.cfg.task == "reach":
                 self._recent.extend(bool(s) for s in info["success"][done])
             else:
                 self._recent.extend(not bool(c) for c in info["collision"][done])
-        out = self._nstep.push(self._obs, actions, reward, true_next, terminated, truncated)
+        out = self._nstep.push(
+            _with_q(self._obs, q),
+            actions,
+            reward,
+            _with_q(true_next, q_true),
+            terminated,
+            truncated,
+        )
         if out is not None and len(out["obs"]):
             self._pending.append(out)
             self._pending_n += len(out["obs"])
@@ -147,11 +173,18 @@ class Actor:
 
     def priorities(self, t: Arrays) -> NDArray[np.float32]:
         """Initial priorities |TD error| from the local network (1 before any parameters)."""
+        if self.params is None:
+            return np.ones(len(t["obs"]), dtype=np.float32)
+        return self._priorities(t, self._q(t["obs"]), self._q(t["next_obs"]))
+
+    def _priorities(
+        self, t: Arrays, q: NDArray[np.float32], q_next: NDArray[np.float32]
+    ) -> NDArray[np.float32]:
+        """|TD errors| of transitions ``t`` from the Q-values of their observations ``q`` and
+        next observations ``q_next`` (n, 8); 1 before any parameters."""
         n = len(t["obs"])
         if self.params is None:
             return np.ones(n, dtype=np.float32)
-        q = self._q(t["obs"])
-        q_next = self._q(t["next_obs"])
         if self.env.cfg.shield:
             best = masked_argmax(q_next, mask_of_obs(t["next_obs"]))
         else:
@@ -169,10 +202,24 @@ class Actor:
         rest = {k: v[take:] for k, v in merged.items()}
         self._pending = [rest] if len(rest["obs"]) else []
         self._pending_n = len(rest["obs"])
-        batch["priority"] = self.priorities(batch)
+        d = self.env.observation_size
+        q, q_next = batch["obs"][:, d:], batch["next_obs"][:, d:]
+        batch["obs"] = np.ascontiguousarray(batch["obs"][:, :d])
+        batch["next_obs"] = np.ascontiguousarray(batch["next_obs"][:, :d])
+        known = np.isfinite(q).all(axis=1) & np.isfinite(q_next).all(axis=1)
+        if self.params is None or known.all():
+            batch["priority"] = self._priorities(batch, q, q_next)
+        else:  # the first batch after the parameters came: some steps were taken without
+            batch["priority"] = self.priorities(batch)
         return batch
 
     @property
     def success_rate(self) -> float:
         """Share of recent episodes that succeeded (reach) or ended without collision (keep)."""
         return float(np.mean(self._recent)) if self._recent else 0.0
+
+
+def _with_q(obs: NDArray[np.float32], q: NDArray[np.float32] | None) -> NDArray[np.float32]:
+    """Observations with their Q-values as 8 more columns (NaN when there are none)."""
+    extra = np.full((len(obs), N_ACTIONS), np.nan, dtype=np.float32) if q is None else q
+    return np.concatenate([obs, extra.astype(np.float32, copy=False)], axis=1)

@@ -59,7 +59,8 @@ def mlp_layers(params: Mapping[str, NDArray[Any]]) -> Layers:
     return layers
 
 
-def _forward(layers: Layers, x: NDArray[Any]) -> F32:
+def layers_forward(layers: Layers, x: NDArray[Any]) -> F32:
+    """Q-values of the network of :func:`mlp_layers` ``layers`` for inputs ``x`` (..., d)."""
     h = np.asarray(x, dtype=np.float32)
     last = len(layers) - 1
     for i, (w, b) in enumerate(layers):
@@ -75,7 +76,7 @@ def mlp_forward(params: Mapping[str, NDArray[Any]], x: ArrayLike) -> F32:
 
     Linear-ReLU-...-Linear in float32, the layer order of the ``fc{i}`` names.
     """
-    return _forward(mlp_layers(params), np.asarray(x))
+    return layers_forward(mlp_layers(params), np.asarray(x))
 
 
 class DQNPolicy:
@@ -148,7 +149,7 @@ class DQNPolicy:
 
     def q_values(self, obs: Observation) -> F32:
         """Q-values of the 8 actions in ``obs``, shape (8,)."""
-        return _forward(self._layers, self.features(obs))
+        return layers_forward(self._layers, self.features(obs))
 
     def act(self, obs: Observation) -> int:
         """Greedy action 0..7 (heading ``index * pi/4``); with a shield the best safe one."""
@@ -156,7 +157,7 @@ class DQNPolicy:
             return int(np.argmax(self.q_values(obs)))
         mask = self.safe_actions(obs)
         x = with_mask(encode(features_of(obs, self.state), self.encoding), mask)
-        return int(masked_argmax(_forward(self._layers, x), mask))
+        return int(masked_argmax(layers_forward(self._layers, x), mask))
 
     def reset(self) -> None:
         """Nothing to forget: the policy is stateless."""

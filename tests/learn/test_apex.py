@@ -271,3 +271,24 @@ def test_paper_preset() -> None:
     paper = with_preset(TrainConfig(preset="paper", shield=True, augment=True, encoding="unit"))
     assert not paper.shield and not paper.augment  # the paper had neither
     assert paper.encoding == "polar"  # its 8-number state: bearing and distance of 4 vectors
+
+
+def test_priorities_from_the_carried_q_values_are_those_of_a_forward_pass() -> None:
+    """The actor computes each observation's Q-values once and carries them with the
+    transition: the initial priorities equal a fresh forward pass over the batch, and the
+    batch holds plain observations."""
+    from swarm.learn.numpy_mlp import init_params
+
+    env = make_env(TrainConfig(n_envs=64), 64, seed=4)
+    actor = Actor(env, ActorConfig(batch_transitions=512), seed=4)
+    first = actor.collect()  # no parameters: priority 1
+    assert np.all(first["priority"] == 1.0)
+    actor.set_params(init_params(env.observation_size, (64, 64), 8, seed=1), 1)
+    mixed = actor.collect()  # holds steps taken before the parameters came
+    assert mixed["obs"].shape == (512, env.observation_size)
+    np.testing.assert_allclose(mixed["priority"], actor.priorities(mixed), rtol=1e-5, atol=1e-6)
+    for _ in range(3):
+        batch = actor.collect()
+        assert batch["obs"].shape[1] == env.observation_size == batch["next_obs"].shape[1]
+        assert np.isfinite(batch["obs"]).all()
+        np.testing.assert_allclose(batch["priority"], actor.priorities(batch), rtol=1e-5, atol=1e-6)
