@@ -86,8 +86,16 @@ def build_parser() -> argparse.ArgumentParser:
     )
     train.add_argument(
         "--restart",
-        default="no",
-        help="no, or on-failure: restart a dead actor, and a dead learner from its checkpoint",
+        default=None,
+        help="no, or on-failure: restart a dead actor, and a dead learner from its checkpoint "
+        "(default: no; on-failure with --cluster, by Ray)",
+    )
+    train.add_argument(
+        "--cluster",
+        default="",
+        help="place the learner and actors with Ray: ray (a local Ray instance), ray:auto or "
+        "ray:HOST:PORT (join a cluster this machine is a node of), ray://HOST:PORT (Ray client); "
+        "default: processes of this machine",
     )
     add_arguments(train, TrainConfig)
     add_arguments(train, RobotSpec, "robot-")
@@ -263,6 +271,7 @@ def _bench_kinds() -> dict[str, tuple[type, str]]:
     from swarm import bench
     from swarm.bench_bridge import BridgeBenchConfig
     from swarm.bench_security import SecurityBenchConfig
+    from swarm.bench_train_scale import TrainScaleBenchConfig
     from swarm.tracking.bench import TrackerBenchConfig
 
     return {
@@ -285,6 +294,10 @@ def _bench_kinds() -> dict[str, tuple[type, str]]:
             SecurityBenchConfig,
             "latency and formation error plain vs mutual TLS + ACL; fuzzed runs",
         ),
+        "train-scale": (
+            TrainScaleBenchConfig,
+            "training with 1, 2, 4 actors (here or on namespace hosts): rates, time to success",
+        ),
     }
 
 
@@ -295,7 +308,7 @@ def _add_bench_parsers(sub: Any) -> None:
     for name, (cls, text) in _bench_kinds().items():
         b = kinds.add_parser(name, help=text)
         add_arguments(b, cls)
-        if name in ("formation", "scale", "tracker", "bridge", "security"):
+        if name in ("formation", "scale", "tracker", "bridge", "security", "train-scale"):
             what = "report" if name == "tracker" else "summary"
             b.add_argument("--json", action="store_true", help=f"print the {what} as JSON")
 
@@ -423,6 +436,7 @@ def _agent_fast(name: str, rest: list[str]) -> int:
 
 
 def _train(ns: argparse.Namespace) -> int:
+    from swarm.launch.ray_cluster import parse_cluster
     from swarm.launch.restart import RestartPolicy
     from swarm.launch.train import run_train
     from swarm.learn.config import upgrade_train_section
@@ -435,14 +449,21 @@ def _train(ns: argparse.Namespace) -> int:
     data = {k: v for k, v in data.items() if k not in ("resume", "robot")}
     cfg = from_args(TrainConfig, ns, base=from_mapping(TrainConfig, data, "--config"))
     robot = from_args(RobotSpec, ns, "robot-", base=from_mapping(RobotSpec, robot_data, "--config"))
-    RestartPolicy(ns.restart)  # a bad --restart: one line, before anything starts
+    spec = parse_cluster(ns.cluster)  # a bad --cluster: one line, before anything starts
+    restart = ns.restart or ("on-failure" if spec.engine else "no")
+    RestartPolicy(restart)  # a bad --restart: one line, before anything starts
+    if spec.engine:  # the learner's node checks its own device; Ray says whether it has a GPU
+        from swarm.launch.ray_cluster import import_ray, run_ray_train
+
+        import_ray()  # no Ray: one line naming the extra, before anything starts
+        return run_ray_train(
+            cfg, robot, ns.listen, install_stop_flag(), None, spec, restart, ns.secure
+        )
     if cfg.device != "cpu":  # no such GPU: one line, before anything starts
         from swarm.learn.ddqn import check_device
 
         check_device(cfg.device)
-    return run_train(
-        cfg, robot, ns.listen, install_stop_flag(), restart=ns.restart, secure=ns.secure
-    )
+    return run_train(cfg, robot, ns.listen, install_stop_flag(), restart=restart, secure=ns.secure)
 
 
 def _eval(ns: argparse.Namespace) -> int:
@@ -564,6 +585,13 @@ def _bench(ns: argparse.Namespace) -> int:
         summary = run_security_bench(cfg, install_stop_flag())
         print(json.dumps(summary, indent=2) if ns.json else security_table(summary))
         return 0
+    if ns.bench == "train-scale":
+        from swarm.bench_train_scale import run_train_scale_bench, train_scale_table
+        from swarm.runtime.shutdown import install_stop_flag
+
+        data = run_train_scale_bench(cfg, install_stop_flag())
+        print(json.dumps(data, indent=2) if ns.json else train_scale_table(data))
+        return 0 if all(r["ok"] and r["exit_code"] == 0 for r in data["runs"]) else 1
     if isinstance(cfg, bench.FormationBenchConfig | bench.ScaleBenchConfig):
         from swarm.runtime.shutdown import install_stop_flag
 

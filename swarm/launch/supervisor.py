@@ -52,6 +52,7 @@ class _Child:
     log: IO[bytes] | None
     argv: tuple[str, ...]
     env: dict[str, str] | None
+    own_group: bool = True
     signal_sent: str = "none"
     unexpected: bool = False
     restarts: int = 0
@@ -71,15 +72,28 @@ class Supervisor:
         """``{"<role>/<id>": pid}`` of every process started."""
         return {name: c.proc.pid for name, c in self._children.items()}
 
-    def start(self, name: str, argv: Sequence[str], env: dict[str, str] | None = None) -> int:
-        """Spawn ``argv`` as process ``name`` (fork+exec, new process group); return its pid."""
+    def start(
+        self,
+        name: str,
+        argv: Sequence[str],
+        env: dict[str, str] | None = None,
+        append: bool = False,
+        own_group: bool = True,
+    ) -> int:
+        """Spawn ``argv`` as process ``name`` (fork+exec, new process group); return its pid.
+
+        ``append``: add to the process's log instead of starting it afresh (a process that an
+        earlier supervisor ran, e.g. before a Ray restart). ``own_group=False``: the process
+        stays in this one's session and process group, and signals go to it alone (a Ray worker's
+        child, which Ray ends with its worker's group when the worker dies)."""
         if name in self._children:
             raise ValueError(f"process {name} already started")
         log: IO[bytes] | None = None
         if self._log_dir is not None:
-            log = open(self._log_dir / f"{name.replace('/', '_')}.log", "wb")  # noqa: SIM115
-        proc = _spawn(argv, log, env)
-        self._children[name] = _Child(name, proc, log, tuple(argv), env)
+            path = self._log_dir / f"{name.replace('/', '_')}.log"
+            log = open(path, "ab" if append else "wb")  # noqa: SIM115
+        proc = _spawn(argv, log, env, own_group)
+        self._children[name] = _Child(name, proc, log, tuple(argv), env, own_group)
         return proc.pid
 
     def restart(self, name: str, extra: Sequence[str] = ()) -> int:
@@ -96,7 +110,7 @@ class Supervisor:
         if c.log is not None:
             c.log.write(f"\n--- restarted by the supervisor ({c.restarts + 1}) ---\n".encode())
             c.log.flush()
-        c.proc = _spawn((*c.argv, *extra), c.log, c.env)
+        c.proc = _spawn((*c.argv, *extra), c.log, c.env, c.own_group)
         c.restarts += 1
         c.unexpected = False
         c.signal_sent = "none"
@@ -104,7 +118,7 @@ class Supervisor:
 
     def signal(self, name: str, sig: signal.Signals) -> None:
         """Send ``sig`` to process ``name``'s group (fault injection; no escalation)."""
-        _signal_group(self._children[name].proc.pid, sig)
+        _signal(self._children[name], sig)
 
     def cpu_seconds(self) -> dict[str, float]:
         """CPU time (user + system) [s] used so far by each running child (Linux /proc)."""
@@ -156,7 +170,7 @@ class Supervisor:
                 break
             for c in running:
                 c.signal_sent = sig.name
-                _signal_group(c.proc.pid, sig)
+                _signal(c, sig)
             deadline = time.monotonic() + timeout
             while time.monotonic() < deadline and any(c.proc.poll() is None for c in running):
                 time.sleep(0.02)
@@ -170,19 +184,24 @@ class Supervisor:
 
 
 def _spawn(
-    argv: Sequence[str], log: IO[bytes] | None, env: dict[str, str] | None
+    argv: Sequence[str], log: IO[bytes] | None, env: dict[str, str] | None, own_group: bool = True
 ) -> subprocess.Popen[bytes]:
-    """Fork+exec ``argv`` in a new session and process group, output into ``log``."""
+    """Fork+exec ``argv`` (in a new session and process group with ``own_group``), output into
+    ``log``."""
     return subprocess.Popen(
         list(argv),
         stdin=subprocess.DEVNULL,
         stdout=log if log is not None else subprocess.DEVNULL,
         stderr=subprocess.STDOUT if log is not None else subprocess.DEVNULL,
-        start_new_session=True,
+        start_new_session=own_group,
         env=env,
     )
 
 
-def _signal_group(pid: int, sig: signal.Signals) -> None:
+def _signal(c: _Child, sig: signal.Signals) -> None:
+    """Send ``sig`` to child ``c``'s process group, or to it alone when it has none of its own."""
     with contextlib.suppress(ProcessLookupError):
-        os.killpg(pid, sig)
+        if c.own_group:
+            os.killpg(c.proc.pid, sig)
+        else:
+            os.kill(c.proc.pid, sig)

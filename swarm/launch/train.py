@@ -13,10 +13,11 @@ import math
 import sys
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
 from typing import Any, TextIO
 
+from swarm.bus import Bus
 from swarm.launch.local import (
     Wrap,
     as_is,
@@ -34,6 +35,21 @@ from swarm.messages import Status
 from swarm.robot import RobotSpec
 
 
+def train_roles(
+    cfg: TrainConfig, robot: RobotSpec | None = None
+) -> list[tuple[str, str, dict[str, Any]]]:
+    """The learner and the actors of a training run: ``(process name, role, config sections)``,
+    in start order (pure). Every launcher builds its processes from this list."""
+    spec = robot if robot is not None else RobotSpec()
+    roles: list[tuple[str, str, dict[str, Any]]] = [
+        (f"learner/{cfg.run}", "learner", {"robot": spec, "train": cfg})
+    ]
+    for i in range(cfg.actors):
+        slot = ActorSlot(index=i)
+        roles.append((f"actor/{slot.id}", "actor", {"robot": spec, "train": cfg, "slot": slot}))
+    return roles
+
+
 def plan_train(
     cfg: TrainConfig,
     listen: str,
@@ -46,15 +62,8 @@ def plan_train(
     ``secure``: a profile directory (the run on TLS, each process with its certificate).
     """
     router, client = run_buses(listen, fleet, secure)
-    spec = robot if robot is not None else RobotSpec()
-    procs = [
-        ("router/router", role_argv("router", router, {})),
-        (f"learner/{cfg.run}", role_argv("learner", client, {"robot": spec, "train": cfg})),
-    ]
-    for i in range(cfg.actors):
-        slot = ActorSlot(index=i)
-        sections = {"robot": spec, "train": cfg, "slot": slot}
-        procs.append((f"actor/{slot.id}", role_argv("actor", client, sections)))
+    procs = [("router/router", role_argv("router", router, {}))]
+    procs += [(name, role_argv(role, client, sec)) for name, role, sec in train_roles(cfg, robot)]
     return procs
 
 
@@ -99,6 +108,73 @@ def train_failure_summary(
     }
 
 
+class TrainProgress:
+    """The learner's last counters, and the progress line on the console: every 1 s on a
+    terminal (rewritten in place), every 10 s otherwise."""
+
+    def __init__(self, cfg: TrainConfig, console: TextIO) -> None:
+        self.cfg = cfg
+        self.console = console
+        self.last: dict[str, float] = {}
+        """The learner's last reported counters."""
+        self._tty = console.isatty()
+        self._next = time.monotonic() + 2.0
+
+    def feed(self, statuses: Iterable[tuple[str, Status]]) -> None:
+        """Take the learner's status messages received since the last call."""
+        for _, st in statuses:
+            self.last = dict(st.counters)
+
+    def tick(self, now: float) -> None:
+        """Print the progress line if it is due (``now``: monotonic time [s])."""
+        if now >= self._next and self.last:
+            self._next += 1.0 if self._tty else 10.0
+            line = progress_line(self.last, self.cfg)
+            self.console.write(("\r\x1b[K" + line) if self._tty else line + "\n")
+            self.console.flush()
+
+
+def open_router(
+    sup: Supervisor,
+    argv: Sequence[str],
+    listen: str,
+    stop: threading.Event,
+    secure: str = "",
+    env: dict[str, str] | None = None,
+) -> Bus | None:
+    """Start the run's router (process ``router/router``, command line ``argv``) under ``sup``
+    and open the launcher's own session on it; None when it did not come up (10 s at most)."""
+    sup.start("router/router", argv, env=env)
+    return join_router(run_buses(listen, "default", secure)[1], sup, stop)
+
+
+def finish_train(
+    cfg: TrainConfig,
+    exits: list[Exit],
+    last: dict[str, float],
+    started: float,
+    console: TextIO,
+) -> None:
+    """End a run's report: ``summary.json`` from the launcher's account when the learner wrote
+    none after ``started`` (wall-clock time [s]), the restarts of each process added to it, and
+    the closing line on ``console``."""
+    out = Path(cfg.out_dir)
+    summary = out / "summary.json"
+    if not summary.exists() or summary.stat().st_mtime < started:
+        # The learner did not write it (it died): the supervisor's account, whatever happened.
+        write_json(summary, train_failure_summary(cfg, exits, last, out))
+    restarted = {e.name: e.restarts for e in exits if e.restarts}
+    if restarted:
+        data = json.loads(summary.read_text())
+        write_json(summary, data | {"restarts": restarted})
+    model = out / "model.safetensors"
+    print(
+        f"\nswarm train: {'model ' + str(model) if model.exists() else 'no model yet'}; "
+        f"summary in {out / 'summary.json'}",
+        file=console,
+    )
+
+
 def run_train(
     cfg: TrainConfig,
     robot: RobotSpec | None = None,
@@ -134,30 +210,26 @@ def run_train(
     sup = Supervisor(out / "logs")
     started = time.time()
     env = child_env()
-    sup.start(procs[0][0], wrap(*procs[0]), env=env)
-    bus = join_router(run_buses(listen, "default", secure)[1], sup, stop)
+    bus = open_router(sup, wrap(*procs[0]), listen, stop, secure, env)
     if bus is None:
         sup.stop()
         print(f"swarm train: error: router did not start: see {out / 'logs'}", file=console)
         return 1
     learner_name = procs[1][0]
     result = 1
+    progress = TrainProgress(cfg, console)
     with bus:
         statuses = bus.subscribe(bus.keys.status("learner", cfg.run), Status, capacity=16)
         for name, argv in procs[1:]:
             sup.start(name, wrap(name, argv), env=env)
         write_json(out / "processes.json", sup.pids)
-        tty = console.isatty()
-        last: dict[str, float] = {}
-        next_line = time.monotonic() + 2.0
         t0 = time.monotonic()
         while not stop.is_set():
             time.sleep(0.2)
             now = time.monotonic()
             if on_tick is not None:
                 on_tick(now - t0, sup)
-            for _, st in statuses.drain():
-                last = dict(st.counters)
+            progress.feed(statuses.drain())
             for name in restarter.due(now):
                 resume = name == learner_name and (out / "checkpoint.pt").exists()
                 pid = sup.restart(name, extra=("--resume", "true") if resume else ())
@@ -184,28 +256,11 @@ def run_train(
                     stop.set()
                 else:
                     print(f"\nswarm train: {name} died (exit {rc}); training goes on", file=console)
-            if time.monotonic() >= next_line and last:
-                next_line += 1.0 if tty else 10.0
-                line = progress_line(last, cfg)
-                console.write(("\r\x1b[K" + line) if tty else line + "\n")
-                console.flush()
+            progress.tick(time.monotonic())
         exits = sup.stop([n for n, _ in reversed(procs[1:])])
     sup.stop([procs[0][0]])
     learner_exit = next(e for e in exits if e.name == learner_name)
     if learner_exit.unexpected is False and learner_exit.returncode == 0:
         result = 0  # stopped by Ctrl-C: the learner still exported and checkpointed
-    summary = out / "summary.json"
-    if not summary.exists() or summary.stat().st_mtime < started:
-        # The learner did not write it (it died): the supervisor's account, whatever happened.
-        write_json(summary, train_failure_summary(cfg, exits, last, out))
-    restarted = {e.name: e.restarts for e in exits if e.restarts}
-    if restarted:
-        data = json.loads(summary.read_text())
-        write_json(summary, data | {"restarts": restarted})
-    model = out / "model.safetensors"
-    print(
-        f"\nswarm train: {'model ' + str(model) if model.exists() else 'no model yet'}; "
-        f"summary in {out / 'summary.json'}",
-        file=console,
-    )
+    finish_train(cfg, exits, progress.last, started, console)
     return result

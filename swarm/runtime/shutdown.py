@@ -13,6 +13,10 @@ def install_stop_flag(stop: threading.Event | None = None) -> threading.Event:
     The handler only sets the flag: the process then leaves its ``with`` blocks (closing its
     Zenoh session) and exits with status 0. A second signal does the same; the supervisor
     escalates to SIGKILL if a process does not leave in time.
+
+    Both signals are also unblocked in this thread: a process inherits its parent's blocked
+    signals across exec, and a Ray worker, which starts the processes of ``swarm train
+    --cluster ray``, blocks SIGINT.
     """
     flag = stop if stop is not None else threading.Event()
 
@@ -21,4 +25,5 @@ def install_stop_flag(stop: threading.Event | None = None) -> threading.Event:
 
     signal.signal(signal.SIGINT, handler)
     signal.signal(signal.SIGTERM, handler)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT, signal.SIGTERM})
     return flag

@@ -65,6 +65,20 @@ def test_children_run_in_their_own_process_group(tmp_path) -> None:
         sup.stop(sigint_timeout=2.0)
 
 
+def test_a_child_without_its_own_group_is_signalled_alone_and_appends_its_log(tmp_path) -> None:
+    log = tmp_path / "t_one.log"
+    log.write_bytes(b"EARLIER\n")
+    sup = Supervisor(tmp_path)
+    pid = sup.start("t/one", [sys.executable, "-c", POLITE], append=True, own_group=False)
+    deadline = time.monotonic() + 10
+    while b"READY" not in log.read_bytes() and time.monotonic() < deadline:
+        time.sleep(0.02)
+    assert os.getpgid(pid) == os.getpgid(0)  # this process's group: it is not signalled
+    (exit_,) = sup.stop(sigint_timeout=2.0)
+    assert exit_.signal_sent == "SIGINT" and not exit_.unexpected
+    assert log.read_bytes().startswith(b"EARLIER\nREADY")
+
+
 def test_a_child_that_dies_is_reported_as_unexpected(tmp_path) -> None:
     sup = Supervisor(tmp_path)
     sup.start("t/crash", [sys.executable, "-c", "raise SystemExit(3)"])

@@ -185,7 +185,9 @@ def test_pooled_starts_are_the_unpooled_first_and_the_same_whatever_the_policy()
     common = min(len(a), len(b))
     assert a[:common] == b[:common]
     # A draw per reset: the starts depend on which episodes ended when.
-    c = _starts_seen(make(n_envs=16, max_steps=40, start_pool=False), heading_to_target_actions, 200)
+    c = _starts_seen(
+        make(n_envs=16, max_steps=40, start_pool=False), heading_to_target_actions, 200
+    )
     d = _starts_seen(
         make(n_envs=16, max_steps=40, start_pool=False), lambda e: random_actions(rng, 16), 200
     )
