@@ -82,11 +82,16 @@ def run_reach(env: FormationEnv, act: ActFn, seed: int) -> dict[str, Any]:
     free space, the action is the heading best aligned with the sensed target vector),
     ``heading_change_rate`` (steps whose action differs from the previous one) and
     ``timeout_closest_median_m`` (median closest approach to the target of the timed-out
-    episodes), which show whether failures come from slow approaches or from hovering.
+    episodes), which show whether failures come from slow approaches or from hovering, and
+    ``timeout_unreachable_rate``: the share of episodes that timed out and that not even a robot
+    knowing the leader's future could have ended in time (:func:`_reachable`), so that
+    ``1 - timeout_unreachable_rate`` bounds the success any policy can have on the suite.
     """
     n = env.cfg.n_envs
     obs, info = env.reset(seed=seed)
     start = np.asarray(info["target_distance"], dtype=np.float64)
+    origin = env.follower_position.copy()
+    targets = [env.target_position.copy()]  # the targets' path, valid while an episode runs
     outcome = np.zeros(n, dtype=np.int8)  # 0 running, 1 success, 2 collision, 3 timeout
     steps = np.zeros(n, dtype=np.int64)
     free_steps = free_best = 0
@@ -112,6 +117,7 @@ def run_reach(env: FormationEnv, act: ActFn, seed: int) -> dict[str, Any]:
         free_steps += int(free.sum())
         free_best += int((free & (action == best)).sum())
         obs, _, terminated, truncated, info = env.step(action)
+        targets.append(env.target_position.copy())
         closest = np.where(live, np.minimum(closest, info["target_distance"]), closest)
         ended = (terminated | truncated) & (outcome == 0)
         if ended.any():
@@ -122,6 +128,7 @@ def run_reach(env: FormationEnv, act: ActFn, seed: int) -> dict[str, Any]:
             break
     outcome[outcome == 0] = 3
     success = outcome == 1
+    unreachable = (outcome == 3) & ~_reachable(env, origin, np.stack(targets))
     by_start: dict[str, float | None] = {}
     for lo, hi in itertools.pairwise(START_BINS_M):
         rows = (start >= lo) & (start < hi) if hi < START_BINS_M[-1] else (start >= lo)
@@ -139,7 +146,21 @@ def run_reach(env: FormationEnv, act: ActFn, seed: int) -> dict[str, Any]:
         "timeout_closest_median_m": (
             float(np.median(closest[outcome == 3])) if (outcome == 3).any() else None
         ),
+        "timeout_unreachable_rate": float(unreachable.mean()),
     }
+
+
+def _reachable(env: FormationEnv, origin: NDArray[np.float64], targets: NDArray[np.float64]) -> Any:
+    """Per episode, whether a robot starting at rest at ``origin`` (n, 2) [m] could have come
+    within the reach tolerance of the target's actual path ``targets`` (steps + 1, n, 2) [m]
+    within the step limit: straight at full speed through the velocity loop (``tau``), knowing
+    the leader's future, through every body. An episode that ran to its limit has its whole
+    path in ``targets``; where no such robot could reach it, no policy can."""
+    robot, cfg = env.cfg.robot, env.cfg
+    t = robot.dt * np.arange(len(targets))
+    travel = robot.speed * (t - robot.velocity_tau * (1.0 - np.exp(-t / robot.velocity_tau)))
+    gap = np.hypot(*(targets - origin[None]).transpose(2, 0, 1)) - cfg.reach_tolerance
+    return (gap <= travel[:, None]).any(axis=0)
 
 
 def run_keep(env: FormationEnv, act: ActFn, seed: int) -> dict[str, Any]:

@@ -141,3 +141,20 @@ def test_reach_figures_break_the_failures_down() -> None:
     assert 0.0 <= figures["heading_change_rate"] <= 1.0
     rates = figures["success_rate"] + figures["collision_rate"] + figures["timeout_rate"]
     assert rates == pytest.approx(1.0)
+    assert 0.0 <= figures["timeout_unreachable_rate"] <= figures["timeout_rate"]
+
+
+def test_an_unreachable_target_is_one_no_robot_at_full_speed_reaches_in_time() -> None:
+    """0.12 m/s through the 0.15 s velocity loop covers 1.782 m in 300 steps: a target 1.80 m
+    away (less the 0.05 m tolerance) is reachable, one at 1.85 m is not, and a target that
+    comes towards the robot is."""
+    from swarm.learn.evaluate import _reachable
+
+    env = FormationEnv(EnvConfig(n_envs=3))
+    steps = env.cfg.max_steps
+    origin = np.zeros((3, 2))
+    targets = np.zeros((steps + 1, 3, 2))
+    targets[:, 0] = (1.80, 0.0)
+    targets[:, 1] = (1.85, 0.0)
+    targets[:, 2, 0] = np.linspace(3.0, 1.0, steps + 1)  # coming closer
+    assert _reachable(env, origin, targets).tolist() == [True, False, True]

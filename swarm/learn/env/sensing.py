@@ -5,7 +5,10 @@ vector's bearing gets Gaussian noise of std ``bearing_noise`` [rad] and its dist
 ``distance_noise`` [m] (``|d + noise|``); each entry but the leader's is missing with probability
 ``dropout``; the follower sees the measurement of ``delay_steps`` control steps ago. The
 reference velocity is estimated as the runtime's :class:`~swarm.follower.FollowerController`
-does, ``(r1 - r0 + own displacement) / dt`` low-pass filtered with ``velocity_filter_tau``.
+does with ``--reference-filter lowpass``, ``(r1 - r0 + own displacement) / dt`` low-pass
+filtered with ``velocity_filter_tau``; the runtime's default Kalman filter of the reference
+(:mod:`swarm.control.reference`) is not modelled here, nor its prediction of a missed
+reference (the leader's entry is never dropped here).
 The measurements then become the raw state (:func:`swarm.policy.features.raw_features`), the
 network input (:func:`~swarm.policy.features.encode`) and, with ``shield``, the shield's mask
 (:func:`swarm.policy.shield.shield_masks`, compiled by :mod:`swarm.learn.env.jit` where numba
