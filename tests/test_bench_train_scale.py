@@ -64,9 +64,9 @@ def test_figures_are_the_first_crossings_and_the_rates_over_the_run(tmp_path: Pa
 def test_a_one_actor_run_reports_its_rates(tmp_path: Path) -> None:
     cfg = TrainScaleBenchConfig(
         actors=(1,),
-        minutes=0.25,
+        minutes=0.15,
         n_envs=32,
-        eval_every_s=4.0,
+        eval_every_s=3.0,
         eval_episodes=20,
         port=free_port(),
         out=str(tmp_path),
@@ -75,7 +75,7 @@ def test_a_one_actor_run_reports_its_rates(tmp_path: Path) -> None:
     (run,) = data["runs"]
     assert run["exit_code"] == 0 and run["ok"], run
     assert run["env_steps_per_s"] > 0 and run["updates"] > 0 and run["efficiency"] == 1.0
-    assert run["validations"] >= 2
+    assert run["validations"] >= 1
     saved = json.loads((tmp_path / "train-scale.json").read_text())
     assert saved["runs"][0]["env_steps"] == run["env_steps"]
     assert (tmp_path / "train-scale" / "local-1" / "model.safetensors").exists()

@@ -78,11 +78,11 @@ print(jit.ENGINE)
 """
 
 
-@pytest.mark.parametrize("case", ["train", "reach", "keep"])
+@pytest.mark.parametrize("case", ["train", "keep"])
 def test_a_compiled_env_run_is_the_numpy_run_bit_for_bit(tmp_path: Path, case: str) -> None:
     """400 steps of 256 shielded envs (episodes end, reset, collide): the same observations,
-    rewards and ends with SWARM_JIT=0 (numpy) and with numba; the training env, and envs with
-    sensing errors and the extended state, reaching and keeping."""
+    rewards and ends with SWARM_JIT=0 (numpy) and with numba; the training env (reaching), and
+    keeping with sensing errors and the extended state."""
     out = {}
     for engine, flag in (("numba", "1"), ("numpy", "0")):
         path = tmp_path / f"{engine}.npy"
