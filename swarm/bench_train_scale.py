@@ -18,6 +18,7 @@ from __future__ import annotations
 import contextlib
 import csv
 import importlib.util
+import json
 import math
 import sys
 import threading
@@ -151,8 +152,6 @@ def _console(path: Path) -> Iterator[TextIO]:
 
 
 def _one(cfg: TrainScaleBenchConfig, mode: str, k: int, stop: threading.Event) -> dict[str, Any]:
-    import json
-
     from swarm.learn.config import TrainConfig
 
     out = Path(cfg.out) / "train-scale" / f"{mode}-{k}"
@@ -216,8 +215,6 @@ def run_train_scale_bench(
     """Every (hosts, actors) run in turn; ``{"runs": [...]}`` with each run's figures and its
     scaling efficiency against the same hosts' one-actor run (where there is one); also
     written to ``cfg.out/train-scale.json``."""
-    import json
-
     from swarm.learn.env import jit
 
     stop = stop if stop is not None else threading.Event()

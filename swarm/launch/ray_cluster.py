@@ -43,7 +43,13 @@ from swarm.launch.local import check_profile, child_env, connect_endpoint, run_b
 from swarm.launch.restart import RestartPolicy
 from swarm.launch.roles import role_argv
 from swarm.launch.supervisor import Exit, Supervisor
-from swarm.launch.train import TrainProgress, finish_train, open_router, train_roles
+from swarm.launch.train import (
+    TrainProgress,
+    finish_train,
+    learner_ended,
+    open_router,
+    train_roles,
+)
 from swarm.learn.config import TrainConfig
 from swarm.messages import Status
 from swarm.robot import RobotSpec
@@ -576,13 +582,8 @@ def run_ray_train(
                     rc = ended.returncode
                     why = f": {w.reason}" if w.reason else f" (exit {rc})"
                     if w.name == learner_name:
-                        result = 0 if rc == 0 and not w.reason else 1
-                        if result:
-                            log = out / "logs" / f"learner_{cfg.run}.log"
-                            print(
-                                f"\nswarm train: error: the learner died{why}; see {log}",
-                                file=console,
-                            )
+                        ok = rc == 0 and not w.reason
+                        result = learner_ended(cfg, out, ok, why, console)
                         stop.set()
                     else:
                         print(f"\nswarm train: {w.name} ended{why}; training goes on", file=console)

@@ -175,6 +175,16 @@ def finish_train(
     )
 
 
+def learner_ended(cfg: TrainConfig, out: Path, ok: bool, why: str, console: TextIO) -> int:
+    """The run's exit status once the learner's process ended (0 when ``ok``); otherwise one
+    error line with ``why`` (e.g. `` (exit 1)``) and the learner's log."""
+    if ok:
+        return 0
+    log = out / "logs" / f"learner_{cfg.run}.log"
+    print(f"\nswarm train: error: the learner died{why}; see {log}", file=console)
+    return 1
+
+
 def run_train(
     cfg: TrainConfig,
     robot: RobotSpec | None = None,
@@ -246,13 +256,7 @@ def run_train(
                     )
                     continue
                 if name == learner_name:
-                    result = 0 if rc == 0 else 1
-                    if rc != 0:
-                        log = out / "logs" / f"learner_{cfg.run}.log"
-                        print(
-                            f"\nswarm train: error: the learner died (exit {rc}); see {log}",
-                            file=console,
-                        )
+                    result = learner_ended(cfg, out, rc == 0, f" (exit {rc})", console)
                     stop.set()
                 else:
                     print(f"\nswarm train: {name} died (exit {rc}); training goes on", file=console)

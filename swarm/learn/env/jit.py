@@ -75,6 +75,7 @@ def _clearance_kernel(
     m = t.shape[0]
     nh = headings.shape[0]
     horizon = t[m - 1]
+    far = np.zeros(b, dtype=np.bool_)  # per follower, overwritten: one allocation per call
     speed = math.sqrt(headings[0, 0] ** 2 + headings[0, 1] ** 2)
     for i in range(n):
         # No heading's path comes closer to a body than its distance now less how far the
@@ -83,7 +84,6 @@ def _clearance_kernel(
         # is negative, and never the largest of a row's smallest clearances when all are).
         own = math.sqrt(v0[i, 0] ** 2 + v0[i, 1] ** 2)
         reach = speed * horizon + (own + speed) * tau * g[m - 1]
-        far = np.zeros(b, dtype=np.bool_)
         for k in range(b):
             moves = horizon * math.sqrt(vref[i, 0] ** 2 + vref[i, 1] ** 2) if k == 0 else 0.0
             now = math.sqrt(rel[i, k, 0] ** 2 + rel[i, k, 1] ** 2)
