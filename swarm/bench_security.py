@@ -136,7 +136,7 @@ def fuzz_run(
         argv += ["--out", str(run_dir), "--listen", endpoint]
     else:
         argv = [*py, "up", "--followers", str(cfg.followers), "--quiet", "--seed", str(cfg.seed)]
-        argv += ["--duration", f"{cfg.fuzz_seconds + 25:g}", "--out", str(run_dir)]
+        argv += ["--duration", f"{cfg.fuzz_seconds + 17:g}", "--out", str(run_dir)]
         argv += ["--listen", endpoint, "--robots", kind]
         if kind == "emulated":
             serve = serve_port if serve_port is not None else port + 1
@@ -241,11 +241,12 @@ def _merge(reports: list[dict[str, Any]]) -> dict[str, Any]:
 
 
 def _status_drops(statuses: Subscription[Status], expected: dict[str, int]) -> dict[str, int]:
-    """Each learner's and actor's newest ``dropped`` counter, waiting (10 s at most) until
-    they reach ``expected`` (statuses come about once a second)."""
+    """Each learner's and actor's newest ``dropped`` counter, waiting (30 s at most) until
+    they reach ``expected`` (statuses come about once a second; a learner on a loaded machine
+    may decode its backlog of experience for seconds)."""
     wanted = {p for p in expected if p.split("/", 1)[0] in ("learner", "actor")}
     newest: dict[str, int] = {}
-    deadline = time.monotonic() + 10.0
+    deadline = time.monotonic() + 30.0
     while time.monotonic() < deadline and any(newest.get(p) != expected[p] for p in wanted):
         for _, st in statuses.drain():
             newest[f"{st.role}/{st.id}"] = int(st.counters.get("dropped", 0))

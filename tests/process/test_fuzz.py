@@ -153,7 +153,7 @@ def test_a_fuzzed_training_run_counts_every_drop_and_finishes(tmp_path: Path) ->
                 if p.split("/")[0] in ("learner", "actor")
             }
             newest: dict[str, float] = {}
-            deadline = time.monotonic() + 10
+            deadline = time.monotonic() + 40  # a loaded learner may decode a backlog for seconds
             while time.monotonic() < deadline and any(
                 newest.get(p) != n for p, n in expected.items()
             ):

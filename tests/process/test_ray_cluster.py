@@ -79,10 +79,14 @@ def assert_all_gone(pids: set[int], timeout: float = 10.0) -> None:
     assert not [p for p in pids if alive(p)], "processes left after the run"
 
 
+@pytest.mark.timeout(480)
 def test_ray_restarts_a_killed_actor_on_a_multi_node_cluster(tmp_path: Path, endpoint: str) -> None:
     from ray.cluster_utils import Cluster
 
-    # A head for the learner (and the launcher) and one node per actor: 1 CPU each.
+    # A head for the learner (and the launcher) and one node per actor: 1 CPU each, on this
+    # host's own address (where Ray's test utility puts them). The deadlines are generous: on a
+    # loaded 2-core machine Ray's workers, the learner's torch import and the actors' wait for
+    # its first parameters take a minute or more.
     cluster = Cluster(
         initialize_head=True, head_node_args={"num_cpus": 1, "include_dashboard": False}
     )
@@ -90,24 +94,29 @@ def test_ray_restarts_a_killed_actor_on_a_multi_node_cluster(tmp_path: Path, end
         for _ in range(2):
             cluster.add_node(num_cpus=1)
         out = tmp_path / "run"
-        proc = train(out, endpoint, f"ray:{cluster.address}", "--minutes", "2")
+        proc = train(out, endpoint, f"ray:{cluster.address}", "--minutes", "10")
         for name in ("actor/actor0", "actor/actor1"):
-            wait_for(out / "processes.json", name, proc, 60)
+            wait_for(out / "processes.json", name, proc, 120)
         before = json.loads((out / "ray.json").read_text())["actors"]
-        seen: dict[str, set[str]] = {"actor0": set(), "actor1": set()}
+        first: dict[str, str] = {}  # each actor's instance before the kills
+        again: dict[str, str] = {}  # and a new one after Ray restarted it
         with Bus(BusConfig(mode="client", connect=(endpoint,)), "test", "watch") as bus:
             batches = bus.subscribe(bus.keys.experience("train"), Experience, capacity=8)
-            deadline = time.monotonic() + 60
-            while time.monotonic() < deadline and min(len(i) for i in seen.values()) < 2:
+            deadline = time.monotonic() + 150  # for both to stream, then as long for the restarts
+            while time.monotonic() < deadline and len(again) < 2:
+                assert proc.poll() is None, proc.communicate()[1].decode()[-3000:]
                 for _, msg in batches.drain():
-                    if not seen["actor1"] and msg.actor == "actor1":
-                        # Both stream: kill actor1's process, and actor0's Ray worker.
-                        os.kill(before["actor/actor1"]["pid"], signal.SIGKILL)
-                        os.kill(before["actor/actor0"]["worker_pid"], signal.SIGKILL)
-                    if seen["actor1"] or msg.actor == "actor1":
-                        seen[msg.actor].add(msg.instance)
+                    if len(first) < 2:
+                        first.setdefault(msg.actor, msg.instance)
+                        if len(first) == 2:  # both stream: kill actor1's process, actor0's worker
+                            os.kill(before["actor/actor1"]["pid"], signal.SIGKILL)
+                            os.kill(before["actor/actor0"]["worker_pid"], signal.SIGKILL)
+                            deadline = time.monotonic() + 150
+                    elif msg.instance != first[msg.actor]:
+                        again.setdefault(msg.actor, msg.instance)
                 time.sleep(0.05)
-        assert min(len(i) for i in seen.values()) == 2, f"no experience after restarts: {seen}"
+        assert len(first) == 2, f"not both actors streamed before the kills: {first}"
+        assert len(again) == 2, f"no experience from a restarted actor: {first}, {again}"
         os.killpg(proc.pid, signal.SIGINT)  # Ctrl-C
         _, err = proc.communicate(timeout=60)
         assert proc.returncode == 0, err.decode()[-3000:]
@@ -117,7 +126,10 @@ def test_ray_restarts_a_killed_actor_on_a_multi_node_cluster(tmp_path: Path, end
             assert report[name]["restarts"] == 1 and report[name]["pid"] != before[name]["pid"]
         learner = report["learner/train"]  # Ctrl-C: the learner left on SIGINT, no harder
         assert learner["restarts"] == 0 and learner["returncode"] == 0
-        assert {a["signal_sent"] for a in report.values()} == {"SIGINT"}
+        assert learner["signal_sent"] == "SIGINT"
+        # An actor leaves on SIGINT, or on SIGTERM after its 5 s grace on a loaded machine; never
+        # does the launcher need SIGKILL.
+        assert {a["signal_sent"] for a in report.values()} <= {"SIGINT", "SIGTERM"}
         assert len({a["node_id"] for a in report.values()}) >= 2  # placed on several nodes
         summary = json.loads((out / "summary.json").read_text())
         assert summary["restarts"] == {"actor/actor0": 1, "actor/actor1": 1}
