@@ -142,13 +142,12 @@ class Actor:
             q = self._q_obs if self._q_obs is not None else self._q(self._obs)
         actions = self._act(self._obs, q)
         next_obs, reward, terminated, truncated, info = self.env.step(actions)
-        true_next = next_obs.copy()
+        true_next = info["final_obs"]  # equal to next_obs where no episode ended
         done = terminated | truncated
         q_next = None if self.params is None else self._q(next_obs)
         self._q_obs = q_next
         q_true = None if q_next is None else q_next.copy()
         if done.any():
-            true_next[done] = info["final_obs"][done]
             if q_true is not None:
                 q_true[done] = self._q(true_next[done])
             self._episodes_per_env += done
