@@ -13,7 +13,7 @@ from swarm.launch.roles import run_role
 from swarm.messages import Cmd, Sense
 from swarm.policy.registry import make_policies
 from swarm.robot import RobotSpec
-from swarm.runtime.loop import RateLoop
+from swarm.runtime.loop import ControlLoop, control_loop
 from swarm.runtime.shutdown import install_stop_flag
 from swarm.runtime.status import StatusReporter
 
@@ -25,7 +25,9 @@ def main(
     follower: FollowerConfig,
     stop: threading.Event | None = None,
 ) -> int:
-    """Run the follower's control loop at ``robot.control_hz``.
+    """Run the follower's control loop: on each new sense message (``follower.control`` event,
+    at most at ``robot.control_hz``, with a deadline tick two periods after the last one) or at
+    a fixed ``robot.control_hz`` (tick).
 
     Refuses to start (ConfigError) when a learned model was trained for another robot spec.
 
@@ -34,7 +36,9 @@ def main(
     """
     cfg = follower
     reach, keep = make_policies(cfg, robot)
-    stop = stop if stop is not None else install_stop_flag()
+    wake = threading.Event()
+    stop = stop if stop is not None else install_stop_flag(wake=wake)
+    loop = control_loop(cfg.control, robot.control_hz, stop, wake)
     controller = FollowerController(
         cfg,
         reach,
@@ -45,10 +49,9 @@ def main(
         max_clock_skew=bus_cfg.max_clock_skew,
     )
     with Bus(bus_cfg, "follower", cfg.id) as bus:
-        sense = bus.latest(bus.keys.sense(cfg.id), Sense)
+        sense = bus.latest(bus.keys.sense(cfg.id), Sense, on_message=loop.on_message)
         cmd = bus.publisher(bus.keys.cmd(cfg.id), Cmd)
         status = StatusReporter(bus)
-        loop = RateLoop(robot.control_hz, stop)
         window_start, window_ticks = time.monotonic(), 0
         rate = 0.0
         mode = "idle"
@@ -76,7 +79,7 @@ def main(
 
 
 def _counters(
-    loop: RateLoop, controller: FollowerController, rate: float, distance: float
+    loop: ControlLoop, controller: FollowerController, rate: float, distance: float
 ) -> dict[str, float]:
     c = controller.counters
     return {
@@ -86,8 +89,7 @@ def _counters(
         "brake_ticks": c["brake_ticks"],
         "lost_ticks": c["lost_ticks"],
         "mode_switches": c["mode_switches"],
-        "ticks": loop.ticks,
-        "missed_ticks": loop.missed,
+        **loop.counters(),
         "rate_hz": rate,
         "target_distance_m": distance,
     }

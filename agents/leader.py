@@ -12,7 +12,7 @@ from swarm.launch.roles import run_role
 from swarm.leader import LeaderController
 from swarm.messages import Cmd, Pose, Sense
 from swarm.robot import RobotSpec
-from swarm.runtime.loop import RateLoop
+from swarm.runtime.loop import ControlLoop, control_loop
 from swarm.runtime.shutdown import install_stop_flag
 from swarm.runtime.status import StatusReporter
 
@@ -24,8 +24,9 @@ def main(
     leader: LeaderConfig,
     stop: threading.Event | None = None,
 ) -> int:
-    """Track ``leader.trajectory`` from ``pose/<id>``; command ``cmd/<id>`` at
-    ``robot.control_hz``.
+    """Track ``leader.trajectory`` from ``pose/<id>``; command ``cmd/<id>`` on each new pose
+    (``leader.control`` event: at most at ``robot.control_hz``, a deadline tick two periods
+    after the last) or at a fixed ``robot.control_hz`` (tick).
 
     The reference starts at the trajectory's start when the first pose arrives. Without a pose
     for ``cfg.pose_timeout`` the leader commands zero velocity (and its reference waits). With
@@ -34,16 +35,21 @@ def main(
     stops as well.
     """
     cfg = leader
-    stop = stop if stop is not None else install_stop_flag()
+    wake = threading.Event()
+    stop = stop if stop is not None else install_stop_flag(wake=wake)
+    loop = control_loop(cfg.control, robot.control_hz, stop, wake)
     controller = LeaderController(
-        cfg, dt=robot.dt, max_clock_skew=bus_cfg.max_clock_skew, robot=robot
+        cfg,
+        dt=robot.dt,
+        max_clock_skew=bus_cfg.max_clock_skew,
+        robot=robot,
+        timed=cfg.control == "event",
     )
     with Bus(bus_cfg, "leader", cfg.id) as bus:
-        poses = bus.latest(bus.keys.pose(cfg.id), Pose)
+        poses = bus.latest(bus.keys.pose(cfg.id), Pose, on_message=loop.on_message)
         senses = bus.latest(bus.keys.sense(cfg.id), Sense) if controller.filtering else None
         cmd = bus.publisher(bus.keys.cmd(cfg.id), Cmd)
         status = StatusReporter(bus)
-        loop = RateLoop(robot.control_hz, stop)
         while loop.wait():
             now = time.time()
             fresh = poses.poll()
@@ -65,10 +71,9 @@ def main(
     return 0
 
 
-def _counters(loop: RateLoop, controller: LeaderController) -> dict[str, float]:
+def _counters(loop: ControlLoop, controller: LeaderController) -> dict[str, float]:
     return {
-        "ticks": loop.ticks,
-        "missed_ticks": loop.missed,
+        **loop.counters(),
         "tracking_error_m": controller.tracking_error,
         "pose_future": controller.future_poses,
         "safety_filtered_ticks": controller.filtered_ticks,

@@ -270,6 +270,7 @@ def _bench_kinds() -> dict[str, tuple[type, str]]:
     """Each ``swarm bench`` kind: its config class and its one-line help."""
     from swarm import bench
     from swarm.bench_bridge import BridgeBenchConfig
+    from swarm.bench_follower import FollowerBenchConfig
     from swarm.bench_security import SecurityBenchConfig
     from swarm.bench_train_scale import TrainScaleBenchConfig
     from swarm.tracking.bench import TrackerBenchConfig
@@ -282,6 +283,10 @@ def _bench_kinds() -> dict[str, tuple[type, str]]:
         "scale": (
             bench.ScaleBenchConfig,
             "latency and missed ticks against the number of followers",
+        ),
+        "follower": (
+            FollowerBenchConfig,
+            "one follower process: CPU per second and sense-to-command latency",
         ),
         "tracker": (TrackerBenchConfig, "camera pipeline: MOTA, IDF1, error, ms per frame"),
         "learner": (bench.LearnerBenchConfig, "Double-DQN updates/s: torch vs a numpy reference"),
@@ -584,6 +589,12 @@ def _bench(ns: argparse.Namespace) -> int:
 
         summary = run_security_bench(cfg, install_stop_flag())
         print(json.dumps(summary, indent=2) if ns.json else security_table(summary))
+        return 0
+    if ns.bench == "follower":
+        from swarm.bench_follower import follower_table, run_follower_bench
+
+        data = run_follower_bench(cfg)
+        print(json.dumps(data, indent=2) if ns.json else follower_table(data))
         return 0
     if ns.bench == "train-scale":
         from swarm.bench_train_scale import run_train_scale_bench, train_scale_table

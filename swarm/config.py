@@ -294,8 +294,14 @@ class LeaderConfig:
         "safety filter on sense/<id>: approach speed allowed per metre of clearance to any "
         "sensed body [1/s]; 0: no filter (the leader then ignores what it sees)",
     )
+    control: str = opt(
+        "event",
+        "event: decide on each new pose message (at most at --robot-control-hz, a deadline "
+        "tick after two periods without one); tick: at a fixed --robot-control-hz",
+    )
 
     def __post_init__(self) -> None:
+        _control_mode(self.control)
         if self.size is not None:
             _positive(self.size, "--size")
         _positive(self.speed, "--speed")
@@ -360,6 +366,11 @@ class FollowerConfig:
     )
     reference_noise: float = opt(0.01, "kalman: std of one sensed reference position [m]")
     reference_accel: float = opt(0.1, "kalman: std of the reference's acceleration [m/s^2]")
+    control: str = opt(
+        "event",
+        "event: decide on each new sense message (at most at --robot-control-hz, a deadline "
+        "tick after two periods without one); tick: at a fixed --robot-control-hz",
+    )
 
     def __post_init__(self) -> None:
         if len(self.offset) != 2:
@@ -383,6 +394,7 @@ class FollowerConfig:
             raise ConfigError("--reference-coast must not exceed --sense-timeout")
         _positive(self.reference_noise, "--reference-noise")
         _positive(self.reference_accel, "--reference-accel")
+        _control_mode(self.control)
         if self.follow == self.id:
             raise ConfigError("--follow must name another robot than --id")
 
@@ -555,6 +567,15 @@ def _int_in(value: int, low: int, high: int, name: str) -> None:
 # --------------------------------------------------------------------------------------------
 # Generic dataclass <-> argparse / file mapping
 # --------------------------------------------------------------------------------------------
+
+
+CONTROL_MODES = ("event", "tick")
+"""How a robot's control loop is paced (``--control``): see :mod:`swarm.runtime.loop`."""
+
+
+def _control_mode(value: str) -> None:
+    if value not in CONTROL_MODES:
+        raise ConfigError(f"--control must be event or tick, got {value!r}")
 
 
 def _positive(value: float, name: str) -> None:

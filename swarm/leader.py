@@ -74,6 +74,10 @@ class LeaderController:
         path: the trajectory to track (default: built from ``cfg``).
         max_clock_skew: a pose stamped more than this ahead of its arrival is dropped [s].
         robot: the robot (radius and safety distance of the safety filter).
+        timed: False: each tracking tick steps the PID and advances the reference by ``dt`` (a
+            fixed-rate loop); True: by the time since the previous tracking tick, within
+            ``[dt / 10, 2 dt]`` (``dt`` at the first after a start or a loss): a loop paced by
+            its poses.
     """
 
     def __init__(
@@ -83,6 +87,7 @@ class LeaderController:
         path: trajectory.Trajectory | None = None,
         max_clock_skew: float = 0.5,
         robot: RobotSpec | None = None,
+        timed: bool = False,
     ) -> None:
         if not (math.isfinite(dt) and dt > 0):
             raise ValueError(f"dt must be a positive number of seconds, got {dt}")
@@ -118,6 +123,8 @@ class LeaderController:
         self._safe = np.zeros(0)
         self._sense_arrival = -math.inf
         self._last_tick: float | None = None
+        self._timed = timed
+        self._last_track: float | None = None
 
     def observe(self, pose: Pose, now: float) -> bool:
         """Take ``pose`` as the newest, arrived at local time ``now`` [s]; return whether it was
@@ -163,21 +170,27 @@ class LeaderController:
 
     def decide(self, now: float) -> LeaderDecision:
         """One control tick at local time ``now`` [s]: a zero command when lost, else a PID step
-        towards the reference (which then advances by ``dt``)."""
+        towards the reference (which then advances by ``dt``, or with ``timed`` by the time
+        since the previous tracking tick)."""
         self._last_tick = now
         pose = self._pose
         if pose is None or self.is_lost(now):
             self.pid.reset()
+            self._last_track = None
             return LeaderDecision(0.0, 0.0, "lost", None, None)
+        step = self.dt
+        if self._timed and self._last_track is not None:
+            step = min(max(now - self._last_track, 0.1 * self.dt), 2.0 * self.dt)
+        self._last_track = now
         ref_pos, ref_vel = self.path.reference(self.ref_time, self.cfg.speed)
         error = ref_pos - np.array([pose.x, pose.y])
         self.tracking_error = float(np.linalg.norm(error))
-        u = self.pid.step(error, self.dt, feedforward=ref_vel)
+        u = self.pid.step(error, step, feedforward=ref_vel)
         if self.filtering:
             safe = filter_velocity(u, self._bodies, self._safe, self.cfg.safety_gain)
             self.min_clearance = min(self.min_clearance, safe.clearance)
             if safe.active:
                 self.filtered_ticks += 1
                 u = safe.velocity
-        self.ref_time += self.dt
+        self.ref_time += step
         return LeaderDecision(float(u[0]), float(u[1]), "track", pose.t, self.tracking_error)

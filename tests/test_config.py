@@ -120,6 +120,7 @@ NON_DEFAULT: list[Any] = [
         pose_timeout=0.75,
         resume_nearest=False,
         safety_gain=3.5,
+        control="tick",
     ),
     FollowerConfig(
         id="f9",
@@ -135,6 +136,7 @@ NON_DEFAULT: list[Any] = [
         reference_coast=0.1,
         reference_noise=0.02,
         reference_accel=0.5,
+        control="tick",
         reach_model="r.safetensors",
         keep_model="k.safetensors",
     ),
@@ -386,6 +388,8 @@ def test_parse_value_types() -> None:
         (FollowerConfig, {"reach_in": 0.1, "reach_out": 0.1}, "--reach-in"),
         (FollowerConfig, {"sense_timeout": 0.0}, "--sense-timeout"),
         (FollowerConfig, {"id": "f2", "follow": "f2"}, "--follow"),
+        (FollowerConfig, {"control": "poll"}, "--control"),
+        (LeaderConfig, {"control": "fast"}, "--control"),
     ],
 )
 def test_validation_errors_name_the_option(cls: type, kwargs: dict[str, Any], option: str) -> None:

@@ -643,6 +643,8 @@ def _metrics(
         leader_filtered_ticks=sum_counter(counters, "safety_filtered_ticks", ("leader",)),
         ticks=sum_counter(counters, "ticks", ("follower",)),
         missed_ticks=sum_counter(counters, "missed_ticks", ("follower",)),
+        deadline_ticks=sum_counter(counters, "deadline_ticks", ("follower",)),
+        held_ticks=sum_counter(counters, "held_ticks", ("follower",)),
         leader_ticks=sum_counter(counters, "ticks", ("leader",)),
         leader_missed_ticks=sum_counter(counters, "missed_ticks", ("leader",)),
         latency_ms=latency_summary(monitor.latencies("follower")),

@@ -1,4 +1,5 @@
-"""Fixed-rate loops that count the ticks they miss."""
+"""Loops that pace a process: at a fixed rate, or on its input (capped at a rate, with a
+deadline); both count the ticks they miss."""
 
 from __future__ import annotations
 
@@ -6,6 +7,7 @@ import math
 import threading
 import time
 from collections.abc import Callable
+from typing import Protocol
 
 
 class RateLoop:
@@ -46,6 +48,13 @@ class RateLoop:
         self.ticks += 1
         return True
 
+    def on_message(self, key: str, msg: object) -> None:
+        """Input arrived: nothing to do, the loop reads it at its next tick."""
+
+    def counters(self) -> dict[str, float]:
+        """``ticks`` and ``missed_ticks``, for a status message."""
+        return {"ticks": self.ticks, "missed_ticks": self.missed}
+
 
 def arrival_time(sent: float, now: float, previous_poll: float | None) -> float:
     """When a message that a loop polled at ``now`` arrived [s, this process's clock].
@@ -58,3 +67,135 @@ def arrival_time(sent: float, now: float, previous_poll: float | None) -> float:
     if previous_poll is None:
         return now
     return min(now, max(sent, previous_poll))
+
+
+class EventLoop:
+    """Paces a loop on its input: a tick as soon as :meth:`notify` says that new input arrived,
+    but not before ``1 / rate_hz`` after the previous tick was due (the input is held until
+    then, and the tick then takes the newest): at most ``rate_hz`` ticks a second, and a tick
+    that started late does not delay the next input; with no input, a deadline tick
+    ``deadline_s`` after the previous tick, and every ``deadline_s`` after that, so that a
+    watchdog downstream is still fed and a loop notices that its input stopped.
+
+    :meth:`notify` may be called from any thread (a Zenoh callback: it only sets an event).
+    Counters: :attr:`ticks` (all), :attr:`input_ticks`, :attr:`deadline_ticks`, :attr:`held`
+    (input ticks delayed by the rate cap), :attr:`held_s` (their total delay [s]) and
+    :attr:`missed`: the whole periods by which ticks started after their due time (input
+    arrival or rate cap, or deadline), as a starved process would.
+    """
+
+    def __init__(
+        self,
+        rate_hz: float,
+        stop: threading.Event,
+        deadline_s: float | None = None,
+        clock: Callable[[], float] = time.monotonic,
+        wake: threading.Event | None = None,
+    ) -> None:
+        if not (math.isfinite(rate_hz) and rate_hz > 0):
+            raise ValueError(f"rate must be positive, got {rate_hz}")
+        self.period = 1.0 / rate_hz
+        self.deadline = 2.0 * self.period if deadline_s is None else deadline_s
+        if not (math.isfinite(self.deadline) and self.deadline >= self.period):
+            raise ValueError(f"deadline must be at least one period, got {deadline_s}")
+        self.ticks = 0
+        self.input_ticks = 0
+        self.deadline_ticks = 0
+        self.held = 0
+        self.held_s = 0.0
+        self.missed = 0
+        self.wake = wake if wake is not None else threading.Event()
+        """Set by :meth:`notify` (and by whoever wants the loop to look at its stop flag now)."""
+        self._stop = stop
+        self._clock = clock
+        self._notified: float | None = None
+        self._arrived: float | None = None
+        self._last: float | None = None
+        self._last_due = 0.0
+
+    def notify(self) -> None:
+        """New input arrived: the next tick may run now (any thread; never blocks). The first
+        arrival since the last tick is the time a held or late tick is measured from."""
+        if self._notified is None:
+            self._notified = self._clock()
+        self.wake.set()
+
+    def on_message(self, key: str, msg: object) -> None:
+        """:meth:`notify`, as a subscription's ``on_message`` (Zenoh's callback thread)."""
+        self.notify()
+
+    def counters(self) -> dict[str, float]:
+        """``ticks``, ``missed_ticks`` and the input/deadline/held counts, for a status."""
+        return {
+            "ticks": self.ticks,
+            "missed_ticks": self.missed,
+            "input_ticks": self.input_ticks,
+            "deadline_ticks": self.deadline_ticks,
+            "held_ticks": self.held,
+            "held_ms": self.held_s * 1000.0,
+        }
+
+    def wait(self) -> bool:
+        """Block until the next tick is due; return False once the stop flag is set."""
+        while True:
+            if self._stop.is_set():
+                return False
+            now = self._clock()
+            if self.wake.is_set():
+                self.wake.clear()
+                notified, self._notified = self._notified, None
+                if self._arrived is None and (notified is not None or not self._stop.is_set()):
+                    self._arrived = min(notified, now) if notified is not None else now
+            if self._last is None:  # the first tick: at once
+                due, kind = now, "input" if self._arrived is not None else "deadline"
+            elif self._arrived is not None:
+                due, kind = max(self._arrived, self._last_due + self.period), "input"
+            else:
+                due, kind = self._last + self.deadline, "deadline"
+            if now >= due:
+                break
+            self.wake.wait(due - now)
+        if self._stop.is_set():
+            return False
+        late = now - due
+        if late >= self.period:
+            self.missed += int(late // self.period)
+        if kind == "input":
+            assert self._arrived is not None
+            if due > self._arrived:
+                self.held += 1
+                self.held_s += due - self._arrived
+            self.input_ticks += 1
+        else:
+            self.deadline_ticks += 1
+        self._arrived = None
+        # The cap counts from this tick's due time, so a tick that ran late does not hold the
+        # next input back; the deadline counts from now, so a starved loop does not burst.
+        self._last, self._last_due = now, due
+        self.ticks += 1
+        return True
+
+
+class ControlLoop(Protocol):
+    """What a robot's control loop needs of its pacing: :class:`RateLoop` or :class:`EventLoop`."""
+
+    ticks: int
+    missed: int
+
+    def wait(self) -> bool: ...
+
+    def on_message(self, key: str, msg: object) -> None: ...
+
+    def counters(self) -> dict[str, float]: ...
+
+
+def control_loop(
+    mode: str, rate_hz: float, stop: threading.Event, wake: threading.Event
+) -> RateLoop | EventLoop:
+    """The loop of ``--control`` ``mode``: ``event`` (an :class:`EventLoop` on ``wake``, whose
+    deadline is two periods) or ``tick`` (a :class:`RateLoop`) at ``rate_hz``."""
+    if mode == "event":
+        return EventLoop(rate_hz, stop, wake=wake)
+    if mode == "tick":
+        return RateLoop(rate_hz, stop)
+    raise ValueError(f"control mode must be event or tick, got {mode!r}")

@@ -1,4 +1,5 @@
-"""Tests of swarm.runtime.loop.RateLoop: absolute schedule, missed ticks, no bursts, stop."""
+"""Tests of swarm.runtime.loop: RateLoop (absolute schedule, missed ticks, no bursts, stop) and
+EventLoop (a tick per input, capped at its rate, deadline ticks, starvation, stop)."""
 
 from __future__ import annotations
 
@@ -9,7 +10,7 @@ import time
 
 import pytest
 
-from swarm.runtime.loop import RateLoop
+from swarm.runtime.loop import EventLoop, RateLoop
 
 
 class FakeTime:
@@ -204,3 +205,101 @@ def test_arrival_is_the_send_time_clipped_to_the_polling_window() -> None:
     assert arrival_time(9.5, 10.05, 10.0) == 10.0  # sent long ago (delayed): after the last poll
     assert arrival_time(10.2, 10.05, 10.0) == 10.05  # a clock ahead: no later than now
     assert arrival_time(10.03, 10.05, None) == 10.05  # first poll: now
+
+
+class FakeInput(threading.Event):
+    """An EventLoop's wake event on a fake clock: inputs arrive at the given times, and
+    ``wait(timeout)`` moves the clock to the next arrival within the timeout (setting the
+    event), or by the whole timeout."""
+
+    def __init__(self, clock: FakeTime, arrivals: list[float]) -> None:
+        super().__init__()
+        self.clock = clock
+        self.arrivals = sorted(arrivals)
+
+    def wait(self, timeout: float | None = None) -> bool:
+        assert timeout is not None and timeout > 0
+        if self.arrivals and self.arrivals[0] <= self.clock.now + timeout:
+            self.clock.now = max(self.clock.now, self.arrivals.pop(0))
+            self.set()
+            return True
+        self.clock.now += timeout
+        return self.is_set()
+
+
+def run_event_loop(arrivals: list[float], until: float, rate_hz: float = 20.0) -> tuple:
+    ft = FakeTime(0.0)
+    wake = FakeInput(ft, arrivals)
+    loop = EventLoop(rate_hz, ft.stop, clock=ft, wake=wake)
+    times = []
+    while ft.now < until and loop.wait():
+        times.append(round(ft.now, 6))
+    return loop, times
+
+
+def test_an_event_loop_ticks_on_each_input_at_once() -> None:
+    # 20 Hz input into a 20 Hz loop: every message is decided when it arrives.
+    arrivals = [0.063 + 0.05 * k for k in range(10)]
+    loop, times = run_event_loop(arrivals, until=0.5)
+    assert times[0] == 0.0  # the first tick is at once (a deadline tick: no input yet)
+    assert times[1:] == [round(a, 6) for a in arrivals]
+    assert loop.input_ticks == 10 and loop.held == 0 and loop.missed == 0
+
+
+def test_an_event_loop_holds_input_that_comes_faster_than_its_rate() -> None:
+    # 30 Hz input into a 20 Hz loop: never two ticks within a period; a held message is
+    # decided at the period's end.
+    arrivals = [0.001 + k / 30.0 for k in range(30)]
+    loop, times = run_event_loop(arrivals, until=1.0)
+    gaps = [b - a for a, b in itertools.pairwise(times[1:])]
+    assert min(gaps) >= 0.05 - 1e-9
+    assert loop.held > 0 and loop.held_s / loop.held <= 0.05
+    assert 18 <= loop.input_ticks <= 21  # about 20 Hz, not 30
+
+
+def test_an_event_loop_without_input_ticks_at_its_deadline() -> None:
+    loop, times = run_event_loop([0.06, 0.12], until=1.0)
+    assert times[:3] == [0.0, 0.06, 0.12]
+    later = times[3:]
+    assert later[0] == pytest.approx(0.12 + 0.1)  # two periods after the last tick
+    assert all(b - a == pytest.approx(0.1) for a, b in itertools.pairwise(later))
+    assert loop.deadline_ticks == len(later) + 1 and loop.input_ticks == 2
+
+
+def test_an_event_loop_counts_the_periods_a_starved_tick_started_late() -> None:
+    ft = FakeTime(0.0)
+    wake = FakeInput(ft, [])
+    loop = EventLoop(20.0, ft.stop, clock=ft, wake=wake)
+    assert loop.wait()  # t = 0
+    ft.work(0.06)
+    loop.notify()  # after a period: due at once
+    ft.work(0.16)  # but the process was busy for 3.2 periods
+    assert loop.wait()
+    assert loop.missed == 3 and loop.input_ticks == 1
+
+
+def test_an_event_loop_stops_when_woken() -> None:
+    stop = threading.Event()
+    loop = EventLoop(20.0, stop, deadline_s=10.0)
+    assert loop.wait()
+    threading.Timer(0.05, lambda: (stop.set(), loop.notify())).start()
+    start = time.monotonic()
+    assert not loop.wait()
+    assert time.monotonic() - start < 5.0  # woken, not at the 10 s deadline
+
+
+def test_an_event_loop_refuses_a_deadline_shorter_than_its_period() -> None:
+    with pytest.raises(ValueError, match="deadline"):
+        EventLoop(20.0, threading.Event(), deadline_s=0.01)
+    with pytest.raises(ValueError, match="rate"):
+        EventLoop(0.0, threading.Event())
+
+
+def test_a_late_tick_does_not_hold_the_next_input_back() -> None:
+    ft = FakeTime(0.0)
+    wake = FakeInput(ft, [0.06, 0.11])
+    loop = EventLoop(20.0, ft.stop, clock=ft, wake=wake)
+    assert loop.wait() and loop.wait()  # t = 0, then the input at 0.06
+    ft.work(0.02)  # deciding took 20 ms
+    assert loop.wait()  # the next input, 50 ms after the last one was due: at once
+    assert ft.now == pytest.approx(0.11) and loop.held == 0

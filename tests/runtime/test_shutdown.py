@@ -31,3 +31,29 @@ def test_a_signal_sets_the_flag_even_when_the_parent_blocked_it(sig: signal.Sign
     finally:
         proc.kill()
         proc.wait()
+
+
+# The main thread mostly holds the lock of the loop's wake event (as it does for a moment in
+# every ``Event.wait``; here for long, so that the signal lands there): a handler that set that
+# event itself deadlocked (seen in a follower on a 30 Hz input).
+WAITER = (
+    "import threading; from swarm.runtime.shutdown import install_stop_flag; "
+    "wake = threading.Event(); flag = install_stop_flag(wake=wake); "
+    "print('READY', flush=True)\n"
+    "while not flag.is_set():\n"
+    "    with wake._cond:\n"
+    "        sum(range(20000))\n"
+    "raise SystemExit(0)"
+)
+
+
+def test_a_signal_while_the_main_thread_holds_the_wake_lock_stops_the_loop() -> None:
+    for _ in range(3):
+        proc = subprocess.Popen([sys.executable, "-c", WAITER], stdout=subprocess.PIPE)
+        try:
+            assert proc.stdout is not None and proc.stdout.readline().strip() == b"READY"
+            proc.send_signal(signal.SIGTERM)
+            assert proc.wait(timeout=10) == 0
+        finally:
+            proc.kill()
+            proc.wait()
