@@ -29,10 +29,16 @@ from typing import Any
 from swarm.bus import Bus
 from swarm.config import BusConfig, ConfigError, opt
 from swarm.launch.local import child_env
-from swarm.messages import Cmd, Sense, SenseEntry, entry
+from swarm.messages import Cmd, Sense, SenseEntry, Status, entry
 from swarm.metrics import latency_summary
 
 CONTROL_MODES = ("event", "tick")
+
+LOOP_COUNTERS = (
+    *("ticks", "missed_ticks", "input_ticks", "deadline_ticks"),
+    *("held_ticks", "held_ms", "skipped_inputs"),
+)
+"""The follower's loop counters in its last status (since its start), kept in the report."""
 
 
 @dataclass(frozen=True)
@@ -74,7 +80,7 @@ def sense_entries(k: int, hz: float, neighbours: int) -> tuple[SenseEntry, ...]:
     lx, ly = 0.05 * math.cos(phase), 0.3 + 0.05 * math.sin(phase)
     out = [entry("leader", math.atan2(ly, lx), math.hypot(lx, ly), leader=True)]
     for i in range(neighbours):
-        bearing = math.pi * (1.2 + 0.6 * i / max(1, neighbours))
+        bearing = math.remainder(math.pi * (1.2 + 0.6 * i / max(1, neighbours)), 2.0 * math.pi)
         out.append(entry(f"f{i + 2}", bearing, 0.25 + 0.05 * i))
     return tuple(out)
 
@@ -100,6 +106,7 @@ def measure(cfg: FollowerBenchConfig, control: str) -> dict[str, Any]:
         with Bus(BusConfig(mode="client", connect=(endpoint,)), "tracker", "bench") as bus:
             pub = bus.publisher(bus.keys.sense("f1"), Sense)
             cmds = bus.subscribe(bus.keys.cmd("f1"), Cmd, capacity=4096)
+            statuses = bus.latest(bus.keys.status("follower", "f1"), Status)
             sent: dict[float, float] = {}
             latencies: list[float] = []
             n_cmds = 0
@@ -132,6 +139,10 @@ def measure(cfg: FollowerBenchConfig, control: str) -> dict[str, Any]:
                 time.sleep(max(0.0, start + k / cfg.sense_hz - time.monotonic()))
             assert measuring_from is not None
             elapsed = time.monotonic() - measuring_from
+            if not latencies:
+                raise RuntimeError("the follower computed no command from the sense messages")
+            status = statuses.poll()
+            counters = status.counters if status is not None else {}
             cpu = cpu_seconds(follower.pid) - cpu0
     finally:
         for p in (follower, router):
@@ -150,6 +161,7 @@ def measure(cfg: FollowerBenchConfig, control: str) -> dict[str, Any]:
         "cpu_ms_per_s": 1000.0 * cpu / elapsed,
         "commands_per_s": n_cmds / elapsed,
         "latency_ms": latency_summary(latencies),
+        "loop": {k: counters[k] for k in LOOP_COUNTERS if k in counters},
     }
 
 

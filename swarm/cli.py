@@ -594,7 +594,7 @@ def _bench(ns: argparse.Namespace) -> int:
         from swarm.bench_follower import follower_table, run_follower_bench
 
         data = run_follower_bench(cfg)
-        print(json.dumps(data, indent=2) if ns.json else follower_table(data))
+        print(follower_table(data))
         return 0
     if ns.bench == "train-scale":
         from swarm.bench_train_scale import run_train_scale_bench, train_scale_table

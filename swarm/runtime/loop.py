@@ -71,17 +71,25 @@ def arrival_time(sent: float, now: float, previous_poll: float | None) -> float:
 
 class EventLoop:
     """Paces a loop on its input: a tick as soon as :meth:`notify` says that new input arrived,
-    but not before ``1 / rate_hz`` after the previous tick was due (the input is held until
-    then, and the tick then takes the newest): at most ``rate_hz`` ticks a second, and a tick
-    that started late does not delay the next input; with no input, a deadline tick
-    ``deadline_s`` after the previous tick, and every ``deadline_s`` after that, so that a
-    watchdog downstream is still fed and a loop notices that its input stopped.
+    within a rate cap; with no input, a deadline tick ``deadline_s`` after the previous tick,
+    and every ``deadline_s`` after that, so that a watchdog downstream is still fed and the loop
+    notices that its input stopped.
+
+    The cap is a token bucket: ticks cost a token, tokens come back at ``rate_hz`` and at most
+    ``burst`` wait: ``rate_hz`` ticks a second in the long run, never more than ``burst`` in a
+    row. Input that finds no token is held until one is there if that is within ``max_hold``
+    (default a quarter period; the tick then takes the newest input), else skipped: the next
+    input, or the deadline tick, takes its place, so a tick never acts on input older than
+    ``max_hold``. Input at the rate itself is decided at once, also after a tick that ran late
+    (a cap counted from the previous tick would hold every later input back by that delay, for
+    good); input at 30 Hz into a 20 Hz loop is decided at once or skipped, not held a period.
 
     :meth:`notify` may be called from any thread (a Zenoh callback: it only sets an event).
     Counters: :attr:`ticks` (all), :attr:`input_ticks`, :attr:`deadline_ticks`, :attr:`held`
-    (input ticks delayed by the rate cap), :attr:`held_s` (their total delay [s]) and
-    :attr:`missed`: the whole periods by which ticks started after their due time (input
-    arrival or rate cap, or deadline), as a starved process would.
+    (input ticks delayed by the cap), :attr:`held_s` (their total delay [s]), :attr:`skipped`
+    (inputs left to a newer one) and :attr:`missed`: the whole periods by which ticks started
+    after their due time (input arrival or a token, or the deadline), as a starved process
+    would.
     """
 
     def __init__(
@@ -91,13 +99,23 @@ class EventLoop:
         deadline_s: float | None = None,
         clock: Callable[[], float] = time.monotonic,
         wake: threading.Event | None = None,
+        burst: float = 2.0,
+        max_hold_s: float | None = None,
     ) -> None:
         if not (math.isfinite(rate_hz) and rate_hz > 0):
             raise ValueError(f"rate must be positive, got {rate_hz}")
+        self.rate = rate_hz
         self.period = 1.0 / rate_hz
         self.deadline = 2.0 * self.period if deadline_s is None else deadline_s
         if not (math.isfinite(self.deadline) and self.deadline >= self.period):
             raise ValueError(f"deadline must be at least one period, got {deadline_s}")
+        if not (math.isfinite(burst) and burst >= 1):
+            raise ValueError(f"burst must be at least 1 tick, got {burst}")
+        self.burst = burst
+        self.max_hold = 0.25 * self.period if max_hold_s is None else max_hold_s
+        if not (math.isfinite(self.max_hold) and self.max_hold >= 0):
+            raise ValueError(f"max_hold must be >= 0, got {max_hold_s}")
+        self.skipped = 0
         self.ticks = 0
         self.input_ticks = 0
         self.deadline_ticks = 0
@@ -111,7 +129,8 @@ class EventLoop:
         self._notified: float | None = None
         self._arrived: float | None = None
         self._last: float | None = None
-        self._last_due = 0.0
+        self._tokens = burst
+        self._token_at = -math.inf  # when the bucket holds a whole token again
 
     def notify(self) -> None:
         """New input arrived: the next tick may run now (any thread; never blocks). The first
@@ -133,6 +152,7 @@ class EventLoop:
             "deadline_ticks": self.deadline_ticks,
             "held_ticks": self.held,
             "held_ms": self.held_s * 1000.0,
+            "skipped_inputs": self.skipped,
         }
 
     def wait(self) -> bool:
@@ -144,12 +164,15 @@ class EventLoop:
             if self.wake.is_set():
                 self.wake.clear()
                 notified, self._notified = self._notified, None
-                if self._arrived is None and (notified is not None or not self._stop.is_set()):
+                if self._arrived is None and not self._stop.is_set():
                     self._arrived = min(notified, now) if notified is not None else now
-            if self._last is None:  # the first tick: at once
-                due, kind = now, "input" if self._arrived is not None else "deadline"
-            elif self._arrived is not None:
-                due, kind = max(self._arrived, self._last_due + self.period), "input"
+            if self._arrived is not None and self._token_at - self._arrived > self.max_hold:
+                self.skipped += 1  # no token soon enough: the next input takes its place
+                self._arrived = None
+            if self._arrived is not None:
+                due, kind = max(self._arrived, self._token_at), "input"
+            elif self._last is None:  # the first tick: at once
+                due, kind = now, "deadline"
             else:
                 due, kind = self._last + self.deadline, "deadline"
             if now >= due:
@@ -169,9 +192,11 @@ class EventLoop:
         else:
             self.deadline_ticks += 1
         self._arrived = None
-        # The cap counts from this tick's due time, so a tick that ran late does not hold the
-        # next input back; the deadline counts from now, so a starved loop does not burst.
-        self._last, self._last_due = now, due
+        if self._last is not None:
+            self._tokens = min(self.burst, self._tokens + (now - self._last) * self.rate)
+        self._tokens = max(0.0, self._tokens - 1.0)  # a deadline tick may run without one
+        self._token_at = now + max(0.0, 1.0 - self._tokens) * self.period
+        self._last = now
         self.ticks += 1
         return True
 

@@ -247,14 +247,24 @@ def test_an_event_loop_ticks_on_each_input_at_once() -> None:
 
 
 def test_an_event_loop_holds_input_that_comes_faster_than_its_rate() -> None:
-    # 30 Hz input into a 20 Hz loop: never two ticks within a period; a held message is
-    # decided at the period's end.
-    arrivals = [0.001 + k / 30.0 for k in range(30)]
-    loop, times = run_event_loop(arrivals, until=1.0)
-    gaps = [b - a for a, b in itertools.pairwise(times[1:])]
-    assert min(gaps) >= 0.05 - 1e-9
-    assert loop.held > 0 and loop.held_s / loop.held <= 0.05
-    assert 18 <= loop.input_ticks <= 21  # about 20 Hz, not 30
+    # 30 Hz input into a 20 Hz loop: 20 ticks a second, never three within a period (its burst
+    # is two); each input is decided when it arrives or left to the next one.
+    arrivals = [0.001 + k / 30.0 for k in range(60)]
+    loop, times = run_event_loop(arrivals, until=2.0)
+    assert all(c - a >= 0.05 - 1e-9 for a, c in zip(times, times[2:], strict=False))
+    assert {t for t in times[1:] if t <= arrivals[-1]} <= {round(a, 6) for a in arrivals}
+    assert loop.held == 0 and loop.skipped > 15
+    assert 38 <= loop.input_ticks <= 43  # about 20 Hz, not 30
+
+
+def test_an_event_loop_holds_input_that_finds_a_token_soon() -> None:
+    # 25 Hz input into a 20 Hz loop: some inputs wait for a token, never beyond a quarter
+    # period; the others are left to the next input.
+    arrivals = [0.001 + k / 25.0 for k in range(50)]
+    loop, _ = run_event_loop(arrivals, until=2.0)
+    assert loop.held > 0 and loop.skipped > 0
+    assert loop.held_s / loop.held <= 0.0125 + 1e-9
+    assert 38 <= loop.input_ticks <= 43
 
 
 def test_an_event_loop_without_input_ticks_at_its_deadline() -> None:
@@ -295,11 +305,22 @@ def test_an_event_loop_refuses_a_deadline_shorter_than_its_period() -> None:
         EventLoop(0.0, threading.Event())
 
 
-def test_a_late_tick_does_not_hold_the_next_input_back() -> None:
+def test_a_late_tick_does_not_hold_later_input_back() -> None:
+    # 20 Hz input into a 20 Hz loop, the first 30 ms after the first tick, and one input that
+    # finds the process busy for 15 ms: every other input is decided when it arrives (a cap
+    # counted from the previous tick would hold each later one back by that phase, for good).
+    arrivals = [0.03 + 0.05 * k for k in range(20)]
     ft = FakeTime(0.0)
-    wake = FakeInput(ft, [0.06, 0.11])
+    wake = FakeInput(ft, list(arrivals))
     loop = EventLoop(20.0, ft.stop, clock=ft, wake=wake)
-    assert loop.wait() and loop.wait()  # t = 0, then the input at 0.06
-    ft.work(0.02)  # deciding took 20 ms
-    assert loop.wait()  # the next input, 50 ms after the last one was due: at once
-    assert ft.now == pytest.approx(0.11) and loop.held == 0
+    assert loop.wait()  # t = 0
+    starts = []
+    for k in range(20):
+        if k == 4:
+            ft.work(arrivals[4] - arrivals[3] + 0.015)  # busy when input 4 arrives
+        assert loop.wait()
+        starts.append(ft.now)
+    assert starts[4] == pytest.approx(arrivals[4] + 0.015)
+    del starts[4], arrivals[4]
+    assert starts == pytest.approx(arrivals)
+    assert loop.held == 0 and loop.missed == 0
