@@ -17,7 +17,10 @@ def main(bus_cfg: BusConfig, *, stop: threading.Event | None = None) -> int:
     stop = stop if stop is not None else install_stop_flag()
     cfg = dataclasses.replace(bus_cfg, mode="router")
     with Bus(cfg, "router", "router"):
-        stop.wait()
+        # Never an unbounded wait: a signal that the kernel hands to another thread runs its
+        # Python handler only once the main thread wakes up.
+        while not stop.wait(0.2):
+            pass
     return 0
 
 

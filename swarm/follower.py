@@ -94,31 +94,43 @@ class FirstOrderVelocityModel:
         self.tau = tau
         self.history = history
         self._t: list[float] = []
-        self._seg: list[tuple[FloatArray, FloatArray, FloatArray]] = []  # (v0, d0, u)
+        # (v0x, v0y, d0x, d0y, ux, uy): plain floats, as a tick asks five times (numpy's
+        # overhead on 2-vectors was a tenth of a follower's CPU); the same operations in the
+        # same order as on arrays, so the same numbers.
+        self._seg: list[tuple[float, float, float, float, float, float]] = []
 
     def reset(self) -> None:
         """Forget all commands (the robot is assumed at rest)."""
         self._t.clear()
         self._seg.clear()
 
-    def _state(self, t: float) -> tuple[FloatArray, FloatArray]:
+    def _floats(self, t: float) -> tuple[float, float, float, float]:
+        """(vx, vy, dx, dy) at time ``t``."""
         if not self._t:
-            return np.zeros(2), np.zeros(2)
+            return 0.0, 0.0, 0.0, 0.0
         i = max(bisect.bisect_right(self._t, t) - 1, 0)
-        v0, d0, u = self._seg[i]
+        v0x, v0y, d0x, d0y, ux, uy = self._seg[i]
         h = max(t - self._t[i], 0.0)
         decay = math.exp(-h / self.tau)
-        v = u + (v0 - u) * decay
-        d = d0 + u * h + (v0 - u) * self.tau * (1.0 - decay)
-        return v, d
+        lag = 1.0 - decay
+        vx = ux + (v0x - ux) * decay
+        vy = uy + (v0y - uy) * decay
+        dx = d0x + ux * h + (v0x - ux) * self.tau * lag
+        dy = d0y + uy * h + (v0y - uy) * self.tau * lag
+        return vx, vy, dx, dy
+
+    def _state(self, t: float) -> tuple[FloatArray, FloatArray]:
+        vx, vy, dx, dy = self._floats(t)
+        return np.array((vx, vy)), np.array((dx, dy))
 
     def command(self, t: float, u: ArrayLike) -> None:
         """Command velocity ``u`` (2,) [m/s] from time ``t`` [s] on (clamped to be monotonic)."""
         if self._t:
             t = max(t, self._t[-1])
-        v, d = self._state(t)
+        vx, vy, dx, dy = self._floats(t)
+        cmd = np.asarray(u, dtype=np.float64).reshape(2)
         self._t.append(t)
-        self._seg.append((v, d, np.asarray(u, dtype=np.float64).copy()))
+        self._seg.append((vx, vy, dx, dy, float(cmd[0]), float(cmd[1])))
         while len(self._t) > 2 and self._t[1] < t - self.history:
             del self._t[0]
             del self._seg[0]
@@ -446,7 +458,7 @@ class FollowerController:
             mode = "reach"
         self._switch(mode)
         if mode != obs.mode:
-            obs = dataclasses.replace(obs, mode=mode)
+            obs = obs.with_mode(mode)
         assert snap is not None  # an observation needs an accepted sense message
         if now - snap.arrival > self.cfg.brake_after:
             # The stream stopped (or stalls): stand still now, keep the mode and estimates.

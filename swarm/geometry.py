@@ -25,7 +25,7 @@ def as_vector2(value: ArrayLike, name: str) -> NDArray[np.float64]:
     v = np.array(value, dtype=np.float64)
     if v.shape != (2,):
         raise ValueError(f"{name}: expected shape (2,), got {v.shape}")
-    if not np.all(np.isfinite(v)):
+    if not (math.isfinite(v[0]) and math.isfinite(v[1])):  # not np.isfinite: 2 numbers, per tick
         raise ValueError(f"{name}: not finite: {v}")
     return v
 

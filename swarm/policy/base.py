@@ -13,6 +13,7 @@ observations with :func:`build_observation`, the follower process with
 
 from __future__ import annotations
 
+import copy
 import math
 from dataclasses import dataclass, field
 from typing import Literal, Protocol
@@ -110,9 +111,9 @@ class Observation:
                 raise ValueError(f"{name}: {len(arr)} values for {k} obstacles")
         if len(velocities) != k:
             raise ValueError(f"obstacle_velocities: {len(velocities)} rows for {k} obstacles")
-        if not (np.all(np.isfinite(obstacles)) and np.all(np.isfinite(velocities))):
+        if not (np.isfinite(obstacles).all() and np.isfinite(velocities).all()):
             raise ValueError("obstacles and their velocities must be finite")
-        if np.any(~np.isfinite(radii)) or np.any(radii < 0):
+        if not (np.isfinite(radii).all() and (radii >= 0).all()):
             raise ValueError("obstacle_radii must be finite and >= 0")
         put(self, "obstacles", _frozen(obstacles))
         put(self, "obstacle_radii", _frozen(radii))
@@ -126,6 +127,15 @@ class Observation:
                 raise ValueError(f"{name} must be a positive number, got {value}")
         if not (math.isfinite(self.robot_radius) and self.robot_radius >= 0):
             raise ValueError(f"robot_radius must be >= 0, got {self.robot_radius}")
+
+    def with_mode(self, mode: PolicyMode) -> Observation:
+        """This observation in control mode ``mode`` (its arrays, validated and read-only,
+        are shared; only the mode is checked again)."""
+        if mode not in POLICY_MODES:
+            raise ValueError(f"mode must be one of {POLICY_MODES}, got {mode!r}")
+        out = copy.copy(self)
+        object.__setattr__(out, "mode", mode)
+        return out
 
     @property
     def surface_distances(self) -> FloatArray:

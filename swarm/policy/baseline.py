@@ -49,6 +49,7 @@ smoothed by the robot's own lag.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -145,14 +146,30 @@ def predicted_clearance(obs: Observation, params: BaselineParams) -> FloatArray:
     """
     if len(obs.obstacles) == 0:
         return np.full(N_ACTIONS, np.inf)
-    n = params.lookahead_steps * params.substeps
-    t = obs.dt / params.substeps * np.arange(1, n + 1)
-    p, _ = lag_response(obs.own_velocity, HEADINGS * obs.speed, t, params.tau)  # (8, n, 2)
+    t, u_t, lag = _lookahead(obs.dt, params.substeps, params.lookahead_steps, params.tau, obs.speed)
+    # lag_response's displacement, (8, n, 2), with its terms that depend on nothing but the
+    # parameters computed once.
+    p = u_t + (obs.own_velocity[None, None, :] - HEADINGS[:, None, :] * obs.speed) * lag
     bodies = obs.obstacles[:, None, :] + obs.obstacle_velocities[:, None, :] * t[None, :, None]
     rel = bodies[None, :, :, :] - p[:, None, :, :]  # (8, k, n, 2)
-    dist = np.linalg.norm(rel, axis=-1)
+    dist = np.sqrt(np.einsum("...i,...i->...", rel, rel))
     clearance = dist - safe_distances(obs)[None, :, None]
-    return clearance.min(axis=(1, 2))
+    out: FloatArray = clearance.min(axis=(1, 2))
+    return out
+
+
+@functools.lru_cache(maxsize=16)
+def _lookahead(
+    dt: float, substeps: int, steps: int, tau: float, speed: float
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """The sample times ``t`` (n,) [s] of :func:`predicted_clearance`, each heading's
+    command times them ``u t`` (8, n, 2) [m] and ``tau (1 - exp(-t / tau))`` (1, n, 1) [s]."""
+    t: FloatArray = dt / substeps * np.arange(1, steps * substeps + 1, dtype=np.float64)
+    u_t: FloatArray = (HEADINGS * speed)[:, None, :] * t[None, :, None]
+    lag: FloatArray = (tau * (1.0 - np.exp(-t / tau)))[None, :, None]
+    for a in (t, u_t, lag):
+        a.setflags(write=False)
+    return t, u_t, lag
 
 
 def intercept_direction(

@@ -32,6 +32,9 @@ def install_stop_flag(
     os.set_blocking(write_end, False)
 
     def watch() -> None:
+        # Not this thread: the kernel should hand the signals to one that runs Python's handlers
+        # (the main thread) or can pass them on to it.
+        signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
         os.read(read_end, 1)  # blocks until the first signal
         flag.set()
         if wake is not None:
