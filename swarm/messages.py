@@ -538,18 +538,26 @@ MESSAGE_TYPES: tuple[type[Message], ...] = (
 M = TypeVar("M", bound=Message)
 
 
+@functools.cache
+def _wire_names(cls: type[Message]) -> tuple[str, ...]:
+    """The fields of ``cls`` on the wire, in order (a nested entry has no header of its own);
+    computed once per class: ``dataclasses.fields`` per message was most of encoding's cost."""
+    nested = cls is SenseEntry
+    return tuple(f.name for f in fields(cls) if not (nested and f.name in ("seq", "t")))
+
+
 def _to_wire(msg: Message) -> dict[str, Any]:
     out: dict[str, Any] = {"v": SCHEMA_VERSION}
-    for f in fields(msg):
-        value = getattr(msg, f.name)
+    for name in _wire_names(type(msg)):  # type: ignore[arg-type]
+        value = getattr(msg, name)
         if isinstance(value, tuple):
             value = [_entry_to_wire(v) if isinstance(v, Message) else v for v in value]
-        out[f.name] = value
+        out[name] = value
     return out
 
 
 def _entry_to_wire(msg: Message) -> dict[str, Any]:
-    return {f.name: getattr(msg, f.name) for f in fields(msg) if f.name not in ("seq", "t")}
+    return {name: getattr(msg, name) for name in _wire_names(type(msg))}  # type: ignore[arg-type]
 
 
 def encode(msg: Message) -> bytes:

@@ -62,6 +62,9 @@ class TruthSensor:
         cfg = self.cfg
         rng = self._rng
         out: list[Measurement] = []
+        # Every body once per frame (not once per robot): (id, x, y, radius, is_obstacle).
+        bodies = [(other, s.x, s.y, self.robot_radius, False) for other, s in states.items()]
+        bodies += [(f"obstacle{i}", x, y, r, True) for i, (x, y, r) in enumerate(self.obstacles)]
         for robot, me in states.items():
             pose: BodyState | None = None
             if rng.random() >= cfg.message_dropout:
@@ -69,22 +72,23 @@ class TruthSensor:
                 pose = BodyState(me.x + nx, me.y + ny, me.vx, me.vy)
             entries: tuple[SenseEntry, ...] | None = None
             if rng.random() >= cfg.message_dropout:
-                entries = tuple(self._entries(robot, me, states))
+                entries = tuple(self._entries(robot, me, bodies))
             out.append(Measurement(robot, pose, entries))
         return out
 
     def _entries(
-        self, robot: str, me: BodyState, states: Mapping[str, BodyState]
+        self,
+        robot: str,
+        me: BodyState,
+        bodies: Sequence[tuple[str, float, float, float, bool]],
     ) -> list[SenseEntry]:
+        """What ``robot`` at ``me`` sees of ``bodies`` (every robot and cylinder, itself
+        included and skipped), in their order."""
         cfg = self.cfg
         seen: list[SenseEntry] = []
-        bodies = [
-            (other, s.x, s.y, self.robot_radius, False)
-            for other, s in states.items()
-            if other != robot
-        ]
-        bodies += [(f"obstacle{i}", x, y, r, True) for i, (x, y, r) in enumerate(self.obstacles)]
         for ident, x, y, radius, is_obstacle in bodies:
+            if ident == robot and not is_obstacle:
+                continue
             bearing, distance = bearing_distance(x - me.x, y - me.y)
             if distance > cfg.sense_range:
                 continue
