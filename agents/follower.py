@@ -50,7 +50,9 @@ def main(
     )
     with Bus(bus_cfg, "follower", cfg.id) as bus:
         sense = bus.latest(bus.keys.sense(cfg.id), Sense, on_message=loop.on_message)
-        cmd = bus.publisher(bus.keys.cmd(cfg.id), Cmd)
+        # Not express: followers answering one tracker frame send at once, and a burst of express
+        # messages (one batch each) overflowed the router's queue to the simulator.
+        cmd = bus.publisher(bus.keys.cmd(cfg.id), Cmd, express=False)
         status = StatusReporter(bus)
         window_start, window_ticks = time.monotonic(), 0
         rate = 0.0
