@@ -132,7 +132,7 @@ def fuzz_run(
     if kind == "train":
         argv = [*py, "train", "--model", "reach", "--actors", "2", "--n-envs", "32"]
         argv += ["--learning-starts", "2000", "--eval-every-s", "3", "--eval-episodes", "20"]
-        argv += ["--replay-capacity", "20000", "--steps", "600000"]  # lasts past the fuzzing
+        argv += ["--replay-capacity", "20000", "--minutes", "10"]  # until the drops are counted
         argv += ["--out", str(run_dir), "--listen", endpoint]
     else:
         argv = [*py, "up", "--followers", str(cfg.followers), "--quiet", "--seed", str(cfg.seed)]
@@ -164,6 +164,7 @@ def fuzz_run(
                 return result
             if statuses is not None:
                 result["counted_drops"] = _status_drops(statuses, report["expected_drops"])
+                os.killpg(proc.pid, signal.SIGINT)  # Ctrl-C: the learner exports and leaves
         rc = proc.wait(timeout=300 if kind == "train" else cfg.fuzz_seconds + 120)
         result["returncode"] = rc
     finally:

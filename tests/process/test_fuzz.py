@@ -116,6 +116,8 @@ def test_a_fuzzed_run_through_the_bridge_counts_every_drop_and_holds(tmp_path: P
 
 
 def test_a_fuzzed_training_run_counts_every_drop_and_finishes(tmp_path: Path) -> None:
+    """The run lasts until Ctrl-C after the counters are read: a step budget that ran out during
+    the fuzzing (faster actors) left payloads with no process to count them."""
     out = tmp_path / "train"
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     small = ["--model", "reach", "--actors", "2", "--n-envs", "32", "--learning-starts", "2000"]
@@ -127,8 +129,8 @@ def test_a_fuzzed_training_run_counts_every_drop_and_finishes(tmp_path: Path) ->
             "swarm",
             "train",
             *small,
-            "--steps",
-            "400000",
+            "--minutes",
+            "10",
             "--out",
             str(out),
             "--listen",
@@ -160,7 +162,9 @@ def test_a_fuzzed_training_run_counts_every_drop_and_finishes(tmp_path: Path) ->
                 for _, st in statuses.drain():
                     newest[f"{st.role}/{st.id}"] = st.counters.get("dropped", 0.0)
                 time.sleep(0.2)
-        _, err = train.communicate(timeout=240)
+        assert train.poll() is None, "the run ended before its drops were counted"
+        os.killpg(train.pid, signal.SIGINT)  # Ctrl-C: the learner exports and leaves
+        _, err = train.communicate(timeout=120)
     finally:
         if train.poll() is None:
             os.killpg(train.pid, signal.SIGKILL)
@@ -171,7 +175,8 @@ def test_a_fuzzed_training_run_counts_every_drop_and_finishes(tmp_path: Path) ->
     assert any(k.endswith("/params") for k in keys) and any("/experience/" in k for k in keys)
     assert {p: newest.get(p) for p in expected} == {p: float(n) for p, n in expected.items()}
     summary = json.loads((out / "summary.json").read_text())
-    assert summary["env_steps"] >= 400000
+    assert summary["env_steps"] > 0 and summary["updates"] > 0
+    assert (out / "model.safetensors").exists()
 
 
 def test_senders_that_come_and_go_do_not_grow_a_robot_process(router: str) -> None:
