@@ -559,7 +559,13 @@ def run_ray_train(
             if learner and node_id is not None:
                 from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
 
-                options["scheduling_strategy"] = NodeAffinitySchedulingStrategy(node_id, soft=True)
+                # The launcher's node if it has a free CPU, else any: a soft affinity alone waits
+                # for that node's CPU, and an actor placed there first left the learner pending
+                # for good (no parameters, so no experience: seen in CI). The spill option is
+                # Ray's own, private in the pinned 2.61.
+                options["scheduling_strategy"] = NodeAffinitySchedulingStrategy(
+                    node_id, soft=True, _spill_on_unavailable=True
+                )
             resume = str(out / "checkpoint.pt") if learner else ""
             args = (role, sections, client_cfg, router_cfg.listen[0], router_ip)
             grace = LEARNER_GRACE_S if learner else 5.0
