@@ -17,7 +17,6 @@ machine's (``swarm bench scale`` gives that).
 from __future__ import annotations
 
 import math
-import os
 import signal
 import subprocess
 import sys
@@ -27,12 +26,11 @@ from pathlib import Path
 from typing import Any
 
 from swarm.bus import Bus
-from swarm.config import BusConfig, ConfigError, opt
+from swarm.config import CONTROL_MODES, BusConfig, ConfigError, opt
 from swarm.launch.local import child_env
+from swarm.launch.supervisor import process_cpu_seconds
 from swarm.messages import Cmd, Sense, SenseEntry, Status, entry
 from swarm.metrics import latency_summary
-
-CONTROL_MODES = ("event", "tick")
 
 LOOP_COUNTERS = (
     *("ticks", "missed_ticks", "input_ticks", "deadline_ticks"),
@@ -64,13 +62,6 @@ class FollowerBenchConfig:
                 raise ConfigError(f"--{name.replace('_', '-')} must be positive, got {v}")
         if not 0 <= self.neighbours <= 30:
             raise ConfigError(f"--neighbours must be in 0..30, got {self.neighbours}")
-
-
-def cpu_seconds(pid: int) -> float:
-    """User + system CPU time of process ``pid`` so far [s] (Linux ``/proc``)."""
-    with open(f"/proc/{pid}/stat") as f:
-        fields = f.read().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
 def sense_entries(k: int, hz: float, neighbours: int) -> tuple[SenseEntry, ...]:
@@ -117,7 +108,7 @@ def measure(cfg: FollowerBenchConfig, control: str) -> dict[str, Any]:
             while True:
                 now = time.monotonic()
                 if measuring_from is None and now - start >= cfg.warmup:
-                    measuring_from, cpu0 = now, cpu_seconds(follower.pid)
+                    measuring_from, cpu0 = now, process_cpu_seconds(follower.pid)
                     sent.clear()
                     cmds.drain()
                 if measuring_from is not None and now - measuring_from >= cfg.seconds:
@@ -143,7 +134,7 @@ def measure(cfg: FollowerBenchConfig, control: str) -> dict[str, Any]:
                 raise RuntimeError("the follower computed no command from the sense messages")
             status = statuses.poll()
             counters = status.counters if status is not None else {}
-            cpu = cpu_seconds(follower.pid) - cpu0
+            cpu = process_cpu_seconds(follower.pid) - cpu0
     finally:
         for p in (follower, router):
             if p is not None and p.poll() is None:

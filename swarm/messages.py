@@ -540,10 +540,9 @@ M = TypeVar("M", bound=Message)
 
 @functools.cache
 def _wire_names(cls: type[Message]) -> tuple[str, ...]:
-    """The fields of ``cls`` on the wire, in order (a nested entry has no header of its own);
-    computed once per class: ``dataclasses.fields`` per message was most of encoding's cost."""
-    nested = cls is SenseEntry
-    return tuple(f.name for f in fields(cls) if not (nested and f.name in ("seq", "t")))
+    """The fields of ``cls`` on the wire, in order: :func:`_schema`'s names, computed once per
+    class (``dataclasses.fields`` per message was most of encoding's cost)."""
+    return tuple(name for name, _ in _schema(cls)[0])  # type: ignore[arg-type]
 
 
 def _to_wire(msg: Message) -> dict[str, Any]:

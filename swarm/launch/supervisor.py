@@ -30,6 +30,14 @@ def rss_mib(pid: int) -> float | None:
     return None
 
 
+def process_cpu_seconds(pid: int) -> float:
+    """User + system CPU time [s] that process ``pid`` used so far (Linux ``/proc``); OSError
+    when it is gone."""
+    with open(f"/proc/{pid}/stat") as f:
+        fields = f.read().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
 @dataclass(frozen=True)
 class Exit:
     """How one supervised process ended."""
@@ -122,15 +130,12 @@ class Supervisor:
 
     def cpu_seconds(self) -> dict[str, float]:
         """CPU time (user + system) [s] used so far by each running child (Linux /proc)."""
-        tick = os.sysconf("SC_CLK_TCK")
         out: dict[str, float] = {}
         for name, c in self._children.items():
             try:
-                with open(f"/proc/{c.proc.pid}/stat") as f:
-                    fields = f.read().rsplit(")", 1)[1].split()
+                out[name] = process_cpu_seconds(c.proc.pid)
             except OSError:
                 continue
-            out[name] = (int(fields[11]) + int(fields[12])) / tick
         return out
 
     def running(self) -> set[str]:
