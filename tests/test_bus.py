@@ -37,13 +37,27 @@ def test_typed_round_trip_and_header(client_cfg: BusConfig) -> None:
 def test_latest_keeps_only_the_newest(client_cfg: BusConfig) -> None:
     with Bus(client_cfg, "test", "a") as a, Bus(client_cfg, "test", "b") as b:
         sub = b.latest(b.keys.cmd("f1"), Cmd)
+        # A FIFO subscription on the same key records what arrived: express messages sent in a
+        # burst may be dropped by a loaded router (congestion control DROP), as on a 2-core CI.
+        every = b.subscribe(b.keys.cmd("f1"), Cmd)
         pub = a.publisher(a.keys.cmd("f1"), Cmd)
         time.sleep(0.3)
         for i in range(50):
             pub.send(robot="f1", vx=0.01 * i, vy=0.0, source_stamp=None)
-        assert wait_for(lambda: b.stats.received["cmd"] == 50)
+        arrived: list[Cmd] = []
+
+        def settled() -> bool:
+            before = len(arrived)
+            arrived.extend(m for _, m in every.drain())
+            return len(arrived) == 50 or (before == len(arrived) > 1)
+
+        time.sleep(0.2)
+        assert wait_for(settled)
+        time.sleep(0.2)
+        arrived.extend(m for _, m in every.drain())
         newest = sub.poll()
-        assert newest is not None and newest.seq == 49
+        assert len(arrived) > 1
+        assert newest is not None and newest.seq == arrived[-1].seq
         assert sub.poll() is None
 
 
