@@ -37,7 +37,7 @@ from swarm.runtime.status import StatusReporter
 from swarm.tracking.calibration import Calibration, CalibrationError
 from swarm.tracking.debug import DebugRecorder
 from swarm.tracking.identify import LedState
-from swarm.tracking.pipeline import CameraSettings, CameraTracker
+from swarm.tracking.pipeline import CameraSettings, CameraTracker, detection_cap
 from swarm.tracking.sources import BusSource, CaptureSource, FrameSource
 from swarm.tracking.truth import BodyState, DelayLine, Measurement, TruthSensor
 
@@ -135,6 +135,10 @@ def _run_camera(
     stop: threading.Event,
 ) -> int:
     """Camera mode: frames in, LEDs driven for identification, pose and sense out."""
+    try:
+        settings = detection_cap(settings, len(cfg.robots))
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from None
     try:
         calibration = Calibration.load(cfg.calibration)
     except CalibrationError as exc:

@@ -469,7 +469,11 @@ class DetectorConfig:
     min_circularity: float = opt(
         0.55, "smallest circularity 4*pi*area/perimeter^2 of a kept contour [0..1]"
     )
-    max_detections: int = opt(32, "only this many of the largest kept contours are reported")
+    max_detections: int | None = opt(
+        None,
+        "only this many of the largest kept contours are reported; not set: no cap in the "
+        "detector, 2 x robots + 12 in the tracker",
+    )
     split: bool = opt(True, "split a blob of touching LEDs at the cores of its distance transform")
     split_core: float = opt(
         0.6, "a split blob's cores: farther from its edge than this x the largest distance [0..1]"
@@ -479,7 +483,8 @@ class DetectorConfig:
         _int_in(self.threshold, 0, 254, "--threshold")
         _int_in(self.erode, 0, 100, "--erode")
         _int_in(self.dilate, 0, 100, "--dilate")
-        _int_in(self.max_detections, 1, 1_000_000, "--max-detections")
+        if self.max_detections is not None:
+            _int_in(self.max_detections, 1, 1_000_000, "--max-detections")
         if not (math.isfinite(self.min_area) and self.min_area >= 0):
             raise ConfigError(f"--min-area must be a finite number >= 0, got {self.min_area}")
         if not (math.isfinite(self.max_area) and self.max_area > self.min_area):

@@ -173,6 +173,13 @@ def test_an_agent_error_at_start_is_one_line_from_the_role_process(tmp_path) -> 
     assert proc.returncode == 2, proc.stderr
     err = proc.stderr.strip()
     assert "\n" not in err and "--calibration" in err and "swarm agent tracker: error" in err, err
+    few = [*argv[:-1], "a,b,c", "--detect-max-detections", "2", "--calibration", missing]
+    proc = subprocess.run(
+        [sys.executable, "-m", "swarm", *few], capture_output=True, text=True, timeout=60
+    )
+    assert proc.returncode == 2, proc.stderr
+    err = proc.stderr.strip()
+    assert "\n" not in err and "--detect-max-detections (2)" in err, err
 
 
 def test_a_follower_at_another_rate_than_its_model_refuses_to_start() -> None:

@@ -61,7 +61,8 @@ class Sequence_:
 
 def sequences(seconds: float = 20.0, seed: int = 0) -> list[Sequence_]:
     """The standard set: crossings and close passes with 4 and 10 robots, LED dropouts, false
-    blobs, lens distortion, and all of them at once at twice the speed (``stress-10``)."""
+    blobs, lens distortion, all of them at once at twice the speed (``stress-10``), and 50
+    robots with dropouts and false blobs (``crowd-50``, the cost per frame at scale)."""
     base = RenderConfig(seed=seed)
     return [
         Sequence_("crossing-4", 4, seconds, base),
@@ -89,6 +90,12 @@ def sequences(seconds: float = 20.0, seed: int = 0) -> list[Sequence_]:
             speed=0.3,
             min_gap=0.075,
         ),
+        Sequence_(
+            "crowd-50",
+            50,
+            seconds,
+            dataclasses.replace(base, led_dropout=0.05, reflections=2, flicker=0.3),
+        ),
     ]
 
 
@@ -112,12 +119,20 @@ class Walkers:
         return np.column_stack([self._rng.uniform(x0, x1, n), self._rng.uniform(y0, y1, n)])
 
     def _spread(self, n: int) -> NDArray:
+        """``n`` random start points, 3 gaps apart; a crowd that cannot be placed so (random
+        placement jams near half the area) is placed at 2 gaps, then at 1.2."""
         x0, x1, y0, y1 = self._box()
         pts: list[NDArray] = []
+        spacing = 3 * self._gap
+        rejected = 0
         while len(pts) < n:
             p = np.array([self._rng.uniform(x0, x1), self._rng.uniform(y0, y1)])
-            if all(np.linalg.norm(p - q) > 3 * self._gap for q in pts):
+            if all(np.linalg.norm(p - q) > spacing for q in pts):
                 pts.append(p)
+                rejected = 0
+            elif (rejected := rejected + 1) > 2000 and spacing > 1.2 * self._gap:
+                spacing = max(1.2 * self._gap, spacing - self._gap)
+                rejected = 0
         return np.array(pts)
 
     def step(self, dt: float) -> NDArray:

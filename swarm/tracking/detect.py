@@ -89,7 +89,8 @@ def detect(frame: np.ndarray, cfg: DetectorConfig) -> Detections:
         if round_enough and area <= cfg.max_area:
             found.append(_blob(grey, contour, area))
     found.sort(key=lambda item: -item[0])
-    found = found[: cfg.max_detections]
+    if cfg.max_detections is not None:
+        found = found[: cfg.max_detections]
     n = len(found)
     return Detections(
         centers=np.array([c for _, c, _ in found], dtype=np.float64).reshape(n, 2),

@@ -9,14 +9,15 @@ One call of :meth:`CameraTracker.process` per frame:
 3. :class:`~swarm.tracking.identify.Identifier`: which track is which robot, found by lighting
    the robots' LEDs one at a time (the LED changes to send are returned);
 4. the calibration maps each identified robot's detection to the world [m], where a per-robot
-   Kalman filter (:class:`~swarm.tracking.robot_filter.RobotFilter`) smooths it and predicts it
-   through missed detections.
+   Kalman filter (:class:`~swarm.tracking.robot_filter.RobotFilterBank`) smooths it and
+   predicts it through missed detections.
 
 The process wrapper (``agents/tracker.py``) turns the states into ``pose``/``sense`` messages.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -28,7 +29,7 @@ from swarm.camera.frames import check_image
 from swarm.tracking.calibration import Calibration
 from swarm.tracking.detect import Detections, DetectorConfig, detect
 from swarm.tracking.identify import Identifier, IdentifyConfig, LedState, OrderIdentifier
-from swarm.tracking.robot_filter import RobotFilter, RobotFilterConfig
+from swarm.tracking.robot_filter import RobotFilterBank, RobotFilterConfig
 from swarm.tracking.sort import Sort, SortConfig, Track
 from swarm.tracking.truth import BodyState
 
@@ -65,6 +66,22 @@ class TrackerStep:
     """CPU time of this thread spent on this frame [ms] (unaffected by other processes)."""
 
 
+def detection_cap(settings: CameraSettings, robots: int) -> CameraSettings:
+    """``settings`` with the detector's ``max_detections`` set for ``robots`` robots: 2 x robots
+    + 12 when not set (room for reflections and glints). Raises ValueError when a set cap is
+    below the number of robots: some robots could never be detected."""
+    cap = settings.detector.max_detections
+    if cap is None:
+        detector = dataclasses.replace(settings.detector, max_detections=2 * robots + 12)
+        return dataclasses.replace(settings, detector=detector)
+    if cap < robots:
+        raise ValueError(
+            f"--detect-max-detections ({cap}) is below the number of robots ({robots}): "
+            "raise it or leave it unset"
+        )
+    return settings
+
+
 class CameraTracker:
     """Frames in, identified and filtered robot states out."""
 
@@ -82,14 +99,16 @@ class CameraTracker:
             raise ValueError("robots must name at least one robot")
         self.robots = tuple(robots)
         self.calibration = calibration
-        self.settings = settings if settings is not None else CameraSettings()
+        self.settings = detection_cap(
+            settings if settings is not None else CameraSettings(), len(self.robots)
+        )
         self.sort = Sort(self.settings.sort)
         self.identifier: Identifier | OrderIdentifier = (
             Identifier(self.robots, self.settings.identify)
             if leds
             else OrderIdentifier(self.robots)
         )
-        self._filters = {r: RobotFilter(self.settings.robot_filter) for r in self.robots}
+        self._filters = RobotFilterBank(self.robots, self.settings.robot_filter)
         self._bound_before: dict[str, int] = {}
         self.frames = 0
         self.lost_tracks = 0
@@ -117,19 +136,20 @@ class CameraTracker:
         world = (
             self.calibration.pixel_to_world(det.centers) if len(det.centers) else np.zeros((0, 2))
         )
-        measured: set[str] = set()
+        measured: list[str] = []
+        rows: list[int] = []
         for robot, tid in bindings.items():
             tr = by_id.get(tid)
             if tr is not None and tr.detection is not None:
-                self._filters[robot].update(world[tr.detection], t)
-                measured.add(robot)
-        estimates: dict[str, BodyState] = {}
-        for robot, filt in self._filters.items():
-            if robot not in bindings:
-                continue  # unidentified: its follower gets nothing and stops
-            state = filt.predict(t)
-            if state is not None:
-                estimates[robot] = BodyState(*state)
+                measured.append(robot)
+                rows.append(tr.detection)
+        self._filters.update(measured, world[rows].reshape(-1, 2), t)
+        # an unidentified robot is left out: its follower gets nothing and stops
+        estimates = {
+            robot: BodyState(*state)
+            for robot, state in self._filters.predict(t).items()
+            if robot in bindings
+        }
         return TrackerStep(
             t=t,
             detections=det,

@@ -1,8 +1,9 @@
 """SORT (Simple Online and Realtime Tracking) for point detections, in the pixel frame.
 
-Each track is a constant-velocity Kalman filter (filterpy) on the state (u, v, vu, vv) [px, px/s];
-its transition F and process noise Q are rebuilt from the actual time step of every update, with
-the discrete white-noise acceleration model (:func:`constant_velocity`). Detections are associated
+Each track is a constant-velocity Kalman filter on the state (u, v, vu, vv) [px, px/s], all tracks
+stepped at once (:mod:`swarm.tracking.kalman`, filterpy's equations); its transition F and process
+noise Q are rebuilt from the actual time step of every update, with the discrete white-noise
+acceleration model (:func:`~swarm.tracking.kalman.constant_velocity`). Detections are associated
 to the predicted track positions by an optimal assignment on Euclidean distance, gated
 (:func:`associate`). Unmatched detections start tentative tracks; a track is confirmed after
 ``min_hits`` matched frames and deleted after ``max_misses`` consecutive missed frames.
@@ -19,10 +20,10 @@ from collections.abc import Iterator
 from dataclasses import dataclass
 
 import numpy as np
-from filterpy.kalman import KalmanFilter
 from scipy.optimize import linear_sum_assignment
 
 from swarm.config import SortConfig
+from swarm.tracking import kalman
 
 
 @dataclass(frozen=True)
@@ -47,22 +48,6 @@ class Track:
     """reached ``min_hits`` (stays confirmed)"""
     detection: int | None
     """index of the detection matched in this update; None while coasting"""
-
-
-def constant_velocity(dt: float, accel_std: float) -> tuple[np.ndarray, np.ndarray]:
-    """Transition F and process noise Q of a 2-D constant-velocity model over ``dt`` [s].
-
-    State order (p1, p2, v1, v2). Q is the discrete white-noise acceleration model: per axis,
-    ``accel_std**2 * [[dt^4/4, dt^3/2], [dt^3/2, dt^2]]``.
-    """
-    f = np.eye(4)
-    f[0, 2] = f[1, 3] = dt
-    q_pp, q_pv, q_vv = dt**4 / 4, dt**3 / 2, dt**2
-    q = np.zeros((4, 4))
-    q[0, 0] = q[1, 1] = q_pp
-    q[0, 2] = q[2, 0] = q[1, 3] = q[3, 1] = q_pv
-    q[2, 2] = q[3, 3] = q_vv
-    return f, q * accel_std**2
 
 
 def _points(a: np.ndarray, name: str) -> np.ndarray:
@@ -110,46 +95,19 @@ def associate(
     )
 
 
-class _Live:
-    """The mutable state of one track: its filter and counters."""
-
-    def __init__(self, track_id: int, z: np.ndarray, cfg: SortConfig) -> None:
-        self.id = track_id
-        kf = KalmanFilter(dim_x=4, dim_z=2)
-        kf.x = np.array([z[0], z[1], 0.0, 0.0])
-        pos_var = cfg.measurement_noise**2
-        vel_var = cfg.velocity_std**2
-        kf.P = np.diag([pos_var, pos_var, vel_var, vel_var])
-        kf.H = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0]])
-        kf.R = np.eye(2) * pos_var
-        self.kf = kf
-        self.hits = 1
-        self.misses = 0
-        self.confirmed = cfg.min_hits <= 1
-        self.detection: int | None = None
-
-    def snapshot(self) -> Track:
-        x = self.kf.x
-        return Track(
-            id=self.id,
-            u=float(x[0]),
-            v=float(x[1]),
-            vu=float(x[2]),
-            vv=float(x[3]),
-            hits=self.hits,
-            misses=self.misses,
-            confirmed=self.confirmed,
-            detection=self.detection,
-        )
-
-
 class Sort:
     """Multi-target tracker of point detections (see the module docstring)."""
 
     def __init__(self, cfg: SortConfig, ids: Iterator[int] | None = None) -> None:
         self.cfg = cfg
         self._ids = ids if ids is not None else itertools.count(1)
-        self._live: list[_Live] = []
+        # one row per live track, by ascending id (new ids are larger than every live one)
+        self._id: list[int] = []
+        self._x = np.zeros((0, 4))
+        self._p = np.zeros((0, 4, 4))
+        self._hits: list[int] = []
+        self._misses: list[int] = []
+        self._confirmed: list[bool] = []
         self._tracks: list[Track] = []
         self._t: float | None = None
 
@@ -175,29 +133,56 @@ class Sort:
         dt = 0.0 if self._t is None else t - self._t
         self._t = t
 
-        if dt > 0 and self._live:
-            f, q = constant_velocity(dt, cfg.accel_noise)
-            for live in self._live:
-                live.kf.predict(F=f, Q=q)
-        predicted = np.array([live.kf.x[:2] for live in self._live]).reshape(-1, 2)
-        matches, missed, unmatched = associate(predicted, z, cfg.gate_px)
+        if dt > 0:
+            kalman.predict(self._x, self._p, dt, cfg.accel_noise)
+        matches, missed, unmatched = associate(self._x[:, :2], z, cfg.gate_px)
 
+        detection: list[int | None] = [None] * len(self._id)
+        if matches:
+            rows = np.array([i for i, _ in matches])
+            x, p = self._x[rows], self._p[rows]
+            kalman.update(x, p, z[[j for _, j in matches]], cfg.measurement_noise**2)
+            self._x[rows], self._p[rows] = x, p
         for i, j in matches:
-            live = self._live[i]
-            live.kf.update(z[j])
-            live.hits += 1
-            live.misses = 0
-            live.detection = j
-            live.confirmed = live.confirmed or live.hits >= cfg.min_hits
+            self._hits[i] += 1
+            self._misses[i] = 0
+            detection[i] = j
+            self._confirmed[i] = self._confirmed[i] or self._hits[i] >= cfg.min_hits
         for i in missed:
-            live = self._live[i]
-            live.misses += 1
-            live.detection = None
-        self._live = [live for live in self._live if live.misses < cfg.max_misses]
-        for j in unmatched:
-            live = _Live(next(self._ids), z[j], cfg)
-            live.detection = j
-            self._live.append(live)
-        self._live.sort(key=lambda live: live.id)
-        self._tracks = [live.snapshot() for live in self._live]
+            self._misses[i] += 1
+        keep = [i for i, m in enumerate(self._misses) if m < cfg.max_misses]
+        if len(keep) < len(self._id):
+            self._x, self._p = self._x[keep], self._p[keep]
+            self._id = [self._id[i] for i in keep]
+            self._hits = [self._hits[i] for i in keep]
+            self._misses = [self._misses[i] for i in keep]
+            self._confirmed = [self._confirmed[i] for i in keep]
+            detection = [detection[i] for i in keep]
+        if unmatched:
+            x, p = kalman.initial_state(z[unmatched], cfg.measurement_noise**2, cfg.velocity_std**2)
+            self._x = np.concatenate([self._x, x])
+            self._p = np.concatenate([self._p, p])
+            for j in unmatched:
+                self._id.append(next(self._ids))
+                self._hits.append(1)
+                self._misses.append(0)
+                self._confirmed.append(cfg.min_hits <= 1)
+                detection.append(j)
+        xs = self._x.tolist()
+        self._tracks = [
+            Track(
+                id=tid,
+                u=x[0],
+                v=x[1],
+                vu=x[2],
+                vv=x[3],
+                hits=hits,
+                misses=misses,
+                confirmed=confirmed,
+                detection=det,
+            )
+            for tid, x, hits, misses, confirmed, det in zip(
+                self._id, xs, self._hits, self._misses, self._confirmed, detection, strict=True
+            )
+        ]
         return list(self._tracks)

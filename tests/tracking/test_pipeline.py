@@ -10,8 +10,9 @@ from swarm.camera.model import CameraModel
 from swarm.camera.synthetic import LedBlob, RenderConfig, SyntheticCamera
 from swarm.config import ArenaConfig
 from swarm.tracking.calibrate import calibrate_synthetic
+from swarm.tracking.detect import DetectorConfig
 from swarm.tracking.identify import LedState
-from swarm.tracking.pipeline import CameraSettings, CameraTracker, TrackerStep
+from swarm.tracking.pipeline import CameraSettings, CameraTracker, TrackerStep, detection_cap
 
 ARENA = ArenaConfig()
 FPS = 30.0
@@ -120,3 +121,19 @@ def test_a_bad_frame_is_refused_and_changes_nothing() -> None:
     assert tracker.frames == frames
     steps = scene.run(tracker, 0.5, t0=3.0)
     assert set(steps[-1].estimates) == set(scene.ids)
+
+
+def test_the_detection_cap_follows_the_robot_count() -> None:
+    scene = Scene(2)
+    calib = calibrate_synthetic(scene.model, scene.render, CameraSettings().detector, ARENA)
+    tracker = CameraTracker([f"r{i}" for i in range(50)], calib)
+    assert tracker.settings.detector.max_detections == 2 * 50 + 12
+    assert detection_cap(CameraSettings(), 4).detector.max_detections == 20
+    capped = CameraSettings(detector=DetectorConfig(max_detections=60))
+    assert detection_cap(capped, 50) is capped
+    with pytest.raises(
+        ValueError, match=r"^--detect-max-detections \(8\) is below the number of robots"
+    ):
+        CameraTracker(
+            [f"r{i}" for i in range(10)], calib, CameraSettings(DetectorConfig(max_detections=8))
+        )

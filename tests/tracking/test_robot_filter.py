@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from swarm.config import ConfigError
-from swarm.tracking.robot_filter import RobotFilter, RobotFilterConfig
+from swarm.tracking.robot_filter import RobotFilter, RobotFilterBank, RobotFilterConfig
 
 DT = 1 / 30
 START = np.array([0.5, 1.2])
@@ -108,3 +108,27 @@ def test_rejects_bad_measurements_and_old_times() -> None:
 def test_config_errors_name_the_option(kwargs: dict[str, float], option: str) -> None:
     with pytest.raises(ConfigError, match=option):
         RobotFilterConfig(**kwargs)
+
+
+def test_a_bank_equals_one_filter_per_robot() -> None:
+    cfg = RobotFilterConfig()
+    bank = RobotFilterBank(("a", "b", "c"), cfg)
+    single = {r: RobotFilter(cfg) for r in bank.robots}
+    rng = np.random.default_rng(2)
+    for frame in range(50):
+        t = frame * DT
+        seen = [r for r in bank.robots if rng.random() < 0.8 and not (r == "c" and frame < 20)]
+        xy = rng.uniform(0, 2, (len(seen), 2))
+        bank.update(seen, xy, t)
+        for r, z in zip(seen, xy, strict=True):
+            single[r].update(z, t)
+        got = bank.predict(t + 0.01)
+        want = {r: f.predict(t + 0.01) for r, f in single.items()}
+        assert set(got) == {r for r, s in want.items() if s is not None}
+        for r, state in got.items():
+            assert state == pytest.approx(want[r], abs=1e-12)
+    assert bank.last_update("c") == single["c"].last_update
+    with pytest.raises(ValueError, match="older"):
+        bank.update(["a"], [[0.0, 0.0]], 0.0)
+    with pytest.raises(ValueError, match="duplicate"):
+        RobotFilterBank(("a", "a"), cfg)

@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from swarm.config import ConfigError
-from swarm.tracking.sort import Sort, SortConfig, Track, associate, constant_velocity
+from swarm.tracking.kalman import constant_velocity
+from swarm.tracking.sort import Sort, SortConfig, Track, associate
 
 DT = 1 / 30
 
