@@ -504,12 +504,23 @@ class SortConfig:
 
     max_misses: int = opt(10, "a track missed in this many consecutive frames is deleted [frames]")
     min_hits: int = opt(3, "a track is confirmed after this many matched frames [frames]")
-    gate_px: float = opt(40.0, "no association farther than this from the prediction [px]")
+    gate_px: float = opt(
+        25.0,
+        "no association farther than this from the prediction; keep it below the centre "
+        "distance of two robots in contact (about 32 px at the default camera) [px]",
+    )
     accel_noise: float = opt(2000.0, "process noise: std of the acceleration [px/s^2]")
     measurement_noise: float = opt(1.0, "std of a detection's position [px]")
     velocity_std: float = opt(500.0, "std of a new track's (zero) velocity [px/s]")
+    area_ratio: float = opt(
+        1.8,
+        "no association of a detection whose blob area differs from the track's mean area by "
+        "more than this factor (a floor reflection, two merged LEDs); 0 disables [ratio]",
+    )
 
     def __post_init__(self) -> None:
+        if not (math.isfinite(self.area_ratio) and (self.area_ratio == 0 or self.area_ratio > 1)):
+            raise ConfigError(f"--area-ratio must be 0 or above 1, got {self.area_ratio}")
         _int_in(self.max_misses, 1, 1_000_000, "--max-misses")
         _int_in(self.min_hits, 1, 1_000_000, "--min-hits")
         for name in ("gate_px", "accel_noise", "measurement_noise", "velocity_std"):

@@ -124,7 +124,7 @@ class CameraTracker:
         cpu_started = time.thread_time()
         check_image(image, self.calibration.image_size)
         det = detect(image, self.settings.detector)
-        tracks = tuple(self.sort.update(det.centers, t))
+        tracks = tuple(self.sort.update(det.centers, t, det.areas))
         leds = self.identifier.step(tracks)
         bindings = dict(self.identifier.bindings)
         self.lost_tracks += sum(

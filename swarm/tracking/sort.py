@@ -62,7 +62,10 @@ def _points(a: np.ndarray, name: str) -> np.ndarray:
 
 
 def associate(
-    predicted: np.ndarray, detections: np.ndarray, gate: float
+    predicted: np.ndarray,
+    detections: np.ndarray,
+    gate: float,
+    allowed: np.ndarray | None = None,
 ) -> tuple[list[tuple[int, int]], list[int], list[int]]:
     """Match predicted track positions (T, 2) to detections (D, 2), both [px].
 
@@ -70,7 +73,8 @@ def associate(
     pair farther than ``gate`` forbidden: among the assignments with the most pairs inside the
     gate, the one with the smallest total distance. Returns ``(matches, unmatched_tracks,
     unmatched_detections)``; matches are ``(track_index, detection_index)`` in track order, the
-    unmatched lists ascending.
+    unmatched lists ascending. ``allowed`` (T, D), when given, forbids the pairs it marks False
+    as the gate does.
     """
     if not (math.isfinite(gate) and gate > 0):
         raise ValueError(f"gate must be a positive number, got {gate}")
@@ -80,12 +84,15 @@ def associate(
     if n_t == 0 or n_d == 0:
         return [], list(range(n_t)), list(range(n_d))
     dist = np.linalg.norm(p[:, None, :] - d[None, :, :], axis=2)
+    inside = dist <= gate
+    if allowed is not None:
+        inside &= allowed
     # A forbidden pair costs more than any set of allowed pairs, so the solver first maximises
     # the number of pairs inside the gate, then minimises their total distance.
     forbidden = gate * (min(n_t, n_d) + 1) + 1.0
-    cost = np.where(dist <= gate, dist, forbidden)
+    cost = np.where(inside, dist, forbidden)
     rows, cols = linear_sum_assignment(cost)
-    matches = [(int(r), int(c)) for r, c in zip(rows, cols, strict=True) if dist[r, c] <= gate]
+    matches = [(int(r), int(c)) for r, c in zip(rows, cols, strict=True) if inside[r, c]]
     matched_t = {r for r, _ in matches}
     matched_d = {c for _, c in matches}
     return (
@@ -108,6 +115,7 @@ class Sort:
         self._hits: list[int] = []
         self._misses: list[int] = []
         self._confirmed: list[bool] = []
+        self._area: list[float] = []  # mean blob area of each track's detections [px^2]
         self._tracks: list[Track] = []
         self._t: float | None = None
 
@@ -116,8 +124,9 @@ class Sort:
         """Every live track as of the last :meth:`update`, by ascending id."""
         return list(self._tracks)
 
-    def update(self, centers: np.ndarray, t: float) -> list[Track]:
-        """Advance to time ``t`` [s] with this frame's detections ``centers`` (N, 2) [px].
+    def update(self, centers: np.ndarray, t: float, areas: np.ndarray | None = None) -> list[Track]:
+        """Advance to time ``t`` [s] with this frame's detections ``centers`` (N, 2) [px] and
+        their blob ``areas`` (N,) [px^2] (not given: no area gate).
 
         Predicts every track to ``t``, associates, updates the matched tracks, starts a tentative
         track per unmatched detection and deletes tracks missed ``max_misses`` frames in a row.
@@ -135,7 +144,14 @@ class Sort:
 
         if dt > 0:
             kalman.predict(self._x, self._p, dt, cfg.accel_noise)
-        matches, missed, unmatched = associate(self._x[:, :2], z, cfg.gate_px)
+        area = np.full(len(z), np.nan) if areas is None else np.asarray(areas, dtype=np.float64)
+        if area.shape != (len(z),):
+            raise ValueError(f"areas must have shape ({len(z)},), got {area.shape}")
+        allowed = None
+        if cfg.area_ratio > 0 and areas is not None and self._id:
+            ratio = area[None, :] / np.array(self._area)[:, None]
+            allowed = (ratio <= cfg.area_ratio) & (ratio >= 1 / cfg.area_ratio)
+        matches, missed, unmatched = associate(self._x[:, :2], z, cfg.gate_px, allowed)
 
         detection: list[int | None] = [None] * len(self._id)
         if matches:
@@ -147,6 +163,10 @@ class Sort:
             self._hits[i] += 1
             self._misses[i] = 0
             detection[i] = j
+            if math.isfinite(area[j]):  # a running mean that follows a slow change of size
+                self._area[i] = (
+                    area[j] if math.isnan(self._area[i]) else (0.8 * self._area[i] + 0.2 * area[j])
+                )
             self._confirmed[i] = self._confirmed[i] or self._hits[i] >= cfg.min_hits
         for i in missed:
             self._misses[i] += 1
@@ -157,6 +177,7 @@ class Sort:
             self._hits = [self._hits[i] for i in keep]
             self._misses = [self._misses[i] for i in keep]
             self._confirmed = [self._confirmed[i] for i in keep]
+            self._area = [self._area[i] for i in keep]
             detection = [detection[i] for i in keep]
         if unmatched:
             x, p = kalman.initial_state(z[unmatched], cfg.measurement_noise**2, cfg.velocity_std**2)
@@ -167,6 +188,7 @@ class Sort:
                 self._hits.append(1)
                 self._misses.append(0)
                 self._confirmed.append(cfg.min_hits <= 1)
+                self._area.append(float(area[j]))
                 detection.append(j)
         xs = self._x.tolist()
         self._tracks = [

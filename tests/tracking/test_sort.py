@@ -165,6 +165,43 @@ def test_two_crossing_targets_keep_their_ids() -> None:
     assert sorted(ids.values()) == [1, 2]
 
 
+def test_associate_forbids_the_pairs_not_allowed() -> None:
+    tracks, dets = pts((0.0, 0.0), (10.0, 0.0)), pts((1.0, 0.0), (11.0, 0.0))
+    allowed = np.array([[False, True], [True, True]])
+    assert associate(tracks, dets, 20.0, allowed) == ([(0, 1), (1, 0)], [], [])
+    assert associate(tracks, dets, 20.0, np.zeros((2, 2), bool)) == ([], [0, 1], [0, 1])
+
+
+def test_a_track_does_not_jump_to_a_blob_of_another_size() -> None:
+    # A lit robot (area 750 px^2) passes by a floor reflection (130 px^2), 12 px off its path,
+    # that shows from frame 12 on, and its LED drops out there (frames 12, 13): the track
+    # coasts instead of taking the reflection, and picks the robot up again when it is seen.
+    # With the area gate off, it sticks to the reflection and the robot starts a new track.
+    reflection = (206.0, 212.0)
+
+    def run(cfg: SortConfig) -> Track:
+        sort = Sort(cfg)
+        for frame in range(40):
+            t = frame * DT
+            robot = (150.0 + 120.0 * t, 200.0)  # 4 px per frame
+            found = [] if 12 <= frame <= 13 else [(robot, 750.0)]
+            found += [(reflection, 130.0)] if frame >= 12 else []
+            centres = np.array([c for c, _ in found]).reshape(-1, 2)
+            tracks = sort.update(centres, t, np.array([a for _, a in found]))
+        return next(tr for tr in tracks if tr.id == 1)  # the robot's track, born first
+
+    robot_end = (150.0 + 120.0 * 39 * DT, 200.0)
+    kept = run(SortConfig())
+    assert kept.detection is not None and math.dist((kept.u, kept.v), robot_end) < 2.0
+    stuck = run(SortConfig(area_ratio=0.0))
+    assert math.dist((stuck.u, stuck.v), reflection) < 2.0
+
+
+def test_areas_must_match_the_detections() -> None:
+    with pytest.raises(ValueError, match=r"areas must have shape \(1,\)"):
+        Sort(SortConfig()).update(pts((1.0, 1.0)), 0.0, np.array([1.0, 2.0]))
+
+
 def test_new_detection_outside_the_gate_starts_a_tentative_track() -> None:
     sort = Sort(SortConfig(gate_px=40.0, min_hits=2))
     sort.update(pts((100.0, 100.0)), 0.0)
@@ -193,6 +230,8 @@ def test_equal_time_skips_prediction_and_backwards_time_is_refused() -> None:
         ({"accel_noise": math.nan}, "--accel-noise"),
         ({"measurement_noise": 0.0}, "--measurement-noise"),
         ({"velocity_std": 0.0}, "--velocity-std"),
+        ({"area_ratio": 0.9}, "--area-ratio"),
+        ({"area_ratio": math.inf}, "--area-ratio"),
     ],
 )
 def test_config_errors_name_the_option(kwargs: dict[str, float], option: str) -> None:
