@@ -19,6 +19,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import os
 import sys
 import threading
 from dataclasses import dataclass
@@ -215,7 +216,12 @@ def _run_up_bench(cfg: _UpRunsConfig, stop: threading.Event | None) -> dict[str,
             and r["missed_fraction"] < MISSED_TICKS_LIMIT
         ]
         summary["max_followers_under_1pct_missed"] = max(held) if held else None
+        summary["cpu_count"] = os.cpu_count()
     _write(out, cfg.kind, summary)
+    if cfg.kind == "scale" and rows:
+        from swarm.plot import plot_scale  # matplotlib: only when there is something to draw
+
+        plot_scale(summary, out / "scale.png")
     return summary
 
 
@@ -253,18 +259,22 @@ def _table(kind: str, rows: list[dict[str, Any]]) -> str:
         return "\n".join(lines)
     lines = [
         "| followers | latency p50 [ms] | latency p99 [ms] | ticks | missed | missed [%] "
+        "| error mean [mm] | collisions "
         "| CPU followers [cores] | CPU tracker | CPU simulator | CPU router |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         lat = r["latency_ms"] or {}
         frac = r["missed_fraction"]
         pct = None if frac is None else 100 * frac
         cpu = r["cpu_cores_by_role"]
+        mean_err = (r["formation_error_m"] or {}).get("mean")
+        err_mm = None if mean_err is None else 1e3 * mean_err
         roles = ("follower", "tracker", "simulator", "router")
         lines.append(
             f"| {r['followers']} | {_f(lat.get('p50'), '.1f')} | {_f(lat.get('p99'), '.1f')} "
             f"| {r['ticks']} | {r['missed_ticks']} | {_f(pct, '.2f')} "
+            f"| {_f(err_mm, '.1f')} | {r['collisions']} "
             + "".join(f"| {_f(cpu.get(role), '.2f')} " for role in roles)
             + "|"
         )

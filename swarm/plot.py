@@ -1,8 +1,10 @@
-"""Pictures of a run: robot paths and formation error over time (matplotlib, no display)."""
+"""Pictures of a run (robot paths and formation error over time) and of a scale benchmark
+(latency and CPU against the number of followers); matplotlib, no display."""
 
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -62,6 +64,52 @@ def plot_run(
         if title:
             fig.suptitle(title)
         fig.tight_layout()
+        fig.savefig(path, dpi=110)
+    finally:
+        plt.close(fig)
+
+
+def plot_scale(summary: dict[str, Any], path: Path) -> None:
+    """Write a PNG of a ``swarm bench scale`` summary against the number of followers: left the
+    sense-to-command latency p50 and p99 [ms] (log scale), right the CPU of each role [cores]
+    with the machine's core count as a line. Runs that failed are drawn hollow."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = sorted(summary["runs"], key=lambda r: r["followers"])
+    n = [r["followers"] for r in rows]
+    ok = [bool(r["ok"]) for r in rows]
+    fig, (ax_lat, ax_cpu) = plt.subplots(1, 2, figsize=(12, 4.5))
+    try:
+        for key, marker in (("p50", "o"), ("p99", "s")):
+            y = [(r["latency_ms"] or {}).get(key, np.nan) for r in rows]
+            (line,) = ax_lat.plot(n, y, marker=marker, label=f"latency {key}")
+            for xi, yi, good in zip(n, y, ok, strict=True):
+                if not good:
+                    ax_lat.plot(xi, yi, marker=marker, mfc="white", color=line.get_color())
+        ax_lat.set_yscale("log")
+        ax_lat.set_xlabel("followers")
+        ax_lat.set_ylabel("sense-to-command latency [ms]")
+        ax_lat.grid(True, which="both", alpha=0.3)
+        ax_lat.legend()
+        roles = sorted({role for r in rows for role in r["cpu_cores_by_role"]})
+        for role in roles:
+            y = [r["cpu_cores_by_role"].get(role, np.nan) for r in rows]
+            ax_cpu.plot(n, y, marker="o", label=role)
+        total = [sum(r["cpu_cores_by_role"].values()) for r in rows]
+        ax_cpu.plot(n, total, marker="o", color="k", label="all")
+        cores = summary.get("cpu_count")
+        if cores:
+            ax_cpu.axhline(cores, color="0.4", ls="--", lw=1, label=f"{cores} cores")
+        ax_cpu.set_xlabel("followers")
+        ax_cpu.set_ylabel("CPU [cores]")
+        ax_cpu.grid(True, alpha=0.3)
+        ax_cpu.legend()
+        fig.suptitle(f"swarm bench scale, {summary['duration_s']:g} s per run")
+        fig.tight_layout()
+        path.parent.mkdir(parents=True, exist_ok=True)
         fig.savefig(path, dpi=110)
     finally:
         plt.close(fig)

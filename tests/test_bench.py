@@ -22,6 +22,7 @@ from swarm.bench import (
     runs_table,
 )
 from swarm.config import ConfigError
+from swarm.plot import plot_scale
 
 
 def test_defaults_are_the_documented_ones() -> None:
@@ -104,7 +105,7 @@ def test_tables_render_each_run() -> None:
     scale = runs_table(
         {"bench": "scale", "runs": [_run()], "max_followers_under_1pct_missed": None}
     )
-    assert "| 3 | 1.5 | 4.0 | 99 | 1 | 1.00 | 0.30 | - | - | 0.10 |" in scale
+    assert "| 3 | 1.5 | 4.0 | 99 | 1 | 1.00 | 12.3 | 0 | 0.30 | - | - | 0.10 |" in scale
     assert scale.endswith("largest count held (< 1% missed): None")
     learner = {
         "batch": {
@@ -117,6 +118,22 @@ def test_tables_render_each_run() -> None:
     assert "| 64 | 10 (5) | 10 (5) | 10 (5) |" in learner_table(learner)
     actor = {"runs": [{"n_envs": 8, "env_random_per_s": 1e4, "actor_per_s": 5e3}]}
     assert "| 8 | 10000 | 5000 |" in actor_table(actor)
+
+
+def test_the_scale_plot_draws_each_run(tmp_path: Path) -> None:
+    import matplotlib.image
+
+    summary = {
+        "bench": "scale",
+        "duration_s": 30.0,
+        "cpu_count": 2,
+        "runs": [_run(), _run(followers=20, ok=False, latency_ms={"p50": 6.0, "p99": 20.0})],
+    }
+    path = tmp_path / "plots" / "scale.png"
+    plot_scale(summary, path)
+    image = matplotlib.image.imread(path)
+    assert image.shape[0] > 300 and image.shape[1] > 800
+    assert image[..., :3].std() > 0.05  # drawn, not blank
 
 
 def test_actor_bench_measures_each_env_count(tmp_path: Path) -> None:
