@@ -312,6 +312,16 @@ def tracker_table(report: dict[str, Any]) -> str:
         lines.append(
             f"| {name} | {e['bytes']} | {e['encode_cpu_ms']:.2f} | {e['decode_cpu_ms']:.2f} |"
         )
+    lines += [
+        "\n| robots | sense fan-out CPU [ms/frame] | encoding CPU [ms/frame] | entries/frame "
+        "| bytes/frame |",
+        "|---|---|---|---|---|",
+    ]
+    for n, f in report["fanout"].items():
+        lines.append(
+            f"| {n} | {f['measure_cpu_ms']:.2f} | {f['encode_cpu_ms']:.2f} "
+            f"| {f['entries_per_frame']:.0f} | {f['bytes_per_frame']:.0f} |"
+        )
     render = {k: r["render_cpu_ms"]["median"] for k, r in report["sequences"].items()}
     lines.append(f"\nrendering, CPU median per frame [ms]: {render}")
     return "\n".join(lines)

@@ -200,6 +200,11 @@ class TrackerConfig:
     leader: str = opt("leader", "id of the leader, marked as such in sense messages")
     rate_hz: float = opt(30.0, "truth mode: pose/sense publish rate [Hz] (a camera's frame rate)")
     sense_range: float = opt(3.0, "robots and obstacles within this distance are sensed [m]")
+    sense_max_entries: int = opt(
+        12,
+        "at most this many bodies per sense message, the nearest by surface distance (the "
+        "leader in addition); 0: every body within --sense-range [count]",
+    )
     bearing_noise: float = opt(0.0, "std of Gaussian noise on each bearing [rad]")
     distance_noise: float = opt(0.0, "std of Gaussian noise on each distance [m]")
     position_noise: float = opt(0.0, "std of Gaussian noise on each pose coordinate [m]")
@@ -225,6 +230,7 @@ class TrackerConfig:
             raise ConfigError("--camera must be truth, synthetic, a video file or a device index")
         _positive(self.rate_hz, "--rate-hz")
         _positive(self.sense_range, "--sense-range")
+        _int_in(self.sense_max_entries, 0, 511, "--sense-max-entries")
         _positive(self.truth_timeout, "--truth-timeout")
         _positive(self.frame_timeout, "--frame-timeout")
         for name in ("bearing_noise", "distance_noise", "position_noise", "delay"):

@@ -16,7 +16,9 @@ reported as ``identify_s``):
 - processing time per frame (:meth:`CameraTracker.process`, one thread): ``frame_ms`` (wall
   clock) and ``frame_cpu_ms`` (the thread's CPU time, which other processes on a loaded machine
   do not inflate); the synthetic camera's rendering time ``render_cpu_ms``;
-- ``encodings``: bytes, encode and decode time of one frame in each bus encoding.
+- ``encodings``: bytes, encode and decode time of one frame in each bus encoding;
+- ``fanout``: the cost per frame of every robot's sense message (truth sensing and encoding)
+  at 20, 50 and 100 robots (:func:`bench_fanout`).
 """
 
 from __future__ import annotations
@@ -275,6 +277,51 @@ def bench_encodings(robots: int = 10, frames: int = 30) -> dict[str, dict[str, f
     return out
 
 
+def bench_fanout(
+    robots: Sequence[int] = (20, 50, 100), frames: int = 60, seed: int = 0
+) -> dict[str, dict[str, float]]:
+    """The sense fan-out, per robot count: CPU time [ms] per frame of every robot's measurement
+    (:meth:`TruthSensor.measure` with the default sensing, robots spread over the arena as in
+    the benchmark sequences, four cylinders) and of encoding every sense message, with the
+    entries and bytes sent per frame."""
+    from swarm.config import TrackerConfig
+    from swarm.messages import Sense, encode
+    from swarm.tracking.truth import BodyState, TruthSensor
+
+    arena = ArenaConfig()
+    cylinders = [(0.6, 0.5, 0.1), (1.9, 0.5, 0.1), (0.6, 1.5, 0.1), (1.9, 1.5, 0.1)]
+    out: dict[str, dict[str, float]] = {}
+    for n in robots:
+        walkers = Walkers(n, arena, 0.15, 0.085, seed)
+        sensor = TruthSensor(TrackerConfig(), cylinders, 0.0365, np.random.default_rng(seed))
+        ids = ["leader", *(f"f{i}" for i in range(1, n))]
+        measure_s = encode_s = 0.0
+        entries = size = 0
+        for _ in range(frames):
+            states = {
+                r: BodyState(float(x), float(y), 0.0, 0.0)
+                for r, (x, y) in zip(ids, walkers.step(1 / 30), strict=True)
+            }
+            started = time.thread_time()
+            measurements = sensor.measure(states)
+            measure_s += time.thread_time() - started
+            started = time.thread_time()
+            for m in measurements:
+                assert m.entries is not None
+                size += len(
+                    encode(Sense(seq=0, t=0.0, robot=m.robot, stamp=0.0, entries=m.entries))
+                )
+                entries += len(m.entries)
+            encode_s += time.thread_time() - started
+        out[str(n)] = {
+            "measure_cpu_ms": round(measure_s / frames * 1e3, 3),
+            "encode_cpu_ms": round(encode_s / frames * 1e3, 3),
+            "entries_per_frame": entries / frames,
+            "bytes_per_frame": size / frames,
+        }
+    return out
+
+
 def _ms(times: Sequence[float]) -> dict[str, float]:
     t = np.asarray(times)
     return {
@@ -354,6 +401,7 @@ def run_tracker_bench(cfg: TrackerBenchConfig) -> dict[str, Any]:
         "sequences": results,
         "overall": overall,
         "encodings": bench_encodings(),
+        "fanout": bench_fanout(seed=cfg.seed),
         "seed": cfg.seed,
         "seconds": cfg.seconds,
     }

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from swarm.config import TrackerConfig
-from swarm.geometry import bearing_distance, wrap_angle
+from swarm.geometry import wrap_angle
 from swarm.messages import SenseEntry, entry
 
 
@@ -58,57 +58,83 @@ class TruthSensor:
         self._rng = rng
 
     def measure(self, states: Mapping[str, BodyState]) -> list[Measurement]:
-        """One measurement per robot in ``states``; noise and dropout drawn from the rng."""
+        """One measurement per robot in ``states``; noise and dropout drawn from the rng.
+
+        Each robot's entries are the bodies (robots and cylinders, itself left out) within
+        ``sense_range``, at most ``sense_max_entries`` of them, the nearest by surface distance
+        (the leader in addition), in the order robots then cylinders. The geometry of every pair
+        is computed at once (numpy), so a frame costs little more than the entries it sends.
+        """
         cfg = self.cfg
         rng = self._rng
+        ids = list(states)
+        n = len(ids)
+        if n == 0:
+            return []
+        obstacles = np.array(self.obstacles, dtype=np.float64).reshape(-1, 3)
+        body_ids = ids + [f"obstacle{i}" for i in range(len(obstacles))]
+        own = np.array([(s.x, s.y) for s in states.values()], dtype=np.float64)
+        bx = np.concatenate([own[:, 0], obstacles[:, 0]])
+        by = np.concatenate([own[:, 1], obstacles[:, 1]])
+        radius = np.concatenate([np.full(n, self.robot_radius), obstacles[:, 2]])
+        dx = bx[None, :] - own[:, 0, None]  # (robots, bodies) [m, world frame]
+        dy = by[None, :] - own[:, 1, None]
+        dist = np.hypot(dx, dy)
+        visible = dist <= cfg.sense_range
+        visible[np.arange(n), np.arange(n)] = False  # a robot never senses itself
+        leader = np.array([b == cfg.leader for b in body_ids])
+        cap = cfg.sense_max_entries
+        if cap and (visible & ~leader).sum(axis=1).max() > cap:
+            surface = np.where(visible & ~leader, dist - radius, np.inf)
+            nearest = np.argpartition(surface, cap - 1, axis=1)[:, :cap]
+            kept = np.zeros_like(visible)
+            np.put_along_axis(kept, nearest, True, axis=1)
+            visible &= kept | leader
+        bearing = np.arctan2(dy, dx)
         out: list[Measurement] = []
-        # Every body once per frame (not once per robot): (id, x, y, radius, is_obstacle).
-        bodies = [(other, s.x, s.y, self.robot_radius, False) for other, s in states.items()]
-        bodies += [(f"obstacle{i}", x, y, r, True) for i, (x, y, r) in enumerate(self.obstacles)]
-        for robot, me in states.items():
+        for i, (robot, me) in enumerate(states.items()):
             pose: BodyState | None = None
             if rng.random() >= cfg.message_dropout:
                 nx, ny = rng.normal(0.0, cfg.position_noise, 2) if cfg.position_noise else (0, 0)
                 pose = BodyState(me.x + nx, me.y + ny, me.vx, me.vy)
             entries: tuple[SenseEntry, ...] | None = None
             if rng.random() >= cfg.message_dropout:
-                entries = tuple(self._entries(robot, me, bodies))
+                entries = self._entries(np.flatnonzero(visible[i]), bearing[i], dist[i], body_ids)
             out.append(Measurement(robot, pose, entries))
         return out
 
     def _entries(
         self,
-        robot: str,
-        me: BodyState,
-        bodies: Sequence[tuple[str, float, float, float, bool]],
-    ) -> list[SenseEntry]:
-        """What ``robot`` at ``me`` sees of ``bodies`` (every robot and cylinder, itself
-        included and skipped), in their order."""
+        cols: np.ndarray,
+        bearing: np.ndarray,
+        dist: np.ndarray,
+        body_ids: Sequence[str],
+    ) -> tuple[SenseEntry, ...]:
+        """The entries of the bodies ``cols`` (indices into ``body_ids``: robots first, then
+        cylinders) seen at ``bearing`` [rad] and ``dist`` [m], with dropout and noise."""
         cfg = self.cfg
-        seen: list[SenseEntry] = []
-        for ident, x, y, radius, is_obstacle in bodies:
-            if ident == robot and not is_obstacle:
-                continue
-            bearing, distance = bearing_distance(x - me.x, y - me.y)
-            if distance > cfg.sense_range:
-                continue
-            if cfg.dropout and self._rng.random() < cfg.dropout:
-                continue
-            if cfg.bearing_noise:
-                bearing = wrap_angle(bearing + self._rng.normal(0.0, cfg.bearing_noise))
-            if cfg.distance_noise:
-                distance = abs(distance + self._rng.normal(0.0, cfg.distance_noise))
-            seen.append(
-                entry(
-                    ident,
-                    max(-math.pi, min(math.pi, bearing)),
-                    distance,
-                    leader=ident == cfg.leader,
-                    obstacle=is_obstacle,
-                    radius=radius,
-                )
+        rng = self._rng
+        if cfg.dropout:
+            cols = cols[rng.random(len(cols)) >= cfg.dropout]
+        b = bearing[cols]
+        d = dist[cols]
+        if cfg.bearing_noise:
+            b = b + rng.normal(0.0, cfg.bearing_noise, len(cols))
+        if cfg.distance_noise:
+            d = np.abs(d + rng.normal(0.0, cfg.distance_noise, len(cols)))
+        robots = len(body_ids) - len(self.obstacles)
+        radii = [self.robot_radius] * robots + [r for _, _, r in self.obstacles]
+        return tuple(
+            entry(
+                body_ids[j],
+                wrap_angle(bj),
+                dj,
+                leader=body_ids[j] == cfg.leader,
+                obstacle=j >= robots,
+                radius=radii[j],
             )
-        return seen
+            for j, bj, dj in zip(cols.tolist(), b.tolist(), d.tolist(), strict=True)
+        )
 
 
 DELAY_SLACK_S = 1e-4

@@ -114,6 +114,26 @@ def test_sense_range_excludes_far_bodies() -> None:
     assert set(_by_id(out["f1"].entries)) == {"leader"}
 
 
+def test_at_most_the_nearest_bodies_and_the_leader_are_sent() -> None:
+    # A row of robots 0.1 m apart, the leader at the far end, a cylinder beside f3.
+    states = {"leader": BodyState(0.0, 0.0, 0, 0)}
+    states |= {f"f{i}": BodyState(0.1 * i, 0.0, 0, 0) for i in range(1, 10)}
+    cylinder = [(0.3, 0.2, 0.1)]  # its surface 0.1 m from f3
+    out = _by_robot(_sensor(cylinder, sense_max_entries=3).measure(states))
+    ids = [e.id for e in out["f3"].entries or ()]
+    # by surface distance: f2, f4 (0.064 m), obstacle0 (0.1 m); f1, f5 at 0.164 m are left
+    # out; the leader (0.264 m) is sent in addition
+    assert ids == ["leader", "f2", "f4", "obstacle0"]
+    assert [e.id for e in out["f9"].entries or ()] == ["leader", "f6", "f7", "f8"]
+    # the cylinder's surface (0.26 m) is nearer the leader than f3's (0.2635 m)
+    assert [e.id for e in out["leader"].entries or ()] == ["f1", "f2", "obstacle0"]
+    every = _by_robot(_sensor(cylinder, sense_max_entries=0).measure(states))
+    assert len(every["f3"].entries or ()) == 10  # the 8 others, the leader and the cylinder
+    # the cap only drops bodies: what is sent is measured as without it
+    for e in out["f3"].entries or ():
+        assert e == _by_id(every["f3"].entries)[e.id]
+
+
 def test_sensing_is_symmetric_without_noise() -> None:
     out = _by_robot(_sensor(sense_range=10.0).measure(STATES))
     for a in STATES:
