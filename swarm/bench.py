@@ -26,8 +26,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, ClassVar
 
+from swarm import formations
 from swarm.config import ConfigError, LeaderConfig, opt
-from swarm.launch.up import UpConfig, run_up
+from swarm.launch.up import UpConfig, fit_leader, run_up
 
 MISSED_TICKS_LIMIT = 0.01
 """Fraction of missed control ticks under which a follower count is 'held'."""
@@ -97,6 +98,9 @@ class ScaleBenchConfig(_UpRunsConfig):
         ("circle",), "leader trajectories, comma-separated: circle, square, CSV files"
     )
     duration: float = opt(30.0, "length of each run after start-up [s]")
+    spacing: float = opt(
+        0.15, "formation spacing [m] (a 100-follower grid at 0.15 m fits the arena)"
+    )
 
 
 @dataclass(frozen=True)
@@ -199,8 +203,11 @@ def _run_up_bench(cfg: _UpRunsConfig, stop: threading.Event | None) -> dict[str,
                     quiet=True,
                 )
                 if cfg.kind == "scale":
-                    # Dense formations on a smaller circle so that many followers fit the arena.
-                    up = dataclasses.replace(up, leader=LeaderConfig(size=0.3))
+                    # Dense formations on a circle of 0.3 m, or the largest that keeps every
+                    # target in the arena (a 100-follower grid).
+                    form = formations.resolve(up.formation, n, up.spacing, up.leader.id)
+                    size = fit_leader(up, form).resolved_size
+                    up = dataclasses.replace(up, leader=LeaderConfig(size=min(0.3, size)))
                 print(
                     f"swarm bench {cfg.kind}: {traj}, {n} followers, {camera} ...",
                     file=sys.stderr,

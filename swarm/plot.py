@@ -84,7 +84,7 @@ def plot_scale(summary: dict[str, Any], path: Path) -> None:
     fig, (ax_lat, ax_cpu) = plt.subplots(1, 2, figsize=(12, 4.5))
     try:
         for key, marker in (("p50", "o"), ("p99", "s")):
-            y = [(r["latency_ms"] or {}).get(key, np.nan) for r in rows]
+            y = [_number((r["latency_ms"] or {}).get(key)) for r in rows]
             (line,) = ax_lat.plot(n, y, marker=marker, label=f"latency {key}")
             for xi, yi, good in zip(n, y, ok, strict=True):
                 if not good:
@@ -96,7 +96,7 @@ def plot_scale(summary: dict[str, Any], path: Path) -> None:
         ax_lat.legend()
         roles = sorted({role for r in rows for role in r["cpu_cores_by_role"]})
         for role in roles:
-            y = [r["cpu_cores_by_role"].get(role, np.nan) for r in rows]
+            y = [_number(r["cpu_cores_by_role"].get(role)) for r in rows]
             ax_cpu.plot(n, y, marker="o", label=role)
         total = [sum(r["cpu_cores_by_role"].values()) for r in rows]
         ax_cpu.plot(n, total, marker="o", color="k", label="all")
@@ -113,3 +113,8 @@ def plot_scale(summary: dict[str, Any], path: Path) -> None:
         fig.savefig(path, dpi=110)
     finally:
         plt.close(fig)
+
+
+def _number(x: float | None) -> float:
+    """A summary's figure for plotting: nan where the run gave none (matplotlib leaves a gap)."""
+    return np.nan if x is None else float(x)

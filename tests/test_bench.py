@@ -33,8 +33,9 @@ def test_defaults_are_the_documented_ones() -> None:
         60.0,
     )
     assert (scale.followers, scale.trajectory, scale.duration) == ((3, 20, 50), ("circle",), 30.0)
+    assert (formation.spacing, scale.spacing) == (0.3, 0.15)
     for cfg in (formation, scale):
-        assert (cfg.seed, cfg.policy, cfg.camera, cfg.spacing) == (0, "dqn", ("truth",), 0.3)
+        assert (cfg.seed, cfg.policy, cfg.camera) == (0, "dqn", ("truth",))
         assert (cfg.out, cfg.port) == ("runs/bench", 7461)
     assert LearnerBenchConfig() == LearnerBenchConfig((64, 256), 3.0, "runs/bench")
     assert ActorBenchConfig() == ActorBenchConfig((256, 1024), 3.0, "runs/bench")
@@ -127,7 +128,11 @@ def test_the_scale_plot_draws_each_run(tmp_path: Path) -> None:
         "bench": "scale",
         "duration_s": 30.0,
         "cpu_count": 2,
-        "runs": [_run(), _run(followers=20, ok=False, latency_ms={"p50": 6.0, "p99": 20.0})],
+        "runs": [
+            _run(),
+            _run(followers=20, ok=False, latency_ms={"p50": 6.0, "p99": 20.0}),
+            _run(followers=100, ok=False, latency_ms={"p50": None, "p99": None}),
+        ],
     }
     path = tmp_path / "plots" / "scale.png"
     plot_scale(summary, path)
