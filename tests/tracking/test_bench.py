@@ -56,6 +56,11 @@ def test_cli_report(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert report["encodings"]["raw"]["bytes"] == 1280 * 960
     assert report["encodings"]["jpeg"]["bytes"] < report["encodings"]["raw"]["bytes"]
     assert report["sequences"]["lens-4"]["render_cpu_ms"]["median"] > 0
+    fanout = report["fanout"]
+    assert list(fanout) == ["20", "50", "100"]
+    for n, f in fanout.items():  # each robot: at most the 12 nearest bodies and the leader
+        assert int(n) * 12 <= f["entries_per_frame"] <= int(n) * 13
+        assert f["measure_cpu_ms"] > 0 and f["bytes_per_frame"] > 0
     assert json.loads((tmp_path / "tracker.json").read_text()) == report
 
 
