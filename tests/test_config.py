@@ -91,6 +91,7 @@ NON_DEFAULT: list[Any] = [
         leader="lead",
         rate_hz=12.5,
         sense_range=1.1,
+        sense_max_entries=4,
         bearing_noise=0.02,
         distance_noise=0.01,
         position_noise=0.005,
