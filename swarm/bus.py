@@ -27,7 +27,16 @@ import zenoh
 
 from swarm.config import BusConfig
 from swarm.keys import Keys, last_part
-from swarm.messages import Experience, Frame, Message, MessageError, Status, decode, encode
+from swarm.messages import (
+    Experience,
+    Frame,
+    Message,
+    MessageError,
+    Status,
+    decode,
+    encode,
+    wire_encoding,
+)
 from swarm.security.acl import AclError, identity_of
 from swarm.security.profile import Profile, ProfileError
 
@@ -130,14 +139,17 @@ class BusStats:
 
 
 class Publisher(Generic[M]):
-    """Publishes messages of one type on one key, stamping ``seq`` and ``t``."""
+    """Publishes messages of one type on one key, stamping ``seq`` and ``t``; every payload
+    carries the Zenoh encoding of its type (:func:`~swarm.messages.wire_encoding`)."""
 
     def __init__(self, bus: Bus, key: str, cls: type[M], *, express: bool = True) -> None:
         self.key = key
         self.cls = cls
         self._bus = bus
         self._seq = 0
-        self._pub = bus.session.declare_publisher(key, express=express)
+        self._pub = bus.session.declare_publisher(
+            key, express=express, encoding=zenoh.Encoding(wire_encoding(cls))
+        )
 
     def send(self, **fields: Any) -> M:
         """Build a message from ``fields`` (header added), publish it and return it."""

@@ -559,6 +559,12 @@ def _entry_to_wire(msg: Message) -> dict[str, Any]:
     return {name: getattr(msg, name) for name in _wire_names(type(msg))}  # type: ignore[arg-type]
 
 
+def wire_encoding(cls: type[Message]) -> str:
+    """The Zenoh encoding a message of ``cls`` is published with, so that other Zenoh tools can
+    tell what a payload holds: ``application/msgpack;swarm/<family>/v<schema version>``."""
+    return f"application/msgpack;swarm/{cls.family}/v{SCHEMA_VERSION}"
+
+
 def encode(msg: Message) -> bytes:
     """Serialise ``msg`` to msgpack bytes."""
     return msgpack.packb(_to_wire(msg), use_bin_type=True)

@@ -9,7 +9,7 @@ import pytest
 
 from swarm.bus import Bus, BusError, zenoh_config
 from swarm.config import BusConfig
-from swarm.messages import Cmd, Sense, Status, encode, entry
+from swarm.messages import Cmd, Sense, Status, encode, entry, wire_encoding
 
 
 def wait_for(cond: Callable[[], bool], timeout: float = 5.0) -> bool:
@@ -32,6 +32,18 @@ def test_typed_round_trip_and_header(client_cfg: BusConfig) -> None:
         assert got == sent
         assert [m.seq for m in got] == [0, 1, 2]
         assert b.stats.received["cmd"] == 3 and a.stats.sent["cmd"] == 3
+
+
+def test_payloads_carry_their_zenoh_encoding(client_cfg: BusConfig) -> None:
+    with Bus(client_cfg, "test", "a") as a, Bus(client_cfg, "test", "b") as b:
+        seen: list[str] = []
+        raw = b.session.declare_subscriber(b.keys.cmd("f1"), lambda s: seen.append(str(s.encoding)))
+        pub = a.publisher(a.keys.cmd("f1"), Cmd)
+        time.sleep(0.3)
+        pub.send(robot="f1", vx=0.0, vy=0.0, source_stamp=None)
+        assert wait_for(lambda: bool(seen))
+        raw.undeclare()
+        assert seen == ["application/msgpack;swarm/cmd/v2"] == [wire_encoding(Cmd)]
 
 
 def test_latest_keeps_only_the_newest(client_cfg: BusConfig) -> None:
