@@ -66,8 +66,17 @@ def test_formation_run_is_clean_decentralised_and_robust(tmp_path: Path, endpoin
         maps = Path(f"/proc/{pids[f'follower/{fid}']}/maps").read_text()
         assert "libtorch" not in maps, f"follower/{fid} loaded torch"
     with Bus(BusConfig(connect=(endpoint,)), "test", "probe") as bus:
-        # Decentralisation: a follower's only subscription is its own sense key.
+        # Decentralisation: a follower's only subscription is its own sense key. A process is
+        # listed once its session and subscriptions are declared, which a loaded machine may
+        # take a while to do after the process has started.
+        wanted = {"leader/leader": 2, "follower/f1": 1, "follower/f2": 1, "follower/f3": 1}
+        deadline = time.monotonic() + 60.0
         subs = subscriptions(bus.session, bus.keys)
+        while time.monotonic() < deadline and any(
+            len(subs.get(p, ())) < n for p, n in wanted.items()
+        ):
+            time.sleep(0.5)
+            subs = subscriptions(bus.session, bus.keys)
         for fid in ("f1", "f2", "f3"):
             assert subs[f"follower/{fid}"] == {bus.keys.sense(fid)}, subs
         # The leader reads its own pose and its own local view (the safety filter).
