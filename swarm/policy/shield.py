@@ -77,6 +77,11 @@ def mask_of_clearance(clearance: FloatArray) -> BoolArray:
     """The mask of smallest clearances (..., 8) [m]: safe where clearance >= 0; where none is,
     only the argmax (ties to the lowest index)."""
     safe = clearance >= 0.0
+    if safe.ndim == 1:  # one follower's: the reductions over an axis cost more than the rest
+        if not safe.any():
+            safe[int(np.argmax(clearance))] = True
+        one: BoolArray = safe
+        return one
     none = ~safe.any(axis=-1)
     if none.any():
         best = np.argmax(clearance[none], axis=-1)

@@ -13,6 +13,7 @@ from swarm.policy.baseline import BaselineParams, predicted_clearance
 from swarm.policy.dqn import DQNPolicy, mlp_forward
 from swarm.policy.shield import (
     ShieldParams,
+    mask_of_clearance,
     mask_of_obs,
     masked_argmax,
     shield_mask,
@@ -165,3 +166,16 @@ def test_the_shipped_models_load_and_act() -> None:
         if policy.shield is not None:
             assert policy.safe_actions(obs)[policy.act(obs)]
     assert DQNPolicy(model_path("", "reach")).shield is not None  # the shipped reach model
+
+
+def test_one_rows_mask_is_the_batch_mask() -> None:
+    rng = np.random.default_rng(5)
+    rows = rng.normal(0.0, 0.05, (400, 8))
+    rows[::7] = -np.abs(rows[::7])  # no safe heading: only the best is allowed
+    rows[3] = -1.0  # all tied: the lowest index
+    batch = mask_of_clearance(rows.copy())
+    for row, want in zip(rows, batch, strict=True):
+        got = mask_of_clearance(row.copy())
+        assert got.shape == (8,) and (got == want).all()
+        assert got.any()
+    assert mask_of_clearance(rows[3].copy()).tolist() == [True] + [False] * 7
