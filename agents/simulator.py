@@ -57,7 +57,8 @@ def main(
     with World(arena, sim, spawn, robot) as world, Bus(bus_cfg, "simulator", "sim") as bus:
         cmd_key = bus.keys.hw_cmd() if sim.hardware else bus.keys.cmd()
         cmds = bus.subscribe(cmd_key, Cmd, capacity=8 * len(robots) + 64)
-        truth = {r: bus.publisher(bus.keys.truth(r), Truth) for r in sim.robots}
+        # Every robot's truth leaves at once each step: batched, as one burst.
+        truth = {r: bus.publisher(bus.keys.truth(r), Truth, express=False) for r in sim.robots}
         status = StatusReporter(bus)
         loop = RateLoop(sim.truth_hz, stop if sim.realtime else threading.Event())
         misaddressed = 0

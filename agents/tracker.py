@@ -118,12 +118,13 @@ def _publish(
 ) -> None:
     if m.pose is not None:
         if m.robot not in poses:
-            poses[m.robot] = bus.publisher(bus.keys.pose(m.robot), Pose)
+            # Every robot's pose and sense leave at once each frame: batched, as one burst.
+            poses[m.robot] = bus.publisher(bus.keys.pose(m.robot), Pose, express=False)
         p = m.pose
         poses[m.robot].send(robot=m.robot, x=p.x, y=p.y, vx=p.vx, vy=p.vy, stamp=stamp)
     if m.entries is not None:
         if m.robot not in senses:
-            senses[m.robot] = bus.publisher(bus.keys.sense(m.robot), Sense)
+            senses[m.robot] = bus.publisher(bus.keys.sense(m.robot), Sense, express=False)
         senses[m.robot].send(robot=m.robot, stamp=stamp, entries=m.entries)
 
 

@@ -140,15 +140,33 @@ class BusStats:
 
 class Publisher(Generic[M]):
     """Publishes messages of one type on one key, stamping ``seq`` and ``t``; every payload
-    carries the Zenoh encoding of its type (:func:`~swarm.messages.wire_encoding`)."""
+    carries the Zenoh encoding of its type (:func:`~swarm.messages.wire_encoding`).
 
-    def __init__(self, bus: Bus, key: str, cls: type[M], *, express: bool = True) -> None:
+    ``express``: each message leaves in a batch of its own (the default: a lone message at the
+    lowest latency); False lets Zenoh batch a burst (a message per robot at once), which would
+    otherwise overflow a router's queue. ``high_priority``: Zenoh's ``DATA_HIGH`` instead of
+    ``DATA``, so that the message passes a link congested by data (statuses, which tell a
+    process alive).
+    """
+
+    def __init__(
+        self,
+        bus: Bus,
+        key: str,
+        cls: type[M],
+        *,
+        express: bool = True,
+        high_priority: bool = False,
+    ) -> None:
         self.key = key
         self.cls = cls
         self._bus = bus
         self._seq = 0
         self._pub = bus.session.declare_publisher(
-            key, express=express, encoding=zenoh.Encoding(wire_encoding(cls))
+            key,
+            express=express,
+            encoding=zenoh.Encoding(wire_encoding(cls)),
+            priority=zenoh.Priority.DATA_HIGH if high_priority else zenoh.Priority.DATA,
         )
 
     def send(self, **fields: Any) -> M:
@@ -313,9 +331,11 @@ class Bus:
             self.keys.alive(self.role, self.ident)
         )
 
-    def publisher(self, key: str, cls: type[M], *, express: bool = True) -> Publisher[M]:
-        """Declare a typed publisher on ``key``."""
-        pub = Publisher(self, key, cls, express=express)
+    def publisher(
+        self, key: str, cls: type[M], *, express: bool = True, high_priority: bool = False
+    ) -> Publisher[M]:
+        """Declare a typed publisher on ``key`` (see :class:`Publisher`)."""
+        pub = Publisher(self, key, cls, express=express, high_priority=high_priority)
         self._declared.append(pub)
         return pub
 

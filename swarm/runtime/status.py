@@ -28,7 +28,11 @@ class StatusReporter:
         clock: Callable[[], float] = time.monotonic,
     ) -> None:
         self._bus = bus
-        self._pub = bus.publisher(bus.keys.status(bus.role, bus.ident), Status, express=False)
+        # High priority: a status tells the process alive, and must pass a link that a burst of
+        # data (truth, sense, frames) congests; a run counts 3 s without one as a failure.
+        self._pub = bus.publisher(
+            bus.keys.status(bus.role, bus.ident), Status, express=False, high_priority=True
+        )
         self._period = period
         self._clock = clock
         self._last = -float("inf")
