@@ -140,9 +140,17 @@ def build_parser() -> argparse.ArgumentParser:
     add_arguments(fz, BusConfig)
     add_arguments(fz, FuzzConfig)
 
-    plot = sub.add_parser("plot", help="draw a run's paths and formation error from its --out")
-    plot.add_argument("run", help="a run directory written by swarm up --out")
-    plot.add_argument("--output", default="", help="PNG path (default: RUN/run.png)")
+    plot = sub.add_parser(
+        "plot",
+        help="draw a run's paths and formation error from its --out, or a training run's "
+        "validation rates and throughput",
+    )
+    plot.add_argument(
+        "run", help="a run directory written by swarm up --out, or by swarm train --out"
+    )
+    plot.add_argument(
+        "--output", default="", help="PNG path (default: RUN/run.png, or RUN/training.png)"
+    )
     return root
 
 
@@ -670,6 +678,17 @@ def _plot(ns: argparse.Namespace) -> int:
     from swarm.plot import plot_run
 
     run = Path(ns.run)
+    if (run / "scalars.csv").exists():  # a training run (swarm train --out)
+        from swarm.bench_train_scale import read_scalars
+        from swarm.plot import plot_training
+
+        rows = read_scalars(run / "scalars.csv")
+        if not rows:
+            raise UsageError(f"{run}/scalars.csv: no validation row yet")
+        out = Path(ns.output) if ns.output else run / "training.png"
+        plot_training(rows, out, title=f"swarm train: {run.name}")
+        print(out)
+        return 0
     try:
         rec = Recording.load(run / "truth.npz")
         metrics = load_file(run / "metrics.json")

@@ -1,8 +1,10 @@
-"""Pictures of a run (robot paths and formation error over time) and of a scale benchmark
-(latency and CPU against the number of followers); matplotlib, no display."""
+"""Pictures of a run (robot paths and formation error over time), of a scale benchmark
+(latency and CPU against the number of followers) and of a training run (validation rates and
+throughput over time); matplotlib, no display."""
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -118,3 +120,45 @@ def plot_scale(summary: dict[str, Any], path: Path) -> None:
 def _number(x: float | None) -> float:
     """A summary's figure for plotting: nan where the run gave none (matplotlib leaves a gap)."""
     return np.nan if x is None else float(x)
+
+
+def plot_training(rows: Sequence[dict[str, float]], path: Path, title: str = "") -> None:
+    """Write a PNG of a training run's validation rows (``scalars.csv``: ``time_s``,
+    ``env_steps``, ``updates``, ``success_rate``, ``collision_rate``): left the validation
+    success and collision rates against training time [min], right the rates of env steps and
+    updates between two validations [1/s]. Raises ValueError when there is no row."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    if not rows:
+        raise ValueError("no validation row to draw")
+    t = np.array([r.get("time_s", np.nan) for r in rows]) / 60.0
+    fig, (ax_val, ax_rate) = plt.subplots(1, 2, figsize=(12, 4.5))
+    try:
+        for key, label in (("success_rate", "success"), ("collision_rate", "collisions")):
+            y = [_number(r.get(key)) for r in rows]
+            ax_val.plot(t, y, marker="o", ms=3, label=label)
+        ax_val.set_xlabel("training time [min]")
+        ax_val.set_ylabel("validation rate [-]")
+        ax_val.set_ylim(-0.02, 1.02)
+        ax_val.grid(True, alpha=0.3)
+        ax_val.legend()
+        seconds = np.diff(t * 60.0)
+        for key, label in (("env_steps", "env steps/s"), ("updates", "updates/s")):
+            counts = np.array([_number(r.get(key)) for r in rows])
+            with np.errstate(divide="ignore", invalid="ignore"):
+                rate = np.where(seconds > 0, np.diff(counts) / seconds, np.nan)
+            ax_rate.plot(t[1:], rate, marker="o", ms=3, label=label)
+        ax_rate.set_yscale("log")
+        ax_rate.set_xlabel("training time [min]")
+        ax_rate.set_ylabel("rate between validations [1/s]")
+        ax_rate.grid(True, which="both", alpha=0.3)
+        ax_rate.legend()
+        fig.suptitle(title or f"training: {len(rows)} validations")
+        fig.tight_layout()
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fig.savefig(path, dpi=110)
+    finally:
+        plt.close(fig)

@@ -1,0 +1,57 @@
+"""swarm plot on a training run's directory: the validation rows drawn, bad input one line."""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+import matplotlib.image
+import pytest
+
+from swarm.cli import main
+
+
+def _scalars(run: Path, rows: list[dict[str, float]]) -> None:
+    run.mkdir(parents=True, exist_ok=True)
+    fields = ["time_s", "env_steps", "updates", "success_rate", "collision_rate"]
+    with open(run / "scalars.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=fields)
+        w.writeheader()
+        w.writerows(rows)
+
+
+def test_a_training_run_is_drawn(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    run = tmp_path / "train"
+    _scalars(
+        run,
+        [
+            {
+                "time_s": 30.0 * k,
+                "env_steps": 50_000 * k,
+                "updates": 400 * k,
+                "success_rate": min(0.98, 0.2 * k),
+                "collision_rate": 0.05 / (k + 1),
+            }
+            for k in range(1, 8)
+        ],
+    )
+    assert main(["plot", str(run)]) == 0
+    out = run / "training.png"
+    assert capsys.readouterr().out.strip() == str(out)
+    image = matplotlib.image.imread(out)
+    assert image.shape[1] > 800 and image[..., :3].std() > 0.05
+    other = tmp_path / "elsewhere.png"
+    assert main(["plot", str(run), "--output", str(other)]) == 0 and other.exists()
+
+
+def test_bad_run_directories_are_one_line(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    empty = tmp_path / "empty-train"
+    _scalars(empty, [])
+    assert main(["plot", str(empty)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and "no validation row" in err, err
+    assert main(["plot", str(tmp_path / "nothing")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and "not a run directory" in err, err
