@@ -90,6 +90,7 @@ def main(
                 last_val = {k: float(v) for k, v in row.items() if isinstance(v, int | float)}
             if checkpoint_now:
                 session.save_checkpoint()
+            session.log_training()
             rates = window.update(time.monotonic(), (session.core.updates, session.env_steps))
             status.maybe_publish(
                 counters={

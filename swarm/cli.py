@@ -678,15 +678,16 @@ def _plot(ns: argparse.Namespace) -> int:
     from swarm.plot import plot_run
 
     run = Path(ns.run)
-    if (run / "scalars.csv").exists():  # a training run (swarm train --out)
+    if (run / "scalars.csv").exists() or (run / "train.csv").exists():  # swarm train --out
         from swarm.bench_train_scale import read_scalars
         from swarm.plot import plot_training
 
         rows = read_scalars(run / "scalars.csv")
-        if not rows:
+        train_rows = read_scalars(run / "train.csv")
+        if not rows and not train_rows:
             raise UsageError(f"{run}/scalars.csv: no validation row yet")
         out = Path(ns.output) if ns.output else run / "training.png"
-        plot_training(rows, out, title=f"swarm train: {run.name}")
+        plot_training(rows, out, title=f"swarm train: {run.name}", train_rows=train_rows)
         print(out)
         return 0
     try:

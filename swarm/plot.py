@@ -122,39 +122,61 @@ def _number(x: float | None) -> float:
     return np.nan if x is None else float(x)
 
 
-def plot_training(rows: Sequence[dict[str, float]], path: Path, title: str = "") -> None:
-    """Write a PNG of a training run's validation rows (``scalars.csv``: ``time_s``,
-    ``env_steps``, ``updates``, ``success_rate``, ``collision_rate``): left the validation
-    success and collision rates against training time [min], right the rates of env steps and
-    updates between two validations [1/s]. Raises ValueError when there is no row."""
+def plot_training(
+    rows: Sequence[dict[str, float]],
+    path: Path,
+    title: str = "",
+    train_rows: Sequence[dict[str, float]] = (),
+) -> None:
+    """Write a PNG of a training run against training time [min]: the validation success and
+    collision rates (``scalars.csv``: ``time_s``, ``env_steps``, ``updates``, ``success_rate``,
+    ``collision_rate``); the env steps/s and updates/s; and, with ``train_rows`` (``train.csv``
+    of :meth:`~swarm.learn.trainer.TrainingSession.log_training`), the loss and mean Q(s, a),
+    the rates then coming from those rows. Raises ValueError when there is no row at all."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    if not rows:
-        raise ValueError("no validation row to draw")
-    t = np.array([r.get("time_s", np.nan) for r in rows]) / 60.0
-    fig, (ax_val, ax_rate) = plt.subplots(1, 2, figsize=(12, 4.5))
+    if not rows and not train_rows:
+        raise ValueError("no validation or training row to draw")
+    panels = 3 if train_rows else 2
+    fig, axes = plt.subplots(1, panels, figsize=(6 * panels, 4.5))
+    ax_val, ax_rate = axes[0], axes[1]
     try:
+        t = np.array([_number(r.get("time_s")) for r in rows]) / 60.0
         for key, label in (("success_rate", "success"), ("collision_rate", "collisions")):
-            y = [_number(r.get(key)) for r in rows]
-            ax_val.plot(t, y, marker="o", ms=3, label=label)
-        ax_val.set_xlabel("training time [min]")
+            ax_val.plot(t, [_number(r.get(key)) for r in rows], marker="o", ms=3, label=label)
         ax_val.set_ylabel("validation rate [-]")
         ax_val.set_ylim(-0.02, 1.02)
-        ax_val.grid(True, alpha=0.3)
-        ax_val.legend()
-        seconds = np.diff(t * 60.0)
-        for key, label in (("env_steps", "env steps/s"), ("updates", "updates/s")):
-            counts = np.array([_number(r.get(key)) for r in rows])
-            with np.errstate(divide="ignore", invalid="ignore"):
-                rate = np.where(seconds > 0, np.diff(counts) / seconds, np.nan)
-            ax_rate.plot(t[1:], rate, marker="o", ms=3, label=label)
+        if train_rows:
+            tt = np.array([_number(r.get("time_s")) for r in train_rows]) / 60.0
+            for key, label in (("env_steps_per_s", "env steps/s"), ("updates_per_s", "updates/s")):
+                ax_rate.plot(tt, [_number(r.get(key)) for r in train_rows], label=label)
+            ax_loss = axes[2]
+            ax_loss.plot(tt, [_number(r.get("loss")) for r in train_rows], label="loss")
+            ax_loss.set_yscale("log")
+            ax_loss.set_ylabel("loss (mean per row)")
+            ax_q = ax_loss.twinx()
+            ax_q.plot(
+                tt, [_number(r.get("q_mean")) for r in train_rows], color="C1", label="mean Q"
+            )
+            ax_q.set_ylabel("mean Q(s, a)")
+            ax_loss.legend(loc="upper left")
+            ax_q.legend(loc="upper right")
+        else:
+            seconds = np.diff(t * 60.0)
+            for key, label in (("env_steps", "env steps/s"), ("updates", "updates/s")):
+                counts = np.array([_number(r.get(key)) for r in rows])
+                with np.errstate(divide="ignore", invalid="ignore"):
+                    rate = np.where(seconds > 0, np.diff(counts) / seconds, np.nan)
+                ax_rate.plot(t[1:], rate, marker="o", ms=3, label=label)
         ax_rate.set_yscale("log")
-        ax_rate.set_xlabel("training time [min]")
-        ax_rate.set_ylabel("rate between validations [1/s]")
-        ax_rate.grid(True, which="both", alpha=0.3)
+        ax_rate.set_ylabel("rate [1/s]")
+        for ax in axes:
+            ax.set_xlabel("training time [min]")
+            ax.grid(True, alpha=0.3)
+        ax_val.legend()
         ax_rate.legend()
         fig.suptitle(title or f"training: {len(rows)} validations")
         fig.tight_layout()

@@ -55,3 +55,22 @@ def test_bad_run_directories_are_one_line(
     assert main(["plot", str(tmp_path / "nothing")]) == 2
     err = capsys.readouterr().err.strip()
     assert "\n" not in err and "not a run directory" in err, err
+
+
+def test_training_rows_add_the_loss_panel(tmp_path: Path) -> None:
+    run = tmp_path / "train"
+    _scalars(run, [{"time_s": 60.0, "env_steps": 1e5, "updates": 900.0, "success_rate": 0.5}])
+    fields = ["time_s", "env_steps", "updates", "replay_size", "window_updates", "loss"]
+    fields += ["q_mean", "env_steps_per_s", "updates_per_s"]
+    with open(run / "train.csv", "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(fields)
+        for k in range(1, 13):
+            w.writerow([5 * k, 8000 * k, 75 * k, 8000 * k, 75, 1.0 / k, 0.1 * k, 1600, 15])
+        w.writerow([65, 104000, 975, 104000, 0, "nan", "nan", 1600, 15])  # no update in it
+    two = tmp_path / "two.png"
+    assert main(["plot", str(tmp_path / "train"), "--output", str(tmp_path / "three.png")]) == 0
+    (run / "train.csv").rename(run / "train.csv.off")
+    assert main(["plot", str(run), "--output", str(two)]) == 0
+    wide = matplotlib.image.imread(tmp_path / "three.png").shape[1]
+    assert wide > 1.4 * matplotlib.image.imread(two).shape[1]

@@ -47,6 +47,7 @@ class LearnerCore:
         self.received = 0
         self.version = 0
         self.last_loss = math.nan
+        self._window = [0, 0.0, 0.0]  # updates, sum of losses, sum of mean Q since last read
 
     def ingest(self, t: Arrays) -> None:
         """Add a batch of transitions (dict of arrays as sent by an actor)."""
@@ -69,9 +70,23 @@ class LearnerCore:
         self.replay.update_priorities(batch.index, np.abs(result.td_error))
         self.updates += 1
         self.last_loss = float(result.loss)
+        self._window[0] += 1
+        self._window[1] += self.last_loss
+        self._window[2] += float(result.q_mean)
         if self.updates % self.cfg.publish_every == 0:
             self.version = self.updates
         return self.last_loss
+
+    def read_window(self) -> dict[str, float]:
+        """Mean loss and mean Q(s, a) of the sampled batches over the updates since the last
+        call (NaN when there was none), and how many; starts a new window."""
+        n, loss, q = self._window
+        self._window = [0, 0.0, 0.0]
+        return {
+            "window_updates": float(n),
+            "loss": loss / n if n else math.nan,
+            "q_mean": q / n if n else math.nan,
+        }
 
     def _augment(self, batch: Batch) -> Batch:
         """``batch`` under one random symmetry per transition (states, next states, actions)."""

@@ -28,6 +28,10 @@ from swarm.robot import RobotSpec
 
 CHECKPOINT = "checkpoint.pt"
 
+TRAIN_LOG_S = 5.0
+"""A row of training figures (loss, Q, replay size, rates) goes to ``train.csv`` and TensorBoard
+this often [s]."""
+
 
 def git_commit() -> str:
     """The commit of the working tree (with ``-dirty``), or ``unknown``."""
@@ -71,6 +75,9 @@ class TrainingSession:
         self._next_eval = self.started + cfg.eval_every_s
         self._next_checkpoint = self.started + cfg.checkpoint_every_s
         self._log = self.out / "scalars.csv"
+        self._train_log = self.out / "train.csv"
+        self._next_train_log = self.started + TRAIN_LOG_S
+        self._train_mark = (self.started, 0, 0)  # (time, env steps, updates) of the last row
         self._tb: Any = None
         if cfg.resume and (self.out / CHECKPOINT).exists():
             self.load_checkpoint()
@@ -156,6 +163,42 @@ class TrainingSession:
         path = self.out / "model.safetensors"
         save_model(path, params, card)
         return path
+
+    def log_training(self, force: bool = False) -> dict[str, float] | None:
+        """Every :data:`TRAIN_LOG_S` (or now, with ``force``): one row of training figures to
+        ``train.csv`` and TensorBoard (``train/*``): ``time_s``, ``env_steps``, ``updates``,
+        ``replay_size``, the mean ``loss`` and ``q_mean`` of the updates since the last row,
+        and ``env_steps_per_s``, ``updates_per_s`` over that time. Returns the row, or None
+        when it is not due."""
+        now = self.clock()
+        if not force and now < self._next_train_log:
+            return None
+        self._next_train_log = now + TRAIN_LOG_S
+        then, steps, updates = self._train_mark
+        span = now - then
+        self._train_mark = (now, self.env_steps, self.core.updates)
+        row = {
+            "time_s": round(self.elapsed, 2),
+            "env_steps": float(self.env_steps),
+            "updates": float(self.core.updates),
+            "replay_size": float(len(self.core.replay)),
+            **self.core.read_window(),
+            "env_steps_per_s": (self.env_steps - steps) / span if span > 0 else float("nan"),
+            "updates_per_s": (self.core.updates - updates) / span if span > 0 else float("nan"),
+        }
+        new = not self._train_log.exists()
+        with open(self._train_log, "a", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=list(row))
+            if new:
+                w.writeheader()
+            w.writerow(row)
+        writer = self._tensorboard()
+        if writer is not None:
+            for k, v in row.items():
+                if k != "time_s":
+                    writer.add_scalar(f"train/{k}", v, self.env_steps)
+            writer.flush()
+        return row
 
     def _write_scalars(self, row: dict[str, Any]) -> None:
         flat = {k: v for k, v in row.items() if isinstance(v, int | float)}

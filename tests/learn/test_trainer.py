@@ -52,3 +52,40 @@ def test_the_exported_card_records_the_robot_it_was_trained_for(tmp_path: Path) 
     card = load_card(tmp_path / "model.json")
     assert RobotSpec.from_card(card["robot"]) == robot
     assert card["shield"]["tau"] == 0.2  # the shield predicts with this robot's velocity loop
+
+
+def test_training_figures_are_logged_every_few_seconds(tmp_path: Path) -> None:
+    import csv
+
+    import numpy as np
+
+    from swarm.learn.actor import Actor, ActorConfig
+    from swarm.learn.setup import make_env
+
+    clock = Clock()
+    cfg = TrainConfig(model="reach", out=str(tmp_path), n_envs=32, learning_starts=64)
+    session = trainer.TrainingSession(cfg, clock=clock)
+    assert session.log_training() is None  # not due yet
+    env = make_env(cfg, 32, seed=3)
+    actor = Actor(env, ActorConfig(index=0, n_actors=1, batch_transitions=256), seed=3)
+    while True:
+        actor.step()
+        batch = actor.collect()
+        if batch is not None:
+            break
+    session.ingest("a0", batch, env_steps=256, success_rate=0.0)
+    losses = [session.core.update() for _ in range(3)]
+    clock.now += trainer.TRAIN_LOG_S
+    row = session.log_training()
+    assert row is not None and session.log_training() is None  # the next one 5 s later
+    assert row["updates"] == 3 and row["window_updates"] == 3 and row["replay_size"] == 256
+    assert row["loss"] == pytest.approx(np.mean(losses))
+    assert np.isfinite(row["q_mean"])
+    assert row["env_steps_per_s"] == pytest.approx(256 / trainer.TRAIN_LOG_S)
+    assert row["updates_per_s"] == pytest.approx(3 / trainer.TRAIN_LOG_S)
+    clock.now += 1.0
+    again = session.log_training(force=True)
+    assert again is not None and again["window_updates"] == 0 and np.isnan(again["loss"])
+    with open(tmp_path / "train.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert [float(r["updates"]) for r in rows] == [3.0, 3.0]
