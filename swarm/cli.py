@@ -1,5 +1,5 @@
-"""The ``swarm`` command line: up, chaos, hosts, compose, agent, inspect, train, eval, bench, plot,
-secure, fuzz.
+"""The ``swarm`` command line: up, chaos, hosts, compose, agent, inspect, record, train, eval,
+bench, plot, secure, fuzz.
 
 Every option comes from a typed config dataclass (:mod:`swarm.config`); a bad value is a one-line
 error naming the option, with exit status 2.
@@ -23,6 +23,7 @@ from swarm.config import (
     BusConfig,
     ConfigError,
     DetectorConfig,
+    RecordConfig,
     RenderConfig,
     add_arguments,
     from_args,
@@ -125,6 +126,12 @@ def build_parser() -> argparse.ArgumentParser:
     add_arguments(estop, BusConfig)
     estop.add_argument("--release", action="store_true", help="release a stop instead")
     estop.add_argument("--reason", default="swarm stop", help="text the bridges log")
+
+    rec = sub.add_parser(
+        "record", help="record every message of a running fleet into an MCAP file (Foxglove)"
+    )
+    add_arguments(rec, BusConfig)
+    add_arguments(rec, RecordConfig)
 
     ins = sub.add_parser("inspect", help="list a run's live processes and their subscriptions")
     add_arguments(ins, BusConfig)
@@ -555,6 +562,31 @@ def _inspect(ns: argparse.Namespace) -> int:
     return 0
 
 
+def _record(ns: argparse.Namespace) -> int:
+    bus_cfg = from_args(BusConfig, ns)
+    cfg = from_args(RecordConfig, ns)
+    if not (bus_cfg.connect or bus_cfg.listen or bus_cfg.multicast):
+        raise UsageError("--connect must name the fleet's router, e.g. tcp/127.0.0.1:7447")
+    try:
+        import foxglove  # noqa: F401
+    except ImportError as exc:
+        raise UsageError(
+            f"swarm record needs foxglove-sdk: pip install -e '.[view]' ({exc})"
+        ) from None
+    from swarm.bus import Bus
+    from swarm.runtime.record import run_recorder
+    from swarm.runtime.shutdown import install_stop_flag
+
+    stop = install_stop_flag()
+    with Bus(bus_cfg, "record", "cli") as bus:
+        st = run_recorder(bus, cfg, stop)
+    print(
+        f"swarm record: {st.written} messages, {st.images} images, {st.scenes} scene updates, "
+        f"{st.dropped} malformed dropped, {st.overflow} dropped on overflow -> {cfg.out}"
+    )
+    return 0
+
+
 STOP_REPEATS = 5
 """``swarm stop`` sends its message this many times, 50 ms apart (a bridge that joins late or a
 lost sample still gets one)."""
@@ -821,6 +853,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         "chaos": _chaos,
         "agent": _agent,
         "inspect": _inspect,
+        "record": _record,
         "stop": _stop,
         "calibrate": _calibrate,
         "bench": _bench,

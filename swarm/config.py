@@ -193,6 +193,23 @@ CAMERA_HELP = (
 
 
 @dataclass(frozen=True)
+class RecordConfig:
+    """The recorder (``swarm record``, ``swarm up --record``): the fleet's messages into MCAP."""
+
+    out: str = opt("run.mcap", "MCAP file to write")
+    duration: float = opt(0.0, "seconds to record; 0: until stopped (Ctrl-C, SIGTERM)")
+    scene_hz: float = opt(10.0, "scene updates (robots as spheres) per second [Hz]")
+    leader: str = opt("leader", "the robot drawn in the leader's colour")
+
+    def __post_init__(self) -> None:
+        if not self.out:
+            raise ConfigError("--out must name the MCAP file to write")
+        if not (math.isfinite(self.duration) and self.duration >= 0):
+            raise ConfigError(f"--duration must be a number of seconds >= 0, got {self.duration}")
+        _positive(self.scene_hz, "--scene-hz")
+
+
+@dataclass(frozen=True)
 class TrackerConfig:
     """The tracker process: truth mode (ground truth plus modelled errors) or camera mode."""
 

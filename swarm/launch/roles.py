@@ -1,6 +1,7 @@
 """The role registry: every process role, its entry point and its config sections, in one table.
 
-A role is one OS process kind (router, simulator, tracker, leader, follower, learner, actor).
+A role is one OS process kind (router, simulator, tracker, leader, follower, recorder, learner,
+actor, ...).
 Its entry point is a module of ``agents/`` run as ``python -m agents.<role>``, whose ``main``
 takes the Zenoh options and one keyword argument per config section:
 ``main(bus, *, <section>=<config>, ..., stop=None)``. Everything that starts a role reads this
@@ -123,6 +124,12 @@ ROLES: dict[str, Role] = {
             "agents.sphero_emulator",
             (Section("emulator", "swarm.bridge.config:EmulatorConfig"),),
             "emulated Spheros: spherov2's TCP adapter protocol in, robot motion to the simulator",
+        ),
+        Role(
+            "recorder",
+            "agents.recorder",
+            (_ARENA, _ROBOT, Section("record", "swarm.config:RecordConfig")),
+            "the recorder: every message of the fleet into an MCAP file that Foxglove opens",
         ),
         Role(
             "learner",

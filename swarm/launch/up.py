@@ -29,6 +29,7 @@ from swarm.config import (
     FollowerConfig,
     IdentifyConfig,
     LeaderConfig,
+    RecordConfig,
     RenderConfig,
     RobotFilterConfig,
     SimConfig,
@@ -96,6 +97,9 @@ class UpConfig:
     )
     fleet: str = opt("default", "fleet name: all keys live under swarm/<fleet>/")
     quiet: bool = opt(False, "no live table")
+    record: str = opt(
+        "", "write every message of the run into this MCAP file (a recorder process); empty: none"
+    )
     start_timeout: float = opt(0.0, "wait this long for every process [s]; 0: 20 s + 0.5 s each")
     reach_tolerance: float = opt(0.05, "a follower has reached its target within this [m]")
     strict: bool = opt(
@@ -280,6 +284,11 @@ def plan(
         return ProcessPlan(name, tuple(role_argv(role, bus, sections)))
 
     procs = [proc("router/router", "router", router)]
+    if cfg.record:
+        # Right after the router, so that the recording starts before the robots do; an
+        # absolute path, since the process may start elsewhere.
+        rec = RecordConfig(out=str(Path(cfg.record).resolve()), leader=cfg.leader.id)
+        procs.append(proc("recorder/recorder", "recorder", client, **world, record=rec))
     if cfg.robots == "emulated":
         emulator = dataclasses.replace(
             cfg.emulator, serve=cfg.emulator_serve, robots=robots, seed=cfg.seed

@@ -1,0 +1,342 @@
+"""``swarm record``: every message of a fleet, as it arrives, into an MCAP file (foxglove SDK).
+
+One Zenoh subscription on the fleet's whole key space (``swarm/<fleet>/**``) hands each payload
+to a queue (the callback does nothing else); :meth:`Recorder.pump`, on the caller's thread,
+decodes and writes. Channels, all readable by Foxglove without set-up:
+
+- ``/<key>`` per message key, JSON (``message_encoding`` ``json``): the message's fields as sent
+  (a sense message's entries as a list of objects); a camera frame's JSON leaves out its pixels;
+- ``/<key>/image`` per camera, ``foxglove.CompressedImage`` (JPEG; a raw or PNG frame is
+  re-encoded);
+- ``/scene``, ``foxglove.SceneUpdate`` at ``scene_hz``: the arena's floor and every robot as a
+  sphere at its newest ground truth (or, with no truth on the bus, its newest pose).
+
+Every message is logged at its send time ``t`` (ns). A payload that does not decode as its key's
+schema is counted (``dropped``) and not written. The file is written in chunks of
+``CHUNK_BYTES`` and flushed every ``FLUSH_S``: a recorder that is killed loses about its last
+second, and the file is read back up to there by a streaming reader; one stopped with Ctrl-C
+finishes the file (summary and index).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import queue
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import cv2
+import foxglove
+import foxglove.channels
+import foxglove.messages as fm
+from foxglove.mcap import MCAPWriteOptions
+
+from swarm.bus import Bus
+from swarm.camera.frames import FrameError, frame_image
+from swarm.config import RecordConfig
+from swarm.messages import (
+    Cmd,
+    Frame,
+    Led,
+    Message,
+    MessageError,
+    Pose,
+    Sense,
+    Status,
+    Stop,
+    Truth,
+    decode,
+)
+
+FAMILIES: dict[str, type[Message]] = {
+    "truth": Truth,
+    "pose": Pose,
+    "sense": Sense,
+    "cmd": Cmd,
+    "led": Led,
+    "hw/cmd": Cmd,
+    "hw/led": Led,
+    "stop": Stop,
+    "camera": Frame,
+    "status": Status,
+}
+"""The message class of each key family under a fleet's root (training keys are not recorded:
+experience batches are large and say nothing a person watches)."""
+
+CHUNK_BYTES = 256 * 1024
+"""MCAP chunk size [bytes]: a chunk is written when it is full ..."""
+
+FLUSH_S = 1.0
+"""... or this long after the last write [s], so a killed recorder loses about a second."""
+
+LEADER_COLOR = (0.9, 0.3, 0.1)
+FOLLOWER_COLOR = (0.2, 0.4, 0.9)
+"""Colours (r, g, b in 0..1) of the robots' spheres in the scene."""
+
+QUEUE_LIMIT = 100_000
+"""Payloads waiting to be written; beyond, new ones are counted (``overflow``) and dropped."""
+
+
+def family_of(root: str, key: str) -> str | None:
+    """The family (``truth``, ``hw/cmd``, ...) of ``key`` under the fleet root ``root``, or None
+    for a key the recorder does not write."""
+    if not key.startswith(root + "/"):
+        return None
+    rest = key[len(root) + 1 :].split("/")
+    for n in (2, 1):
+        family = "/".join(rest[:n])
+        if family in FAMILIES and len(rest) > n - (family == "stop"):
+            return family
+    return None
+
+
+def _jsonable(value: Any) -> Any:
+    if isinstance(value, Message):
+        return {k: _jsonable(v) for k, v in vars(value).items()}
+    if isinstance(value, tuple | list):
+        return [_jsonable(v) for v in value]
+    if isinstance(value, dict):
+        return {str(k): _jsonable(v) for k, v in value.items()}
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
+def message_json(msg: Message) -> dict[str, Any]:
+    """The fields of ``msg`` as JSON values (a frame without its pixels)."""
+    out = {k: _jsonable(v) for k, v in vars(msg).items() if not isinstance(v, bytes)}
+    out["family"] = msg.family
+    return out
+
+
+@dataclass
+class RecordStats:
+    """Counts of one recording."""
+
+    written: int = 0
+    """messages written (each on its key's channel)"""
+    images: int = 0
+    """camera frames written as images"""
+    scenes: int = 0
+    """scene updates written"""
+    dropped: int = 0
+    """payloads that did not decode as their key's schema"""
+    overflow: int = 0
+    """payloads dropped because the queue was full"""
+    by_family: dict[str, int] = field(default_factory=dict)
+
+
+class Recorder:
+    """Writes a fleet's messages into ``path`` (see the module docstring); a context manager."""
+
+    def __init__(
+        self,
+        bus: Bus,
+        path: str | Path,
+        *,
+        scene_hz: float = 10.0,
+        robot_radius: float = 0.0365,
+        arena: tuple[float, float] = (2.5, 2.0),
+        leader: str = "leader",
+    ) -> None:
+        """``scene_hz``: scene updates per second; ``robot_radius`` [m] and ``arena`` (width,
+        height) [m] as drawn; ``leader``: the robot drawn in the leader's colour."""
+        if not (math.isfinite(scene_hz) and scene_hz > 0):
+            raise ValueError(f"scene_hz must be positive, got {scene_hz}")
+        self.path = Path(path)
+        self.stats = RecordStats()
+        self._bus = bus
+        self._root = bus.keys.root
+        self._scene_period = 1.0 / scene_hz
+        self._radius = robot_radius
+        self._arena = arena
+        self._leader = leader
+        self._queue: queue.SimpleQueue[tuple[str, bytes]] = queue.SimpleQueue()
+        self._context = foxglove.Context()
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._writer = foxglove.open_mcap(
+            str(self.path),
+            allow_overwrite=True,
+            context=self._context,
+            writer_options=MCAPWriteOptions(chunk_size=CHUNK_BYTES),
+        )
+        self._json: dict[str, foxglove.Channel] = {}
+        self._images: dict[str, foxglove.channels.CompressedImageChannel] = {}
+        self._scene = foxglove.channels.SceneUpdateChannel("/scene", context=self._context)
+        self._truth: dict[str, tuple[float, float, int]] = {}  # robot -> (x, y, t ns)
+        self._poses: dict[str, tuple[float, float, int]] = {}
+        self._next_scene = 0.0
+        self._next_flush = time.monotonic() + FLUSH_S
+        self._sub = bus.session.declare_subscriber(bus.keys.all(), self._on_sample)
+        self._closed = False
+
+    def __enter__(self) -> Recorder:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def _on_sample(self, sample: Any) -> None:
+        # Zenoh's thread: hand the payload over, nothing else.
+        if self._queue.qsize() >= QUEUE_LIMIT:
+            self.stats.overflow += 1
+            return
+        self._queue.put((str(sample.key_expr), sample.payload.to_bytes()))
+
+    def pump(self, timeout: float = 0.1) -> int:
+        """Write every payload that arrived (waiting up to ``timeout`` [s] for the first), and
+        the scene when it is due; the number of payloads handled."""
+        n = 0
+        try:
+            item: tuple[str, bytes] | None = self._queue.get(timeout=timeout)
+        except queue.Empty:
+            item = None
+        while item is not None:
+            self._write(*item)
+            n += 1
+            try:
+                item = self._queue.get_nowait()
+            except queue.Empty:
+                item = None
+        now = time.monotonic()
+        if now >= self._next_scene:
+            self._next_scene = now + self._scene_period
+            self._write_scene()
+        if now >= self._next_flush:
+            self._next_flush = now + FLUSH_S
+            self._writer.flush()
+        return n
+
+    def _write(self, key: str, payload: bytes) -> None:
+        family = family_of(self._root, key)
+        if family is None:
+            return
+        try:
+            msg = decode(FAMILIES[family], payload)
+        except MessageError:
+            self.stats.dropped += 1
+            return
+        stamp = int(msg.t * 1e9)
+        channel = self._json.get(key)
+        if channel is None:
+            channel = foxglove.Channel("/" + key, message_encoding="json", context=self._context)
+            self._json[key] = channel
+        channel.log(json.dumps(message_json(msg)), log_time=stamp)
+        self.stats.written += 1
+        self.stats.by_family[family] = self.stats.by_family.get(family, 0) + 1
+        if isinstance(msg, Truth):
+            self._truth[msg.robot] = (msg.x, msg.y, stamp)
+        elif isinstance(msg, Pose):
+            self._poses[msg.robot] = (msg.x, msg.y, stamp)
+        elif isinstance(msg, Frame):
+            self._write_image(key, msg, stamp)
+
+    def _write_image(self, key: str, msg: Frame, stamp: int) -> None:
+        if msg.encoding == "jpeg":
+            data = bytes(msg.data)
+        else:
+            try:
+                image = frame_image(msg)
+            except FrameError:
+                self.stats.dropped += 1
+                return
+            ok, jpeg = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, 85])
+            if not ok:
+                self.stats.dropped += 1
+                return
+            data = jpeg.tobytes()
+        channel = self._images.get(key)
+        if channel is None:
+            channel = foxglove.channels.CompressedImageChannel(
+                f"/{key}/image", context=self._context
+            )
+            self._images[key] = channel
+        ts = fm.Timestamp(sec=stamp // 1_000_000_000, nsec=stamp % 1_000_000_000)
+        channel.log(
+            fm.CompressedImage(timestamp=ts, frame_id=msg.cam, data=data, format="jpeg"),
+            log_time=stamp,
+        )
+        self.stats.images += 1
+
+    def _write_scene(self) -> None:
+        robots = self._truth or self._poses
+        if not robots:
+            return
+        stamp = max(t for _, _, t in robots.values())
+        ts = fm.Timestamp(sec=stamp // 1_000_000_000, nsec=stamp % 1_000_000_000)
+        w, h = self._arena
+        floor = fm.SceneEntity(
+            timestamp=ts,
+            frame_id="world",
+            id="arena",
+            cubes=[
+                fm.CubePrimitive(
+                    pose=fm.Pose(position=fm.Vector3(x=w / 2, y=h / 2, z=-0.005)),
+                    size=fm.Vector3(x=w, y=h, z=0.01),
+                    color=fm.Color(r=0.85, g=0.85, b=0.85, a=1.0),
+                )
+            ],
+        )
+        d = 2 * self._radius
+        entities = [floor]
+        for robot, (x, y, _) in sorted(robots.items()):
+            color = LEADER_COLOR if robot == self._leader else FOLLOWER_COLOR
+            entities.append(
+                fm.SceneEntity(
+                    timestamp=ts,
+                    frame_id="world",
+                    id=robot,
+                    spheres=[
+                        fm.SpherePrimitive(
+                            pose=fm.Pose(position=fm.Vector3(x=x, y=y, z=self._radius)),
+                            size=fm.Vector3(x=d, y=d, z=d),
+                            color=fm.Color(r=color[0], g=color[1], b=color[2], a=1.0),
+                        )
+                    ],
+                )
+            )
+        self._scene.log(fm.SceneUpdate(entities=entities), log_time=stamp)
+        self.stats.scenes += 1
+
+    def close(self) -> None:
+        """Write what is queued, then finish the file (summary and index)."""
+        if self._closed:
+            return
+        self._closed = True
+        self._sub.undeclare()
+        while self.pump(timeout=0.0):
+            pass
+        self._writer.close()
+
+
+def run_recorder(
+    bus: Bus,
+    cfg: RecordConfig,
+    stop: threading.Event,
+    *,
+    robot_radius: float = 0.0365,
+    arena: tuple[float, float] = (2.5, 2.0),
+    on_pump: Callable[[RecordStats], None] | None = None,
+) -> RecordStats:
+    """Record the fleet of ``bus`` into ``cfg.out`` until ``stop`` is set or ``cfg.duration``
+    has passed; the file is finished on return. ``on_pump`` is called after each pump (a
+    process's status)."""
+    end = time.monotonic() + cfg.duration if cfg.duration else math.inf
+    with Recorder(
+        bus,
+        cfg.out,
+        scene_hz=cfg.scene_hz,
+        robot_radius=robot_radius,
+        arena=arena,
+        leader=cfg.leader,
+    ) as rec:
+        while not stop.is_set() and time.monotonic() < end:
+            rec.pump(0.1)
+            if on_pump is not None:
+                on_pump(rec.stats)
+    return rec.stats

@@ -1,0 +1,139 @@
+"""swarm record: a fleet's messages written into MCAP as they arrive, read back with mcap."""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+
+from swarm.bus import Bus
+from swarm.camera.frames import frame_fields
+from swarm.cli import main
+from swarm.config import BusConfig
+from swarm.messages import Frame, Sense, Status, Truth, entry
+from swarm.runtime.record import Recorder, family_of
+
+
+def _read(path: Path) -> tuple[dict[str, str], dict[str, list[bytes]]]:
+    """Topic -> schema name, and topic -> the messages' data, of an MCAP file."""
+    schemas: dict[str, str] = {}
+    data: dict[str, list[bytes]] = {}
+    with open(path, "rb") as f:
+        for schema, channel, message in make_reader(f).iter_messages():
+            schemas[channel.topic] = schema.name if schema is not None else ""
+            data.setdefault(channel.topic, []).append(message.data)
+    return schemas, data
+
+
+def test_family_of_keys() -> None:
+    root = "swarm/default"
+    assert family_of(root, f"{root}/truth/f1") == "truth"
+    assert family_of(root, f"{root}/hw/cmd/f1") == "hw/cmd"
+    assert family_of(root, f"{root}/status/follower/f1") == "status"
+    assert family_of(root, f"{root}/stop") == "stop"
+    assert family_of(root, f"{root}/camera/cam0") == "camera"
+    assert family_of(root, f"{root}/train/r/experience/a0") is None
+    assert family_of(root, f"{root}/alive/follower/f1") is None
+    assert family_of(root, "swarm/other/truth/f1") is None
+
+
+def test_a_fleet_is_recorded_as_foxglove_channels(client_cfg: BusConfig, tmp_path: Path) -> None:
+    path = tmp_path / "run.mcap"
+    image = np.full((48, 64), 40, dtype=np.uint8)
+    image[20:28, 30:38] = 255
+    with Bus(client_cfg, "test", "pub") as pub, Bus(client_cfg, "record", "test") as bus:
+        rec = Recorder(bus, path, scene_hz=50.0)
+        truth = {r: pub.publisher(pub.keys.truth(r), Truth) for r in ("leader", "f1")}
+        sense = pub.publisher(pub.keys.sense("f1"), Sense)
+        status = pub.publisher(pub.keys.status("follower", "f1"), Status)
+        frames = pub.publisher(pub.keys.camera("cam0"), Frame)
+        time.sleep(0.3)
+        for k in range(5):
+            for r, p in truth.items():
+                p.send(robot=r, x=0.5 + 0.1 * k, y=1.0, vx=0.1, vy=0.0, sim_time=k / 30)
+            sense.send(robot="f1", stamp=time.time(), entries=(entry("leader", 0.5, 0.3),))
+        status.send(
+            role="follower",
+            id="f1",
+            state="running",
+            counters={"rx": 3.0},
+            mode=None,
+            latency_ms=(),
+        )
+        frames.send(cam="cam0", index=0, stamp=time.time(), **frame_fields(image, "raw"))
+        pub.session.put(pub.keys.truth("f1"), b"\xc1 not a message")
+        deadline = time.monotonic() + 10.0
+        while rec.stats.written + rec.stats.dropped < 18 and time.monotonic() < deadline:
+            rec.pump(0.05)
+        time.sleep(0.05)
+        rec.pump(0.0)  # the scene, due at 50 Hz
+        rec.close()
+    st = rec.stats
+    assert (st.written, st.images, st.dropped) == (17, 1, 1)
+    assert st.by_family == {"truth": 10, "sense": 5, "status": 1, "camera": 1}
+    assert st.scenes >= 1
+    schemas, data = _read(path)
+    root = "/swarm/default"
+    assert schemas[f"{root}/camera/cam0/image"] == "foxglove.CompressedImage"
+    assert schemas["/scene"] == "foxglove.SceneUpdate"
+    assert len(data[f"{root}/truth/f1"]) == 5 and len(data[f"{root}/sense/f1"]) == 5
+    first = json.loads(data[f"{root}/truth/f1"][0])
+    assert (first["family"], first["robot"], first["x"]) == ("truth", "f1", 0.5)
+    seen = json.loads(data[f"{root}/sense/f1"][0])["entries"]
+    assert seen[0]["id"] == "leader" and seen[0]["distance"] == 0.3
+    assert json.loads(data[f"{root}/status/follower/f1"][0])["counters"] == {"rx": 3.0}
+    assert "data" not in json.loads(data[f"{root}/camera/cam0"][0])  # the pixels: image only
+
+
+def test_record_options_are_one_line(capsys: pytest.CaptureFixture[str]) -> None:
+    for argv, name in (
+        (["record"], "--connect"),
+        (["record", "--connect", "tcp/127.0.0.1:1", "--duration", "-1"], "--duration"),
+        (["record", "--connect", "tcp/127.0.0.1:1", "--scene-hz", "0"], "--scene-hz"),
+    ):
+        assert main(argv) == 2
+        err = capsys.readouterr().err.strip()
+        assert "\n" not in err and name in err and "swarm record: error" in err, err
+
+
+@pytest.mark.slow
+def test_a_killed_recorder_keeps_what_it_flushed(router: str, tmp_path: Path) -> None:
+    import signal
+    import subprocess
+    import sys
+
+    from mcap.records import Message as McapMessage
+    from mcap.stream_reader import StreamReader
+
+    path = tmp_path / "killed.mcap"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "swarm", "record", "--connect", router, "--out", str(path)],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+    )
+    try:
+        with Bus(BusConfig(connect=(router,)), "test", "pub") as pub:
+            p = pub.publisher(pub.keys.truth("f1"), Truth)
+            deadline = time.monotonic() + 60.0
+            while not path.exists() and time.monotonic() < deadline:
+                time.sleep(0.1)
+            time.sleep(2.0)  # the recorder's session is up
+            for k in range(300):  # 3 s at 100 Hz
+                p.send(robot="f1", x=0.5, y=1.0, vx=0.0, vy=0.0, sim_time=k / 100)
+                time.sleep(0.01)
+            time.sleep(2.5)  # more than FLUSH_S after the last message
+    finally:
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=30)
+    count = 0
+    with open(path, "rb") as f:
+        try:
+            for record in StreamReader(f).records:
+                count += isinstance(record, McapMessage)
+        except Exception:
+            pass
+    assert count >= 250, count  # the flushed messages are there, without summary or index
