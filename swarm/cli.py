@@ -1,5 +1,5 @@
-"""The ``swarm`` command line: up, chaos, hosts, compose, agent, inspect, record, train, eval,
-bench, plot, secure, fuzz.
+"""The ``swarm`` command line: up, chaos, hosts, compose, agent, inspect, record, replay, train,
+eval, bench, plot, secure, fuzz.
 
 Every option comes from a typed config dataclass (:mod:`swarm.config`); a bad value is a one-line
 error naming the option, with exit status 2.
@@ -25,6 +25,7 @@ from swarm.config import (
     DetectorConfig,
     RecordConfig,
     RenderConfig,
+    ReplayConfig,
     add_arguments,
     from_args,
     from_mapping,
@@ -132,6 +133,13 @@ def build_parser() -> argparse.ArgumentParser:
     )
     add_arguments(rec, BusConfig)
     add_arguments(rec, RecordConfig)
+
+    rep = sub.add_parser(
+        "replay", help="republish a recording (swarm record) on Zenoh, stamps moved to now"
+    )
+    rep.add_argument("file", help="an MCAP file written by swarm record or swarm up --record")
+    add_arguments(rep, BusConfig)
+    add_arguments(rep, ReplayConfig)
 
     ins = sub.add_parser("inspect", help="list a run's live processes and their subscriptions")
     add_arguments(ins, BusConfig)
@@ -587,6 +595,34 @@ def _record(ns: argparse.Namespace) -> int:
     return 0
 
 
+def _replay(ns: argparse.Namespace) -> int:
+    bus_cfg = from_args(BusConfig, ns)
+    cfg = from_args(ReplayConfig, ns)
+    if not (bus_cfg.connect or bus_cfg.listen or bus_cfg.multicast):
+        raise UsageError("--connect must name the fleet's router, e.g. tcp/127.0.0.1:7447")
+    if not Path(ns.file).is_file():
+        raise UsageError(f"{ns.file}: no such recording")
+    try:
+        from swarm.runtime.replay import replay
+    except ImportError as exc:
+        raise UsageError(
+            f"swarm replay needs the view extra: pip install -e '.[view]' ({exc})"
+        ) from None
+    from swarm.bus import Bus
+    from swarm.runtime.shutdown import install_stop_flag
+
+    stop = install_stop_flag()
+    with Bus(bus_cfg, "replay", "cli") as bus:
+        try:
+            st = replay(bus, ns.file, cfg, stop)
+        except Exception as exc:  # mcap raises several types on a file that is not MCAP
+            raise UsageError(
+                f"{ns.file}: not a readable recording ({type(exc).__name__}: {exc})"
+            ) from None
+    print(f"swarm replay: {st.published} messages published, {st.skipped} skipped")
+    return 0
+
+
 STOP_REPEATS = 5
 """``swarm stop`` sends its message this many times, 50 ms apart (a bridge that joins late or a
 lost sample still gets one)."""
@@ -854,6 +890,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         "agent": _agent,
         "inspect": _inspect,
         "record": _record,
+        "replay": _replay,
         "stop": _stop,
         "calibrate": _calibrate,
         "bench": _bench,

@@ -210,6 +210,21 @@ class RecordConfig:
 
 
 @dataclass(frozen=True)
+class ReplayConfig:
+    """``swarm replay``: a recording (``swarm record``) republished on the bus."""
+
+    speed: float = opt(1.0, "replay speed: 1 the recorded pace, 2 twice as fast [x]")
+    families: tuple[str, ...] = opt(
+        (),
+        "message families to republish, comma-separated (truth, pose, sense, cmd, led, camera, "
+        "status, ...); empty: all",
+    )
+
+    def __post_init__(self) -> None:
+        _positive(self.speed, "--speed")
+
+
+@dataclass(frozen=True)
 class TrackerConfig:
     """The tracker process: truth mode (ground truth plus modelled errors) or camera mode."""
 

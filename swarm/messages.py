@@ -600,6 +600,17 @@ def _build(cls: type[M], data: dict[Any, Any], where: str) -> M:
     return msg
 
 
+def from_wire(cls: type[M], data: dict[str, Any]) -> M:
+    """Validate a wire map (what :func:`encode` packs: the fields and ``v``) as message type
+    ``cls``; raise :class:`MessageError` as :func:`decode` does."""
+    version = data.get("v")
+    if type(version) is not int or version != SCHEMA_VERSION:
+        raise MessageError(
+            f"{cls.family}: schema version {_show(version)}, expected {SCHEMA_VERSION}"
+        )
+    return _build(cls, data, cls.family)
+
+
 def decode(cls: type[M], payload: bytes | bytearray | memoryview) -> M:
     """Parse and validate a payload as message type ``cls``; raise :class:`MessageError`."""
     if len(payload) > cls.max_bytes:
