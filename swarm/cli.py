@@ -1,5 +1,5 @@
-"""The ``swarm`` command line: up, chaos, hosts, compose, agent, inspect, record, replay, train,
-eval, bench, plot, secure, fuzz.
+"""The ``swarm`` command line: up, chaos, hosts, compose, agent, inspect, record, view, replay,
+train, eval, bench, plot, secure, fuzz.
 
 Every option comes from a typed config dataclass (:mod:`swarm.config`); a bad value is a one-line
 error naming the option, with exit status 2.
@@ -26,6 +26,7 @@ from swarm.config import (
     RecordConfig,
     RenderConfig,
     ReplayConfig,
+    ViewConfig,
     add_arguments,
     from_args,
     from_mapping,
@@ -133,6 +134,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     add_arguments(rec, BusConfig)
     add_arguments(rec, RecordConfig)
+
+    view = sub.add_parser(
+        "view", help="serve a running fleet live to Foxglove (its WebSocket protocol)"
+    )
+    add_arguments(view, BusConfig)
+    add_arguments(view, ViewConfig)
 
     rep = sub.add_parser(
         "replay", help="republish a recording (swarm record) on Zenoh, stamps moved to now"
@@ -572,7 +579,7 @@ def _inspect(ns: argparse.Namespace) -> int:
 
 def _record(ns: argparse.Namespace) -> int:
     bus_cfg = from_args(BusConfig, ns)
-    cfg = from_args(RecordConfig, ns)
+    cfg: RecordConfig = from_args(ViewConfig if ns.command == "view" else RecordConfig, ns)
     if not (bus_cfg.connect or bus_cfg.listen or bus_cfg.multicast):
         raise UsageError("--connect must name the fleet's router, e.g. tcp/127.0.0.1:7447")
     try:
@@ -586,11 +593,16 @@ def _record(ns: argparse.Namespace) -> int:
     from swarm.runtime.shutdown import install_stop_flag
 
     stop = install_stop_flag()
-    with Bus(bus_cfg, "record", "cli") as bus:
+    with Bus(bus_cfg, ns.command, "cli") as bus:
+        if cfg.view:
+            print(
+                f"swarm {ns.command}: serving the fleet to Foxglove at ws://{cfg.view}", flush=True
+            )
         st = run_recorder(bus, cfg, stop)
     print(
-        f"swarm record: {st.written} messages, {st.images} images, {st.scenes} scene updates, "
-        f"{st.dropped} malformed dropped, {st.overflow} dropped on overflow -> {cfg.out}"
+        f"swarm {ns.command}: {st.written} messages, {st.images} images, {st.scenes} scene "
+        f"updates, {st.dropped} malformed dropped, {st.overflow} dropped on overflow"
+        + (f" -> {cfg.out}" if cfg.out else "")
     )
     return 0
 
@@ -890,6 +902,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         "agent": _agent,
         "inspect": _inspect,
         "record": _record,
+        "view": _record,
         "replay": _replay,
         "stop": _stop,
         "calibrate": _calibrate,

@@ -196,17 +196,37 @@ CAMERA_HELP = (
 class RecordConfig:
     """The recorder (``swarm record``, ``swarm up --record``): the fleet's messages into MCAP."""
 
-    out: str = opt("run.mcap", "MCAP file to write")
+    out: str = opt("run.mcap", "MCAP file to write; empty: none (with --view)")
+    view: str = opt(
+        "",
+        "also serve the channels live to Foxglove (its WebSocket protocol) on [HOST:]PORT, "
+        "host 127.0.0.1 unless given; empty: none",
+    )
     duration: float = opt(0.0, "seconds to record; 0: until stopped (Ctrl-C, SIGTERM)")
     scene_hz: float = opt(10.0, "scene updates (robots as spheres) per second [Hz]")
     leader: str = opt("leader", "the robot drawn in the leader's colour")
 
     def __post_init__(self) -> None:
-        if not self.out:
-            raise ConfigError("--out must name the MCAP file to write")
+        if not self.out and not self.view:
+            raise ConfigError("--out must name the MCAP file to write (or --view a port)")
+        if self.view:
+            port = self.view.rpartition(":")[2]
+            if not (port.isdigit() and int(port) <= 65535):
+                raise ConfigError(f"--view must be [HOST:]PORT, got {self.view!r}")
         if not (math.isfinite(self.duration) and self.duration >= 0):
             raise ConfigError(f"--duration must be a number of seconds >= 0, got {self.duration}")
         _positive(self.scene_hz, "--scene-hz")
+
+
+@dataclass(frozen=True)
+class ViewConfig(RecordConfig):
+    """``swarm view``: a running fleet served live to Foxglove (optionally recorded as well)."""
+
+    out: str = opt("", "also write the channels into this MCAP file; empty: none")
+    view: str = opt(
+        "127.0.0.1:8765",
+        "[HOST:]PORT of the Foxglove WebSocket server (Foxglove: open ws://HOST:PORT)",
+    )
 
 
 @dataclass(frozen=True)

@@ -100,6 +100,11 @@ class UpConfig:
     record: str = opt(
         "", "write every message of the run into this MCAP file (a recorder process); empty: none"
     )
+    view: str = opt(
+        "",
+        "serve the run live to Foxglove on [HOST:]PORT (its WebSocket protocol; the recorder "
+        "process); empty: none",
+    )
     start_timeout: float = opt(0.0, "wait this long for every process [s]; 0: 20 s + 0.5 s each")
     reach_tolerance: float = opt(0.05, "a follower has reached its target within this [m]")
     strict: bool = opt(
@@ -284,10 +289,11 @@ def plan(
         return ProcessPlan(name, tuple(role_argv(role, bus, sections)))
 
     procs = [proc("router/router", "router", router)]
-    if cfg.record:
+    if cfg.record or cfg.view:
         # Right after the router, so that the recording starts before the robots do; an
         # absolute path, since the process may start elsewhere.
-        rec = RecordConfig(out=str(Path(cfg.record).resolve()), leader=cfg.leader.id)
+        out = str(Path(cfg.record).resolve()) if cfg.record else ""
+        rec = RecordConfig(out=out, view=cfg.view, leader=cfg.leader.id)
         procs.append(proc("recorder/recorder", "recorder", client, **world, record=rec))
     if cfg.robots == "emulated":
         emulator = dataclasses.replace(

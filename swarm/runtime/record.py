@@ -1,4 +1,5 @@
-"""``swarm record``: every message of a fleet, as it arrives, into an MCAP file (foxglove SDK).
+"""``swarm record`` and ``swarm view``: every message of a fleet, as it arrives, into an MCAP
+file and/or served live over Foxglove's WebSocket protocol (foxglove SDK).
 
 One Zenoh subscription on the fleet's whole key space (``swarm/<fleet>/**``) hands each payload
 to a queue (the callback does nothing else); :meth:`Recorder.pump`, on the caller's thread,
@@ -11,11 +12,13 @@ decodes and writes. Channels, all readable by Foxglove without set-up:
 - ``/scene``, ``foxglove.SceneUpdate`` at ``scene_hz``: the arena's floor and every robot as a
   sphere at its newest ground truth (or, with no truth on the bus, its newest pose).
 
-Every message is logged at its send time ``t`` (ns). A payload that does not decode as its key's
-schema is counted (``dropped``) and not written. The file is written in chunks of
-``CHUNK_BYTES`` and flushed every ``FLUSH_S``: a recorder that is killed loses about its last
-second, and the file is read back up to there by a streaming reader; one stopped with Ctrl-C
-finishes the file (summary and index).
+The same channels go to every sink of the recorder: the MCAP file, and with ``view`` a Foxglove
+WebSocket server (Foxglove: open a connection to ``ws://HOST:PORT``), which sends each channel
+to the clients that subscribe to it. Every message is logged at its send time ``t`` (ns). A
+payload that does not decode as its key's schema is counted (``dropped``) and not written. The
+file is written in chunks of ``CHUNK_BYTES`` and flushed every ``FLUSH_S``: a recorder that is
+killed loses about its last second, and the file is read back up to there by a streaming
+reader; one stopped with Ctrl-C finishes the file (summary and index).
 """
 
 from __future__ import annotations
@@ -131,24 +134,43 @@ class RecordStats:
     by_family: dict[str, int] = field(default_factory=dict)
 
 
+def parse_view(view: str) -> tuple[str, int]:
+    """``[HOST:]PORT`` of a view (host default 127.0.0.1; port 0: any free one); ValueError
+    naming ``--view`` otherwise."""
+    host, _, port = view.rpartition(":")
+    try:
+        number = int(port)
+    except ValueError:
+        number = -1
+    if not 0 <= number <= 65535:
+        raise ValueError(f"--view must be [HOST:]PORT with a port in 0..65535, got {view!r}")
+    return host or "127.0.0.1", number
+
+
 class Recorder:
-    """Writes a fleet's messages into ``path`` (see the module docstring); a context manager."""
+    """Writes a fleet's messages into ``path`` and/or serves them on ``view`` (see the module
+    docstring); a context manager."""
 
     def __init__(
         self,
         bus: Bus,
-        path: str | Path,
+        path: str | Path | None,
         *,
+        view: str = "",
         scene_hz: float = 10.0,
         robot_radius: float = 0.0365,
         arena: tuple[float, float] = (2.5, 2.0),
         leader: str = "leader",
     ) -> None:
-        """``scene_hz``: scene updates per second; ``robot_radius`` [m] and ``arena`` (width,
-        height) [m] as drawn; ``leader``: the robot drawn in the leader's colour."""
+        """``path``: the MCAP file (None: no file); ``view``: ``[HOST:]PORT`` of a live
+        Foxglove WebSocket server ("": none); ``scene_hz``: scene updates per second;
+        ``robot_radius`` [m] and ``arena`` (width, height) [m] as drawn; ``leader``: the robot
+        drawn in the leader's colour."""
+        if path is None and not view:
+            raise ValueError("a recorder needs a file, a view or both")
         if not (math.isfinite(scene_hz) and scene_hz > 0):
             raise ValueError(f"scene_hz must be positive, got {scene_hz}")
-        self.path = Path(path)
+        self.path = Path(path) if path is not None else None
         self.stats = RecordStats()
         self._bus = bus
         self._root = bus.keys.root
@@ -158,13 +180,22 @@ class Recorder:
         self._leader = leader
         self._queue: queue.SimpleQueue[tuple[str, bytes]] = queue.SimpleQueue()
         self._context = foxglove.Context()
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._writer = foxglove.open_mcap(
-            str(self.path),
-            allow_overwrite=True,
-            context=self._context,
-            writer_options=MCAPWriteOptions(chunk_size=CHUNK_BYTES),
-        )
+        self._writer: foxglove.MCAPWriter | None = None
+        if self.path is not None:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self._writer = foxglove.open_mcap(
+                str(self.path),
+                allow_overwrite=True,
+                context=self._context,
+                writer_options=MCAPWriteOptions(chunk_size=CHUNK_BYTES),
+            )
+        self.server: foxglove.WebSocketServer | None = None
+        """The live view's server (its ``port`` is the one bound), or None."""
+        if view:
+            host, port = parse_view(view)
+            self.server = foxglove.start_server(
+                name=f"swarm/{bus.cfg.fleet}", host=host, port=port, context=self._context
+            )
         self._json: dict[str, foxglove.Channel] = {}
         self._images: dict[str, foxglove.channels.CompressedImageChannel] = {}
         self._scene = foxglove.channels.SceneUpdateChannel("/scene", context=self._context)
@@ -209,7 +240,8 @@ class Recorder:
             self._write_scene()
         if now >= self._next_flush:
             self._next_flush = now + FLUSH_S
-            self._writer.flush()
+            if self._writer is not None:
+                self._writer.flush()
         return n
 
     def _write(self, key: str, payload: bytes) -> None:
@@ -311,7 +343,10 @@ class Recorder:
         self._sub.undeclare()
         while self.pump(timeout=0.0):
             pass
-        self._writer.close()
+        if self._writer is not None:
+            self._writer.close()
+        if self.server is not None:
+            self.server.stop()
 
 
 def run_recorder(
@@ -323,13 +358,14 @@ def run_recorder(
     arena: tuple[float, float] = (2.5, 2.0),
     on_pump: Callable[[RecordStats], None] | None = None,
 ) -> RecordStats:
-    """Record the fleet of ``bus`` into ``cfg.out`` until ``stop`` is set or ``cfg.duration``
-    has passed; the file is finished on return. ``on_pump`` is called after each pump (a
-    process's status)."""
+    """Record the fleet of ``bus`` into ``cfg.out`` and/or serve it on ``cfg.view`` until
+    ``stop`` is set or ``cfg.duration`` has passed; the file is finished on return.
+    ``on_pump`` is called after each pump (a process's status)."""
     end = time.monotonic() + cfg.duration if cfg.duration else math.inf
     with Recorder(
         bus,
-        cfg.out,
+        cfg.out or None,
+        view=cfg.view,
         scene_hz=cfg.scene_hz,
         robot_radius=robot_radius,
         arena=arena,

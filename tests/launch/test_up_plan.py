@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+from typing import Any
 
 import numpy as np
 import pytest
@@ -231,3 +232,16 @@ def test_real_robots_have_no_simulator_and_a_camera_tracker() -> None:
 def test_bad_robot_options_are_one_line_naming_the_option(kwargs: dict, needle: str) -> None:
     with pytest.raises(ConfigError, match=needle):
         UpConfig(**kwargs)
+
+
+def test_record_and_view_add_a_recorder_after_the_router(tmp_path: Any) -> None:
+    _, plain = plan(UpConfig(followers=1))
+    assert not any(p.name.startswith("recorder/") for p in plain)
+    out = tmp_path / "run.mcap"
+    _, procs = plan(UpConfig(followers=1, record=str(out), view="127.0.0.1:9999"))
+    assert [p.name for p in procs[:2]] == ["router/router", "recorder/recorder"]
+    argv = procs[1].argv
+    assert argv[1:3] == ("-m", "agents.recorder")
+    assert f"--out={out.resolve()}" in argv and "--view=127.0.0.1:9999" in argv
+    _, viewed = plan(UpConfig(followers=1, view="8765"))
+    assert "--out=" in viewed[1].argv and "--view=8765" in viewed[1].argv

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -137,3 +138,58 @@ def test_a_killed_recorder_keeps_what_it_flushed(router: str, tmp_path: Path) ->
         except Exception:
             pass
     assert count >= 250, count  # the flushed messages are there, without summary or index
+
+
+def test_the_live_view_serves_the_channels_to_a_foxglove_client(
+    client_cfg: BusConfig,
+) -> None:
+    import struct
+    import threading
+
+    from websockets.sync.client import connect
+
+    from tests.conftest import free_port
+
+    port = free_port()
+    done = threading.Event()
+    with Bus(client_cfg, "test", "pub") as pub, Bus(client_cfg, "view", "test") as bus:
+        rec = Recorder(bus, None, view=f"127.0.0.1:{port}", scene_hz=20.0)
+        assert rec.server is not None and rec.server.port == port
+        truth = pub.publisher(pub.keys.truth("f1"), Truth)
+
+        def feed() -> None:  # the bus side: truth at 20 Hz, the recorder pumping
+            k = 0
+            while not done.is_set():
+                truth.send(robot="f1", x=0.5 + 0.001 * k, y=1.0, vx=0.0, vy=0.0, sim_time=k / 20)
+                rec.pump(0.05)
+                k += 1
+
+        feeder = threading.Thread(target=feed)
+        feeder.start()
+        try:
+            with connect(
+                f"ws://127.0.0.1:{port}", subprotocols=["foxglove.sdk.v1"], open_timeout=10
+            ) as ws:
+                topics: dict[str, int] = {}
+                got: dict[str, Any] | None = None
+                deadline = time.monotonic() + 20.0
+                while got is None and time.monotonic() < deadline:
+                    frame = ws.recv(timeout=5.0)
+                    if isinstance(frame, str):
+                        op = json.loads(frame)
+                        if op["op"] == "advertise":
+                            topics |= {c["topic"]: c["id"] for c in op["channels"]}
+                            key = "/swarm/default/truth/f1"
+                            if key in topics:
+                                sub = {"id": 7, "channelId": topics[key]}
+                                ws.send(json.dumps({"op": "subscribe", "subscriptions": [sub]}))
+                    elif frame[0] == 1:  # message data: opcode, subscription, log time, payload
+                        sub_id, log_time = struct.unpack_from("<IQ", frame, 1)
+                        assert sub_id == 7 and log_time > 0
+                        got = json.loads(frame[13:])
+        finally:
+            done.set()
+            feeder.join(timeout=10)
+            rec.close()
+    assert got is not None and got["robot"] == "f1" and got["family"] == "truth"
+    assert "/scene" in topics
