@@ -10,7 +10,9 @@ decodes and writes. Channels, all readable by Foxglove without set-up:
 - ``/<key>/image`` per camera, ``foxglove.CompressedImage`` (JPEG; a raw or PNG frame is
   re-encoded);
 - ``/scene``, ``foxglove.SceneUpdate`` at ``scene_hz``: the arena's floor and every robot as a
-  sphere at its newest ground truth (or, with no truth on the bus, its newest pose).
+  sphere at its newest ground truth (or, with no truth on the bus, its newest pose), with a
+  small sphere on top in the colour of its newest LED command (``led/<robot>``; an LED that is
+  off is dark grey).
 
 The same channels go to every sink of the recorder: the MCAP file, and with ``view`` a Foxglove
 WebSocket server (Foxglove: open a connection to ``ws://HOST:PORT``), which sends each channel
@@ -96,6 +98,17 @@ def family_of(root: str, key: str) -> str | None:
         if family in FAMILIES and len(rest) > n - (family == "stop"):
             return family
     return None
+
+
+LED_OFF_COLOR = (0.15, 0.15, 0.15)
+
+
+def led_colour(msg: Led) -> tuple[float, float, float]:
+    """The colour (r, g, b in 0..1) an LED command shows: its colour times its brightness,
+    dark grey when that is black."""
+    k = msg.brightness / 255.0
+    colour = (msg.r * k, msg.g * k, msg.b * k)
+    return colour if max(colour) > 0.02 else LED_OFF_COLOR
 
 
 def _jsonable(value: Any) -> Any:
@@ -201,6 +214,7 @@ class Recorder:
         self._scene = foxglove.channels.SceneUpdateChannel("/scene", context=self._context)
         self._truth: dict[str, tuple[float, float, int]] = {}  # robot -> (x, y, t ns)
         self._poses: dict[str, tuple[float, float, int]] = {}
+        self._leds: dict[str, tuple[float, float, float]] = {}  # robot -> LED colour (0..1)
         self._next_scene = 0.0
         self._next_flush = time.monotonic() + FLUSH_S
         self._sub = bus.session.declare_subscriber(bus.keys.all(), self._on_sample)
@@ -265,6 +279,8 @@ class Recorder:
             self._truth[msg.robot] = (msg.x, msg.y, stamp)
         elif isinstance(msg, Pose):
             self._poses[msg.robot] = (msg.x, msg.y, stamp)
+        elif isinstance(msg, Led) and family == "led":
+            self._leds[msg.robot] = led_colour(msg)
         elif isinstance(msg, Frame):
             self._write_image(key, msg, stamp)
 
@@ -318,19 +334,24 @@ class Recorder:
         entities = [floor]
         for robot, (x, y, _) in sorted(robots.items()):
             color = LEADER_COLOR if robot == self._leader else FOLLOWER_COLOR
-            entities.append(
-                fm.SceneEntity(
-                    timestamp=ts,
-                    frame_id="world",
-                    id=robot,
-                    spheres=[
-                        fm.SpherePrimitive(
-                            pose=fm.Pose(position=fm.Vector3(x=x, y=y, z=self._radius)),
-                            size=fm.Vector3(x=d, y=d, z=d),
-                            color=fm.Color(r=color[0], g=color[1], b=color[2], a=1.0),
-                        )
-                    ],
+            spheres = [
+                fm.SpherePrimitive(
+                    pose=fm.Pose(position=fm.Vector3(x=x, y=y, z=self._radius)),
+                    size=fm.Vector3(x=d, y=d, z=d),
+                    color=fm.Color(r=color[0], g=color[1], b=color[2], a=1.0),
                 )
+            ]
+            led = self._leds.get(robot)
+            if led is not None:
+                spheres.append(
+                    fm.SpherePrimitive(
+                        pose=fm.Pose(position=fm.Vector3(x=x, y=y, z=2.2 * self._radius)),
+                        size=fm.Vector3(x=d / 2, y=d / 2, z=d / 2),
+                        color=fm.Color(r=led[0], g=led[1], b=led[2], a=1.0),
+                    )
+                )
+            entities.append(
+                fm.SceneEntity(timestamp=ts, frame_id="world", id=robot, spheres=spheres)
             )
         self._scene.log(fm.SceneUpdate(entities=entities), log_time=stamp)
         self.stats.scenes += 1

@@ -15,8 +15,8 @@ from swarm.bus import Bus
 from swarm.camera.frames import frame_fields
 from swarm.cli import main
 from swarm.config import BusConfig
-from swarm.messages import Frame, Sense, Status, Truth, entry
-from swarm.runtime.record import Recorder, family_of
+from swarm.messages import Frame, Led, Sense, Status, Truth, entry
+from swarm.runtime.record import LED_OFF_COLOR, Recorder, family_of, led_colour
 
 
 def _read(path: Path) -> tuple[dict[str, str], dict[str, list[bytes]]]:
@@ -52,6 +52,7 @@ def test_a_fleet_is_recorded_as_foxglove_channels(client_cfg: BusConfig, tmp_pat
         sense = pub.publisher(pub.keys.sense("f1"), Sense)
         status = pub.publisher(pub.keys.status("follower", "f1"), Status)
         frames = pub.publisher(pub.keys.camera("cam0"), Frame)
+        led = pub.publisher(pub.keys.led("f1"), Led)
         time.sleep(0.3)
         for k in range(5):
             for r, p in truth.items():
@@ -66,16 +67,17 @@ def test_a_fleet_is_recorded_as_foxglove_channels(client_cfg: BusConfig, tmp_pat
             latency_ms=(),
         )
         frames.send(cam="cam0", index=0, stamp=time.time(), **frame_fields(image, "raw"))
+        led.send(robot="f1", r=255, g=0, b=0, brightness=1.0)
         pub.session.put(pub.keys.truth("f1"), b"\xc1 not a message")
         deadline = time.monotonic() + 10.0
-        while rec.stats.written + rec.stats.dropped < 18 and time.monotonic() < deadline:
+        while rec.stats.written + rec.stats.dropped < 19 and time.monotonic() < deadline:
             rec.pump(0.05)
         time.sleep(0.05)
         rec.pump(0.0)  # the scene, due at 50 Hz
         rec.close()
     st = rec.stats
-    assert (st.written, st.images, st.dropped) == (17, 1, 1)
-    assert st.by_family == {"truth": 10, "sense": 5, "status": 1, "camera": 1}
+    assert (st.written, st.images, st.dropped) == (18, 1, 1)
+    assert st.by_family == {"truth": 10, "sense": 5, "status": 1, "camera": 1, "led": 1}
     assert st.scenes >= 1
     schemas, data = _read(path)
     root = "/swarm/default"
@@ -88,6 +90,15 @@ def test_a_fleet_is_recorded_as_foxglove_channels(client_cfg: BusConfig, tmp_pat
     assert seen[0]["id"] == "leader" and seen[0]["distance"] == 0.3
     assert json.loads(data[f"{root}/status/follower/f1"][0])["counters"] == {"rx": 3.0}
     assert "data" not in json.loads(data[f"{root}/camera/cam0"][0])  # the pixels: image only
+
+
+def test_an_leds_colour_in_the_scene() -> None:
+    def led(r: int, g: int, b: int, brightness: float) -> Led:
+        return Led(seq=0, t=1.0, robot="f1", r=r, g=g, b=b, brightness=brightness)
+
+    assert led_colour(led(255, 0, 0, 1.0)) == (1.0, 0.0, 0.0)
+    assert led_colour(led(255, 255, 255, 0.5)) == (0.5, 0.5, 0.5)
+    assert led_colour(led(255, 255, 255, 0.0)) == LED_OFF_COLOR  # off: dark grey, not invisible
 
 
 def test_record_options_are_one_line(capsys: pytest.CaptureFixture[str]) -> None:
