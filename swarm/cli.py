@@ -171,7 +171,14 @@ def build_parser() -> argparse.ArgumentParser:
         "run", help="a run directory written by swarm up --out, or by swarm train --out"
     )
     plot.add_argument(
-        "--output", default="", help="PNG path (default: RUN/run.png, or RUN/training.png)"
+        "--output",
+        default="",
+        help="picture path (default: RUN/run.png, RUN/training.png, or RUN/run.gif with --animate)",
+    )
+    plot.add_argument(
+        "--animate",
+        action="store_true",
+        help="an animated GIF of a swarm up run (the robots moving, 10 frames per second of run)",
     )
     return root
 
@@ -777,8 +784,20 @@ def _plot(ns: argparse.Namespace) -> int:
         raise UsageError(f"{run}: not a run directory written by swarm up --out ({exc})") from None
     form = formations.load(run / "formation.json")
     arena = metrics.get("config", {}).get("arena", {})
-    out = Path(ns.output) if ns.output else run / "run.png"
-    plot_run(rec, form, out, (arena.get("arena_width", 2.5), arena.get("arena_height", 2.0)))
+    size = (arena.get("arena_width", 2.5), arena.get("arena_height", 2.0))
+    if ns.animate:
+        from swarm.config import parse_obstacles
+        from swarm.plot import plot_animation
+
+        out = Path(ns.output) if ns.output else run / "run.gif"
+        if out.suffix.lower() != ".gif":
+            raise UsageError(f"--output: an animation is written as .gif, got {out.name}")
+        radius = metrics.get("config", {}).get("robot", {}).get("radius", 0.0365)
+        cylinders = tuple(parse_obstacles(arena.get("obstacles", "")))
+        plot_animation(rec, form, out, size, cylinders, radius)
+    else:
+        out = Path(ns.output) if ns.output else run / "run.png"
+        plot_run(rec, form, out, size)
     print(out)
     return 0
 

@@ -184,3 +184,74 @@ def plot_training(
         fig.savefig(path, dpi=110)
     finally:
         plt.close(fig)
+
+
+ANIMATION_FPS = 10
+"""Frames per second of :func:`plot_animation`'s GIF (the run at its own pace)."""
+
+MAX_ANIMATION_FRAMES = 900
+"""At most this many frames (a longer run is shown faster)."""
+
+
+def plot_animation(
+    rec: Recording,
+    formation: Formation,
+    path: Path,
+    arena: tuple[float, float] = (2.5, 2.0),
+    obstacles: tuple[tuple[float, float, float], ...] = (),
+    robot_radius: float = 0.0365,
+) -> int:
+    """Write an animated GIF of a run from its ground truth: the arena, the cylinders, every
+    robot as a disc of its radius (the leader black), each follower's recent trail, and the run
+    time; :data:`ANIMATION_FPS` frames per second of run (faster when the run would need more
+    than :data:`MAX_ANIMATION_FRAMES`). Returns the number of frames."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.animation import FuncAnimation, PillowWriter
+
+    if len(rec.times) == 0:
+        raise ValueError("the recording holds no sample")
+    t = rec.times - rec.times[0]
+    wanted = np.arange(0.0, t[-1] + 1e-9, 1.0 / ANIMATION_FPS)
+    if len(wanted) > MAX_ANIMATION_FRAMES:
+        wanted = np.linspace(0.0, t[-1], MAX_ANIMATION_FRAMES)
+    index = np.minimum(np.searchsorted(t, wanted), len(t) - 1)
+    fig, ax = plt.subplots(figsize=(6.5, 5.5))
+    try:
+        ax.add_patch(plt.Rectangle((0, 0), arena[0], arena[1], fill=False, lw=1.5, color="0.3"))
+        for x, y, r in obstacles:
+            ax.add_patch(plt.Circle((x, y), r, color="0.5"))
+        ax.set_xlim(-0.05, arena[0] + 0.05)
+        ax.set_ylim(-0.05, arena[1] + 0.05)
+        ax.set_aspect("equal")
+        ax.set_xlabel("x [m]")
+        ax.set_ylabel("y [m]")
+        discs = []
+        trails = []
+        for robot in rec.robots:
+            leader = robot not in formation.ids
+            disc = plt.Circle((np.nan, np.nan), robot_radius, color="k" if leader else "C0")
+            ax.add_patch(disc)
+            discs.append(disc)
+            (trail,) = ax.plot([], [], lw=1.0, color="0.2" if leader else "C0", alpha=0.5)
+            trails.append(trail)
+        label = ax.set_title("")
+
+        def draw(k: int) -> list[Any]:
+            i = int(index[k])
+            lo = int(index[max(0, k - 3 * ANIMATION_FPS)])  # a 3 s trail
+            for j, (disc, trail) in enumerate(zip(discs, trails, strict=True)):
+                p = rec.positions[i, j]
+                disc.set_center((p[0], p[1]) if np.isfinite(p).all() else (np.nan, np.nan))
+                trail.set_data(rec.positions[lo : i + 1, j, 0], rec.positions[lo : i + 1, j, 1])
+            label.set_text(f"t = {t[i]:5.1f} s")
+            return [*discs, *trails, label]
+
+        anim = FuncAnimation(fig, draw, frames=len(index), blit=False)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        anim.save(str(path), writer=PillowWriter(fps=ANIMATION_FPS), dpi=70)
+    finally:
+        plt.close(fig)
+    return len(index)

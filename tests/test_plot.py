@@ -74,3 +74,38 @@ def test_training_rows_add_the_loss_panel(tmp_path: Path) -> None:
     assert main(["plot", str(run), "--output", str(two)]) == 0
     wide = matplotlib.image.imread(tmp_path / "three.png").shape[1]
     assert wide > 1.4 * matplotlib.image.imread(two).shape[1]
+
+
+def test_a_run_is_animated(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    import json
+
+    import numpy as np
+    from PIL import Image
+
+    from swarm import formations
+    from swarm.metrics import Recording
+
+    run = tmp_path / "up"
+    run.mkdir()
+    form = formations.builtin("line", 2)
+    rows = [
+        (k / 20, robot, 1.0 + 0.2 * i + 0.01 * k, 1.0)
+        for k in range(60)  # 3 s at 20 Hz
+        for i, robot in enumerate(("leader", *form.ids))
+    ]
+    Recording.from_rows(rows, ("leader", *form.ids)).save(run / "truth.npz")
+    (run / "formation.json").write_text(json.dumps(formations.to_dict(form)))
+    arena = {"arena_width": 2.5, "arena_height": 2.0, "obstacles": "0.5,0.5,0.1"}
+    (run / "metrics.json").write_text(json.dumps({"config": {"arena": arena}}))
+    assert main(["plot", str(run), "--animate"]) == 0
+    out = run / "run.gif"
+    assert capsys.readouterr().out.strip() == str(out)
+    with Image.open(out) as gif:
+        assert gif.n_frames == 30  # 10 frames per second of run
+        first = np.asarray(gif.convert("L"))
+        gif.seek(gif.n_frames - 1)
+        last = np.asarray(gif.convert("L"))
+    assert (first != last).any()  # the robots moved
+    assert main(["plot", str(run), "--animate", "--output", str(tmp_path / "x.mp4")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and "--output" in err and ".gif" in err, err
