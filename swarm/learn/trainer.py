@@ -186,36 +186,35 @@ class TrainingSession:
             "env_steps_per_s": (self.env_steps - steps) / span if span > 0 else float("nan"),
             "updates_per_s": (self.core.updates - updates) / span if span > 0 else float("nan"),
         }
-        new = not self._train_log.exists()
-        with open(self._train_log, "a", newline="") as f:
-            w = csv.DictWriter(f, fieldnames=list(row))
+        self._log_row(
+            self._train_log, "train", {k: v for k, v in row.items() if k != "time_s"}, row
+        )
+        return row
+
+    def _write_scalars(self, row: dict[str, Any]) -> None:
+        flat = {k: v for k, v in row.items() if isinstance(v, int | float)}
+        self._log_row(self._log, "validation", flat, flat)
+
+    def _log_row(
+        self, path: Path, group: str, scalars: dict[str, Any], row: dict[str, Any]
+    ) -> None:
+        """Append ``row`` to the CSV ``path`` and ``scalars`` to TensorBoard as ``group/<name>``
+        at the current env steps. An existing file keeps its columns (a missing figure stays
+        empty, a new one is left out)."""
+        new = not path.exists()
+        fields = list(row)
+        if not new:
+            with open(path, newline="") as f:
+                fields = next(csv.reader(f), fields)
+        with open(path, "a", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=fields, extrasaction="ignore")
             if new:
                 w.writeheader()
             w.writerow(row)
         writer = self._tensorboard()
         if writer is not None:
-            for k, v in row.items():
-                if k != "time_s":
-                    writer.add_scalar(f"train/{k}", v, self.env_steps)
-            writer.flush()
-        return row
-
-    def _write_scalars(self, row: dict[str, Any]) -> None:
-        flat = {k: v for k, v in row.items() if isinstance(v, int | float)}
-        new = not self._log.exists()
-        fields = list(flat)
-        if not new:  # keep the file's columns (a missing figure stays empty, a new one is left out)
-            with open(self._log, newline="") as f:
-                fields = next(csv.reader(f), fields)
-        with open(self._log, "a", newline="") as f:
-            w = csv.DictWriter(f, fieldnames=fields, extrasaction="ignore")
-            if new:
-                w.writeheader()
-            w.writerow(flat)
-        writer = self._tensorboard()
-        if writer is not None:
-            for k, v in flat.items():
-                writer.add_scalar(f"validation/{k}", v, row["env_steps"])
+            for k, v in scalars.items():
+                writer.add_scalar(f"{group}/{k}", v, row.get("env_steps", self.env_steps))
             writer.flush()
 
     def _tensorboard(self) -> Any:
