@@ -62,6 +62,25 @@ def main(
         schedule.published(session.core.updates, time.monotonic())
         window = RateWindow(time.monotonic(), (session.core.updates, session.env_steps))
         last_val: dict[str, float] = {}
+        rates: tuple[float, ...] = (0.0, 0.0)
+
+        def counters(rates: tuple[float, ...]) -> dict[str, float]:
+            return {
+                "updates": session.core.updates,
+                "updates_per_s": rates[0],
+                "env_steps": session.env_steps,
+                "env_steps_per_s": rates[1],
+                "replay": len(session.core.replay),
+                "received": session.core.received,
+                "overwritten": experience.overwritten,
+                "loss": session.core.last_loss,
+                "elapsed_s": session.elapsed,
+                "actor_success": _mean(session.actor_success.values()),
+                "refused_actors": len(gate.refused),
+                "refused_batches": gate.refused_batches,
+                **{f"val_{k}": v for k, v in last_val.items() if k != "time_s"},
+            }
+
         while not stop.is_set() and not session.done():
             for key, up in actors_alive.poll():
                 if not up:  # that process is gone: a restart may take its id at once
@@ -92,29 +111,15 @@ def main(
                 session.save_checkpoint()
             session.log_training()
             rates = window.update(time.monotonic(), (session.core.updates, session.env_steps))
-            status.maybe_publish(
-                counters={
-                    "updates": session.core.updates,
-                    "updates_per_s": rates[0],
-                    "env_steps": session.env_steps,
-                    "env_steps_per_s": rates[1],
-                    "replay": len(session.core.replay),
-                    "received": session.core.received,
-                    "overwritten": experience.overwritten,
-                    "loss": session.core.last_loss,
-                    "elapsed_s": session.elapsed,
-                    "actor_success": _mean(session.actor_success.values()),
-                    "refused_actors": len(gate.refused),
-                    "refused_batches": gate.refused_batches,
-                    **{f"val_{k}": v for k, v in last_val.items() if k != "time_s"},
-                }
-            )
+            if status.due():
+                status.maybe_publish(counters=counters(rates))
         if session.core.updates:
             session.validate()
         session.save_checkpoint()
         session.write_summary()
         session.close()
-        status.final({"updates": session.core.updates})
+        # The last status carries every counter: a short run may end before a periodic one.
+        status.final(counters(rates))
     return 0
 
 

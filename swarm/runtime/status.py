@@ -45,6 +45,11 @@ class StatusReporter:
         if len(self._latency) < MAX_LATENCY_SAMPLES:
             self._latency.append(max(0.0, ms))
 
+    def due(self) -> bool:
+        """Whether :meth:`maybe_publish` would publish now (so that a caller builds its
+        counters only then)."""
+        return self._clock() - self._last >= self._period
+
     def maybe_publish(
         self,
         state: str = "running",
