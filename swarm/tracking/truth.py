@@ -42,6 +42,18 @@ class Measurement:
     """Sensed robots and obstacles (None: the sense message is dropped)."""
 
 
+@dataclass(frozen=True)
+class _Bodies:
+    """Every body of one frame, once: robots first, then cylinders."""
+
+    ids: list[str]
+    radii: list[float]
+    """[m]"""
+    leader: list[bool]
+    robots: int
+    """how many of them are robots"""
+
+
 class TruthSensor:
     """Builds every robot's pose and sense message from ground truth."""
 
@@ -84,13 +96,15 @@ class TruthSensor:
         visible[np.arange(n), np.arange(n)] = False  # a robot never senses itself
         leader = np.array([b == cfg.leader for b in body_ids])
         cap = cfg.sense_max_entries
-        if cap and (visible & ~leader).sum(axis=1).max() > cap:
-            surface = np.where(visible & ~leader, dist - radius, np.inf)
+        ranked = visible & ~leader  # the leader is sent in addition to the nearest
+        if cap and ranked.sum(axis=1).max() > cap:
+            surface = np.where(ranked, dist - radius, np.inf)
             nearest = np.argpartition(surface, cap - 1, axis=1)[:, :cap]
             kept = np.zeros_like(visible)
             np.put_along_axis(kept, nearest, True, axis=1)
             visible &= kept | leader
         bearing = np.arctan2(dy, dx)
+        bodies = _Bodies(body_ids, radius.tolist(), leader.tolist(), n)
         out: list[Measurement] = []
         for i, (robot, me) in enumerate(states.items()):
             pose: BodyState | None = None
@@ -99,7 +113,7 @@ class TruthSensor:
                 pose = BodyState(me.x + nx, me.y + ny, me.vx, me.vy)
             entries: tuple[SenseEntry, ...] | None = None
             if rng.random() >= cfg.message_dropout:
-                entries = self._entries(np.flatnonzero(visible[i]), bearing[i], dist[i], body_ids)
+                entries = self._entries(np.flatnonzero(visible[i]), bearing[i], dist[i], bodies)
             out.append(Measurement(robot, pose, entries))
         return out
 
@@ -108,9 +122,9 @@ class TruthSensor:
         cols: np.ndarray,
         bearing: np.ndarray,
         dist: np.ndarray,
-        body_ids: Sequence[str],
+        bodies: _Bodies,
     ) -> tuple[SenseEntry, ...]:
-        """The entries of the bodies ``cols`` (indices into ``body_ids``: robots first, then
+        """The entries of the bodies ``cols`` (indices into ``bodies``: robots first, then
         cylinders) seen at ``bearing`` [rad] and ``dist`` [m], with dropout and noise."""
         cfg = self.cfg
         rng = self._rng
@@ -122,16 +136,14 @@ class TruthSensor:
             b = b + rng.normal(0.0, cfg.bearing_noise, len(cols))
         if cfg.distance_noise:
             d = np.abs(d + rng.normal(0.0, cfg.distance_noise, len(cols)))
-        robots = len(body_ids) - len(self.obstacles)
-        radii = [self.robot_radius] * robots + [r for _, _, r in self.obstacles]
         return tuple(
             entry(
-                body_ids[j],
+                bodies.ids[j],
                 wrap_angle(bj),
                 dj,
-                leader=body_ids[j] == cfg.leader,
-                obstacle=j >= robots,
-                radius=radii[j],
+                leader=bodies.leader[j],
+                obstacle=j >= bodies.robots,
+                radius=bodies.radii[j],
             )
             for j, bj, dj in zip(cols.tolist(), b.tolist(), d.tolist(), strict=True)
         )
