@@ -192,6 +192,15 @@ CAMERA_HELP = (
 )
 
 
+def parse_view(view: str) -> tuple[str, int]:
+    """``[HOST:]PORT`` of a live view: (host, default 127.0.0.1; port, 0 for any free one).
+    ConfigError naming ``--view`` otherwise."""
+    host, _, port = view.rpartition(":")
+    if not (port.isdigit() and int(port) <= 65535):
+        raise ConfigError(f"--view must be [HOST:]PORT with a port in 0..65535, got {view!r}")
+    return host or "127.0.0.1", int(port)
+
+
 @dataclass(frozen=True)
 class RecordConfig:
     """The recorder (``swarm record``, ``swarm up --record``): the fleet's messages into MCAP."""
@@ -210,9 +219,7 @@ class RecordConfig:
         if not self.out and not self.view:
             raise ConfigError("--out must name the MCAP file to write (or --view a port)")
         if self.view:
-            port = self.view.rpartition(":")[2]
-            if not (port.isdigit() and int(port) <= 65535):
-                raise ConfigError(f"--view must be [HOST:]PORT, got {self.view!r}")
+            parse_view(self.view)
         if not (math.isfinite(self.duration) and self.duration >= 0):
             raise ConfigError(f"--duration must be a number of seconds >= 0, got {self.duration}")
         _positive(self.scene_hz, "--scene-hz")

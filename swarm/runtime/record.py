@@ -43,7 +43,7 @@ from foxglove.mcap import MCAPWriteOptions
 
 from swarm.bus import Bus
 from swarm.camera.frames import FrameError, frame_image
-from swarm.config import RecordConfig
+from swarm.config import RecordConfig, parse_view
 from swarm.messages import (
     Cmd,
     Frame,
@@ -145,19 +145,6 @@ class RecordStats:
     overflow: int = 0
     """payloads dropped because the queue was full"""
     by_family: dict[str, int] = field(default_factory=dict)
-
-
-def parse_view(view: str) -> tuple[str, int]:
-    """``[HOST:]PORT`` of a view (host default 127.0.0.1; port 0: any free one); ValueError
-    naming ``--view`` otherwise."""
-    host, _, port = view.rpartition(":")
-    try:
-        number = int(port)
-    except ValueError:
-        number = -1
-    if not 0 <= number <= 65535:
-        raise ValueError(f"--view must be [HOST:]PORT with a port in 0..65535, got {view!r}")
-    return host or "127.0.0.1", number
 
 
 class Recorder:

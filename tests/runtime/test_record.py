@@ -106,10 +106,12 @@ def test_record_options_are_one_line(capsys: pytest.CaptureFixture[str]) -> None
         (["record"], "--connect"),
         (["record", "--connect", "tcp/127.0.0.1:1", "--duration", "-1"], "--duration"),
         (["record", "--connect", "tcp/127.0.0.1:1", "--scene-hz", "0"], "--scene-hz"),
+        (["view", "--connect", "tcp/127.0.0.1:1", "--view", "localhost:http"], "--view"),
+        (["view", "--connect", "tcp/127.0.0.1:1", "--view", "70000"], "--view"),
     ):
         assert main(argv) == 2
         err = capsys.readouterr().err.strip()
-        assert "\n" not in err and name in err and "swarm record: error" in err, err
+        assert "\n" not in err and name in err and f"swarm {argv[0]}: error" in err, err
 
 
 @pytest.mark.slow
