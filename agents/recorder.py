@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 import sys
 import threading
 
@@ -33,8 +32,8 @@ def main(
         status = StatusReporter(bus)
 
         def report(st: RecordStats) -> None:
-            counts = {k: float(v) for k, v in dataclasses.asdict(st).items() if k != "by_family"}
-            status.maybe_publish(counters=counts)
+            if status.due():
+                status.maybe_publish(counters=st.counters())
 
         st = run_recorder(
             bus,
@@ -44,7 +43,7 @@ def main(
             arena=(arena.arena_width, arena.arena_height),
             on_pump=report,
         )
-        status.final({k: float(v) for k, v in dataclasses.asdict(st).items() if k != "by_family"})
+        status.final(st.counters())
     return 0
 
 

@@ -146,6 +146,16 @@ class RecordStats:
     """payloads dropped because the queue was full"""
     by_family: dict[str, int] = field(default_factory=dict)
 
+    def counters(self) -> dict[str, float]:
+        """The counts for a process's status (``by_family`` left out)."""
+        return {
+            "written": self.written,
+            "images": self.images,
+            "scenes": self.scenes,
+            "dropped": self.dropped,
+            "overflow": self.overflow,
+        }
+
 
 class Recorder:
     """Writes a fleet's messages into ``path`` and/or serves them on ``view`` (see the module

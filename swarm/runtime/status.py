@@ -48,7 +48,10 @@ class StatusReporter:
     def due(self) -> bool:
         """Whether :meth:`maybe_publish` would publish now (so that a caller builds its
         counters only then)."""
-        return self._clock() - self._last >= self._period
+        return self._due(self._clock())
+
+    def _due(self, now: float) -> bool:
+        return now - self._last >= self._period
 
     def maybe_publish(
         self,
@@ -59,7 +62,7 @@ class StatusReporter:
     ) -> bool:
         """Publish if the period has passed (or ``force``); return whether it did."""
         now = self._clock()
-        if not force and now - self._last < self._period:
+        if not force and not self._due(now):
             return False
         self._last = now
         merged = self._bus.stats.counters()
