@@ -14,6 +14,17 @@ from swarm.formations import Formation
 from swarm.metrics import Recording, follower_errors
 
 
+def _pyplot() -> Any:
+    """matplotlib's pyplot on the Agg backend (files only, no display), imported when a picture
+    is drawn, not when the module is."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
 def plot_run(
     rec: Recording,
     formation: Formation,
@@ -23,10 +34,7 @@ def plot_run(
     title: str = "",
 ) -> None:
     """Write a PNG: left the paths in the arena [m], right each follower's error [m] vs time."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = _pyplot()
 
     fig, (ax_path, ax_err) = plt.subplots(1, 2, figsize=(13, 5.5))
     try:
@@ -75,10 +83,7 @@ def plot_scale(summary: dict[str, Any], path: Path) -> None:
     """Write a PNG of a ``swarm bench scale`` summary against the number of followers: left the
     sense-to-command latency p50 and p99 [ms] (log scale), right the CPU of each role [cores]
     with the machine's core count as a line. Runs that failed are drawn hollow."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = _pyplot()
 
     rows = sorted(summary["runs"], key=lambda r: r["followers"])
     n = [r["followers"] for r in rows]
@@ -133,10 +138,7 @@ def plot_training(
     ``collision_rate``); the env steps/s and updates/s; and, with ``train_rows`` (``train.csv``
     of :meth:`~swarm.learn.trainer.TrainingSession.log_training`), the loss and mean Q(s, a),
     the rates then coming from those rows. Raises ValueError when there is no row at all."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = _pyplot()
 
     if not rows and not train_rows:
         raise ValueError("no validation or training row to draw")
@@ -205,10 +207,7 @@ def plot_animation(
     robot as a disc of its radius (the leader black), each follower's recent trail, and the run
     time; :data:`ANIMATION_FPS` frames per second of run (faster when the run would need more
     than :data:`MAX_ANIMATION_FRAMES`). Returns the number of frames."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = _pyplot()
     from matplotlib.animation import FuncAnimation, PillowWriter
 
     if len(rec.times) == 0:
