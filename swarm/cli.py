@@ -584,16 +584,21 @@ def _inspect(ns: argparse.Namespace) -> int:
     return 0
 
 
+def _need_router(bus_cfg: BusConfig) -> None:
+    """A command that joins a running fleet needs an endpoint (or multicast scouting)."""
+    if not (bus_cfg.connect or bus_cfg.listen or bus_cfg.multicast):
+        raise UsageError("--connect must name the fleet's router, e.g. tcp/127.0.0.1:7447")
+
+
 def _record(ns: argparse.Namespace) -> int:
     bus_cfg = from_args(BusConfig, ns)
     cfg: RecordConfig = from_args(ViewConfig if ns.command == "view" else RecordConfig, ns)
-    if not (bus_cfg.connect or bus_cfg.listen or bus_cfg.multicast):
-        raise UsageError("--connect must name the fleet's router, e.g. tcp/127.0.0.1:7447")
+    _need_router(bus_cfg)
     try:
         import foxglove  # noqa: F401
     except ImportError as exc:
         raise UsageError(
-            f"swarm record needs foxglove-sdk: pip install -e '.[view]' ({exc})"
+            f"swarm {ns.command} needs foxglove-sdk: pip install -e '.[view]' ({exc})"
         ) from None
     from swarm.bus import Bus
     from swarm.runtime.record import run_recorder
@@ -617,8 +622,7 @@ def _record(ns: argparse.Namespace) -> int:
 def _replay(ns: argparse.Namespace) -> int:
     bus_cfg = from_args(BusConfig, ns)
     cfg = from_args(ReplayConfig, ns)
-    if not (bus_cfg.connect or bus_cfg.listen or bus_cfg.multicast):
-        raise UsageError("--connect must name the fleet's router, e.g. tcp/127.0.0.1:7447")
+    _need_router(bus_cfg)
     if not Path(ns.file).is_file():
         raise UsageError(f"{ns.file}: no such recording")
     try:
@@ -631,10 +635,12 @@ def _replay(ns: argparse.Namespace) -> int:
     from swarm.runtime.shutdown import install_stop_flag
 
     stop = install_stop_flag()
+    from mcap.exceptions import McapError
+
     with Bus(bus_cfg, "replay", "cli") as bus:
         try:
             st = replay(bus, ns.file, cfg, stop)
-        except Exception as exc:  # mcap raises several types on a file that is not MCAP
+        except (McapError, OSError) as exc:  # not MCAP, or not readable
             raise UsageError(
                 f"{ns.file}: not a readable recording ({type(exc).__name__}: {exc})"
             ) from None
@@ -654,8 +660,7 @@ def _stop(ns: argparse.Namespace) -> int:
     from swarm.messages import Stop
 
     bus_cfg = from_args(BusConfig, ns)
-    if not (bus_cfg.connect or bus_cfg.listen or bus_cfg.multicast):
-        raise UsageError("--connect must name the fleet's router, e.g. tcp/127.0.0.1:7447")
+    _need_router(bus_cfg)
     with Bus(bus_cfg, "stop", "cli") as bus:
         pub = bus.publisher(bus.keys.stop(), Stop)
         bridges = bus.live_ids("bridge", timeout=1.0)
