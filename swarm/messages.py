@@ -545,7 +545,9 @@ def _wire_names(cls: type[Message]) -> tuple[str, ...]:
     return tuple(name for name, _ in _schema(cls)[0])  # type: ignore[arg-type]
 
 
-def _to_wire(msg: Message) -> dict[str, Any]:
+def to_wire(msg: Message) -> dict[str, Any]:
+    """The map that :func:`encode` packs: ``v`` and the fields on the wire (nested entries as
+    maps without their unused header); :func:`from_wire` is its inverse."""
     out: dict[str, Any] = {"v": SCHEMA_VERSION}
     for name in _wire_names(type(msg)):  # type: ignore[arg-type]
         value = getattr(msg, name)
@@ -567,7 +569,7 @@ def wire_encoding(cls: type[Message]) -> str:
 
 def encode(msg: Message) -> bytes:
     """Serialise ``msg`` to msgpack bytes."""
-    return msgpack.packb(_to_wire(msg), use_bin_type=True)
+    return msgpack.packb(to_wire(msg), use_bin_type=True)
 
 
 @functools.cache

@@ -56,6 +56,7 @@ from swarm.messages import (
     Stop,
     Truth,
     decode,
+    to_wire,
 )
 
 FAMILIES: dict[str, type[Message]] = {
@@ -112,9 +113,7 @@ def led_colour(msg: Led) -> tuple[float, float, float]:
 
 
 def _jsonable(value: Any) -> Any:
-    if isinstance(value, Message):
-        return {k: _jsonable(v) for k, v in vars(value).items()}
-    if isinstance(value, tuple | list):
+    if isinstance(value, list):
         return [_jsonable(v) for v in value]
     if isinstance(value, dict):
         return {str(k): _jsonable(v) for k, v in value.items()}
@@ -124,8 +123,9 @@ def _jsonable(value: Any) -> Any:
 
 
 def message_json(msg: Message) -> dict[str, Any]:
-    """The fields of ``msg`` as JSON values (a frame without its pixels)."""
-    out = {k: _jsonable(v) for k, v in vars(msg).items() if not isinstance(v, bytes)}
+    """The wire map of ``msg`` (:func:`~swarm.messages.to_wire`) as JSON values, with its
+    ``family``; a frame without its pixels."""
+    out = {k: _jsonable(v) for k, v in to_wire(msg).items() if not isinstance(v, bytes)}
     out["family"] = msg.family
     return out
 

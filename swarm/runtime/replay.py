@@ -1,12 +1,13 @@
 """``swarm replay``: a recording of ``swarm record`` republished on Zenoh, at its pace or faster.
 
-Each JSON message of the recording (topic ``/swarm/<fleet>/<key>``) is rebuilt into its message
-type and validated (:func:`swarm.messages.from_wire`), then published on the same key under this
-bus's fleet, in the order and at the pace it was recorded (``speed`` times faster). Every time
-in it (``t``, ``stamp``, ``source_stamp``) is moved to the replay's clock: ``now + (x - first) /
-speed``, where ``first`` is the recording's first send time, so that receivers, which drop
-stale messages, take the replay as live. A camera frame is rebuilt from its JSON and its JPEG
-image (``/<key>/image``). The scene and anything that does not validate are skipped (counted).
+Each JSON message of the recording (topic ``/swarm/<fleet>/<key>``, the message's wire map) is
+rebuilt into its message type and validated (:func:`swarm.messages.from_wire`), then published
+on the same key under this bus's fleet, in the order and at the pace it was recorded (``speed``
+times faster). Every time in it (``t``, ``stamp``, ``source_stamp``) is moved to the replay's
+clock: ``now + (x - first) / speed``, where ``first`` is the recording's first send time, so
+that receivers, which drop stale messages, take the replay as live. A camera frame is rebuilt
+from its JSON and its JPEG image (``/<key>/image``). The scene and anything that does not
+validate are skipped (counted).
 """
 
 from __future__ import annotations
@@ -24,11 +25,9 @@ from mcap.reader import make_reader
 from swarm.bus import Bus
 from swarm.config import ReplayConfig
 from swarm.messages import (
-    SCHEMA_VERSION,
     Frame,
     Message,
     MessageError,
-    Sense,
     encode,
     from_wire,
     wire_encoding,
@@ -49,15 +48,13 @@ class ReplayStats:
     by_family: dict[str, int] = field(default_factory=dict)
 
 
-def wire_of(cls: type[Message], data: dict[str, Any], clock: Any) -> dict[str, Any]:
-    """The wire map of a recorded message's JSON ``data``, its times mapped by ``clock``."""
+def wire_of(data: dict[str, Any], clock: Any) -> dict[str, Any]:
+    """The wire map of a recorded message's JSON ``data`` (:func:`~swarm.runtime.record.
+    message_json`), its times mapped by ``clock``."""
     out = {k: v for k, v in data.items() if k != "family"}
     for k in SHIFTED:
         if out.get(k) is not None:
             out[k] = clock(out[k])
-    if cls is Sense:
-        out["entries"] = [{k: v for k, v in e.items() if k not in SHIFTED} for e in out["entries"]]
-    out["v"] = SCHEMA_VERSION
     return out
 
 
@@ -122,7 +119,7 @@ def replay(
                     if FAMILIES[family] is Frame:
                         pending[key] = (data, message.log_time)
                         continue
-                    msg = from_wire(FAMILIES[family], wire_of(FAMILIES[family], data, clock))
+                    msg = from_wire(FAMILIES[family], wire_of(data, clock))
             except (MessageError, ValueError, KeyError, TypeError):
                 stats.skipped += 1
                 continue
@@ -134,7 +131,7 @@ def replay(
 
 def _frame(meta: dict[str, Any], image_record: bytes, clock: Any) -> Frame:
     """A camera frame from its recorded JSON and its CompressedImage record (JPEG)."""
-    wire = wire_of(Frame, meta, clock)
+    wire = wire_of(meta, clock)
     wire.update(encoding="jpeg", data=compressed_image_data(image_record))
     return from_wire(Frame, wire)
 
