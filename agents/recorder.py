@@ -40,7 +40,7 @@ def main(
             cfg,
             stop,
             robot_radius=robot.radius,
-            arena=(arena.arena_width, arena.arena_height),
+            arena=arena,
             on_pump=report,
         )
         status.final(st.counters())

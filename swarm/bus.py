@@ -30,6 +30,7 @@ from swarm.keys import Keys, last_part
 from swarm.messages import (
     Experience,
     Frame,
+    Log,
     Message,
     MessageError,
     Status,
@@ -194,9 +195,9 @@ def check_addressing(key: str, msg: Message) -> None:
         raise MessageError(f"{key}: frame of camera {msg.cam!r} on another camera's key")
     if isinstance(msg, Experience) and parts[-1] != msg.actor:
         raise MessageError(f"{key}: experience of actor {msg.actor!r} on another actor's key")
-    if isinstance(msg, Status):
+    if isinstance(msg, Status | Log):
         if parts[-2:] != [msg.role, msg.id]:
-            raise MessageError(f"{key}: status of {msg.role}/{msg.id} on another key")
+            raise MessageError(f"{key}: {msg.family} of {msg.role}/{msg.id} on another key")
     elif robot is not None and parts[-1] != robot:
         raise MessageError(f"{key}: message for robot {robot!r} on another robot's key")
 

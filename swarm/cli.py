@@ -31,6 +31,7 @@ from swarm.config import (
     from_args,
     from_mapping,
     load_file,
+    parse_obstacles,
 )
 from swarm.learn.config import TrainConfig
 from swarm.robot import RobotSpec
@@ -134,12 +135,14 @@ def build_parser() -> argparse.ArgumentParser:
     )
     add_arguments(rec, BusConfig)
     add_arguments(rec, RecordConfig)
+    add_arguments(rec, ArenaConfig)
 
     view = sub.add_parser(
         "view", help="serve a running fleet live to Foxglove (its WebSocket protocol)"
     )
     add_arguments(view, BusConfig)
     add_arguments(view, ViewConfig)
+    add_arguments(view, ArenaConfig)
 
     rep = sub.add_parser(
         "replay", help="republish a recording (swarm record) on Zenoh, stamps moved to now"
@@ -593,6 +596,7 @@ def _need_router(bus_cfg: BusConfig) -> None:
 def _record(ns: argparse.Namespace) -> int:
     bus_cfg = from_args(BusConfig, ns)
     cfg: RecordConfig = from_args(ViewConfig if ns.command == "view" else RecordConfig, ns)
+    arena = from_args(ArenaConfig, ns)
     _need_router(bus_cfg)
     try:
         import foxglove  # noqa: F401
@@ -601,16 +605,18 @@ def _record(ns: argparse.Namespace) -> int:
             f"swarm {ns.command} needs foxglove-sdk: pip install -e '.[view]' ({exc})"
         ) from None
     from swarm.bus import Bus
-    from swarm.runtime.record import run_recorder
+    from swarm.runtime.record import recorded_formation, run_recorder
     from swarm.runtime.shutdown import install_stop_flag
 
+    recorded_formation(cfg)  # a bad --formation or --obstacles: one line, before the bus
+    parse_obstacles(arena.obstacles)
     stop = install_stop_flag()
     with Bus(bus_cfg, ns.command, "cli") as bus:
         if cfg.view:
             print(
                 f"swarm {ns.command}: serving the fleet to Foxglove at ws://{cfg.view}", flush=True
             )
-        st = run_recorder(bus, cfg, stop)
+        st = run_recorder(bus, cfg, stop, arena=arena)
     print(
         f"swarm {ns.command}: {st.written} messages, {st.images} images, {st.scenes} scene "
         f"updates, {st.dropped} malformed dropped, {st.overflow} dropped on overflow"
@@ -791,7 +797,6 @@ def _plot(ns: argparse.Namespace) -> int:
     arena = metrics.get("config", {}).get("arena", {})
     size = (arena.get("arena_width", 2.5), arena.get("arena_height", 2.0))
     if ns.animate:
-        from swarm.config import parse_obstacles
         from swarm.plot import plot_animation
 
         out = Path(ns.output) if ns.output else run / "run.gif"

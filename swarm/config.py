@@ -214,8 +214,18 @@ class RecordConfig:
     duration: float = opt(0.0, "seconds to record; 0: until stopped (Ctrl-C, SIGTERM)")
     scene_hz: float = opt(10.0, "scene updates (robots as spheres) per second [Hz]")
     leader: str = opt("leader", "the robot drawn in the leader's colour")
+    formation: str = opt(
+        "",
+        "the run's formation, to draw each follower's target and link and plot its error: "
+        "triangle, line, column, wedge, grid or a JSON/YAML file; empty: none",
+    )
+    followers: int = opt(0, "followers of a built-in --formation")
+    spacing: float = opt(0.3, "spacing of a built-in --formation [m]")
 
     def __post_init__(self) -> None:
+        if self.followers < 0:
+            raise ConfigError(f"--followers must be >= 0, got {self.followers}")
+        _positive(self.spacing, "--spacing")
         if not self.out and not self.view:
             raise ConfigError("--out must name the MCAP file to write (or --view a port)")
         if self.view:

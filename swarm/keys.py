@@ -74,6 +74,10 @@ class Keys:
         """Health and counters of one process."""
         return f"{self.root}/status/{self._part(role, 'role')}/{self._part(ident, 'id')}"
 
+    def log(self, role: str = "*", ident: str = "*") -> str:
+        """Log lines of one process."""
+        return f"{self.root}/log/{self._part(role, 'role')}/{self._part(ident, 'id')}"
+
     def experience(self, run: str, actor: str = "*") -> str:
         """Experience batches of one actor of a training run."""
         return f"{self.root}/train/{_check(run, 'run')}/experience/{self._part(actor, 'actor')}"

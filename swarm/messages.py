@@ -55,6 +55,12 @@ MAX_REFUSED = 64
 ID_PATTERN = re.compile(r"^[A-Za-z0-9_.\-]{1,64}\Z")
 """Robot, role and process ids: letters, digits, '_', '.', '-'; 1 to 64 characters."""
 
+MAX_LOG_CHARS = 4096
+"""Longest log line (with its traceback) [characters]."""
+
+LOG_LEVELS = ("DEBUG", "INFO", "WARNING", "ERROR", "CRITICAL")
+"""Levels of a log line: Python's :mod:`logging` level names."""
+
 MODES = ("reach", "keep", "track", "lost", "idle")
 """Control modes reported in status: a follower's ``reach``/``keep`` (the names of its two
 models), the leader's ``track`` (on its trajectory), ``lost`` and ``idle``."""
@@ -118,6 +124,21 @@ def _text(max_len: int) -> Check:
         if len(x) > max_len:
             raise MessageError(f"{name}: {len(x)} characters, at most {max_len}")
         if not x.isprintable():
+            raise MessageError(f"{name}: not printable text")
+        return x
+
+    return check
+
+
+def _lines(max_len: int) -> Check:
+    """Text that may span lines (a log line and its traceback): printable, or a newline or tab."""
+
+    def check(x: Any, name: str) -> str:
+        if not isinstance(x, str):
+            raise MessageError(f"{name}: expected a string, got {type(x).__name__}")
+        if len(x) > max_len:
+            raise MessageError(f"{name}: {len(x)} characters, at most {max_len}")
+        if not x.replace("\n", "").replace("\t", "").isprintable():
             raise MessageError(f"{name}: not printable text")
         return x
 
@@ -319,6 +340,20 @@ class Status(Message):
     )
 
     family: ClassVar[str] = "status"
+
+
+@dataclass(frozen=True)
+class Log(Message):
+    """One log line of one process (``log/<role>/<id>``), at the process's ``--log-level``."""
+
+    role: str = spec(_ident, "process role")
+    id: str = spec(_ident, "process id")
+    level: str = spec(_choice(LOG_LEVELS), "logging level name")
+    logger: str = spec(_text(256), "name of the Python logger")
+    text: str = spec(_lines(MAX_LOG_CHARS), "the formatted line, with its traceback if any")
+    stamp: float = spec(_STAMP, "when the line was logged [s, Unix epoch, sender's clock]")
+
+    family: ClassVar[str] = "log"
 
 
 MAX_TRANSITIONS = 1 << 16
@@ -530,6 +565,7 @@ MESSAGE_TYPES: tuple[type[Message], ...] = (
     Stop,
     Frame,
     Status,
+    Log,
     Experience,
     Params,
 )

@@ -22,6 +22,7 @@ from swarm.messages import (
     MAX_FRAME_BYTES,
     MAX_LATENCY_SAMPLES,
     MAX_MESSAGE_BYTES,
+    MAX_LOG_CHARS,
     MAX_SPEED_M_S,
     MESSAGE_TYPES,
     MODES,
@@ -30,6 +31,7 @@ from swarm.messages import (
     Experience,
     Frame,
     Led,
+    Log,
     Message,
     MessageError,
     Params,
@@ -87,6 +89,20 @@ def _status() -> Status:
         counters={"rx": 120.0, "dropped": 3.0, "missed_ticks": 0.0, "mean_rate.hz": 19.9},
         mode="keep",
         latency_ms=(1.5, 2.25, 0.0),
+    )
+
+
+def _log() -> Log:
+    text = "sense stale for 0.6 s\nTraceback (most recent call last):\n\tline 3"
+    return Log(
+        seq=9,
+        t=T0,
+        role="follower",
+        id="f1",
+        level="WARNING",
+        logger="swarm.x",
+        text=text,
+        stamp=T0,
     )
 
 
@@ -159,6 +175,7 @@ VALID: dict[str, Message] = {
     "led": _led(),
     "stop": _stop(),
     "status": _status(),
+    "log": _log(),
     "status-no-mode": dataclasses.replace(
         _status(), role="tracker", id="tracker", mode=None, counters={}, latency_ms=()
     ),
@@ -517,6 +534,24 @@ def test_latency_sample_count_limit() -> None:
     data["latency_ms"] = [1.0] * (MAX_LATENCY_SAMPLES + 1)
     with pytest.raises(MessageError, match="at most"):
         decode(Status, _pack(data))
+
+
+def test_log_lines_may_span_lines_but_hold_only_text() -> None:
+    data = _wire(_log())
+    for bad, error in (
+        ("a\x1b[31mred", "not printable"),
+        ("x" * (MAX_LOG_CHARS + 1), "at most"),
+        (b"bytes", "expected a string"),
+    ):
+        data["text"] = bad
+        with pytest.raises(MessageError, match=error):
+            decode(Log, _pack(data))
+    for bad_level in ("warning", "NOTICE", 30):
+        data = _wire(_log()) | {"level": bad_level}
+        with pytest.raises(MessageError, match="level"):
+            decode(Log, _pack(data))
+    data = _wire(_log()) | {"text": "x" * MAX_LOG_CHARS}
+    assert len(decode(Log, _pack(data)).text) == MAX_LOG_CHARS
 
 
 def test_counter_limits() -> None:

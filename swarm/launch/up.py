@@ -293,7 +293,17 @@ def plan(
         # Right after the router, so that the recording starts before the robots do; an
         # absolute path, since the process may start elsewhere.
         out = str(Path(cfg.record).resolve()) if cfg.record else ""
-        rec = RecordConfig(out=out, view=cfg.view, leader=cfg.leader.id)
+        spec = cfg.formation
+        if Path(spec).is_file():
+            spec = str(Path(spec).resolve())
+        rec = RecordConfig(
+            out=out,
+            view=cfg.view,
+            leader=cfg.leader.id,
+            formation=spec,
+            followers=cfg.followers,
+            spacing=cfg.spacing,
+        )
         procs.append(proc("recorder/recorder", "recorder", client, **world, record=rec))
     if cfg.robots == "emulated":
         emulator = dataclasses.replace(

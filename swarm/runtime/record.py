@@ -9,10 +9,19 @@ decodes and writes. Channels, all readable by Foxglove without set-up:
   (a sense message's entries as a list of objects); a camera frame's JSON leaves out its pixels;
 - ``/<key>/image`` per camera, ``foxglove.CompressedImage`` (JPEG; a raw or PNG frame is
   re-encoded);
-- ``/scene``, ``foxglove.SceneUpdate`` at ``scene_hz``: the arena's floor and every robot as a
-  sphere at its newest ground truth (or, with no truth on the bus, its newest pose), with a
-  small sphere on top in the colour of its newest LED command (``led/<robot>``; an LED that is
-  off is dark grey).
+- ``/scene``, ``foxglove.SceneUpdate`` at ``scene_hz``: the arena's floor, its obstacles as
+  cylinders, and every robot as a sphere at its newest ground truth (or, with no truth on the
+  bus, its newest pose), with a small sphere on top in the colour of its newest LED command
+  (``led/<robot>``; an LED that is off is dark grey); given the formation, each follower's
+  target point as a flat translucent disc and a line from its reference robot to it;
+- ``/formation`` (JSON, at ``scene_hz``, given the formation): each follower's formation error
+  [m] (distance to its target point: its reference robot's position plus its offset) and their
+  mean and max, for Foxglove's Plot panel (``/formation.max_m``);
+- ``/latency`` (JSON, every ``LATENCY_WINDOW_S``): the sense-to-command latencies [ms] that the
+  leader's and followers' statuses carried in that window: p50, p99, max, the sample count,
+  and each robot's p99;
+- ``/log``, ``foxglove.Log``: every process's log lines (``log/<role>/<id>``, see
+  :mod:`swarm.runtime.logs`), named ``<role>/<id>``, for Foxglove's Log panel.
 
 The same channels go to every sink of the recorder: the MCAP file, and with ``view`` a Foxglove
 WebSocket server (Foxglove: open a connection to ``ws://HOST:PORT``), which sends each channel
@@ -39,15 +48,19 @@ import cv2
 import foxglove
 import foxglove.channels
 import foxglove.messages as fm
+import numpy as np
 from foxglove.mcap import MCAPWriteOptions
 
+from swarm import formations
 from swarm.bus import Bus
 from swarm.camera.frames import FrameError, frame_image
-from swarm.config import RecordConfig, parse_view
+from swarm.config import ArenaConfig, ConfigError, RecordConfig, parse_obstacles, parse_view
+from swarm.formations import Formation
 from swarm.messages import (
     Cmd,
     Frame,
     Led,
+    Log,
     Message,
     MessageError,
     Pose,
@@ -70,6 +83,7 @@ FAMILIES: dict[str, type[Message]] = {
     "stop": Stop,
     "camera": Frame,
     "status": Status,
+    "log": Log,
 }
 """The message class of each key family under a fleet's root (training keys are not recorded:
 experience batches are large and say nothing a person watches)."""
@@ -83,6 +97,23 @@ FLUSH_S = 1.0
 LEADER_COLOR = (0.9, 0.3, 0.1)
 FOLLOWER_COLOR = (0.2, 0.4, 0.9)
 """Colours (r, g, b in 0..1) of the robots' spheres in the scene."""
+
+TARGET_COLOR = (0.2, 0.8, 0.3)
+LINK_COLOR = (0.4, 0.4, 0.4)
+OBSTACLE_COLOR = (0.45, 0.45, 0.45)
+"""Colours of the targets, the formation links and the obstacles in the scene."""
+
+LATENCY_WINDOW_S = 1.0
+"""Period of the ``/latency`` channel: the statuses' samples of this long in one message [s]."""
+
+LOG_LEVELS = {
+    "DEBUG": fm.LogLevel.Debug,
+    "INFO": fm.LogLevel.Info,
+    "WARNING": fm.LogLevel.Warning,
+    "ERROR": fm.LogLevel.Error,
+    "CRITICAL": fm.LogLevel.Fatal,
+}
+"""Foxglove's level of each Python level name."""
 
 QUEUE_LIMIT = 100_000
 """Payloads waiting to be written; beyond, new ones are counted (``overflow``) and dropped."""
@@ -110,6 +141,39 @@ def led_colour(msg: Led) -> tuple[float, float, float]:
     k = msg.brightness / 255.0
     colour = (msg.r * k, msg.g * k, msg.b * k)
     return colour if max(colour) > 0.02 else LED_OFF_COLOR
+
+
+def _color(rgb: tuple[float, float, float], a: float) -> fm.Color:
+    return fm.Color(r=rgb[0], g=rgb[1], b=rgb[2], a=a)
+
+
+def formation_errors(
+    formation: Formation, positions: dict[str, tuple[float, float]]
+) -> dict[str, float]:
+    """Each follower's formation error [m]: its distance to its target point, its reference
+    robot's position plus its offset (world frame); followers whose own or reference position
+    is unknown are left out."""
+    targets = formations.targets(formation, positions)
+    return {
+        fid: math.dist(positions[fid], target)
+        for fid, target in targets.items()
+        if fid in positions
+    }
+
+
+def latency_summary(samples: dict[str, list[float]]) -> dict[str, Any] | None:
+    """The ``/latency`` message of one window: ``samples`` are each robot's latencies [ms];
+    None when there are none."""
+    every = [x for xs in samples.values() for x in xs]
+    if not every:
+        return None
+    return {
+        "p50_ms": float(np.percentile(every, 50)),
+        "p99_ms": float(np.percentile(every, 99)),
+        "max_ms": max(every),
+        "samples": len(every),
+        "robots": {r: float(np.percentile(xs, 99)) for r, xs in sorted(samples.items()) if xs},
+    }
 
 
 def _jsonable(value: Any) -> Any:
@@ -171,11 +235,15 @@ class Recorder:
         robot_radius: float = 0.0365,
         arena: tuple[float, float] = (2.5, 2.0),
         leader: str = "leader",
+        formation: Formation | None = None,
+        obstacles: tuple[tuple[float, float, float], ...] = (),
     ) -> None:
         """``path``: the MCAP file (None: no file); ``view``: ``[HOST:]PORT`` of a live
         Foxglove WebSocket server ("": none); ``scene_hz``: scene updates per second;
         ``robot_radius`` [m] and ``arena`` (width, height) [m] as drawn; ``leader``: the robot
-        drawn in the leader's colour."""
+        drawn in the leader's colour (the formation's leader when one is given);
+        ``formation``: the followers' targets, links and errors (None: not drawn nor measured);
+        ``obstacles``: (x, y, r) [m, world frame] drawn as cylinders."""
         if path is None and not view:
             raise ValueError("a recorder needs a file, a view or both")
         if not (math.isfinite(scene_hz) and scene_hz > 0):
@@ -187,7 +255,9 @@ class Recorder:
         self._scene_period = 1.0 / scene_hz
         self._radius = robot_radius
         self._arena = arena
-        self._leader = leader
+        self._leader = formation.leader if formation is not None else leader
+        self._formation = formation
+        self._obstacles = obstacles
         self._queue: queue.SimpleQueue[tuple[str, bytes]] = queue.SimpleQueue()
         self._context = foxglove.Context()
         self._writer: foxglove.MCAPWriter | None = None
@@ -209,6 +279,12 @@ class Recorder:
         self._json: dict[str, foxglove.Channel] = {}
         self._images: dict[str, foxglove.channels.CompressedImageChannel] = {}
         self._scene = foxglove.channels.SceneUpdateChannel("/scene", context=self._context)
+        self._errors = self._json_channel("/formation")
+        self._latency = self._json_channel("/latency")
+        self._log = foxglove.channels.LogChannel("/log", context=self._context)
+        self._latency_samples: dict[str, list[float]] = {}
+        self._next_latency = time.monotonic() + LATENCY_WINDOW_S
+        self._last_stamp = 0
         self._truth: dict[str, tuple[float, float, int]] = {}  # robot -> (x, y, t ns)
         self._poses: dict[str, tuple[float, float, int]] = {}
         self._leds: dict[str, tuple[float, float, float]] = {}  # robot -> LED colour (0..1)
@@ -216,6 +292,9 @@ class Recorder:
         self._next_flush = time.monotonic() + FLUSH_S
         self._sub = bus.session.declare_subscriber(bus.keys.all(), self._on_sample)
         self._closed = False
+
+    def _json_channel(self, topic: str) -> foxglove.Channel:
+        return foxglove.Channel(topic, message_encoding="json", context=self._context)
 
     def __enter__(self) -> Recorder:
         return self
@@ -249,6 +328,9 @@ class Recorder:
         if now >= self._next_scene:
             self._next_scene = now + self._scene_period
             self._write_scene()
+        if now >= self._next_latency:
+            self._next_latency = now + LATENCY_WINDOW_S
+            self._write_latency()
         if now >= self._next_flush:
             self._next_flush = now + FLUSH_S
             if self._writer is not None:
@@ -267,8 +349,7 @@ class Recorder:
         stamp = int(msg.t * 1e9)
         channel = self._json.get(key)
         if channel is None:
-            channel = foxglove.Channel("/" + key, message_encoding="json", context=self._context)
-            self._json[key] = channel
+            channel = self._json[key] = self._json_channel("/" + key)
         channel.log(json.dumps(message_json(msg)), log_time=stamp)
         self.stats.written += 1
         self.stats.by_family[family] = self.stats.by_family.get(family, 0) + 1
@@ -280,6 +361,31 @@ class Recorder:
             self._leds[msg.robot] = led_colour(msg)
         elif isinstance(msg, Frame):
             self._write_image(key, msg, stamp)
+        elif isinstance(msg, Status) and msg.role in ("leader", "follower") and msg.latency_ms:
+            self._latency_samples.setdefault(msg.id, []).extend(msg.latency_ms)
+        elif isinstance(msg, Log):
+            self._write_log(msg, stamp)
+        self._last_stamp = max(self._last_stamp, stamp)
+
+    def _write_log(self, msg: Log, stamp: int) -> None:
+        logged = int(msg.stamp * 1e9)
+        self._log.log(
+            fm.Log(
+                timestamp=fm.Timestamp(sec=logged // 1_000_000_000, nsec=logged % 1_000_000_000),
+                level=LOG_LEVELS[msg.level],
+                message=msg.text,
+                name=f"{msg.role}/{msg.id}",
+                file=msg.logger,
+                line=0,
+            ),
+            log_time=stamp,
+        )
+
+    def _write_latency(self) -> None:
+        summary = latency_summary(self._latency_samples)
+        self._latency_samples = {}
+        if summary is not None:
+            self._latency.log(json.dumps(summary), log_time=self._last_stamp)
 
     def _write_image(self, key: str, msg: Frame, stamp: int) -> None:
         if msg.encoding == "jpeg":
@@ -329,6 +435,26 @@ class Recorder:
         )
         d = 2 * self._radius
         entities = [floor]
+        if self._obstacles:
+            entities.append(
+                fm.SceneEntity(
+                    timestamp=ts,
+                    frame_id="world",
+                    id="obstacles",
+                    cylinders=[
+                        fm.CylinderPrimitive(
+                            pose=fm.Pose(position=fm.Vector3(x=x, y=y, z=0.05)),
+                            size=fm.Vector3(x=2 * r, y=2 * r, z=0.1),
+                            bottom_scale=1.0,
+                            top_scale=1.0,
+                            color=_color(OBSTACLE_COLOR, a=1.0),
+                        )
+                        for x, y, r in self._obstacles
+                    ],
+                )
+            )
+        if self._formation is not None:
+            entities.append(self._formation_entity(robots, ts, stamp))
         for robot, (x, y, _) in sorted(robots.items()):
             color = LEADER_COLOR if robot == self._leader else FOLLOWER_COLOR
             spheres = [
@@ -353,18 +479,71 @@ class Recorder:
         self._scene.log(fm.SceneUpdate(entities=entities), log_time=stamp)
         self.stats.scenes += 1
 
+    def _formation_entity(
+        self, robots: dict[str, tuple[float, float, int]], ts: fm.Timestamp, stamp: int
+    ) -> fm.SceneEntity:
+        """The targets and links of the formation as one entity; logs ``/formation``."""
+        assert self._formation is not None
+        positions = {r: (x, y) for r, (x, y, _) in robots.items()}
+        targets = formations.targets(self._formation, positions)
+        d = 2 * self._radius
+        discs = [
+            fm.CylinderPrimitive(
+                pose=fm.Pose(position=fm.Vector3(x=x, y=y, z=0.001)),
+                size=fm.Vector3(x=d, y=d, z=0.002),
+                bottom_scale=1.0,
+                top_scale=1.0,
+                color=_color(TARGET_COLOR, a=0.5),
+            )
+            for x, y in targets.values()
+        ]
+        points = []
+        for fid, ref in zip(self._formation.ids, self._formation.follow, strict=True):
+            if fid in positions and ref in positions:
+                for x, y in (positions[ref], positions[fid]):
+                    points.append(fm.Point3(x=x, y=y, z=self._radius))
+        links = fm.LinePrimitive(
+            type=fm.LinePrimitiveLineType.LineList,
+            thickness=0.005,
+            points=points,
+            color=_color(LINK_COLOR, a=1.0),
+        )
+        errors = formation_errors(self._formation, positions)
+        if errors:
+            values = list(errors.values())
+            row = {"mean_m": sum(values) / len(values), "max_m": max(values)}
+            self._errors.log(json.dumps(row | {"followers": errors}), log_time=stamp)
+        return fm.SceneEntity(
+            timestamp=ts, frame_id="world", id="formation", cylinders=discs, lines=[links]
+        )
+
     def close(self) -> None:
-        """Write what is queued, then finish the file (summary and index)."""
+        """Write what is queued and the last latency window, then finish the file (summary
+        and index)."""
         if self._closed:
             return
         self._closed = True
         self._sub.undeclare()
         while self.pump(timeout=0.0):
             pass
+        self._write_latency()  # the last, partial window
         if self._writer is not None:
             self._writer.close()
         if self.server is not None:
             self.server.stop()
+
+
+def recorded_formation(cfg: RecordConfig) -> Formation | None:
+    """The formation ``cfg`` names (``--formation``, ``--followers``, ``--spacing``), or None.
+
+    Raises:
+        ConfigError: a formation that does not resolve (an unknown name, a bad file).
+    """
+    if not cfg.formation:
+        return None
+    if cfg.formation in formations.BUILTIN and cfg.followers < 1:
+        raise ConfigError(f"--formation {cfg.formation} needs --followers N (N >= 1)")
+    return formations.resolve(cfg.formation, cfg.followers, cfg.spacing, cfg.leader)
 
 
 def run_recorder(
@@ -373,12 +552,15 @@ def run_recorder(
     stop: threading.Event,
     *,
     robot_radius: float = 0.0365,
-    arena: tuple[float, float] = (2.5, 2.0),
+    arena: ArenaConfig | None = None,
     on_pump: Callable[[RecordStats], None] | None = None,
 ) -> RecordStats:
     """Record the fleet of ``bus`` into ``cfg.out`` and/or serve it on ``cfg.view`` until
     ``stop`` is set or ``cfg.duration`` has passed; the file is finished on return.
-    ``on_pump`` is called after each pump (a process's status)."""
+    ``arena``: its size and obstacles as drawn; ``on_pump`` is called after each pump (a
+    process's status)."""
+    arena = arena or ArenaConfig()
+    obstacles = tuple(parse_obstacles(arena.obstacles)) if arena.obstacles else ()
     end = time.monotonic() + cfg.duration if cfg.duration else math.inf
     with Recorder(
         bus,
@@ -386,8 +568,10 @@ def run_recorder(
         view=cfg.view,
         scene_hz=cfg.scene_hz,
         robot_radius=robot_radius,
-        arena=arena,
+        arena=(arena.arena_width, arena.arena_height),
         leader=cfg.leader,
+        formation=recorded_formation(cfg),
+        obstacles=obstacles,
     ) as rec:
         while not stop.is_set() and time.monotonic() < end:
             rec.pump(0.1)

@@ -8,6 +8,7 @@ from collections.abc import Callable
 
 from swarm.bus import Bus
 from swarm.messages import MAX_LATENCY_SAMPLES, Status
+from swarm.runtime.logs import LogForwarder
 
 FINAL_FLUSH_S = 0.05
 """Time the last status gets to leave before the Zenoh session closes [s]."""
@@ -19,6 +20,8 @@ class StatusReporter:
     Counters are the bus's (rx, tx, dropped, dropped_<family>) plus those the role adds.
     Latency samples [ms] are collected with :meth:`add_latency` and sent with the next status
     (at most :data:`~swarm.messages.MAX_LATENCY_SAMPLES`; extra samples are subsampled away).
+    The process's log lines go out with each status on ``log/<role>/<id>``
+    (:class:`~swarm.runtime.logs.LogForwarder`; counters ``log_lines``, ``log_dropped``).
     """
 
     def __init__(
@@ -38,6 +41,7 @@ class StatusReporter:
         self._last = -float("inf")
         self._latency: list[float] = []
         self._seen = 0
+        self._logs = LogForwarder(bus)
 
     def add_latency(self, ms: float) -> None:
         """Record one sense-to-command latency [ms] (reservoir-limited per period)."""
@@ -65,7 +69,10 @@ class StatusReporter:
         if not force and not self._due(now):
             return False
         self._last = now
+        self._logs.flush()
         merged = self._bus.stats.counters()
+        merged["log_lines"] = self._logs.sent
+        merged["log_dropped"] = self._logs.dropped
         if counters:
             # A counter that is not known yet (NaN) is left out rather than sent.
             merged.update({k: v for k, v in counters.items() if math.isfinite(v)})
@@ -83,5 +90,9 @@ class StatusReporter:
     def final(self, counters: dict[str, float] | None = None, mode: str | None = None) -> None:
         """Publish the last status ("stopping") and give it time to leave before the session
         closes (every process calls this once, just before leaving its ``with Bus`` block)."""
+        for _ in range(4):  # what waits, but not forever behind a thread that keeps logging
+            if not self._logs.flush():
+                break
         self.maybe_publish("stopping", counters, mode=mode, force=True)
+        self._logs.close()
         time.sleep(FINAL_FLUSH_S)

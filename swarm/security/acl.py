@@ -19,6 +19,7 @@ of a subscriber sends nothing.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Iterable
 from dataclasses import dataclass
 from typing import Any
@@ -32,7 +33,17 @@ PER_PROCESS_ROLES = ("leader", "follower", "actor", "bridge", "sphero-emulator")
 ROLE_IDENTITIES = ("router", "simulator", "tracker", "learner", "supervisor", "operator")
 """Identities that stand for a whole role: one certificate serves its process in any run."""
 
-OPERATOR_ROLES = ("inspect", "stop", "chaos", "calibrate", "bench", "fuzz")
+OPERATOR_ROLES = (
+    "inspect",
+    "stop",
+    "chaos",
+    "calibrate",
+    "bench",
+    "fuzz",
+    "record",
+    "view",
+    "recorder",
+)
 """Roles of the command-line tools: they authenticate as ``operator``."""
 
 
@@ -110,6 +121,19 @@ def grants(identity: str, keys: Keys) -> Grant:
     """
     check_identity(identity)
     role, _, ident = identity.partition("/")
+    grant = _role_grants(role, ident, keys)
+    # Every process forwards its log lines (swarm.runtime.logs) on its own log key.
+    if role == "operator":  # its tools' logs and statuses (a recorder's counts)
+        logs = tuple(k for r in OPERATOR_ROLES for k in (keys.log(r), keys.status(r)))
+    elif role == "router":
+        logs = ()
+    else:
+        logs = (keys.log(role, ident or "*"),)
+    return dataclasses.replace(grant, put=(*grant.put, *logs))
+
+
+def _role_grants(role: str, ident: str, keys: Keys) -> Grant:
+    """:func:`grants` without the log key."""
     train = f"{keys.root}/train/*"
     if role == "router":
         return Grant()

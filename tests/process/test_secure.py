@@ -17,11 +17,12 @@ from pathlib import Path
 
 import pytest
 import zenoh
+from mcap.reader import make_reader
 
 from swarm.bus import Bus, BusError
 from swarm.config import BusConfig
 from swarm.keys import Keys
-from swarm.messages import Cmd, Pose, Sense, Status, encode
+from swarm.messages import Cmd, Log, Pose, Sense, Status, encode
 from swarm.security import make
 from tests.conftest import free_port
 
@@ -198,7 +199,12 @@ def status_of(role: str, ident: str) -> Status:
     )
 
 
-def test_status_of_another_process_is_refused(profile: Path, tls_router: str) -> None:
+def log_of(role: str, ident: str) -> Log:
+    now = time.time()
+    return Log(seq=0, t=now, role=role, id=ident, level="WARNING", logger="x", text="y", stamp=now)
+
+
+def test_status_and_logs_of_another_process_are_refused(profile: Path, tls_router: str) -> None:
     with Bus(client(profile, tls_router), "inspect", "observer") as obs_bus:
         obs = Observer(obs_bus)
         with Bus(client(profile, tls_router), "follower", "f2") as f2:
@@ -206,9 +212,13 @@ def test_status_of_another_process_is_refused(profile: Path, tls_router: str) ->
             fake, own = (status_of("follower", i) for i in ("f1", "f2"))
             _burst(f2.session, KEYS.status("follower", "f1"), encode(fake))
             _burst(f2.session, KEYS.status("follower", "f2"), encode(own))
+            _burst(f2.session, KEYS.log("follower", "f1"), encode(log_of("follower", "f1")))
+            _burst(f2.session, KEYS.log("follower", "f2"), encode(log_of("follower", "f2")))
             assert wait_for(lambda: KEYS.status("follower", "f2") in obs.seen(), 5)
+            assert wait_for(lambda: KEYS.log("follower", "f2") in obs.seen(), 5)
         seen = obs.seen()
     assert KEYS.status("follower", "f1") not in seen
+    assert KEYS.log("follower", "f1") not in seen
 
 
 def test_no_certificate_another_ca_or_plain_tcp_cannot_connect(
@@ -263,12 +273,20 @@ def test_a_formation_run_works_unchanged_under_the_profile(
     argv += ["--listen", f"tcp/127.0.0.1:{free_port()}"]
     if robots == "emulated":
         argv += ["--emulator-serve", f"127.0.0.1:{free_port()}"]
+    else:  # the recorder, a read-only tool, on the operator's certificate
+        argv += ["--record", str(tmp_path / "run.mcap")]
     proc = subprocess.run(argv, capture_output=True, text=True, timeout=180)
     assert proc.returncode == 0, proc.stderr[-3000:]
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["ok"] and metrics["collisions"] == 0
     assert metrics["formation_error_m"]["mean"] < 0.05
     assert metrics["dropped_messages"] == 0
+    if robots == "sim":
+        with (tmp_path / "run.mcap").open("rb") as f:
+            summary = make_reader(f).get_summary()
+        assert summary is not None
+        topics = {c.topic for c in summary.channels.values()}
+        assert {f"/{KEYS.truth('f1')}", f"/{KEYS.cmd('f2')}", "/scene"} <= topics
 
 
 def test_a_run_whose_profile_lacks_a_follower_is_refused_before_it_starts(

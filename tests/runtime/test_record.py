@@ -15,7 +15,8 @@ from swarm.bus import Bus
 from swarm.camera.frames import frame_fields
 from swarm.cli import main
 from swarm.config import BusConfig
-from swarm.messages import Frame, Led, Sense, Status, Truth, entry
+from swarm.formations import Formation
+from swarm.messages import Frame, Led, Log, Sense, Status, Truth, entry
 from swarm.runtime.record import LED_OFF_COLOR, Recorder, family_of, led_colour
 
 
@@ -47,8 +48,10 @@ def test_a_fleet_is_recorded_as_foxglove_channels(client_cfg: BusConfig, tmp_pat
     image = np.full((48, 64), 40, dtype=np.uint8)
     image[20:28, 30:38] = 255
     with Bus(client_cfg, "test", "pub") as pub, Bus(client_cfg, "record", "test") as bus:
-        rec = Recorder(bus, path, scene_hz=50.0)
+        form = Formation(offsets=((-0.3, 0.0),), follow=("leader",))
+        rec = Recorder(bus, path, scene_hz=50.0, formation=form, obstacles=((1.5, 1.5, 0.2),))
         truth = {r: pub.publisher(pub.keys.truth(r), Truth) for r in ("leader", "f1")}
+        log = pub.publisher(pub.keys.log("follower", "f1"), Log)
         sense = pub.publisher(pub.keys.sense("f1"), Sense)
         status = pub.publisher(pub.keys.status("follower", "f1"), Status)
         frames = pub.publisher(pub.keys.camera("cam0"), Frame)
@@ -56,7 +59,8 @@ def test_a_fleet_is_recorded_as_foxglove_channels(client_cfg: BusConfig, tmp_pat
         time.sleep(0.3)
         for k in range(5):
             for r, p in truth.items():
-                p.send(robot=r, x=0.5 + 0.1 * k, y=1.0, vx=0.1, vy=0.0, sim_time=k / 30)
+                x = 0.5 + 0.1 * k - (0.3 if r == "f1" else 0.0)
+                p.send(robot=r, x=x, y=1.0, vx=0.1, vy=0.0, sim_time=k / 30)
             sense.send(robot="f1", stamp=time.time(), entries=(entry("leader", 0.5, 0.3),))
         status.send(
             role="follower",
@@ -64,20 +68,35 @@ def test_a_fleet_is_recorded_as_foxglove_channels(client_cfg: BusConfig, tmp_pat
             state="running",
             counters={"rx": 3.0},
             mode=None,
-            latency_ms=(),
+            latency_ms=(4.0, 6.0, 20.0),
+        )
+        log.send(
+            role="follower",
+            id="f1",
+            level="WARNING",
+            logger="swarm.follower",
+            text="sense stale",
+            stamp=time.time(),
         )
         frames.send(cam="cam0", index=0, stamp=time.time(), **frame_fields(image, "raw"))
         led.send(robot="f1", r=255, g=0, b=0, brightness=1.0)
         pub.session.put(pub.keys.truth("f1"), b"\xc1 not a message")
         deadline = time.monotonic() + 10.0
-        while rec.stats.written + rec.stats.dropped < 19 and time.monotonic() < deadline:
+        while rec.stats.written + rec.stats.dropped < 20 and time.monotonic() < deadline:
             rec.pump(0.05)
         time.sleep(0.05)
         rec.pump(0.0)  # the scene, due at 50 Hz
-        rec.close()
+        rec.close()  # the latency window, written on close
     st = rec.stats
-    assert (st.written, st.images, st.dropped) == (18, 1, 1)
-    assert st.by_family == {"truth": 10, "sense": 5, "status": 1, "camera": 1, "led": 1}
+    assert (st.written, st.images, st.dropped) == (19, 1, 1)
+    assert st.by_family == {
+        "truth": 10,
+        "sense": 5,
+        "status": 1,
+        "camera": 1,
+        "led": 1,
+        "log": 1,
+    }
     assert st.scenes >= 1
     schemas, data = _read(path)
     root = "/swarm/default"
@@ -85,11 +104,23 @@ def test_a_fleet_is_recorded_as_foxglove_channels(client_cfg: BusConfig, tmp_pat
     assert schemas["/scene"] == "foxglove.SceneUpdate"
     assert len(data[f"{root}/truth/f1"]) == 5 and len(data[f"{root}/sense/f1"]) == 5
     first = json.loads(data[f"{root}/truth/f1"][0])
-    assert (first["family"], first["robot"], first["x"]) == ("truth", "f1", 0.5)
+    assert (first["family"], first["robot"], first["x"]) == ("truth", "f1", pytest.approx(0.2))
     seen = json.loads(data[f"{root}/sense/f1"][0])["entries"]
     assert seen[0]["id"] == "leader" and seen[0]["distance"] == 0.3
     assert json.loads(data[f"{root}/status/follower/f1"][0])["counters"] == {"rx": 3.0}
     assert "data" not in json.loads(data[f"{root}/camera/cam0"][0])  # the pixels: image only
+    # the formation: f1 sits 0.3 m behind the leader, on its target (error 0, as both move)
+    error = json.loads(data["/formation"][-1])
+    assert error["followers"]["f1"] == pytest.approx(0.0, abs=1e-9)
+    assert error["max_m"] == pytest.approx(0.0, abs=1e-9)
+    latency = json.loads(data["/latency"][-1])
+    assert (latency["samples"], latency["max_ms"], latency["p50_ms"]) == (3, 20.0, 6.0)
+    assert set(latency["robots"]) == {"f1"}
+    assert schemas["/log"] == "foxglove.Log"
+    assert b"sense stale" in data["/log"][0] and b"follower/f1" in data["/log"][0]  # protobuf
+    scene = data["/scene"][-1]
+    for marker in (b"formation", b"obstacles", b"arena", b"leader", b"f1"):
+        assert marker in scene  # the entities' ids, in the protobuf SceneUpdate
 
 
 def test_an_leds_colour_in_the_scene() -> None:

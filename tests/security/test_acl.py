@@ -34,6 +34,9 @@ KEYS = Keys("default")
         ("inspect", "cli", "operator"),
         ("stop", "cli", "operator"),
         ("chaos", "injector", "operator"),
+        ("record", "cli", "operator"),
+        ("view", "cli", "operator"),
+        ("recorder", "recorder", "operator"),
     ],
 )
 def test_identity_of_each_process(role: str, ident: str, identity: str) -> None:
@@ -60,7 +63,7 @@ def test_file_stems_are_unambiguous() -> None:
 
 def test_a_follower_may_publish_its_command_and_read_only_its_own_sense() -> None:
     g = grants("follower/f3", KEYS)
-    assert g.put == (KEYS.cmd("f3"), KEYS.status("follower", "f3"))
+    assert g.put == (KEYS.cmd("f3"), KEYS.status("follower", "f3"), KEYS.log("follower", "f3"))
     assert g.subscribe == (KEYS.sense("f3"),)  # decentralised: nothing about any other robot
     assert g.tokens == (KEYS.alive("follower", "f3"),)
     assert g.watch == () and not g.admin
@@ -85,6 +88,18 @@ def test_only_the_tracker_publishes_poses_and_sense_and_only_the_learner_params(
     assert grants("actor/actor1", KEYS).put[0] == "swarm/default/train/*/experience/actor1"
 
 
+def test_each_process_forwards_its_logs_on_its_own_key_only() -> None:
+    ids = default_identities(followers=2, actors=1)
+    logs = {i: [k for k in grants(i, KEYS).put if "/log/" in k] for i in ids}
+    assert logs["follower/f2"] == [KEYS.log("follower", "f2")]
+    assert logs["tracker"] == [KEYS.log("tracker")]
+    assert logs["router"] == []
+    assert KEYS.log("recorder") in logs["operator"]
+    assert KEYS.status("recorder") in grants("operator", KEYS).put  # the recorder's counts
+    # the operator reads every key, and so every log line, but writes no robot's key
+    assert not [k for k in grants("operator", KEYS).put if "/cmd/" in k or "/log/follower" in k]
+
+
 def test_the_policy_denies_by_default_and_names_every_identity_once() -> None:
     ids = default_identities(followers=2, actors=1)
     acl = access_control(ids, KEYS)
@@ -103,6 +118,7 @@ def test_the_policy_denies_by_default_and_names_every_identity_once() -> None:
         KEYS.all(),  # where subscribers are: egress declarations only
         KEYS.cmd("f1"),
         KEYS.status("follower", "f1"),
+        KEYS.log("follower", "f1"),
         KEYS.sense("f1"),
         KEYS.alive("follower", "f1"),
     }
