@@ -167,21 +167,24 @@ def build_parser() -> argparse.ArgumentParser:
 
     plot = sub.add_parser(
         "plot",
-        help="draw a run's paths and formation error from its --out, or a training run's "
-        "validation rates and throughput",
+        help="draw a run's paths, formation error and reach times from its --out, a training "
+        "run's validation rates and throughput, or a swarm chaos report's stop times",
     )
     plot.add_argument(
-        "run", help="a run directory written by swarm up --out, or by swarm train --out"
+        "run",
+        help="a directory written by swarm up --out, swarm train --out or swarm chaos --out",
     )
     plot.add_argument(
         "--output",
         default="",
-        help="picture path (default: RUN/run.png, RUN/training.png, or RUN/run.gif with --animate)",
+        help="picture path (default: RUN/run.png, RUN/training.png, RUN/faults.png, or "
+        "RUN/run.gif with --animate)",
     )
     plot.add_argument(
         "--animate",
         action="store_true",
-        help="an animated GIF of a swarm up run (the robots moving, 10 frames per second of run)",
+        help="an animation of a swarm up run (the robots moving, 10 frames per second of run): "
+        "a GIF, or an MP4 for an --output ending in .mp4",
     )
     return root
 
@@ -776,6 +779,20 @@ def _plot(ns: argparse.Namespace) -> int:
     from swarm.plot import plot_run
 
     run = Path(ns.run)
+    if (run / "chaos.json").exists():  # swarm chaos --out
+        from swarm.launch.chaos import RECOVERY_GOAL_S, STOP_GOAL_S
+        from swarm.plot import plot_faults
+
+        try:
+            faults = load_file(run / "chaos.json")["faults"]
+        except (OSError, ValueError, KeyError) as exc:
+            raise UsageError(f"{run}/chaos.json: not a fault report ({exc})") from None
+        if not faults:
+            raise UsageError(f"{run}/chaos.json: no fault in the report")
+        out = Path(ns.output) if ns.output else run / "faults.png"
+        plot_faults(faults, out, STOP_GOAL_S, RECOVERY_GOAL_S, title=f"swarm chaos: {run.name}")
+        print(out)
+        return 0
     if (run / "scalars.csv").exists() or (run / "train.csv").exists():  # swarm train --out
         from swarm.bench_train_scale import read_scalars
         from swarm.plot import plot_training
@@ -800,14 +817,23 @@ def _plot(ns: argparse.Namespace) -> int:
         from swarm.plot import plot_animation
 
         out = Path(ns.output) if ns.output else run / "run.gif"
-        if out.suffix.lower() != ".gif":
-            raise UsageError(f"--output: an animation is written as .gif, got {out.name}")
+        if out.suffix.lower() not in (".gif", ".mp4"):
+            raise UsageError(f"--output: an animation is written as .gif or .mp4, got {out.name}")
         radius = metrics.get("config", {}).get("robot", {}).get("radius", 0.0365)
         cylinders = tuple(parse_obstacles(arena.get("obstacles", "")))
         plot_animation(rec, form, out, size, cylinders, radius)
     else:
         out = Path(ns.output) if ns.output else run / "run.png"
-        plot_run(rec, form, out, size)
+        cylinders = tuple(parse_obstacles(arena.get("obstacles", "")))
+        plot_run(
+            rec,
+            form,
+            out,
+            size,
+            cylinders,
+            reach_s=metrics.get("reach_time_s"),
+            start_s=metrics.get("start_sim_time_s"),
+        )
     print(out)
     return 0
 

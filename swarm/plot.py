@@ -1,10 +1,11 @@
-"""Pictures of a run (robot paths and formation error over time), of a scale benchmark
-(latency and CPU against the number of followers) and of a training run (validation rates and
-throughput over time); matplotlib, no display."""
+"""Pictures of a run (robot paths, formation error over time, reach times; an animation as GIF
+or MP4), of a scale benchmark (latency and CPU against the number of followers), of a training
+run (validation rates and throughput over time) and of a fault report (``swarm chaos``: when each
+fault was noticed and every affected robot stopped and moved again); matplotlib, no display."""
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -32,8 +33,14 @@ def plot_run(
     arena: tuple[float, float] = (2.5, 2.0),
     obstacles: tuple[tuple[float, float, float], ...] = (),
     title: str = "",
+    reach_s: Mapping[str, float | None] | None = None,
+    start_s: float | None = None,
 ) -> None:
-    """Write a PNG: left the paths in the arena [m], right each follower's error [m] vs time."""
+    """Write a PNG: left the paths in the arena [m], right each follower's error [m] vs time.
+
+    With ``start_s`` (the sim time [s] when every process was up, from which a run's metrics
+    count) a dashed line marks it, and with ``reach_s`` (``metrics.json``'s ``reach_time_s``,
+    seconds from ``start_s``) a dot marks each follower's reach time on its error line."""
     plt = _pyplot()
 
     fig, (ax_path, ax_err) = plt.subplots(1, 2, figsize=(13, 5.5))
@@ -62,12 +69,23 @@ def plot_run(
             ax_path.legend(fontsize=7, loc="upper right")
         errors = follower_errors(rec, formation)
         t = rec.times - (rec.times[0] if len(rec.times) else 0.0)
+        t0 = rec.times[0] if len(rec.times) else 0.0
         for j, fid in enumerate(formation.ids):
-            ax_err.plot(t, errors[:, j], lw=1.0, label=fid)
+            (line,) = ax_err.plot(t, errors[:, j], lw=1.0, label=fid)
+            reached = (reach_s or {}).get(fid)
+            if start_s is not None and reached is not None and len(t):
+                at = start_s + reached - t0
+                k = min(int(np.searchsorted(t, at)), len(t) - 1)
+                ax_err.plot(at, errors[k, j], "o", ms=5, color=line.get_color())
+        if start_s is not None:
+            ax_err.axvline(start_s - t0, color="0.4", ls="--", lw=1)
         ax_err.set_yscale("log")
         ax_err.set_xlabel("time [s]")
         ax_err.set_ylabel("formation error [m]")
-        ax_err.set_title("distance to target point (ground truth)")
+        ax_err.set_title(
+            "distance to target point (ground truth)"
+            + ("; -- all up, o reached" if start_s is not None else "")
+        )
         ax_err.grid(True, which="both", alpha=0.3)
         if len(formation.ids) <= 12:
             ax_err.legend(fontsize=7)
@@ -188,6 +206,63 @@ def plot_training(
         plt.close(fig)
 
 
+def plot_faults(
+    rows: Sequence[Mapping[str, Any]],
+    path: Path,
+    stop_goal_s: float | None = None,
+    recovery_goal_s: float | None = None,
+    title: str = "",
+) -> None:
+    """Write a PNG of a fault report (``chaos.json``'s ``faults``), one row per fault: left,
+    seconds from the fault until it was noticed (diamond) and until each affected robot stopped
+    (dots; the bar is the slowest); right, seconds from the fault's end until each robot moved
+    again. Failed faults are red; ``stop_goal_s`` and ``recovery_goal_s`` are dashed lines."""
+    plt = _pyplot()
+
+    if not rows:
+        raise ValueError("the report holds no fault")
+    n = len(rows)
+    fig, (ax_stop, ax_back) = plt.subplots(
+        1, 2, figsize=(12, 1.2 + 0.42 * n), sharey=True, squeeze=True
+    )
+    try:
+        y = np.arange(n)
+        for i, row in enumerate(rows):
+            color = "C0" if row.get("ok") else "C3"
+            stops = [v for v in (row.get("stop_s") or {}).values() if v is not None]
+            again = [v for v in (row.get("moving_again_s") or {}).values() if v is not None]
+            if stops:
+                ax_stop.barh(i, max(stops), color=color, alpha=0.35, height=0.6)
+                ax_stop.plot(stops, [i] * len(stops), "o", ms=3, color=color)
+            noticed = row.get("noticed_s")
+            if noticed is not None:
+                ax_stop.plot(noticed, i, "D", ms=6, color="k", mfc="none")
+            if again:
+                ax_back.barh(i, max(again), color=color, alpha=0.35, height=0.6)
+                ax_back.plot(again, [i] * len(again), "o", ms=3, color=color)
+            if not stops and not again and noticed is None:
+                ax_stop.text(0.0, i, " nothing to time", va="center", fontsize=8, color="0.4")
+        for ax, goal, label in (
+            (ax_stop, stop_goal_s, "stop goal"),
+            (ax_back, recovery_goal_s, "recovery goal"),
+        ):
+            if goal is not None:
+                ax.axvline(goal, color="0.3", ls="--", lw=1, label=f"{label} {goal:g} s")
+                ax.legend(loc="lower right", fontsize=8)
+            ax.grid(True, axis="x", alpha=0.3)
+            ax.set_xlim(left=0.0)
+        ax_stop.set_yticks(y, [str(r.get("fault", "?")) for r in rows])
+        ax_stop.invert_yaxis()
+        ax_stop.set_xlabel("from the fault [s]: noticed (diamond), each robot stopped (dots)")
+        ax_back.set_xlabel("from the fault's end [s]: each robot moving again")
+        fig.suptitle(title or f"swarm chaos: {sum(bool(r.get('ok')) for r in rows)}/{n} ok")
+        fig.tight_layout()
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fig.savefig(path, dpi=110)
+    finally:
+        plt.close(fig)
+
+
 ANIMATION_FPS = 10
 """Frames per second of :func:`plot_animation`'s GIF (the run at its own pace)."""
 
@@ -203,10 +278,11 @@ def plot_animation(
     obstacles: tuple[tuple[float, float, float], ...] = (),
     robot_radius: float = 0.0365,
 ) -> int:
-    """Write an animated GIF of a run from its ground truth: the arena, the cylinders, every
-    robot as a disc of its radius (the leader black), each follower's recent trail, and the run
-    time; :data:`ANIMATION_FPS` frames per second of run (faster when the run would need more
-    than :data:`MAX_ANIMATION_FRAMES`). Returns the number of frames."""
+    """Write an animation of a run from its ground truth, a GIF (Pillow) or, for a ``.mp4``
+    path, an MP4 (MPEG-4 Part 2, OpenCV's FFmpeg): the arena, the cylinders, every robot as a
+    disc of its radius (the leader black), each follower's recent trail, and the run time;
+    :data:`ANIMATION_FPS` frames per second of run (faster when the run would need more than
+    :data:`MAX_ANIMATION_FRAMES`). Returns the number of frames."""
     plt = _pyplot()
     from matplotlib.animation import FuncAnimation, PillowWriter
 
@@ -248,9 +324,33 @@ def plot_animation(
             label.set_text(f"t = {t[i]:5.1f} s")
             return [*discs, *trails, label]
 
-        anim = FuncAnimation(fig, draw, frames=len(index), blit=False)
         path.parent.mkdir(parents=True, exist_ok=True)
-        anim.save(str(path), writer=PillowWriter(fps=ANIMATION_FPS), dpi=70)
+        if path.suffix.lower() == ".mp4":
+            _write_mp4(fig, draw, len(index), path)
+        else:
+            anim = FuncAnimation(fig, draw, frames=len(index), blit=False)
+            anim.save(str(path), writer=PillowWriter(fps=ANIMATION_FPS), dpi=70)
     finally:
         plt.close(fig)
     return len(index)
+
+
+def _write_mp4(fig: Any, draw: Any, frames: int, path: Path) -> None:
+    """Draw ``frames`` frames of ``fig`` with ``draw(k)`` into an MP4 at :data:`ANIMATION_FPS`."""
+    import cv2
+
+    fig.set_dpi(100)
+    fig.canvas.draw()
+    w, h = fig.canvas.get_width_height()
+    size = (w - w % 2, h - h % 2)  # even sides, as the codecs want
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter.fourcc(*"mp4v"), ANIMATION_FPS, size)
+    if not writer.isOpened():
+        raise ValueError(f"{path}: OpenCV cannot write MP4 here (no FFmpeg backend)")
+    try:
+        for k in range(frames):
+            draw(k)
+            fig.canvas.draw()
+            rgba = np.asarray(fig.canvas.buffer_rgba())
+            writer.write(cv2.cvtColor(rgba[: size[1], : size[0]], cv2.COLOR_RGBA2BGR))
+    finally:
+        writer.release()

@@ -5,7 +5,9 @@ from __future__ import annotations
 import csv
 from pathlib import Path
 
+import cv2
 import matplotlib.image
+import numpy as np
 import pytest
 
 from swarm.cli import main
@@ -79,7 +81,6 @@ def test_training_rows_add_the_loss_panel(tmp_path: Path) -> None:
 def test_a_run_is_animated(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     import json
 
-    import numpy as np
     from PIL import Image
 
     from swarm import formations
@@ -106,6 +107,82 @@ def test_a_run_is_animated(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -
         gif.seek(gif.n_frames - 1)
         last = np.asarray(gif.convert("L"))
     assert (first != last).any()  # the robots moved
-    assert main(["plot", str(run), "--animate", "--output", str(tmp_path / "x.mp4")]) == 2
+    mp4 = tmp_path / "run.mp4"
+    assert main(["plot", str(run), "--animate", "--output", str(mp4)]) == 0
+    capsys.readouterr()
+    video = cv2.VideoCapture(str(mp4))
+    frames = []
+    while (got := video.read())[0]:
+        frames.append(got[1])
+    video.release()
+    assert len(frames) == 30 and frames[0].shape[0] > 200
+    assert np.abs(frames[0].astype(int) - frames[-1].astype(int)).max() > 50  # they moved
+    assert main(["plot", str(run), "--animate", "--output", str(tmp_path / "x.avi")]) == 2
     err = capsys.readouterr().err.strip()
-    assert "\n" not in err and "--output" in err and ".gif" in err, err
+    assert "\n" not in err and "--output" in err and ".mp4" in err, err
+
+
+def _up_run(run: Path, reach: dict[str, float | None], start: float | None) -> None:
+    import json
+
+    from swarm import formations
+    from swarm.metrics import Recording
+
+    run.mkdir()
+    form = formations.builtin("line", 2)
+    rows = [
+        (k / 20, robot, 1.0 + 0.2 * i + 0.01 * k, 1.0)
+        for k in range(60)
+        for i, robot in enumerate(("leader", *form.ids))
+    ]
+    Recording.from_rows(rows, ("leader", *form.ids)).save(run / "truth.npz")
+    (run / "formation.json").write_text(json.dumps(formations.to_dict(form)))
+    metrics = {"config": {}, "reach_time_s": reach, "start_sim_time_s": start}
+    (run / "metrics.json").write_text(json.dumps(metrics))
+
+
+def test_a_run_marks_its_reach_times(tmp_path: Path) -> None:
+    """The same run drawn with and without its reach times and start differs (the marks)."""
+    _up_run(tmp_path / "a", {"f1": 0.5, "f2": None}, 1.0)
+    _up_run(tmp_path / "b", {}, None)
+    for name in ("a", "b"):
+        assert main(["plot", str(tmp_path / name)]) == 0
+    marked = matplotlib.image.imread(tmp_path / "a" / "run.png")
+    plain = matplotlib.image.imread(tmp_path / "b" / "run.png")
+    assert marked.shape == plain.shape and (marked != plain).any()
+
+
+def test_a_fault_report_is_drawn(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    import json
+
+    rows = [
+        {
+            "fault": "kill:follower",
+            "ok": True,
+            "noticed_s": 0.1,
+            "stop_s": {"f1": 0.3},
+            "moving_again_s": {"f1": 1.2},
+        },
+        {
+            "fault": "freeze:tracker",
+            "ok": False,
+            "noticed_s": 0.2,
+            "stop_s": {"f1": 0.4, "f2": 0.9, "f3": None},
+            "moving_again_s": {"f1": 2.0, "f2": None},
+        },
+        {"fault": "oversize:cmd", "ok": True, "noticed_s": None, "stop_s": {}},
+    ]
+    run = tmp_path / "chaos"
+    run.mkdir()
+    (run / "chaos.json").write_text(json.dumps({"config": {}, "faults": rows}))
+    assert main(["plot", str(run)]) == 0
+    out = run / "faults.png"
+    assert capsys.readouterr().out.strip() == str(out)
+    image = matplotlib.image.imread(out)
+    assert image.shape[1] > 800 and image[..., :3].std() > 0.05
+    red = (image[..., 0] > 0.7) & (image[..., 1] < 0.5) & (image[..., 2] < 0.5)
+    assert red.sum() > 50  # the failed fault's bars
+    (run / "chaos.json").write_text(json.dumps({"config": {}, "faults": []}))
+    assert main(["plot", str(run)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and "no fault" in err, err

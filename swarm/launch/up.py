@@ -494,7 +494,7 @@ def run_up(
     rec = Recording.from_rows(monitor.rows, (cfg.leader.id, *form.ids))
     rec.save(out / "truth.npz")
     write_json(out / "formation.json", formations.to_dict(form))
-    _plot(rec, form, cfg, out / "run.png")
+    _plot(rec, form, cfg, out / "run.png", metrics)
     return UpResult(exit_code, out, metrics, message)
 
 
@@ -655,6 +655,7 @@ def _metrics(
 ) -> dict[str, Any]:
     rec = Recording.from_rows(monitor.rows, (cfg.leader.id, *form.ids))
     m = formation_metrics(rec, form, t_start, cfg.reach_tolerance)
+    m["start_sim_time_s"] = t_start  # where reach times count from
     counters = monitor.counters()
     sim = counters.get("simulator/sim", {})
     control = ("follower", "leader")
@@ -712,7 +713,13 @@ def _config_dict(cfg: UpConfig) -> dict[str, Any]:
     return out
 
 
-def _plot(rec: Recording, form: formations.Formation, cfg: UpConfig, path: Path) -> None:
+def _plot(
+    rec: Recording,
+    form: formations.Formation,
+    cfg: UpConfig,
+    path: Path,
+    metrics: dict[str, Any],
+) -> None:
     from swarm.plot import plot_run
 
     if len(rec.times):
@@ -723,6 +730,8 @@ def _plot(rec: Recording, form: formations.Formation, cfg: UpConfig, path: Path)
             (cfg.arena.arena_width, cfg.arena.arena_height),
             tuple(parse_obstacles(cfg.arena.obstacles)),
             title=f"{cfg.followers} followers, {cfg.formation}, {cfg.trajectory}",
+            reach_s=metrics.get("reach_time_s"),
+            start_s=metrics.get("start_sim_time_s"),
         )
 
 
