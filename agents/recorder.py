@@ -9,7 +9,7 @@ from swarm.bus import Bus
 from swarm.config import ArenaConfig, BusConfig, RecordConfig
 from swarm.launch.roles import run_role
 from swarm.robot import RobotSpec
-from swarm.runtime.record import RecordStats, run_recorder
+from swarm.runtime.record import RecordStats, lower_priority, run_recorder
 from swarm.runtime.shutdown import install_stop_flag
 from swarm.runtime.status import StatusReporter
 
@@ -28,6 +28,7 @@ def main(
     robot = robot or RobotSpec()
     cfg = record or RecordConfig()
     stop = stop if stop is not None else install_stop_flag()
+    lower_priority(cfg.nice)
     with Bus(bus_cfg, "recorder", "recorder") as bus:
         status = StatusReporter(bus)
 

@@ -608,11 +608,12 @@ def _record(ns: argparse.Namespace) -> int:
             f"swarm {ns.command} needs foxglove-sdk: pip install -e '.[view]' ({exc})"
         ) from None
     from swarm.bus import Bus
-    from swarm.runtime.record import recorded_formation, run_recorder
+    from swarm.runtime.record import lower_priority, recorded_formation, run_recorder
     from swarm.runtime.shutdown import install_stop_flag
 
     recorded_formation(cfg)  # a bad --formation or --obstacles: one line, before the bus
     parse_obstacles(arena.obstacles)
+    lower_priority(cfg.nice)
     stop = install_stop_flag()
     with Bus(bus_cfg, ns.command, "cli") as bus:
         if cfg.view:

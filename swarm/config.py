@@ -221,8 +221,15 @@ class RecordConfig:
     )
     followers: int = opt(0, "followers of a built-in --formation")
     spacing: float = opt(0.3, "spacing of a built-in --formation [m]")
+    nice: int = opt(
+        10,
+        "raise the recorder process's nice value by this much, so that on a busy machine "
+        "recording yields the CPU to the robots' processes (it queues meanwhile); 0: no change",
+    )
 
     def __post_init__(self) -> None:
+        if not 0 <= self.nice <= 19:
+            raise ConfigError(f"--nice must be in 0..19, got {self.nice}")
         if self.followers < 0:
             raise ConfigError(f"--followers must be >= 0, got {self.followers}")
         _positive(self.spacing, "--spacing")

@@ -651,6 +651,13 @@ def from_wire(cls: type[M], data: dict[str, Any]) -> M:
 
 def decode(cls: type[M], payload: bytes | bytearray | memoryview) -> M:
     """Parse and validate a payload as message type ``cls``; raise :class:`MessageError`."""
+    return _build(cls, unpack(cls, payload), cls.family)
+
+
+def unpack(cls: type[Message], payload: bytes | bytearray | memoryview) -> dict[str, Any]:
+    """The wire map of a payload for message type ``cls``: its size, msgpack, map and schema
+    version checked, its fields not (:func:`from_wire` validates them; :func:`decode` is the
+    two in one). For a reader that wants the map as well as the message (the recorder)."""
     if len(payload) > cls.max_bytes:
         raise MessageError(f"{cls.family}: payload of {len(payload)} bytes is too large")
     try:
@@ -664,7 +671,7 @@ def decode(cls: type[M], payload: bytes | bytearray | memoryview) -> M:
         raise MessageError(
             f"{cls.family}: schema version {_show(version)}, expected {SCHEMA_VERSION}"
         )
-    return _build(cls, data, cls.family)
+    return data
 
 
 def entry(

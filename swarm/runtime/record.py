@@ -35,7 +35,9 @@ reader; one stopped with Ctrl-C finishes the file (summary and index).
 from __future__ import annotations
 
 import json
+import logging
 import math
+import os
 import queue
 import threading
 import time
@@ -68,9 +70,11 @@ from swarm.messages import (
     Status,
     Stop,
     Truth,
-    decode,
-    to_wire,
+    from_wire,
+    unpack,
 )
+
+log = logging.getLogger(__name__)
 
 FAMILIES: dict[str, type[Message]] = {
     "truth": Truth,
@@ -176,22 +180,14 @@ def latency_summary(samples: dict[str, list[float]]) -> dict[str, Any] | None:
     }
 
 
-def _jsonable(value: Any) -> Any:
-    if isinstance(value, list):
-        return [_jsonable(v) for v in value]
-    if isinstance(value, dict):
-        return {str(k): _jsonable(v) for k, v in value.items()}
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    return value
-
-
-def message_json(msg: Message) -> dict[str, Any]:
-    """The wire map of ``msg`` (:func:`~swarm.messages.to_wire`) as JSON values, with its
-    ``family``; a frame without its pixels."""
-    out = {k: _jsonable(v) for k, v in to_wire(msg).items() if not isinstance(v, bytes)}
-    out["family"] = msg.family
-    return out
+def wire_json(wire: dict[str, Any], family: str) -> str:
+    """The JSON text of a *validated* wire map (as received, :func:`~swarm.messages.unpack`;
+    what :func:`~swarm.messages.to_wire` gives for the message it holds, up to ints where
+    floats are meant), with its ``family``; bytes (a frame's pixels) left out. Validation
+    leaves no non-finite number in it."""
+    out = {k: v for k, v in wire.items() if not isinstance(v, bytes)}
+    out["family"] = family
+    return json.dumps(out, check_circular=False, allow_nan=False)
 
 
 @dataclass
@@ -341,8 +337,10 @@ class Recorder:
         family = family_of(self._root, key)
         if family is None:
             return
+        cls = FAMILIES[family]
         try:
-            msg = decode(FAMILIES[family], payload)
+            wire = unpack(cls, payload)
+            msg = from_wire(cls, wire)
         except MessageError:
             self.stats.dropped += 1
             return
@@ -350,7 +348,7 @@ class Recorder:
         channel = self._json.get(key)
         if channel is None:
             channel = self._json[key] = self._json_channel("/" + key)
-        channel.log(json.dumps(message_json(msg)), log_time=stamp)
+        channel.log(wire_json(wire, msg.family), log_time=stamp)
         self.stats.written += 1
         self.stats.by_family[family] = self.stats.by_family.get(family, 0) + 1
         if isinstance(msg, Truth):
@@ -531,6 +529,16 @@ class Recorder:
             self._writer.close()
         if self.server is not None:
             self.server.stop()
+
+
+def lower_priority(nice: int) -> None:
+    """Raise this process's nice value by ``nice`` (0: nothing); a system that refuses is
+    logged, not an error (recording then competes with control at normal priority)."""
+    if nice:
+        try:
+            os.nice(nice)
+        except OSError as exc:
+            log.warning("could not lower the recorder's priority (nice %+d): %s", nice, exc)
 
 
 def recorded_formation(cfg: RecordConfig) -> Formation | None:

@@ -50,7 +50,7 @@ class ReplayStats:
 
 def wire_of(data: dict[str, Any], clock: Any) -> dict[str, Any]:
     """The wire map of a recorded message's JSON ``data`` (:func:`~swarm.runtime.record.
-    message_json`), its times mapped by ``clock``."""
+    wire_json`), its times mapped by ``clock``."""
     out = {k: v for k, v in data.items() if k != "family"}
     for k in SHIFTED:
         if out.get(k) is not None:

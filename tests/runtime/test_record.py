@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import time
 from pathlib import Path
 from typing import Any
@@ -56,7 +57,11 @@ def test_a_fleet_is_recorded_as_foxglove_channels(client_cfg: BusConfig, tmp_pat
         status = pub.publisher(pub.keys.status("follower", "f1"), Status)
         frames = pub.publisher(pub.keys.camera("cam0"), Frame)
         led = pub.publisher(pub.keys.led("f1"), Led)
-        time.sleep(0.3)
+        publishers = [*truth.values(), log, sense, status, frames, led]
+        deadline = time.monotonic() + 10.0
+        while not all(p._pub.matching_status.matching for p in publishers):
+            assert time.monotonic() < deadline, "the recorder's subscription never matched"
+            time.sleep(0.05)
         for k in range(5):
             for r, p in truth.items():
                 x = 0.5 + 0.1 * k - (0.3 if r == "f1" else 0.0)
@@ -137,6 +142,10 @@ def test_record_options_are_one_line(capsys: pytest.CaptureFixture[str]) -> None
         (["record"], "--connect"),
         (["record", "--connect", "tcp/127.0.0.1:1", "--duration", "-1"], "--duration"),
         (["record", "--connect", "tcp/127.0.0.1:1", "--scene-hz", "0"], "--scene-hz"),
+        (["record", "--connect", "tcp/127.0.0.1:1", "--nice", "20"], "--nice"),
+        (["record", "--connect", "tcp/127.0.0.1:1", "--formation", "grid"], "--followers"),
+        (["record", "--connect", "tcp/127.0.0.1:1", "--formation", "blob"], "blob"),
+        (["record", "--connect", "tcp/127.0.0.1:1", "--obstacles", "1,2"], "--obstacles"),
         (["view", "--connect", "tcp/127.0.0.1:1", "--view", "localhost:http"], "--view"),
         (["view", "--connect", "tcp/127.0.0.1:1", "--view", "70000"], "--view"),
     ):
@@ -167,6 +176,8 @@ def test_a_killed_recorder_keeps_what_it_flushed(router: str, tmp_path: Path) ->
             while not path.exists() and time.monotonic() < deadline:
                 time.sleep(0.1)
             time.sleep(2.0)  # the recorder's session is up
+            # it yields the CPU to the robots' processes: nice 10 above this one
+            assert os.getpriority(os.PRIO_PROCESS, proc.pid) == min(19, os.nice(0) + 10)
             for k in range(300):  # 3 s at 100 Hz
                 p.send(robot="f1", x=0.5, y=1.0, vx=0.0, vy=0.0, sim_time=k / 100)
                 time.sleep(0.01)
