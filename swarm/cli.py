@@ -623,7 +623,7 @@ def _record(ns: argparse.Namespace) -> int:
         st = run_recorder(bus, cfg, stop, arena=arena)
     print(
         f"swarm {ns.command}: {st.written} messages, {st.images} images, {st.scenes} scene "
-        f"updates, {st.dropped} malformed dropped, {st.overflow} dropped on overflow"
+        f"updates, {st.dropped} malformed dropped, {st.missed} missed (gaps in sequence numbers)"
         + (f" -> {cfg.out}" if cfg.out else "")
     )
     return 0

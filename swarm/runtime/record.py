@@ -1,9 +1,9 @@
 """``swarm record`` and ``swarm view``: every message of a fleet, as it arrives, into an MCAP
 file and/or served live over Foxglove's WebSocket protocol (foxglove SDK).
 
-One Zenoh subscription on the fleet's whole key space (``swarm/<fleet>/**``) hands each payload
-to a queue (the callback does nothing else); :meth:`Recorder.pump`, on the caller's thread,
-decodes and writes. Channels, all readable by Foxglove without set-up:
+One Zenoh subscription on the fleet's whole key space (``swarm/<fleet>/**``) keeps what arrives
+in Zenoh's own ring channel (no Python callback per message); :meth:`Recorder.pump`, on the
+caller's thread every :data:`PUMP_S`, decodes and writes all of it. Channels, all readable by Foxglove without set-up:
 
 - ``/<key>`` per message key, JSON (``message_encoding`` ``json``): the message's fields as sent
   (a sense message's entries as a list of objects); a camera frame's JSON leaves out its pixels;
@@ -38,7 +38,6 @@ import json
 import logging
 import math
 import os
-import queue
 import threading
 import time
 from collections.abc import Callable
@@ -51,6 +50,7 @@ import foxglove
 import foxglove.channels
 import foxglove.messages as fm
 import numpy as np
+import zenoh
 from foxglove.mcap import MCAPWriteOptions
 
 from swarm import formations
@@ -119,8 +119,13 @@ LOG_LEVELS = {
 }
 """Foxglove's level of each Python level name."""
 
-QUEUE_LIMIT = 100_000
-"""Payloads waiting to be written; beyond, new ones are counted (``overflow``) and dropped."""
+QUEUE_LIMIT = 20_000
+"""Samples waiting in Zenoh's ring channel to be written (seconds of a 100-robot fleet); beyond,
+the oldest are lost, and counted as ``missed`` from the gap in their key's sequence numbers."""
+
+PUMP_S = 0.05
+"""Period of :func:`run_recorder`'s pumps [s]: what arrived meanwhile is written in one go, so
+that recording wakes 20 times a second, not once per message."""
 
 
 def family_of(root: str, key: str) -> str | None:
@@ -202,8 +207,9 @@ class RecordStats:
     """scene updates written"""
     dropped: int = 0
     """payloads that did not decode as their key's schema"""
-    overflow: int = 0
-    """payloads dropped because the queue was full"""
+    missed: int = 0
+    """messages never seen: gaps in a key's sequence numbers (lost on the way, or in the
+    recorder's queue when it fell more than :data:`QUEUE_LIMIT` behind)"""
     by_family: dict[str, int] = field(default_factory=dict)
 
     def counters(self) -> dict[str, float]:
@@ -213,7 +219,7 @@ class RecordStats:
             "images": self.images,
             "scenes": self.scenes,
             "dropped": self.dropped,
-            "overflow": self.overflow,
+            "missed": self.missed,
         }
 
 
@@ -254,7 +260,7 @@ class Recorder:
         self._leader = formation.leader if formation is not None else leader
         self._formation = formation
         self._obstacles = obstacles
-        self._queue: queue.SimpleQueue[tuple[str, bytes]] = queue.SimpleQueue()
+        self._seq: dict[str, int] = {}  # key -> newest sequence number seen
         self._context = foxglove.Context()
         self._writer: foxglove.MCAPWriter | None = None
         if self.path is not None:
@@ -286,7 +292,10 @@ class Recorder:
         self._leds: dict[str, tuple[float, float, float]] = {}  # robot -> LED colour (0..1)
         self._next_scene = 0.0
         self._next_flush = time.monotonic() + FLUSH_S
-        self._sub = bus.session.declare_subscriber(bus.keys.all(), self._on_sample)
+        # Zenoh's own ring channel, drained by pump: no Python callback per message.
+        self._sub = bus.session.declare_subscriber(
+            bus.keys.all(), zenoh.handlers.RingChannel(QUEUE_LIMIT)
+        )
         self._closed = False
 
     def _json_channel(self, topic: str) -> foxglove.Channel:
@@ -298,28 +307,22 @@ class Recorder:
     def __exit__(self, *exc: object) -> None:
         self.close()
 
-    def _on_sample(self, sample: Any) -> None:
-        # Zenoh's thread: hand the payload over, nothing else.
-        if self._queue.qsize() >= QUEUE_LIMIT:
-            self.stats.overflow += 1
-            return
-        self._queue.put((str(sample.key_expr), sample.payload.to_bytes()))
-
-    def pump(self, timeout: float = 0.1) -> int:
-        """Write every payload that arrived (waiting up to ``timeout`` [s] for the first), and
-        the scene when it is due; the number of payloads handled."""
+    def _drain(self) -> int:
         n = 0
-        try:
-            item: tuple[str, bytes] | None = self._queue.get(timeout=timeout)
-        except queue.Empty:
-            item = None
-        while item is not None:
-            self._write(*item)
+        while (sample := self._sub.try_recv()) is not None:
+            self._write(str(sample.key_expr), sample.payload.to_bytes())
             n += 1
-            try:
-                item = self._queue.get_nowait()
-            except queue.Empty:
-                item = None
+        return n
+
+    def pump(self, timeout: float = 0.0) -> int:
+        """Write every message that arrived (waiting up to ``timeout`` [s], in steps of
+        :data:`PUMP_S`, while none has), and the scene, the latency window and a flush when
+        they are due; the number of payloads handled."""
+        n = self._drain()
+        end = time.monotonic() + timeout
+        while not n and time.monotonic() < end:
+            time.sleep(min(PUMP_S, max(0.0, end - time.monotonic())))
+            n = self._drain()
         now = time.monotonic()
         if now >= self._next_scene:
             self._next_scene = now + self._scene_period
@@ -344,6 +347,10 @@ class Recorder:
         except MessageError:
             self.stats.dropped += 1
             return
+        last = self._seq.get(key)
+        if last is not None and msg.seq > last + 1:
+            self.stats.missed += msg.seq - last - 1
+        self._seq[key] = msg.seq  # a lower one: its sender restarted
         stamp = int(msg.t * 1e9)
         channel = self._json.get(key)
         if channel is None:
@@ -521,9 +528,8 @@ class Recorder:
         if self._closed:
             return
         self._closed = True
+        self.pump()
         self._sub.undeclare()
-        while self.pump(timeout=0.0):
-            pass
         self._write_latency()  # the last, partial window
         if self._writer is not None:
             self._writer.close()
@@ -582,7 +588,8 @@ def run_recorder(
         obstacles=obstacles,
     ) as rec:
         while not stop.is_set() and time.monotonic() < end:
-            rec.pump(0.1)
+            rec.pump()
             if on_pump is not None:
                 on_pump(rec.stats)
+            stop.wait(PUMP_S)
     return rec.stats

@@ -67,6 +67,8 @@ def test_a_fleet_is_recorded_as_foxglove_channels(client_cfg: BusConfig, tmp_pat
                 x = 0.5 + 0.1 * k - (0.3 if r == "f1" else 0.0)
                 p.send(robot=r, x=x, y=1.0, vx=0.1, vy=0.0, sim_time=k / 30)
             sense.send(robot="f1", stamp=time.time(), entries=(entry("leader", 0.5, 0.3),))
+        truth["leader"]._seq += 2  # two of the leader's truth messages lost on the way
+        truth["leader"].send(robot="leader", x=0.9, y=1.0, vx=0.1, vy=0.0, sim_time=0.2)
         status.send(
             role="follower",
             id="f1",
@@ -87,15 +89,15 @@ def test_a_fleet_is_recorded_as_foxglove_channels(client_cfg: BusConfig, tmp_pat
         led.send(robot="f1", r=255, g=0, b=0, brightness=1.0)
         pub.session.put(pub.keys.truth("f1"), b"\xc1 not a message")
         deadline = time.monotonic() + 10.0
-        while rec.stats.written + rec.stats.dropped < 20 and time.monotonic() < deadline:
+        while rec.stats.written + rec.stats.dropped < 21 and time.monotonic() < deadline:
             rec.pump(0.05)
         time.sleep(0.05)
         rec.pump(0.0)  # the scene, due at 50 Hz
         rec.close()  # the latency window, written on close
     st = rec.stats
-    assert (st.written, st.images, st.dropped) == (19, 1, 1)
+    assert (st.written, st.images, st.dropped, st.missed) == (20, 1, 1, 2)
     assert st.by_family == {
-        "truth": 10,
+        "truth": 11,
         "sense": 5,
         "status": 1,
         "camera": 1,
