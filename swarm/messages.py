@@ -15,12 +15,15 @@ from __future__ import annotations
 
 import functools
 import math
+import operator
 import re
 from collections.abc import Callable
 from dataclasses import dataclass, field, fields
-from typing import Any, ClassVar, TypeVar
+from typing import Annotated, Any, ClassVar, Literal, TypeVar
 
 import msgpack
+import msgspec
+from msgspec import Meta
 
 SCHEMA_VERSION = 2
 """Version of every schema in this module; bump on any incompatible change."""
@@ -86,6 +89,13 @@ def _show(x: Any) -> str:
     return f"a {type(x).__name__}"
 
 
+def _fast(check: Check, kind: Any) -> Check:
+    """Mark ``check`` with the msgspec type that accepts exactly what it accepts (see
+    :func:`_fast_type`)."""
+    check.fast = kind  # type: ignore[attr-defined]
+    return check
+
+
 def _real(lo: float, hi: float) -> Check:
     def check(x: Any, name: str) -> float:
         if isinstance(x, bool) or not isinstance(x, int | float):
@@ -97,7 +107,8 @@ def _real(lo: float, hi: float) -> Check:
             raise MessageError(f"{name}: {x} outside [{lo}, {hi}]")
         return x
 
-    return check
+    # bounded: NaN and the infinities fail the bounds, as they fail the finiteness check here
+    return _fast(check, Annotated[float, Meta(ge=lo, le=hi)])
 
 
 def _int(lo: int, hi: int) -> Check:
@@ -108,13 +119,17 @@ def _int(lo: int, hi: int) -> Check:
             raise MessageError(f"{name}: {x} outside [{lo}, {hi}]")
         return x
 
-    return check
+    return _fast(check, Annotated[int, Meta(ge=lo, le=hi)])
 
 
 def _ident(x: Any, name: str) -> str:
     if not isinstance(x, str) or not ID_PATTERN.match(x):
         raise MessageError(f"{name}: not a valid id: {_show(x)}")
     return x
+
+
+_ID_TYPE = Annotated[str, Meta(pattern=ID_PATTERN.pattern)]
+_fast(_ident, _ID_TYPE)
 
 
 def _text(max_len: int) -> Check:
@@ -151,19 +166,23 @@ def _bool(x: Any, name: str) -> bool:
     return x
 
 
+_fast(_bool, bool)
+
+
 def _choice(options: tuple[str, ...]) -> Check:
     def check(x: Any, name: str) -> str:
         if x not in options:
             raise MessageError(f"{name}: {_show(x)} not one of {options}")
         return str(x)
 
-    return check
+    return _fast(check, Literal[options])
 
 
 def _optional(inner: Check) -> Check:
     def check(x: Any, name: str) -> Any:
         return None if x is None else inner(x, name)
 
+    check.optional = inner  # type: ignore[attr-defined]  # see _fast_type
     return check
 
 
@@ -175,6 +194,7 @@ def _list_of(inner: Check, max_len: int) -> Check:
             raise MessageError(f"{name}: {len(x)} items, at most {max_len}")
         return tuple(inner(item, f"{name}[{i}]") for i, item in enumerate(x))
 
+    check.items = (inner, max_len)  # type: ignore[attr-defined]  # see _fast_type
     return check
 
 
@@ -189,12 +209,19 @@ def _counters(x: Any, name: str) -> dict[str, float]:
     return out
 
 
+_fast(
+    _counters,
+    Annotated[dict[_ID_TYPE, Annotated[float, Meta(ge=-1e15, le=1e15)]], Meta(max_length=64)],
+)
+
+
 def _nested(cls: type[Message]) -> Check:
     def check(x: Any, name: str) -> Any:
         if not isinstance(x, dict):
             raise MessageError(f"{name}: expected a map")
         return _build(cls, x, name)
 
+    check.nested = cls  # type: ignore[attr-defined]  # its msgspec type: _fast_struct(cls)
     return check
 
 
@@ -275,7 +302,7 @@ class Sense(Message):
     robot: str = spec(_ident, "id of the sensing robot")
     stamp: float = spec(_STAMP, "measurement time [s, Unix epoch]")
     entries: tuple[SenseEntry, ...] = spec(
-        _list_of(lambda x, n: _nested(SenseEntry)(x, n), MAX_ENTRIES),
+        _list_of(_nested(SenseEntry), MAX_ENTRIES),
         "everything seen within sensing range",
     )
 
@@ -649,9 +676,116 @@ def from_wire(cls: type[M], data: dict[str, Any]) -> M:
     return _build(cls, data, cls.family)
 
 
+# --------------------------------------------------------------------------------------------
+# The fast path: msgspec validates a payload in C against a Struct made from the same checks
+# --------------------------------------------------------------------------------------------
+#
+# Each check above that msgspec can state exactly carries its msgspec type (``fast``), and the
+# combinators say what they combine (``optional``, ``items``, ``nested``). A class all of whose
+# checks have a type, and that has no ``validate``, gets a Struct of its wire map; a payload
+# that passes it is a valid message, built without a Python check per field. A payload that
+# fails it goes through the Python checks, which raise the error named field by field (and
+# decide, should the two ever disagree). tests/test_messages.py runs every case both ways.
+
+
+def _fast_type(check: Check) -> Any | None:
+    """The msgspec type accepting what ``check`` accepts, or None if there is none."""
+    if hasattr(check, "fast"):
+        return check.fast
+    if hasattr(check, "optional"):
+        inner = _fast_type(check.optional)
+        return None if inner is None else inner | None
+    if hasattr(check, "items"):
+        item, max_len = check.items
+        inner = _fast_type(item)
+        if inner is None:
+            return None
+        return Annotated[list[inner], Meta(max_length=max_len)]  # type: ignore[valid-type]
+    if hasattr(check, "nested"):
+        return _fast_struct(check.nested)
+    return None
+
+
+@functools.cache
+def _fast_struct(cls: type[Message]) -> Any | None:
+    """The msgspec Struct of ``cls``'s wire map (with ``v`` at the top level), or None."""
+    if hasattr(cls, "validate"):
+        return None
+    checks, _ = _schema(cls)  # type: ignore[arg-type]
+    kinds: list[tuple[str, Any]] = [] if cls is SenseEntry else [("v", Literal[SCHEMA_VERSION])]
+    for name, check in checks:
+        kind = _fast_type(check)
+        if kind is None:
+            return None
+        kinds.append((name, kind))
+    return msgspec.defstruct(f"{cls.__name__}Wire", kinds, forbid_unknown_fields=True, frozen=True)
+
+
+@functools.cache
+def _fast_decoder(cls: type[Message]) -> msgspec.msgpack.Decoder[Any] | None:
+    struct = _fast_struct(cls)  # type: ignore[arg-type]
+    return None if struct is None else msgspec.msgpack.Decoder(struct)
+
+
+@functools.cache
+def _layout(cls: type[Message]) -> tuple[tuple[str, ...], Any, tuple[str, ...]]:
+    """How :func:`_from_struct` fills ``cls``: its wire names, a getter of all of them, and the
+    names holding lists (tuples in the message)."""
+    names = _wire_names(cls)  # type: ignore[arg-type]
+    checks = dict(_schema(cls)[0])  # type: ignore[arg-type]
+    lists = tuple(n for n in names if hasattr(checks[n], "items"))
+    return names, operator.attrgetter(*names), lists
+
+
+def _entries(items: list[Any]) -> tuple[Any, ...]:
+    """Sense entries from their validated Structs (their unused header zero)."""
+    names, get, _ = _layout(SenseEntry)
+    new = object.__new__
+    out = []
+    for item in items:
+        msg = new(SenseEntry)
+        d = msg.__dict__
+        d["seq"] = 0
+        d["t"] = 0.0
+        d.update(zip(names, get(item), strict=True))
+        out.append(msg)
+    return tuple(out)
+
+
+def _from_struct(cls: type[M], wire: Any) -> M:
+    """The message of a validated Struct: the frozen dataclass filled in directly (its checks
+    passed already), lists as tuples and nested Structs as their messages."""
+    if cls is SenseEntry:
+        return _entries([wire])[0]
+    names, get, lists = _layout(cls)  # type: ignore[arg-type]
+    msg = object.__new__(cls)
+    values = msg.__dict__
+    values.update(zip(names, get(wire), strict=True))
+    for name in lists:
+        items = values[name]
+        nested = bool(items) and isinstance(items[0], msgspec.Struct)
+        values[name] = _entries(items) if nested else tuple(items)
+    return msg
+
+
 def decode(cls: type[M], payload: bytes | bytearray | memoryview) -> M:
     """Parse and validate a payload as message type ``cls``; raise :class:`MessageError`."""
-    return _build(cls, unpack(cls, payload), cls.family)
+    return decode_wire(cls, payload)[0]
+
+
+def decode_wire(cls: type[M], payload: bytes | bytearray | memoryview) -> tuple[M, Any]:
+    """:func:`decode`, and the validated wire map: a msgspec Struct on the fast path (see
+    above; ``msgspec.json.encode`` writes it as JSON), else the map as unpacked."""
+    decoder = _fast_decoder(cls)  # type: ignore[arg-type]
+    if decoder is not None and len(payload) <= cls.max_bytes:
+        try:
+            wire = decoder.decode(payload)
+        except (msgspec.ValidationError, msgspec.DecodeError):
+            pass  # the Python checks say what is wrong
+        else:
+            return _from_struct(cls, wire), wire
+    data = unpack(cls, payload)
+    return _build(cls, data, cls.family), data
 
 
 def unpack(cls: type[Message], payload: bytes | bytearray | memoryview) -> dict[str, Any]:

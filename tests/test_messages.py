@@ -925,3 +925,90 @@ def test_frames_may_exceed_the_general_size_limit_but_not_their_own() -> None:
         decode(Truth, payload)
     with pytest.raises(MessageError, match="too large"):
         decode(Frame, b"\x00" * (MAX_FRAME_BYTES + 1))
+
+
+# --------------------------------------------------------------------------------------------
+# The fast path (msgspec) and the Python checks agree
+# --------------------------------------------------------------------------------------------
+
+FAST = (Truth, Pose, Sense, SenseEntry, Cmd, Led, Status)
+"""Classes the fast path covers (every check has a msgspec type, no ``validate``)."""
+
+
+def test_the_fast_path_covers_the_robot_families() -> None:
+    from swarm.messages import _fast_decoder
+
+    covered = {c for c in (*MESSAGE_TYPES, SenseEntry) if _fast_decoder(c) is not None}
+    assert covered == set(FAST)
+    assert _fast_decoder(Log) is None  # printable text: Python only
+    assert _fast_decoder(Frame) is None and _fast_decoder(Experience) is None
+
+
+@pytest.mark.parametrize("name", [n for n, m in VALID.items() if isinstance(m, FAST)])
+def test_a_valid_message_takes_the_fast_path_to_the_same_message(name: str) -> None:
+    from swarm.messages import _fast_decoder, _from_struct
+
+    msg = VALID[name]
+    decoder = _fast_decoder(type(msg))
+    assert decoder is not None
+    fast = _from_struct(type(msg), decoder.decode(encode(msg)))
+    assert fast == msg and type(fast) is type(msg)
+    assert {k: type(v) for k, v in vars(fast).items()} == {
+        k: type(v) for k, v in vars(msg).items()
+    }
+
+
+def test_every_rejected_payload_is_rejected_by_both_paths() -> None:
+    """Every hostile payload the fuzzer makes, for every fast family: if the Python checks
+    refuse it, so does msgspec (else the fast path would let it through)."""
+    import msgspec
+
+    from swarm.messages import _build, _fast_decoder, unpack
+
+    rng = np.random.default_rng(3)
+    refused = 0
+    for name, msg in VALID.items():
+        cls = type(msg)
+        decoder = _fast_decoder(cls)
+        if decoder is None:
+            continue
+        base = _wire(msg)
+        for _ in range(300):
+            data = dict(base)
+            target = data
+            if data.get("entries") and rng.random() < 0.5:  # a field of a nested entry
+                target = dict(data["entries"][0])
+                data["entries"] = [target, *data["entries"][1:]]
+            key = list(target)[int(rng.integers(len(target)))]
+            target[key] = [
+                None,
+                True,
+                -1,
+                2**63,
+                1e300,
+                math.nan,
+                -math.inf,
+                "x" * 70,
+                "a b",
+                b"bytes",
+                [],
+                [1.0] * 600,
+                {"k": 1},
+                {"": 1.0},
+                3.5,
+            ][int(rng.integers(15))]
+            if rng.random() < 0.2:
+                target["extra"] = 1
+            payload = _pack(data)
+            try:
+                python_ok = _build(cls, unpack(cls, payload), cls.family) is not None
+            except MessageError:
+                python_ok = False
+            try:
+                decoder.decode(payload)
+                fast_ok = True
+            except (msgspec.ValidationError, msgspec.DecodeError):
+                fast_ok = False
+            assert python_ok or not fast_ok, (name, key, target[key])
+            refused += not python_ok
+    assert refused > 1000  # the cases did test refusals

@@ -3,7 +3,8 @@ file and/or served live over Foxglove's WebSocket protocol (foxglove SDK).
 
 One Zenoh subscription on the fleet's whole key space (``swarm/<fleet>/**``) keeps what arrives
 in Zenoh's own ring channel (no Python callback per message); :meth:`Recorder.pump`, on the
-caller's thread every :data:`PUMP_S`, decodes and writes all of it. Channels, all readable by Foxglove without set-up:
+caller's thread every :data:`PUMP_S`, decodes and writes all of it. Channels, all readable by
+Foxglove without set-up:
 
 - ``/<key>`` per message key, JSON (``message_encoding`` ``json``): the message's fields as sent
   (a sense message's entries as a list of objects); a camera frame's JSON leaves out its pixels;
@@ -49,6 +50,7 @@ import cv2
 import foxglove
 import foxglove.channels
 import foxglove.messages as fm
+import msgspec
 import numpy as np
 import zenoh
 from foxglove.mcap import MCAPWriteOptions
@@ -70,8 +72,7 @@ from swarm.messages import (
     Status,
     Stop,
     Truth,
-    from_wire,
-    unpack,
+    decode_wire,
 )
 
 log = logging.getLogger(__name__)
@@ -185,14 +186,17 @@ def latency_summary(samples: dict[str, list[float]]) -> dict[str, Any] | None:
     }
 
 
-def wire_json(wire: dict[str, Any], family: str) -> str:
-    """The JSON text of a *validated* wire map (as received, :func:`~swarm.messages.unpack`;
-    what :func:`~swarm.messages.to_wire` gives for the message it holds, up to ints where
-    floats are meant), with its ``family``; bytes (a frame's pixels) left out. Validation
-    leaves no non-finite number in it."""
-    out = {k: v for k, v in wire.items() if not isinstance(v, bytes)}
-    out["family"] = family
-    return json.dumps(out, check_circular=False, allow_nan=False)
+def wire_json(wire: Any, family: str) -> bytes:
+    """The JSON of a *validated* wire map (:func:`~swarm.messages.decode_wire`'s: a msgspec
+    Struct or a dict) with its ``family`` first; bytes (a frame's pixels) left out. It is what
+    :func:`~swarm.messages.to_wire` gives for the message, up to ints where floats are meant.
+    Validation leaves no non-finite number in it."""
+    head = b'{"family":' + msgspec.json.encode(family)
+    if isinstance(wire, msgspec.Struct):
+        body = msgspec.json.encode(wire)
+    else:
+        body = msgspec.json.encode({k: v for k, v in wire.items() if not isinstance(v, bytes)})
+    return head + (b"," + body[1:] if len(body) > 2 else b"}")
 
 
 @dataclass
@@ -340,10 +344,8 @@ class Recorder:
         family = family_of(self._root, key)
         if family is None:
             return
-        cls = FAMILIES[family]
         try:
-            wire = unpack(cls, payload)
-            msg = from_wire(cls, wire)
+            msg, wire = decode_wire(FAMILIES[family], payload)
         except MessageError:
             self.stats.dropped += 1
             return
