@@ -28,7 +28,7 @@ def main(
     robot = robot or RobotSpec()
     cfg = record or RecordConfig()
     stop = stop if stop is not None else install_stop_flag()
-    lower_priority(cfg.nice)
+    lower_priority(cfg.priority)
     with Bus(bus_cfg, "recorder", "recorder") as bus:
         status = StatusReporter(bus)
 

@@ -613,7 +613,7 @@ def _record(ns: argparse.Namespace) -> int:
 
     recorded_formation(cfg)  # a bad --formation or --obstacles: one line, before the bus
     parse_obstacles(arena.obstacles)
-    lower_priority(cfg.nice)
+    lower_priority(cfg.priority)
     stop = install_stop_flag()
     with Bus(bus_cfg, ns.command, "cli") as bus:
         if cfg.view:

@@ -201,6 +201,10 @@ def parse_view(view: str) -> tuple[str, int]:
     return host or "127.0.0.1", int(port)
 
 
+RECORD_PRIORITIES = ("idle", "low", "normal")
+"""The recorder's ``--priority`` choices (see :func:`swarm.runtime.record.lower_priority`)."""
+
+
 @dataclass(frozen=True)
 class RecordConfig:
     """The recorder (``swarm record``, ``swarm up --record``): the fleet's messages into MCAP."""
@@ -221,15 +225,17 @@ class RecordConfig:
     )
     followers: int = opt(0, "followers of a built-in --formation")
     spacing: float = opt(0.3, "spacing of a built-in --formation [m]")
-    nice: int = opt(
-        10,
-        "raise the recorder process's nice value by this much, so that on a busy machine "
-        "recording yields the CPU to the robots' processes (it queues meanwhile); 0: no change",
+    priority: str = opt(
+        "idle",
+        "CPU priority of the recorder process: idle (Linux SCHED_IDLE: it runs only on CPU "
+        "that the robots' processes leave free, and queues meanwhile), low (nice +10) or normal",
     )
 
     def __post_init__(self) -> None:
-        if not 0 <= self.nice <= 19:
-            raise ConfigError(f"--nice must be in 0..19, got {self.nice}")
+        if self.priority not in RECORD_PRIORITIES:
+            raise ConfigError(
+                f"--priority must be one of {', '.join(RECORD_PRIORITIES)}, got {self.priority!r}"
+            )
         if self.followers < 0:
             raise ConfigError(f"--followers must be >= 0, got {self.followers}")
         _positive(self.spacing, "--spacing")

@@ -953,9 +953,7 @@ def test_a_valid_message_takes_the_fast_path_to_the_same_message(name: str) -> N
     assert decoder is not None
     fast = _from_struct(type(msg), decoder.decode(encode(msg)))
     assert fast == msg and type(fast) is type(msg)
-    assert {k: type(v) for k, v in vars(fast).items()} == {
-        k: type(v) for k, v in vars(msg).items()
-    }
+    assert {k: type(v) for k, v in vars(fast).items()} == {k: type(v) for k, v in vars(msg).items()}
 
 
 def test_every_rejected_payload_is_rejected_by_both_paths() -> None:

@@ -539,14 +539,23 @@ class Recorder:
             self.server.stop()
 
 
-def lower_priority(nice: int) -> None:
-    """Raise this process's nice value by ``nice`` (0: nothing); a system that refuses is
+LOW_NICE = 10
+"""The nice value ``--priority low`` adds."""
+
+
+def lower_priority(priority: str) -> None:
+    """Lower this process's CPU priority (before its Zenoh session, whose threads inherit it):
+    ``idle`` puts it under Linux's SCHED_IDLE policy (it runs only when no normal process
+    wants the CPU, and a robot's process that wakes takes the CPU from it at once), ``low``
+    adds :data:`LOW_NICE` to its nice value, ``normal`` does nothing. A system that refuses is
     logged, not an error (recording then competes with control at normal priority)."""
-    if nice:
-        try:
-            os.nice(nice)
-        except OSError as exc:
-            log.warning("could not lower the recorder's priority (nice %+d): %s", nice, exc)
+    try:
+        if priority == "idle":
+            os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
+        elif priority == "low":
+            os.nice(LOW_NICE)
+    except (OSError, AttributeError) as exc:  # AttributeError: no SCHED_IDLE (not Linux)
+        log.warning("could not lower the recorder's priority (%s): %s", priority, exc)
 
 
 def recorded_formation(cfg: RecordConfig) -> Formation | None:

@@ -144,7 +144,7 @@ def test_record_options_are_one_line(capsys: pytest.CaptureFixture[str]) -> None
         (["record"], "--connect"),
         (["record", "--connect", "tcp/127.0.0.1:1", "--duration", "-1"], "--duration"),
         (["record", "--connect", "tcp/127.0.0.1:1", "--scene-hz", "0"], "--scene-hz"),
-        (["record", "--connect", "tcp/127.0.0.1:1", "--nice", "20"], "--nice"),
+        (["record", "--connect", "tcp/127.0.0.1:1", "--priority", "high"], "--priority"),
         (["record", "--connect", "tcp/127.0.0.1:1", "--formation", "grid"], "--followers"),
         (["record", "--connect", "tcp/127.0.0.1:1", "--formation", "blob"], "blob"),
         (["record", "--connect", "tcp/127.0.0.1:1", "--obstacles", "1,2"], "--obstacles"),
@@ -178,8 +178,18 @@ def test_a_killed_recorder_keeps_what_it_flushed(router: str, tmp_path: Path) ->
             while not path.exists() and time.monotonic() < deadline:
                 time.sleep(0.1)
             time.sleep(2.0)  # the recorder's session is up
-            # it yields the CPU to the robots' processes: nice 10 above this one
-            assert os.getpriority(os.PRIO_PROCESS, proc.pid) == min(19, os.nice(0) + 10)
+            # it yields the CPU to the robots' processes: SCHED_IDLE, and so do the threads of
+            # its Zenoh session (started after it), which receive every message
+            policies = {
+                open(f"/proc/{proc.pid}/task/{task}/comm").read().strip(): os.sched_getscheduler(
+                    int(task)
+                )
+                for task in os.listdir(f"/proc/{proc.pid}/task")
+            }
+            zenoh_threads = [n for n in policies if n.startswith(("rx-", "tx-", "net-"))]
+            assert zenoh_threads, policies
+            assert os.sched_getscheduler(proc.pid) == os.SCHED_IDLE
+            assert all(policies[n] == os.SCHED_IDLE for n in zenoh_threads), policies
             for k in range(300):  # 3 s at 100 Hz
                 p.send(robot="f1", x=0.5, y=1.0, vx=0.0, vy=0.0, sim_time=k / 100)
                 time.sleep(0.01)
