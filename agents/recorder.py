@@ -12,6 +12,7 @@ from swarm.robot import RobotSpec
 from swarm.runtime.record import RecordStats, lower_priority, run_recorder
 from swarm.runtime.shutdown import install_stop_flag
 from swarm.runtime.status import StatusReporter
+from swarm.tracking.calibration import load_option
 
 
 def main(
@@ -28,6 +29,7 @@ def main(
     robot = robot or RobotSpec()
     cfg = record or RecordConfig()
     stop = stop if stop is not None else install_stop_flag()
+    pixels = load_option(cfg.calibration, "--calibration")
     lower_priority(cfg.priority)
     with Bus(bus_cfg, "recorder", "recorder") as bus:
         status = StatusReporter(bus)
@@ -42,6 +44,7 @@ def main(
             stop,
             robot_radius=robot.radius,
             arena=arena,
+            pixels=pixels,
             on_pump=report,
         )
         status.final(st.counters())

@@ -34,7 +34,7 @@ from swarm.robot import RobotSpec
 from swarm.runtime.loop import RateLoop
 from swarm.runtime.shutdown import install_stop_flag
 from swarm.runtime.status import StatusReporter
-from swarm.tracking.calibration import Calibration, CalibrationError
+from swarm.tracking.calibration import load_option
 from swarm.tracking.debug import DebugRecorder
 from swarm.tracking.identify import LedState
 from swarm.tracking.pipeline import CameraSettings, CameraTracker, detection_cap
@@ -140,10 +140,9 @@ def _run_camera(
         settings = detection_cap(settings, len(cfg.robots))
     except ValueError as exc:
         raise ConfigError(str(exc)) from None
-    try:
-        calibration = Calibration.load(cfg.calibration)
-    except CalibrationError as exc:
-        raise ConfigError(f"--calibration: {exc}") from None
+    calibration = load_option(cfg.calibration, "--calibration")
+    if calibration is None:
+        raise ConfigError("--calibration must name the camera's calibration file in camera mode")
     recorder = DebugRecorder(cfg.debug_dir, cfg.debug_every, cfg.debug_video)
     with Bus(bus_cfg, "tracker", "tracker") as bus:
         source: FrameSource

@@ -610,9 +610,11 @@ def _record(ns: argparse.Namespace) -> int:
     from swarm.bus import Bus
     from swarm.runtime.record import lower_priority, recorded_formation, run_recorder
     from swarm.runtime.shutdown import install_stop_flag
+    from swarm.tracking.calibration import load_option
 
-    recorded_formation(cfg)  # a bad --formation or --obstacles: one line, before the bus
+    recorded_formation(cfg)  # a bad --formation, --obstacles or --calibration: one line
     parse_obstacles(arena.obstacles)
+    pixels = load_option(cfg.calibration, "--calibration")
     lower_priority(cfg.priority)
     stop = install_stop_flag()
     with Bus(bus_cfg, ns.command, "cli") as bus:
@@ -620,7 +622,7 @@ def _record(ns: argparse.Namespace) -> int:
             print(
                 f"swarm {ns.command}: serving the fleet to Foxglove at ws://{cfg.view}", flush=True
             )
-        st = run_recorder(bus, cfg, stop, arena=arena)
+        st = run_recorder(bus, cfg, stop, arena=arena, pixels=pixels)
     print(
         f"swarm {ns.command}: {st.written} messages, {st.images} images, {st.scenes} scene "
         f"updates, {st.dropped} malformed dropped, {st.missed} missed (gaps in sequence numbers)"

@@ -225,6 +225,11 @@ class RecordConfig:
     )
     followers: int = opt(0, "followers of a built-in --formation")
     spacing: float = opt(0.3, "spacing of a built-in --formation [m]")
+    calibration: str = opt(
+        "",
+        "the camera's calibration file (the tracker's --tracker-calibration), to draw each "
+        "tracked robot and its id on the camera images; empty: none",
+    )
     priority: str = opt(
         "idle",
         "CPU priority of the recorder process: idle (Linux SCHED_IDLE: it runs only on CPU "

@@ -289,6 +289,7 @@ def plan(
         return ProcessPlan(name, tuple(role_argv(role, bus, sections)))
 
     procs = [proc("router/router", "router", router)]
+    cal = str(Path(tracker.calibration).resolve()) if tracker.camera and tracker.calibration else ""
     if cfg.record or cfg.view:
         # Right after the router, so that the recording starts before the robots do; an
         # absolute path, since the process may start elsewhere.
@@ -303,6 +304,7 @@ def plan(
             formation=spec,
             followers=cfg.followers,
             spacing=cfg.spacing,
+            calibration=cal,
         )
         procs.append(proc("recorder/recorder", "recorder", client, **world, record=rec))
     if cfg.robots == "emulated":

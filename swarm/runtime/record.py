@@ -9,7 +9,10 @@ Foxglove without set-up:
 - ``/<key>`` per message key, JSON (``message_encoding`` ``json``): the message's fields as sent
   (a sense message's entries as a list of objects); a camera frame's JSON leaves out its pixels;
 - ``/<key>/image`` per camera, ``foxglove.CompressedImage`` (JPEG; a raw or PNG frame is
-  re-encoded);
+  re-encoded), and with the camera's calibration ``/<key>/annotations``,
+  ``foxglove.ImageAnnotations`` of the same stamp: a circle of the robot's size and its id at
+  each robot's newest tracked pose (``pose/<robot>``, at most ``POSE_AGE_S`` older than the
+  frame), projected into the image;
 - ``/scene``, ``foxglove.SceneUpdate`` at ``scene_hz``: the arena's floor, its obstacles as
   cylinders, and every robot as a sphere at its newest ground truth (or, with no truth on the
   bus, its newest pose), with a small sphere on top in the colour of its newest LED command
@@ -44,7 +47,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import cv2
 import foxglove
@@ -107,6 +110,22 @@ TARGET_COLOR = (0.2, 0.8, 0.3)
 LINK_COLOR = (0.4, 0.4, 0.4)
 OBSTACLE_COLOR = (0.45, 0.45, 0.45)
 """Colours of the targets, the formation links and the obstacles in the scene."""
+
+POSE_AGE_S = 0.5
+"""Poses older than this before a frame are not drawn on it [s]."""
+
+ANNOTATION_COLOR = (1.0, 0.85, 0.1)
+"""Colour of the tracked robots' circles and ids on the camera image."""
+
+
+class PixelMap(Protocol):
+    """A camera's map from the world to its image (:class:`swarm.tracking.calibration.
+    Calibration` is one)."""
+
+    def world_to_pixel(self, xy: Any) -> Any:
+        """Image pixels (..., 2) of world positions ``xy`` (..., 2) [m]."""
+        ...
+
 
 LATENCY_WINDOW_S = 1.0
 """Period of the ``/latency`` channel: the statuses' samples of this long in one message [s]."""
@@ -243,13 +262,15 @@ class Recorder:
         leader: str = "leader",
         formation: Formation | None = None,
         obstacles: tuple[tuple[float, float, float], ...] = (),
+        pixels: PixelMap | None = None,
     ) -> None:
         """``path``: the MCAP file (None: no file); ``view``: ``[HOST:]PORT`` of a live
         Foxglove WebSocket server ("": none); ``scene_hz``: scene updates per second;
         ``robot_radius`` [m] and ``arena`` (width, height) [m] as drawn; ``leader``: the robot
         drawn in the leader's colour (the formation's leader when one is given);
         ``formation``: the followers' targets, links and errors (None: not drawn nor measured);
-        ``obstacles``: (x, y, r) [m, world frame] drawn as cylinders."""
+        ``obstacles``: (x, y, r) [m, world frame] drawn as cylinders; ``pixels``: the
+        camera's calibration, to draw the tracked poses on its images (None: not drawn)."""
         if path is None and not view:
             raise ValueError("a recorder needs a file, a view or both")
         if not (math.isfinite(scene_hz) and scene_hz > 0):
@@ -264,6 +285,8 @@ class Recorder:
         self._leader = formation.leader if formation is not None else leader
         self._formation = formation
         self._obstacles = obstacles
+        self._pixels = pixels
+        self._annotations: dict[str, foxglove.channels.ImageAnnotationsChannel] = {}
         self._seq: dict[str, int] = {}  # key -> newest sequence number seen
         self._context = foxglove.Context()
         self._writer: foxglove.MCAPWriter | None = None
@@ -420,6 +443,53 @@ class Recorder:
             log_time=stamp,
         )
         self.stats.images += 1
+        if self._pixels is not None:
+            self._write_annotations(key, ts, stamp)
+
+    def _write_annotations(self, key: str, ts: fm.Timestamp, stamp: int) -> None:
+        """The tracked robots on the image of ``key`` logged at ``stamp`` [ns]."""
+        assert self._pixels is not None
+        recent = [
+            (robot, x, y)
+            for robot, (x, y, t) in sorted(self._poses.items())
+            if stamp - t <= POSE_AGE_S * 1e9
+        ]
+        circles, texts = [], []
+        if recent:
+            xy = np.array([(x, y) for _, x, y in recent], dtype=np.float64)
+            edge = xy + np.array([self._radius, 0.0])
+            centre = np.asarray(self._pixels.world_to_pixel(xy), dtype=np.float64)
+            rim = np.asarray(self._pixels.world_to_pixel(edge), dtype=np.float64)
+            diameters = 2.0 * np.hypot(*(rim - centre).T)
+            colour = _color(ANNOTATION_COLOR, a=1.0)
+            for (robot, _, _), (u, v), d in zip(recent, centre, diameters, strict=True):
+                if not (np.isfinite(u) and np.isfinite(v) and np.isfinite(d)):
+                    continue
+                circles.append(
+                    fm.CircleAnnotation(
+                        timestamp=ts,
+                        position=fm.Point2(x=float(u), y=float(v)),
+                        diameter=float(d),
+                        thickness=2.0,
+                        outline_color=colour,
+                    )
+                )
+                texts.append(
+                    fm.TextAnnotation(
+                        timestamp=ts,
+                        position=fm.Point2(x=float(u + d / 2), y=float(v - d / 2)),
+                        text=robot,
+                        font_size=12.0,
+                        text_color=colour,
+                    )
+                )
+        channel = self._annotations.get(key)
+        if channel is None:
+            channel = foxglove.channels.ImageAnnotationsChannel(
+                f"/{key}/annotations", context=self._context
+            )
+            self._annotations[key] = channel
+        channel.log(fm.ImageAnnotations(timestamp=ts, circles=circles, texts=texts), log_time=stamp)
 
     def _write_scene(self) -> None:
         robots = self._truth or self._poses
@@ -578,12 +648,14 @@ def run_recorder(
     *,
     robot_radius: float = 0.0365,
     arena: ArenaConfig | None = None,
+    pixels: PixelMap | None = None,
     on_pump: Callable[[RecordStats], None] | None = None,
 ) -> RecordStats:
     """Record the fleet of ``bus`` into ``cfg.out`` and/or serve it on ``cfg.view`` until
     ``stop`` is set or ``cfg.duration`` has passed; the file is finished on return.
-    ``arena``: its size and obstacles as drawn; ``on_pump`` is called after each pump (a
-    process's status)."""
+    ``arena``: its size and obstacles as drawn; ``pixels``: the camera's calibration (the
+    caller loads ``cfg.calibration``); ``on_pump`` is called after each pump (a process's
+    status)."""
     arena = arena or ArenaConfig()
     obstacles = tuple(parse_obstacles(arena.obstacles)) if arena.obstacles else ()
     end = time.monotonic() + cfg.duration if cfg.duration else math.inf
@@ -597,6 +669,7 @@ def run_recorder(
         leader=cfg.leader,
         formation=recorded_formation(cfg),
         obstacles=obstacles,
+        pixels=pixels,
     ) as rec:
         while not stop.is_set() and time.monotonic() < end:
             rec.pump()

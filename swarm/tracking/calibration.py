@@ -25,6 +25,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from swarm.camera.model import CameraModel
+from swarm.config import ConfigError
 
 FORMAT_VERSION = 1
 """Version of the JSON calibration file."""
@@ -238,6 +239,17 @@ class Calibration:
         except json.JSONDecodeError as exc:
             raise CalibrationError(f"{p}: not valid JSON: {exc}") from None
         return cls.from_dict(data, str(p))
+
+
+def load_option(path: str, option: str) -> Calibration | None:
+    """The calibration a command-line ``option`` names, None for ""; a defect is a ValueError
+    (a ConfigError to the command line) naming the option and the file."""
+    if not path:
+        return None
+    try:
+        return Calibration.load(path)
+    except CalibrationError as exc:
+        raise ConfigError(f"{option}: {exc}") from None
 
 
 # --------------------------------------------------------------------------------------------

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import struct
 import time
 from pathlib import Path
 from typing import Any
@@ -17,7 +18,7 @@ from swarm.camera.frames import frame_fields
 from swarm.cli import main
 from swarm.config import BusConfig
 from swarm.formations import Formation
-from swarm.messages import Frame, Led, Log, Sense, Status, Truth, entry
+from swarm.messages import Frame, Led, Log, Pose, Sense, Status, Truth, entry
 from swarm.runtime.record import LED_OFF_COLOR, Recorder, family_of, led_colour
 
 
@@ -30,6 +31,13 @@ def _read(path: Path) -> tuple[dict[str, str], dict[str, list[bytes]]]:
             schemas[channel.topic] = schema.name if schema is not None else ""
             data.setdefault(channel.topic, []).append(message.data)
     return schemas, data
+
+
+class _Pixels:
+    """A camera 100 px per metre, its origin at the world's."""
+
+    def world_to_pixel(self, xy: Any) -> Any:
+        return np.asarray(xy) * 100.0
 
 
 def test_family_of_keys() -> None:
@@ -50,14 +58,22 @@ def test_a_fleet_is_recorded_as_foxglove_channels(client_cfg: BusConfig, tmp_pat
     image[20:28, 30:38] = 255
     with Bus(client_cfg, "test", "pub") as pub, Bus(client_cfg, "record", "test") as bus:
         form = Formation(offsets=((-0.3, 0.0),), follow=("leader",))
-        rec = Recorder(bus, path, scene_hz=50.0, formation=form, obstacles=((1.5, 1.5, 0.2),))
+        rec = Recorder(
+            bus,
+            path,
+            scene_hz=50.0,
+            formation=form,
+            obstacles=((1.5, 1.5, 0.2),),
+            pixels=_Pixels(),
+        )
+        pose = pub.publisher(pub.keys.pose("f1"), Pose)
         truth = {r: pub.publisher(pub.keys.truth(r), Truth) for r in ("leader", "f1")}
         log = pub.publisher(pub.keys.log("follower", "f1"), Log)
         sense = pub.publisher(pub.keys.sense("f1"), Sense)
         status = pub.publisher(pub.keys.status("follower", "f1"), Status)
         frames = pub.publisher(pub.keys.camera("cam0"), Frame)
         led = pub.publisher(pub.keys.led("f1"), Led)
-        publishers = [*truth.values(), log, sense, status, frames, led]
+        publishers = [*truth.values(), log, sense, status, frames, led, pose]
         deadline = time.monotonic() + 10.0
         while not all(p._pub.matching_status.matching for p in publishers):
             assert time.monotonic() < deadline, "the recorder's subscription never matched"
@@ -85,17 +101,21 @@ def test_a_fleet_is_recorded_as_foxglove_channels(client_cfg: BusConfig, tmp_pat
             text="sense stale",
             stamp=time.time(),
         )
+        pose.send(robot="f1", x=0.5, y=0.25, vx=0.0, vy=0.0, stamp=time.time())
+        deadline = time.monotonic() + 10.0
+        while "f1" not in rec._poses and time.monotonic() < deadline:
+            rec.pump(0.05)  # the pose before the frame it is drawn on
         frames.send(cam="cam0", index=0, stamp=time.time(), **frame_fields(image, "raw"))
         led.send(robot="f1", r=255, g=0, b=0, brightness=1.0)
         pub.session.put(pub.keys.truth("f1"), b"\xc1 not a message")
         deadline = time.monotonic() + 10.0
-        while rec.stats.written + rec.stats.dropped < 21 and time.monotonic() < deadline:
+        while rec.stats.written + rec.stats.dropped < 22 and time.monotonic() < deadline:
             rec.pump(0.05)
         time.sleep(0.05)
         rec.pump(0.0)  # the scene, due at 50 Hz
         rec.close()  # the latency window, written on close
     st = rec.stats
-    assert (st.written, st.images, st.dropped, st.missed) == (20, 1, 1, 2)
+    assert (st.written, st.images, st.dropped, st.missed) == (21, 1, 1, 2)
     assert st.by_family == {
         "truth": 11,
         "sense": 5,
@@ -103,6 +123,7 @@ def test_a_fleet_is_recorded_as_foxglove_channels(client_cfg: BusConfig, tmp_pat
         "camera": 1,
         "led": 1,
         "log": 1,
+        "pose": 1,
     }
     assert st.scenes >= 1
     schemas, data = _read(path)
@@ -125,6 +146,11 @@ def test_a_fleet_is_recorded_as_foxglove_channels(client_cfg: BusConfig, tmp_pat
     assert set(latency["robots"]) == {"f1"}
     assert schemas["/log"] == "foxglove.Log"
     assert b"sense stale" in data["/log"][0] and b"follower/f1" in data["/log"][0]  # protobuf
+    # the tracked pose on the image: a circle at (50, 25) px (protobuf doubles), and its id
+    assert schemas[f"{root}/camera/cam0/annotations"] == "foxglove.ImageAnnotations"
+    (marks,) = data[f"{root}/camera/cam0/annotations"]
+    assert b"f1" in marks
+    assert struct.pack("<d", 50.0) in marks and struct.pack("<d", 25.0) in marks
     scene = data["/scene"][-1]
     for marker in (b"formation", b"obstacles", b"arena", b"leader", b"f1"):
         assert marker in scene  # the entities' ids, in the protobuf SceneUpdate
@@ -181,8 +207,8 @@ def test_a_killed_recorder_keeps_what_it_flushed(router: str, tmp_path: Path) ->
             # it yields the CPU to the robots' processes: SCHED_IDLE, and so do the threads of
             # its Zenoh session (started after it), which receive every message
             policies = {
-                open(f"/proc/{proc.pid}/task/{task}/comm").read().strip(): os.sched_getscheduler(
-                    int(task)
+                Path(f"/proc/{proc.pid}/task/{task}/comm").read_text().strip(): (
+                    os.sched_getscheduler(int(task))
                 )
                 for task in os.listdir(f"/proc/{proc.pid}/task")
             }
