@@ -19,6 +19,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from swarm.geometry import N_ACTIONS
+from swarm.learn import kernels
 from swarm.learn.config import PAPER_PRESET
 from swarm.learn.env import FormationEnv
 from swarm.learn.replay import NStepAccumulator
@@ -121,8 +122,14 @@ class Actor:
         """:meth:`act` with the Q-values ``q`` of ``obs`` given (None: no parameters yet)."""
         n = len(obs)
         if self.env.cfg.shield:
+            u_random = self.rng.random((n, 8))
+            if q is not None and kernels.choose is not None:  # the same choice, one pass
+                u_explore = self.rng.random(n)
+                out = np.empty(n, dtype=np.int64)
+                kernels.choose(obs, q, u_random, u_explore, self.epsilon(), out)
+                return out
             mask = mask_of_obs(obs)
-            random = np.argmax(np.where(mask, self.rng.random((n, 8)), -1.0), axis=-1)
+            random = np.argmax(np.where(mask, u_random, -1.0), axis=-1)
         else:
             random = self.rng.integers(0, 8, n)
         if q is None:

@@ -28,6 +28,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from swarm.learn import kernels
+
 F32 = NDArray[np.float32]
 F64 = NDArray[np.float64]
 I64 = NDArray[np.int64]
@@ -406,6 +408,8 @@ class NStepAccumulator:
         self._age = np.zeros((n_envs, n), dtype=np.int64)
         self._valid = np.zeros((n_envs, n), dtype=bool)
         self._powers = gamma ** np.arange(n + 1, dtype=np.float64)
+        self._env_out: NDArray[np.int64] | None = None  # the compiled push's output rows
+        self._col_out: NDArray[np.int64] | None = None
 
     @property
     def pending(self) -> int:
@@ -446,15 +450,36 @@ class NStepAccumulator:
         slot = self._t % self.n
         self._t += 1
         self._obs[:, slot] = o
-        self._action[:, slot] = a
-        self._ret[:, slot] = 0.0
-        self._age[:, slot] = 0
-        self._valid[:, slot] = True
-        valid = self._valid
-        self._ret += np.where(valid, self._powers[self._age] * r[:, None], 0.0)
-        self._age += valid
-        emit = valid & (done[:, None] | (self._age >= self.n))
-        env, col = np.nonzero(emit)
+        if kernels.nstep is not None:  # the same bookkeeping in one compiled pass
+            if self._env_out is None:
+                self._env_out = np.empty(self.n_envs * self.n, dtype=np.int64)
+                self._col_out = np.empty(self.n_envs * self.n, dtype=np.int64)
+            assert self._col_out is not None
+            m = kernels.nstep(
+                slot,
+                a,
+                r,
+                done,
+                self._action,
+                self._ret,
+                self._age,
+                self._valid,
+                self._powers,
+                self._env_out,
+                self._col_out,
+            )
+            env, col = self._env_out[:m].copy(), self._col_out[:m].copy()
+            emitted = None
+        else:
+            self._action[:, slot] = a
+            self._ret[:, slot] = 0.0
+            self._age[:, slot] = 0
+            self._valid[:, slot] = True
+            valid = self._valid
+            self._ret += np.where(valid, self._powers[self._age] * r[:, None], 0.0)
+            self._age += valid
+            emitted = valid & (done[:, None] | (self._age >= self.n))
+            env, col = np.nonzero(emitted)
         k = self._age[env, col]
         discount = np.where(term[env], 0.0, self._powers[k])
         out: Arrays = {
@@ -464,5 +489,6 @@ class NStepAccumulator:
             "next_obs": no[env],
             "discount": discount.astype(np.float32),
         }
-        self._valid[emit] = False
+        if emitted is not None:
+            self._valid[emitted] = False
         return out

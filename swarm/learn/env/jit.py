@@ -363,8 +363,13 @@ def _observe_kernel(
             obs[i, col + a] = 1.0 if mask[i, a] else 0.0
 
 
-def _compile(fn: Any) -> Any:
+def compile_kernel(fn: Any) -> Any:
+    """``fn`` compiled by numba (cached on disk), or None without numba or with ``SWARM_JIT=0``
+    (the caller then runs its numpy code)."""
     return _numba.njit(cache=True, nogil=True)(fn) if _numba is not None else None
+
+
+_compile = compile_kernel
 
 
 _kernel = _compile(_clearance_kernel)

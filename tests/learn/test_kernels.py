@@ -1,0 +1,60 @@
+"""The actor's compiled kernels give what the numpy code gives, step for step."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from swarm.learn import kernels
+from swarm.learn.replay import NStepAccumulator
+from swarm.policy.shield import mask_of_obs, masked_argmax
+
+pytestmark = pytest.mark.skipif(kernels.choose is None, reason="numba not installed")
+
+
+def test_the_compiled_choice_is_the_numpy_one() -> None:
+    rng = np.random.default_rng(5)
+    n, d = 2000, 30
+    obs = rng.normal(size=(n, d)).astype(np.float32)
+    obs[:, -8:] = rng.random((n, 8)) < 0.6
+    obs[0, -8:] = 0.0  # nothing allowed: both give action 0, as numpy's argmax of a flat row
+    q = rng.normal(size=(n, 8)).astype(np.float32)
+    q[1, :] = 0.25  # ties: the lowest allowed index
+    u_random, u_explore = rng.random((n, 8)), rng.random(n)
+    epsilon = np.full(n, 0.3)
+    mask = mask_of_obs(obs)
+    random = np.argmax(np.where(mask, u_random, -1.0), axis=-1)
+    greedy = masked_argmax(q, mask)
+    want = np.where(u_explore < epsilon, random, greedy)
+    got = np.empty(n, dtype=np.int64)
+    assert kernels.choose is not None
+    kernels.choose(obs, q, u_random, u_explore, epsilon, got)
+    np.testing.assert_array_equal(got, want)
+    assert (got != greedy).any() and (got != random).any()  # both kinds were chosen
+
+
+@pytest.mark.parametrize("n", [1, 3, 5])
+def test_the_compiled_n_step_push_is_the_numpy_one(n: int, monkeypatch: pytest.MonkeyPatch) -> None:
+    n_envs, d, gamma = 64, 6, 0.97
+    compiled = NStepAccumulator(n_envs, n, gamma)
+    reference = NStepAccumulator(n_envs, n, gamma)
+    rng = np.random.default_rng(n)
+    emitted = 0
+    for _ in range(80):
+        obs = rng.normal(size=(n_envs, d)).astype(np.float32)
+        next_obs = rng.normal(size=(n_envs, d)).astype(np.float32)
+        action = rng.integers(0, 8, n_envs)
+        reward = rng.normal(size=n_envs)
+        terminated = rng.random(n_envs) < 0.05
+        truncated = ~terminated & (rng.random(n_envs) < 0.03)
+        got = compiled.push(obs, action, reward, next_obs, terminated, truncated)
+        with monkeypatch.context() as m:
+            m.setattr(kernels, "nstep", None)
+            want = reference.push(obs, action, reward, next_obs, terminated, truncated)
+        assert got.keys() == want.keys()
+        for key in want:
+            np.testing.assert_array_equal(got[key], want[key], err_msg=key)
+            assert got[key].dtype == want[key].dtype
+        emitted += len(want["obs"])
+        assert compiled.pending == reference.pending
+    assert emitted > 80 * n_envs // 2
