@@ -26,6 +26,13 @@ def _pyplot() -> Any:
     return plt
 
 
+def _save(fig: Any, path: Path) -> None:
+    """Lay ``fig`` out and write it to ``path`` as a PNG (its folder made if need be)."""
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+
+
 def plot_run(
     rec: Recording,
     formation: Formation,
@@ -91,8 +98,7 @@ def plot_run(
             ax_err.legend(fontsize=7)
         if title:
             fig.suptitle(title)
-        fig.tight_layout()
-        fig.savefig(path, dpi=110)
+        _save(fig, path)
     finally:
         plt.close(fig)
 
@@ -133,9 +139,7 @@ def plot_scale(summary: dict[str, Any], path: Path) -> None:
         ax_cpu.grid(True, alpha=0.3)
         ax_cpu.legend()
         fig.suptitle(f"swarm bench scale, {summary['duration_s']:g} s per run")
-        fig.tight_layout()
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fig.savefig(path, dpi=110)
+        _save(fig, path)
     finally:
         plt.close(fig)
 
@@ -199,9 +203,7 @@ def plot_training(
         ax_val.legend()
         ax_rate.legend()
         fig.suptitle(title or f"training: {len(rows)} validations")
-        fig.tight_layout()
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fig.savefig(path, dpi=110)
+        _save(fig, path)
     finally:
         plt.close(fig)
 
@@ -256,9 +258,7 @@ def plot_faults(
         ax_stop.set_xlabel("from the fault [s]: noticed (diamond), each robot stopped (dots)")
         ax_back.set_xlabel("from the fault's end [s]: each robot moving again")
         fig.suptitle(title or f"swarm chaos: {sum(bool(r.get('ok')) for r in rows)}/{n} ok")
-        fig.tight_layout()
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fig.savefig(path, dpi=110)
+        _save(fig, path)
     finally:
         plt.close(fig)
 
