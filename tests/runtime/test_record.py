@@ -67,9 +67,13 @@ def test_a_fleet_is_recorded_as_foxglove_channels(client_cfg: BusConfig, tmp_pat
             pixels=_Pixels(),
         )
         pose = pub.publisher(pub.keys.pose("f1"), Pose)
-        truth = {r: pub.publisher(pub.keys.truth(r), Truth) for r in ("leader", "f1")}
+        # Batched (not express) and paced below: on a loaded machine Zenoh drops some of a
+        # burst of express messages (congestion control), and this test counts every one.
+        truth = {
+            r: pub.publisher(pub.keys.truth(r), Truth, express=False) for r in ("leader", "f1")
+        }
         log = pub.publisher(pub.keys.log("follower", "f1"), Log)
-        sense = pub.publisher(pub.keys.sense("f1"), Sense)
+        sense = pub.publisher(pub.keys.sense("f1"), Sense, express=False)
         status = pub.publisher(pub.keys.status("follower", "f1"), Status)
         frames = pub.publisher(pub.keys.camera("cam0"), Frame)
         led = pub.publisher(pub.keys.led("f1"), Led)
@@ -83,6 +87,7 @@ def test_a_fleet_is_recorded_as_foxglove_channels(client_cfg: BusConfig, tmp_pat
                 x = 0.5 + 0.1 * k - (0.3 if r == "f1" else 0.0)
                 p.send(robot=r, x=x, y=1.0, vx=0.1, vy=0.0, sim_time=k / 30)
             sense.send(robot="f1", stamp=time.time(), entries=(entry("leader", 0.5, 0.3),))
+            time.sleep(0.01)
         truth["leader"]._seq += 2  # two of the leader's truth messages lost on the way
         truth["leader"].send(robot="leader", x=0.9, y=1.0, vx=0.1, vy=0.0, sim_time=0.2)
         status.send(
