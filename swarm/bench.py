@@ -101,6 +101,20 @@ class ScaleBenchConfig(_UpRunsConfig):
     spacing: float = opt(
         0.15, "formation spacing [m] (a 100-follower grid at 0.15 m fits the arena)"
     )
+    hosts: str = opt(
+        "",
+        "a hosts plan (swarm hosts; run: up): each run's processes on the plan's hosts, the "
+        "followers split as it places them (its options other than the bench's are kept); "
+        "empty: every process on this machine",
+    )
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.hosts:
+            from swarm.launch.hosts import load_plan
+
+            if load_plan(self.hosts).run != "up":
+                raise ConfigError(f"--hosts {self.hosts}: run must be up for swarm bench scale")
 
 
 @dataclass(frozen=True)
@@ -129,8 +143,23 @@ class ActorBenchConfig:
         _seconds(self.seconds, "--seconds")
 
 
-def _one(cfg: UpConfig, stop: threading.Event) -> dict[str, Any]:
-    result = run_up(cfg, stop)
+BENCH_OPTIONS = (
+    *("followers", "trajectory", "camera", "policy", "duration", "seed", "spacing"),
+    *("formation", "leader", "out", "quiet"),
+)
+"""The swarm up options a bench sets; on --hosts the plan's other options stand."""
+
+
+def _one(cfg: UpConfig, stop: threading.Event, hosts: str = "") -> dict[str, Any]:
+    wrap = None
+    if hosts:  # the same run, each process started on its host of the plan
+        from swarm.launch.hosts import load_plan, placed_run
+
+        plan = load_plan(hosts)
+        options = {name: getattr(cfg, name) for name in BENCH_OPTIONS}
+        plan = dataclasses.replace(plan, options=dataclasses.replace(plan.options, **options))
+        cfg, wrap, _ = placed_run(plan, cfg.out)
+    result = run_up(cfg, stop, wrap=wrap)
     m = result.metrics
     ticks = m.get("ticks") or 0
     missed = m.get("missed_ticks") or 0
@@ -153,6 +182,7 @@ def _one(cfg: UpConfig, stop: threading.Event) -> dict[str, Any]:
         "dropped_messages": m.get("dropped_messages"),
         "cpu_cores_by_role": _by_role(m.get("cpu_cores") or {}),
         "report": str(result.out),
+        "hosts": hosts or None,
     }
 
 
@@ -212,7 +242,7 @@ def _run_up_bench(cfg: _UpRunsConfig, stop: threading.Event | None) -> dict[str,
                     f"swarm bench {cfg.kind}: {traj}, {n} followers, {camera} ...",
                     file=sys.stderr,
                 )
-                rows.append(_one(up, stop))
+                rows.append(_one(up, stop, getattr(cfg, "hosts", "")))
     summary: dict[str, Any] = {"bench": cfg.kind, "duration_s": cfg.duration, "runs": rows}
     if cfg.kind == "scale":
         held = [

@@ -387,3 +387,32 @@ def test_a_host_cut_off_stops_its_robot_and_rejoins(tmp_path: Path, net4: Any) -
         text=True,
     ).stdout
     assert "UP" in links  # restored
+
+
+def test_the_scale_bench_runs_over_hosts(tmp_path: Path, net4: Any) -> None:
+    """swarm bench scale --hosts: each count's processes on the plan's hosts, the followers
+    split over two of them, the plan's own options kept."""
+    options = {"followers": 3, "seed": 1, "tracker": {"sense_range": 2.5}}
+    plan = _four_host_formation(net4, options)
+    path = tmp_path / "plan.yaml"
+    path.write_text(yaml.safe_dump(plan))
+    out = tmp_path / "bench"
+    cmd = [sys.executable, "-m", "swarm", "bench", "scale", "--hosts", str(path)]
+    cmd += ["--followers", "2,4", "--duration", "6", "--out", str(out)]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    # 1: no count "held" (6 s is too short for every follower to reach): the runs are the point
+    assert proc.returncode in (0, 1), proc.stderr[-3000:]
+    summary = json.loads((out / "scale.json").read_text())
+    assert [r["followers"] for r in summary["runs"]] == [2, 4]
+    for row in summary["runs"]:
+        assert row["hosts"] == str(path)
+        assert row["ticks"] > 0 and row["latency_ms"]["samples"] > 0, row
+        placed = json.loads((Path(row["report"]) / "hosts.json").read_text())
+        where = {name: p["argv"][3] for name, p in placed.items()}
+        n = row["followers"]
+        followers = [where[f"follower/f{i}"] for i in range(1, n + 1)]
+        assert followers == [net4.ns(3)] * (n // 2) + [net4.ns(4)] * (n - n // 2)
+        assert where["router/router"] == net4.ns(1) and where["tracker/tracker"] == net4.ns(2)
+        config = json.loads((Path(row["report"]) / "metrics.json").read_text())["config"]
+        assert config["followers"] == n and config["formation"] == "grid"
+        assert config["tracker"]["sense_range"] == 2.5  # the plan's option stands
