@@ -665,14 +665,18 @@ def _build(cls: type[M], data: dict[Any, Any], where: str) -> M:
     return msg
 
 
-def from_wire(cls: type[M], data: dict[str, Any]) -> M:
-    """Validate a wire map (what :func:`encode` packs: the fields and ``v``) as message type
-    ``cls``; raise :class:`MessageError` as :func:`decode` does."""
+def _check_version(cls: type[Message], data: dict[Any, Any]) -> None:
     version = data.get("v")
-    if type(version) is not int or version != SCHEMA_VERSION:
+    if type(version) is not int or version != SCHEMA_VERSION:  # True == 1 == 1.0 in Python
         raise MessageError(
             f"{cls.family}: schema version {_show(version)}, expected {SCHEMA_VERSION}"
         )
+
+
+def from_wire(cls: type[M], data: dict[str, Any]) -> M:
+    """Validate a wire map (what :func:`encode` packs: the fields and ``v``) as message type
+    ``cls``; raise :class:`MessageError` as :func:`decode` does."""
+    _check_version(cls, data)
     return _build(cls, data, cls.family)
 
 
@@ -790,8 +794,8 @@ def decode_wire(cls: type[M], payload: bytes | bytearray | memoryview) -> tuple[
 
 def unpack(cls: type[Message], payload: bytes | bytearray | memoryview) -> dict[str, Any]:
     """The wire map of a payload for message type ``cls``: its size, msgpack, map and schema
-    version checked, its fields not (:func:`from_wire` validates them; :func:`decode` is the
-    two in one). For a reader that wants the map as well as the message (the recorder)."""
+    version checked, its fields not (:func:`_build` validates them): the Python path of
+    :func:`decode_wire`."""
     if len(payload) > cls.max_bytes:
         raise MessageError(f"{cls.family}: payload of {len(payload)} bytes is too large")
     try:
@@ -800,11 +804,7 @@ def unpack(cls: type[Message], payload: bytes | bytearray | memoryview) -> dict[
         raise MessageError(f"{cls.family}: not msgpack: {type(exc).__name__}") from None
     if not isinstance(data, dict):
         raise MessageError(f"{cls.family}: expected a map, got {type(data).__name__}")
-    version = data.get("v")
-    if type(version) is not int or version != SCHEMA_VERSION:  # True == 1 == 1.0 in Python
-        raise MessageError(
-            f"{cls.family}: schema version {_show(version)}, expected {SCHEMA_VERSION}"
-        )
+    _check_version(cls, data)
     return data
 
 

@@ -468,7 +468,7 @@ class NStepAccumulator:
                 self._env_out,
                 self._col_out,
             )
-            env, col = self._env_out[:m].copy(), self._col_out[:m].copy()
+            env, col = self._env_out[:m], self._col_out[:m]  # read before the next push
             emitted = None
         else:
             self._action[:, slot] = a

@@ -77,6 +77,7 @@ from swarm.messages import (
     Truth,
     decode_wire,
 )
+from swarm.metrics import latency_summary
 
 log = logging.getLogger(__name__)
 
@@ -172,6 +173,10 @@ def led_colour(msg: Led) -> tuple[float, float, float]:
     return colour if max(colour) > 0.02 else LED_OFF_COLOR
 
 
+def _timestamp(ns: int) -> fm.Timestamp:
+    return fm.Timestamp(sec=ns // 1_000_000_000, nsec=ns % 1_000_000_000)
+
+
 def _color(rgb: tuple[float, float, float], a: float) -> fm.Color:
     return fm.Color(r=rgb[0], g=rgb[1], b=rgb[2], a=a)
 
@@ -190,18 +195,19 @@ def formation_errors(
     }
 
 
-def latency_summary(samples: dict[str, list[float]]) -> dict[str, Any] | None:
+def latency_window(samples: dict[str, list[float]]) -> dict[str, Any] | None:
     """The ``/latency`` message of one window: ``samples`` are each robot's latencies [ms];
     None when there are none."""
     every = [x for xs in samples.values() for x in xs]
     if not every:
         return None
+    all_of = latency_summary(every)
     return {
-        "p50_ms": float(np.percentile(every, 50)),
-        "p99_ms": float(np.percentile(every, 99)),
+        "p50_ms": all_of["p50"],
+        "p99_ms": all_of["p99"],
         "max_ms": max(every),
-        "samples": len(every),
-        "robots": {r: float(np.percentile(xs, 99)) for r, xs in sorted(samples.items()) if xs},
+        "samples": all_of["samples"],
+        "robots": {r: latency_summary(xs)["p99"] for r, xs in sorted(samples.items()) if xs},
     }
 
 
@@ -401,7 +407,7 @@ class Recorder:
         logged = int(msg.stamp * 1e9)
         self._log.log(
             fm.Log(
-                timestamp=fm.Timestamp(sec=logged // 1_000_000_000, nsec=logged % 1_000_000_000),
+                timestamp=_timestamp(logged),
                 level=LOG_LEVELS[msg.level],
                 message=msg.text,
                 name=f"{msg.role}/{msg.id}",
@@ -412,7 +418,7 @@ class Recorder:
         )
 
     def _write_latency(self) -> None:
-        summary = latency_summary(self._latency_samples)
+        summary = latency_window(self._latency_samples)
         self._latency_samples = {}
         if summary is not None:
             self._latency.log(json.dumps(summary), log_time=self._last_stamp)
@@ -437,7 +443,7 @@ class Recorder:
                 f"/{key}/image", context=self._context
             )
             self._images[key] = channel
-        ts = fm.Timestamp(sec=stamp // 1_000_000_000, nsec=stamp % 1_000_000_000)
+        ts = _timestamp(stamp)
         channel.log(
             fm.CompressedImage(timestamp=ts, frame_id=msg.cam, data=data, format="jpeg"),
             log_time=stamp,
@@ -496,7 +502,7 @@ class Recorder:
         if not robots:
             return
         stamp = max(t for _, _, t in robots.values())
-        ts = fm.Timestamp(sec=stamp // 1_000_000_000, nsec=stamp % 1_000_000_000)
+        ts = _timestamp(stamp)
         w, h = self._arena
         floor = fm.SceneEntity(
             timestamp=ts,
