@@ -66,17 +66,19 @@ def test_a_fleet_is_recorded_as_foxglove_channels(client_cfg: BusConfig, tmp_pat
             obstacles=((1.5, 1.5, 0.2),),
             pixels=_Pixels(),
         )
-        pose = pub.publisher(pub.keys.pose("f1"), Pose)
+
         # Batched (not express) and paced below: on a loaded machine Zenoh drops some of a
         # burst of express messages (congestion control), and this test counts every one.
-        truth = {
-            r: pub.publisher(pub.keys.truth(r), Truth, express=False) for r in ("leader", "f1")
-        }
-        log = pub.publisher(pub.keys.log("follower", "f1"), Log)
-        sense = pub.publisher(pub.keys.sense("f1"), Sense, express=False)
-        status = pub.publisher(pub.keys.status("follower", "f1"), Status)
-        frames = pub.publisher(pub.keys.camera("cam0"), Frame)
-        led = pub.publisher(pub.keys.led("f1"), Led)
+        def batched(key: str, cls: Any) -> Any:
+            return pub.publisher(key, cls, express=False)
+
+        pose = batched(pub.keys.pose("f1"), Pose)
+        truth = {r: batched(pub.keys.truth(r), Truth) for r in ("leader", "f1")}
+        log = batched(pub.keys.log("follower", "f1"), Log)
+        sense = batched(pub.keys.sense("f1"), Sense)
+        status = batched(pub.keys.status("follower", "f1"), Status)
+        frames = batched(pub.keys.camera("cam0"), Frame)
+        led = batched(pub.keys.led("f1"), Led)
         publishers = [*truth.values(), log, sense, status, frames, led, pose]
         deadline = time.monotonic() + 10.0
         while not all(p._pub.matching_status.matching for p in publishers):
