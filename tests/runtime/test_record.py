@@ -181,6 +181,10 @@ def test_record_options_are_one_line(capsys: pytest.CaptureFixture[str]) -> None
         (["record", "--connect", "tcp/127.0.0.1:1", "--formation", "grid"], "--followers"),
         (["record", "--connect", "tcp/127.0.0.1:1", "--formation", "blob"], "blob"),
         (["record", "--connect", "tcp/127.0.0.1:1", "--obstacles", "1,2"], "--obstacles"),
+        (
+            ["record", "--connect", "tcp/127.0.0.1:1", "--calibration", "/nonexistent.json"],
+            ("--calibration"),
+        ),
         (["view", "--connect", "tcp/127.0.0.1:1", "--view", "localhost:http"], "--view"),
         (["view", "--connect", "tcp/127.0.0.1:1", "--view", "70000"], "--view"),
     ):
