@@ -22,7 +22,7 @@ from swarm.geometry import N_ACTIONS
 from swarm.learn import kernels
 from swarm.learn.config import PAPER_PRESET
 from swarm.learn.env import FormationEnv
-from swarm.learn.replay import NStepAccumulator
+from swarm.learn.replay import NStepAccumulator, TransitionQueue
 from swarm.policy.dqn import Layers, layers_forward, mlp_layers
 from swarm.policy.shield import mask_of_obs, masked_argmax
 
@@ -68,8 +68,10 @@ class Actor:
         self._obs, _ = env.reset(seed=seed)
         self._q_obs: NDArray[np.float32] | None = None  # Q(self._obs) under self.params
         self._nstep = NStepAccumulator(env.cfg.n_envs, cfg.n_step, cfg.gamma)
-        self._pending: list[Arrays] = []
-        self._pending_n = 0
+        # completed transitions, observations with their Q-values as 8 more columns
+        self._pending = TransitionQueue(
+            cfg.batch_transitions + env.cfg.n_envs * cfg.n_step, env.observation_size + N_ACTIONS
+        )
         self._recent: deque[bool] = deque(maxlen=200)
 
     def fits(self, params: Arrays) -> bool:
@@ -151,19 +153,24 @@ class Actor:
         next_obs, reward, terminated, truncated, info = self.env.step(actions)
         true_next = info["final_obs"]  # equal to next_obs where no episode ended
         done = terminated | truncated
-        q_next = None if self.params is None else self._q(next_obs)
+        ended = np.flatnonzero(done)
+        q_next = q_true = None
+        if self.params is not None:  # one forward pass for the next and the final observations
+            n = len(next_obs)
+            q_both = self._q(np.concatenate([next_obs, true_next[ended]]) if len(ended) else next_obs)
+            q_next = q_both[:n]
+            q_true = q_next.copy()
+            q_true[ended] = q_both[n:]
         self._q_obs = q_next
-        q_true = None if q_next is None else q_next.copy()
-        if done.any():
-            if q_true is not None:
-                q_true[done] = self._q(true_next[done])
+        if len(ended):
             self._episodes_per_env += done
             self.episodes += int(done.sum())
             if self.env.cfg.task == "reach":
                 self._recent.extend(bool(s) for s in info["success"][done])
             else:
                 self._recent.extend(not bool(c) for c in info["collision"][done])
-        out = self._nstep.push(
+        self._nstep.push_into(
+            self._pending,
             _with_q(self._obs, q),
             actions,
             reward,
@@ -171,9 +178,6 @@ class Actor:
             terminated,
             truncated,
         )
-        if out is not None and len(out["obs"]):
-            self._pending.append(out)
-            self._pending_n += len(out["obs"])
         self._obs = next_obs
         self.env_steps += len(actions)
 
@@ -200,24 +204,45 @@ class Actor:
 
     def collect(self) -> Arrays:
         """Step until a full batch of transitions is ready and return it (with priorities)."""
-        while self._pending_n < self.cfg.batch_transitions:
+        while len(self._pending) < self.cfg.batch_transitions:
             self.step()
-        merged = {k: np.concatenate([p[k] for p in self._pending]) for k in self._pending[0]}
-        take = self.cfg.batch_transitions
-        batch = {k: v[:take] for k, v in merged.items()}
-        rest = {k: v[take:] for k, v in merged.items()}
-        self._pending = [rest] if len(rest["obs"]) else []
-        self._pending_n = len(rest["obs"])
+        head = self._pending.head(self.cfg.batch_transitions)
         d = self.env.observation_size
-        q, q_next = batch["obs"][:, d:], batch["next_obs"][:, d:]
-        batch["obs"] = np.ascontiguousarray(batch["obs"][:, :d])
-        batch["next_obs"] = np.ascontiguousarray(batch["next_obs"][:, :d])
-        known = np.isfinite(q).all(axis=1) & np.isfinite(q_next).all(axis=1)
-        if self.params is None or known.all():
-            batch["priority"] = self._priorities(batch, q, q_next)
-        else:  # the first batch after the parameters came: some steps were taken without
-            batch["priority"] = self.priorities(batch)
+        wide_obs, wide_next = head["obs"], head["next_obs"]
+        batch = {k: v.copy() for k, v in head.items() if k not in ("obs", "next_obs")}
+        batch["obs"] = np.ascontiguousarray(wide_obs[:, :d])
+        batch["next_obs"] = np.ascontiguousarray(wide_next[:, :d])
+        batch["priority"] = self._carried_priorities(batch, wide_obs, wide_next)
+        self._pending.drop(self.cfg.batch_transitions)
         return batch
+
+    def _carried_priorities(
+        self, batch: Arrays, wide_obs: NDArray[np.float32], wide_next: NDArray[np.float32]
+    ) -> NDArray[np.float32]:
+        """The priorities of ``batch`` from the Q-values its observations carried (the 8
+        columns after the first ``observation_size`` of ``wide_obs``/``wide_next``); where
+        some were taken before any parameters (NaN), from the current network."""
+        if self.params is None:
+            return np.ones(len(wide_obs), dtype=np.float32)
+        d = self.env.observation_size
+        if kernels.priorities is not None:  # the same priorities, one pass, no copies
+            out = np.empty(len(wide_obs), dtype=np.float32)
+            if kernels.priorities(
+                wide_obs,
+                wide_next,
+                d,
+                self.env.cfg.shield,
+                batch["action"],
+                batch["reward"],
+                batch["discount"],
+                out,
+            ):
+                return out
+            return self.priorities(batch)
+        q, q_next = wide_obs[:, d:], wide_next[:, d:]
+        if np.isfinite(q).all() and np.isfinite(q_next).all():
+            return self._priorities(batch, q, q_next)
+        return self.priorities(batch)  # the first batch after the parameters came
 
     @property
     def success_rate(self) -> float:

@@ -408,8 +408,6 @@ class NStepAccumulator:
         self._age = np.zeros((n_envs, n), dtype=np.int64)
         self._valid = np.zeros((n_envs, n), dtype=bool)
         self._powers = gamma ** np.arange(n + 1, dtype=np.float64)
-        self._env_out: NDArray[np.int64] | None = None  # the compiled push's output rows
-        self._col_out: NDArray[np.int64] | None = None
 
     @property
     def pending(self) -> int:
@@ -437,6 +435,23 @@ class NStepAccumulator:
         float32 (m may be 0). The keys are the parameters of :meth:`PrioritizedReplay.add`:
         ``replay.add(**acc.push(...))`` stores them.
         """
+        width = np.asarray(obs).reshape(self.n_envs, -1).shape[1]
+        queue = TransitionQueue(self.n_envs * self.n, width)
+        self.push_into(queue, obs, action, reward, next_obs, terminated, truncated)
+        return {key: value.copy() for key, value in queue.head(len(queue)).items()}
+
+    def push_into(
+        self,
+        queue: TransitionQueue,
+        obs: ArrayLike,
+        action: ArrayLike,
+        reward: ArrayLike,
+        next_obs: ArrayLike,
+        terminated: ArrayLike,
+        truncated: ArrayLike,
+    ) -> int:
+        """:meth:`push`, with the completed transitions appended to ``queue`` instead of
+        returned; their number."""
         o = np.asarray(obs, dtype=np.float32).reshape(self.n_envs, -1)
         no = np.asarray(next_obs, dtype=np.float32).reshape(self.n_envs, -1)
         a = np.asarray(action, dtype=np.int64).reshape(self.n_envs)
@@ -447,48 +462,117 @@ class NStepAccumulator:
             self._obs = np.zeros((self.n_envs, self.n, o.shape[1]), dtype=np.float32)
         if o.shape[1] != self._obs.shape[2] or no.shape != o.shape:
             raise ValueError(f"obs {o.shape} / next_obs {no.shape}: expected (n_envs, d)")
+        if queue.width != o.shape[1]:
+            raise ValueError(f"the queue holds rows of {queue.width}, obs has {o.shape[1]}")
+        queue.reserve(self.n_envs * self.n)
         slot = self._t % self.n
         self._t += 1
         self._obs[:, slot] = o
-        if kernels.nstep is not None:  # the same bookkeeping in one compiled pass
-            if self._env_out is None:
-                self._env_out = np.empty(self.n_envs * self.n, dtype=np.int64)
-                self._col_out = np.empty(self.n_envs * self.n, dtype=np.int64)
-            assert self._col_out is not None
+        start = len(queue)
+        if kernels.nstep is not None:  # the same bookkeeping and copies in one compiled pass
             m = kernels.nstep(
                 slot,
                 a,
                 r,
                 done,
+                term,
+                no,
+                self._obs,
                 self._action,
                 self._ret,
                 self._age,
                 self._valid,
                 self._powers,
-                self._env_out,
-                self._col_out,
+                queue.obs,
+                queue.action,
+                queue.reward,
+                queue.next_obs,
+                queue.discount,
+                start,
             )
-            env, col = self._env_out[:m], self._col_out[:m]  # read before the next push
-            emitted = None
-        else:
-            self._action[:, slot] = a
-            self._ret[:, slot] = 0.0
-            self._age[:, slot] = 0
-            self._valid[:, slot] = True
-            valid = self._valid
-            self._ret += np.where(valid, self._powers[self._age] * r[:, None], 0.0)
-            self._age += valid
-            emitted = valid & (done[:, None] | (self._age >= self.n))
-            env, col = np.nonzero(emitted)
+            queue.size += m
+            return int(m)
+        self._action[:, slot] = a
+        self._ret[:, slot] = 0.0
+        self._age[:, slot] = 0
+        self._valid[:, slot] = True
+        valid = self._valid
+        self._ret += np.where(valid, self._powers[self._age] * r[:, None], 0.0)
+        self._age += valid
+        emitted = valid & (done[:, None] | (self._age >= self.n))
+        env, col = np.nonzero(emitted)
         k = self._age[env, col]
-        discount = np.where(term[env], 0.0, self._powers[k])
-        out: Arrays = {
-            "obs": self._obs[env, col],
-            "action": self._action[env, col],
-            "reward": self._ret[env, col].astype(np.float32),
-            "next_obs": no[env],
-            "discount": discount.astype(np.float32),
-        }
-        if emitted is not None:
-            self._valid[emitted] = False
-        return out
+        queue.extend(
+            {
+                "obs": self._obs[env, col],
+                "action": self._action[env, col],
+                "reward": self._ret[env, col].astype(np.float32),
+                "next_obs": no[env],
+                "discount": np.where(term[env], 0.0, self._powers[k]).astype(np.float32),
+            }
+        )
+        self._valid[emitted] = False
+        return len(env)
+
+
+class TransitionQueue:
+    """Transitions waiting to leave, in preallocated rows: :meth:`NStepAccumulator.push_into`
+    appends at the back, the reader takes from the front (:meth:`head`, then :meth:`drop`);
+    the rows grow when a push needs more.
+
+    Arrays (``capacity`` rows; the first ``len(queue)`` hold transitions): ``obs`` and
+    ``next_obs`` (capacity, width) float32, ``action`` (capacity,) int64, ``reward`` and
+    ``discount`` (capacity,) float32, as :meth:`NStepAccumulator.push` returns them.
+    """
+
+    KEYS = ("obs", "action", "reward", "next_obs", "discount")
+
+    def __init__(self, capacity: int, width: int) -> None:
+        if capacity < 1 or width < 1:
+            raise ValueError(f"capacity and width must be >= 1, got {capacity}, {width}")
+        self.capacity = capacity
+        self.width = width
+        self.obs = np.empty((capacity, width), dtype=np.float32)
+        self.next_obs = np.empty((capacity, width), dtype=np.float32)
+        self.action = np.empty(capacity, dtype=np.int64)
+        self.reward = np.empty(capacity, dtype=np.float32)
+        self.discount = np.empty(capacity, dtype=np.float32)
+        self.size = 0
+        """Transitions held (the first rows)."""
+
+    def __len__(self) -> int:
+        return self.size
+
+    def reserve(self, m: int) -> None:
+        """Make room for ``m`` more transitions (the arrays at least double when they grow)."""
+        if self.size + m <= self.capacity:
+            return
+        capacity = max(2 * self.capacity, self.size + m)
+        for key in self.KEYS:
+            old = getattr(self, key)
+            new = np.empty((capacity, *old.shape[1:]), dtype=old.dtype)
+            new[: self.size] = old[: self.size]
+            setattr(self, key, new)
+        self.capacity = capacity
+
+    def extend(self, rows: Arrays) -> None:
+        """Append ``rows`` (a dict of :data:`KEYS`, each of m rows)."""
+        m = len(rows["obs"])
+        self.reserve(m)
+        for key in self.KEYS:
+            getattr(self, key)[self.size : self.size + m] = rows[key]
+        self.size += m
+
+    def head(self, k: int) -> Arrays:
+        """The first ``k`` transitions, as views (valid until the next :meth:`drop` or push)."""
+        k = min(k, self.size)
+        return {key: getattr(self, key)[:k] for key in self.KEYS}
+
+    def drop(self, k: int) -> None:
+        """Remove the first ``k`` transitions; the rest move to the front."""
+        k = min(k, self.size)
+        rest = self.size - k
+        for key in self.KEYS:
+            array = getattr(self, key)
+            array[:rest] = array[k : self.size]  # numpy copies overlapping ranges correctly
+        self.size = rest

@@ -44,7 +44,9 @@ def mlp_layers(params: Mapping[str, NDArray[Any]]) -> Layers:
         i = len(layers)
         if f"fc{i}.bias" not in params:
             raise ModelError(f"fc{i}.bias is missing")
-        w = np.asarray(params[f"fc{i}.weight"], dtype=np.float32)
+        # column-major, so that the forward pass's ``w.T`` is a C-contiguous (in, out) matrix:
+        # BLAS's faster layout for a batch of inputs (about 8 % for the actor's 1 024)
+        w = np.asfortranarray(params[f"fc{i}.weight"], dtype=np.float32)
         b = np.asarray(params[f"fc{i}.bias"], dtype=np.float32)
         if w.ndim != 2 or b.shape != (w.shape[0],):
             raise ModelError(f"fc{i}: weight {w.shape} and bias {b.shape} do not match")

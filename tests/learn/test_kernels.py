@@ -58,3 +58,28 @@ def test_the_compiled_n_step_push_is_the_numpy_one(n: int, monkeypatch: pytest.M
         emitted += len(want["obs"])
         assert compiled.pending == reference.pending
     assert emitted > 80 * n_envs // 2
+
+
+@pytest.mark.parametrize("shielded", [True, False])
+def test_the_compiled_priorities_are_the_numpy_ones(shielded: bool) -> None:
+    rng = np.random.default_rng(7)
+    m, d = 3000, 20
+    obs = rng.normal(size=(m, d + 8)).astype(np.float32)
+    next_obs = rng.normal(size=(m, d + 8)).astype(np.float32)
+    next_obs[:, d - 8 : d] = rng.random((m, 8)) < 0.6  # the shield's mask, ahead of the Q columns
+    next_obs[0, d - 8 : d] = 0.0  # nothing allowed: numpy's argmax of all -inf is the first
+    next_obs[1, d:] = 0.25  # ties: the lowest allowed index
+    action = rng.integers(0, 8, m)
+    reward = rng.normal(size=m).astype(np.float32)
+    discount = np.where(rng.random(m) < 0.1, 0.0, 0.97**3).astype(np.float32)
+    q, q_next = obs[:, d:], next_obs[:, d:]
+    mask = next_obs[:, d - 8 : d] > 0.5
+    best = masked_argmax(q_next, mask) if shielded else np.argmax(q_next, axis=-1)
+    rows = np.arange(m)
+    want = np.abs(reward + discount * q_next[rows, best] - q[rows, action]).astype(np.float32)
+    got = np.empty(m, dtype=np.float32)
+    assert kernels.priorities is not None
+    assert kernels.priorities(obs, next_obs, d, shielded, action, reward, discount, got)
+    np.testing.assert_array_equal(got, want)
+    obs[m // 2, d + 3] = np.nan  # a step taken before any parameters: the caller's to compute
+    assert not kernels.priorities(obs, next_obs, d, shielded, action, reward, discount, got)

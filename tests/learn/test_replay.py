@@ -353,3 +353,35 @@ def test_n_step_output_feeds_the_replay_directly() -> None:
     assert len(replay) == 6  # 2 envs x 3 completed 2-step transitions
     assert np.allclose(replay.state_dict()["discount"], 0.81)
     assert np.allclose(replay.state_dict()["reward"], 1.9)
+
+
+def test_push_into_a_queue_gives_the_rows_push_returns() -> None:
+    from swarm.learn.replay import TransitionQueue
+
+    n_envs, d = 16, 3
+    by_push, by_queue = NStepAccumulator(n_envs, 3, 0.9), NStepAccumulator(n_envs, 3, 0.9)
+    queue = TransitionQueue(8, d)  # smaller than one push may complete: it grows
+    rng = np.random.default_rng(4)
+    want: list[dict[str, np.ndarray]] = []
+    for _ in range(40):
+        obs, next_obs = rng.normal(size=(2, n_envs, d)).astype(np.float32)
+        action, reward = rng.integers(0, 8, n_envs), rng.normal(size=n_envs)
+        term = rng.random(n_envs) < 0.1
+        trunc = ~term & (rng.random(n_envs) < 0.05)
+        want.append(by_push.push(obs, action, reward, next_obs, term, trunc))
+        m = by_queue.push_into(queue, obs, action, reward, next_obs, term, trunc)
+        assert m == len(want[-1]["obs"])
+    total = sum(len(w["obs"]) for w in want)
+    assert len(queue) == total and queue.capacity >= total
+    head = queue.head(10)
+    for key in TransitionQueue.KEYS:
+        expected = np.concatenate([w[key] for w in want])
+        np.testing.assert_array_equal(queue.head(total)[key], expected, err_msg=key)
+        np.testing.assert_array_equal(head[key], expected[:10])
+    first = {key: value.copy() for key, value in queue.head(total).items()}
+    queue.drop(10)  # the rest moves to the front
+    assert len(queue) == total - 10
+    for key in TransitionQueue.KEYS:
+        np.testing.assert_array_equal(queue.head(total)[key], first[key][10:], err_msg=key)
+    queue.drop(10 * total)
+    assert len(queue) == 0
