@@ -232,11 +232,19 @@ class RecordConfig:
     )
     priority: str = opt(
         "idle",
-        "CPU priority of the recorder process: idle (Linux SCHED_IDLE: it runs only on CPU "
-        "that the robots' processes leave free, and queues meanwhile), low (nice +10) or normal",
+        "CPU priority of the recorder (its process, or its thread in the router): idle (Linux "
+        "SCHED_IDLE: it runs only on CPU that the robots' processes leave free, and queues "
+        "meanwhile), low (nice +10) or normal",
+    )
+    part: int = opt(
+        0,
+        "the recording's part: 0 writes --out as named; a recorder restarted after a crash "
+        "writes part N into <stem>.N.mcap beside it, the earlier parts intact",
     )
 
     def __post_init__(self) -> None:
+        if self.part < 0:
+            raise ConfigError(f"--part must be >= 0, got {self.part}")
         if self.priority not in RECORD_PRIORITIES:
             raise ConfigError(
                 f"--priority must be one of {', '.join(RECORD_PRIORITIES)}, got {self.priority!r}"
@@ -262,6 +270,30 @@ class ViewConfig(RecordConfig):
         "127.0.0.1:8765",
         "[HOST:]PORT of the Foxglove WebSocket server (Foxglove: open ws://HOST:PORT)",
     )
+
+
+@dataclass(frozen=True)
+class RouterRecordConfig(RecordConfig):
+    """The router's own recorder (``swarm agent router --record-out F``; what ``swarm up
+    --record`` starts): every message from the router's session, with no second hop over a
+    socket for each one. Off unless ``--record-out`` or ``--record-view`` is given."""
+
+    out: str = opt(
+        "", "MCAP file that the router writes every message into, from its own session; empty: none"
+    )
+
+    @property
+    def on(self) -> bool:
+        """Whether the router records or serves a view at all."""
+        return bool(self.out or self.view)
+
+    def __post_init__(self) -> None:
+        if not self.on:
+            return
+        try:
+            super().__post_init__()
+        except ConfigError as exc:  # its options carry the section's prefix here
+            raise ConfigError(str(exc).replace("--", "--record-", 1)) from None
 
 
 @dataclass(frozen=True)

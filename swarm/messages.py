@@ -792,6 +792,20 @@ def decode_wire(cls: type[M], payload: bytes | bytearray | memoryview) -> tuple[
     return _build(cls, data, cls.family), data
 
 
+def validate_wire(cls: type[Message], payload: bytes | bytearray | memoryview) -> Any:
+    """The validated wire map of a payload for message type ``cls``, as :func:`decode_wire`
+    gives it, without building the message (for a reader that needs only its map, and
+    ``seq`` and ``t``: ``wire.seq`` of a Struct, ``wire["seq"]`` of a map); raise
+    :class:`MessageError` as :func:`decode` does."""
+    decoder = _fast_decoder(cls)  # type: ignore[arg-type]
+    if decoder is not None and len(payload) <= cls.max_bytes:
+        try:
+            return decoder.decode(payload)
+        except (msgspec.ValidationError, msgspec.DecodeError):
+            pass  # the Python checks say what is wrong
+    return decode_wire(cls, payload)[1]
+
+
 def unpack(cls: type[Message], payload: bytes | bytearray | memoryview) -> dict[str, Any]:
     """The wire map of a payload for message type ``cls``: its size, msgpack, map and schema
     version checked, its fields not (:func:`_build` validates them): the Python path of

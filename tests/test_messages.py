@@ -1010,3 +1010,40 @@ def test_every_rejected_payload_is_rejected_by_both_paths() -> None:
             assert python_ok or not fast_ok, (name, key, target[key])
             refused += not python_ok
     assert refused > 1000  # the cases did test refusals
+
+
+@pytest.mark.parametrize("name", sorted(VALID))
+def test_validate_wire_accepts_and_refuses_what_decode_does(name: str) -> None:
+    import msgspec
+
+    from swarm.messages import decode_wire, validate_wire
+
+    msg = VALID[name]
+    cls = type(msg)
+    wire = validate_wire(cls, encode(msg))
+    seq, t = (wire["seq"], wire["t"]) if isinstance(wire, dict) else (wire.seq, wire.t)
+    assert (seq, t) == (msg.seq, msg.t)
+    _, want = decode_wire(cls, encode(msg))
+    if isinstance(wire, dict):
+        assert wire == want
+    else:
+        assert msgspec.json.encode(wire) == msgspec.json.encode(want)
+    rng = np.random.default_rng(11)
+    refusals = 0
+    for _ in range(40):
+        data = dict(_wire(msg))
+        key = list(data)[int(rng.integers(len(data)))]
+        data[key] = [None, -1, math.nan, "x" * 70, [], {"k": 1}, 2**63][int(rng.integers(7))]
+        payload = _pack(data)
+        try:
+            decode(cls, payload)
+            refused = False
+        except MessageError:
+            refused = True
+        if refused:
+            with pytest.raises(MessageError):
+                validate_wire(cls, payload)
+        else:
+            validate_wire(cls, payload)
+        refusals += refused
+    assert refusals > 0  # the corruptions did test refusals

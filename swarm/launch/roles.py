@@ -74,7 +74,12 @@ _TRAIN = Section("train", "swarm.learn.config:TrainConfig")
 ROLES: dict[str, Role] = {
     r.name: r
     for r in (
-        Role("router", "agents.router", (), "the Zenoh router that a run's processes connect to"),
+        Role(
+            "router",
+            "agents.router",
+            (_ARENA, _ROBOT, Section("record", "swarm.config:RouterRecordConfig", "record-")),
+            "the Zenoh router that a run's processes connect to (and optionally its recorder)",
+        ),
         Role(
             "simulator",
             "agents.simulator",

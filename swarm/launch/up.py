@@ -32,6 +32,7 @@ from swarm.config import (
     RecordConfig,
     RenderConfig,
     RobotFilterConfig,
+    RouterRecordConfig,
     SimConfig,
     SortConfig,
     TrackerConfig,
@@ -60,6 +61,9 @@ CAMERA_ID = "cam0"
 """Id of the simulated overhead camera in a ``swarm up --camera synthetic`` run."""
 
 ROLES = ("router", "simulator", "tracker", "leader", "follower")
+
+RECORD_IN = ("router", "process")
+"""Where ``--record``/``--view`` run (``--record-in``)."""
 
 
 @dataclass(frozen=True)
@@ -97,13 +101,16 @@ class UpConfig:
     )
     fleet: str = opt("default", "fleet name: all keys live under swarm/<fleet>/")
     quiet: bool = opt(False, "no live table")
-    record: str = opt(
-        "", "write every message of the run into this MCAP file (a recorder process); empty: none"
-    )
+    record: str = opt("", "write every message of the run into this MCAP file; empty: none")
     view: str = opt(
         "",
-        "serve the run live to Foxglove on [HOST:]PORT (its WebSocket protocol; the recorder "
-        "process); empty: none",
+        "serve the run live to Foxglove on [HOST:]PORT (its WebSocket protocol); empty: none",
+    )
+    record_in: str = opt(
+        "router",
+        "where --record and --view run: router (a thread of the router's process, subscribed "
+        "in its own session: no second send per message) or process (a recorder process of "
+        "its own, which outlives the router)",
     )
     start_timeout: float = opt(0.0, "wait this long for every process [s]; 0: 20 s + 0.5 s each")
     reach_tolerance: float = opt(0.05, "a follower has reached its target within this [m]")
@@ -166,6 +173,10 @@ class UpConfig:
         if host_port(self.emulator_serve) is None:
             raise ConfigError(f"--emulator-serve must be HOST:PORT, got {self.emulator_serve!r}")
         RestartPolicy(self.restart)  # validates --restart
+        if self.record_in not in RECORD_IN:
+            raise ConfigError(
+                f"--record-in must be one of {', '.join(RECORD_IN)}, got {self.record_in!r}"
+            )
         if not self.listen.startswith(("tcp/", "udp/", "quic/", "tls/", "unixsock-stream/")):
             raise ConfigError(
                 f"--listen must be a Zenoh endpoint like tcp/127.0.0.1:7447: {self.listen!r}"
@@ -247,6 +258,24 @@ def fit_leader(cfg: UpConfig, form: formations.Formation) -> LeaderConfig:
     return dataclasses.replace(leader, size=size, center=center)
 
 
+def recording_process(cfg: UpConfig) -> str:
+    """The process that writes ``cfg.record`` (the router, or the recorder), or ""."""
+    if not cfg.record:
+        return ""
+    return "router/router" if cfg.record_in == "router" else "recorder/recorder"
+
+
+def restart_options(cfg: UpConfig, name: str, parts: dict[str, int]) -> tuple[str, ...]:
+    """The options added to process ``name``'s command line when it is restarted: the process
+    that writes ``cfg.record`` writes its next part (counted in ``parts``) into a file of its
+    own, so the file it wrote before it died stays intact; none for the others."""
+    if name != recording_process(cfg):
+        return ()
+    parts[name] = parts.get(name, 0) + 1
+    flag = "--record-part" if name == "router/router" else "--part"
+    return (f"{flag}={parts[name]}",)
+
+
 def plan(
     cfg: UpConfig, calibration: str = "calibration.json", inventory: str = "inventory.yaml"
 ) -> tuple[formations.Formation, list[ProcessPlan]]:
@@ -297,16 +326,21 @@ def plan(
         spec = cfg.formation
         if Path(spec).is_file():
             spec = str(Path(spec).resolve())
-        rec = RecordConfig(
-            out=out,
-            view=cfg.view,
-            leader=cfg.leader.id,
-            formation=spec,
-            followers=cfg.followers,
-            spacing=cfg.spacing,
-            calibration=cal,
-        )
-        procs.append(proc("recorder/recorder", "recorder", client, **world, record=rec))
+        what: dict[str, Any] = {
+            "out": out,
+            "view": cfg.view,
+            "leader": cfg.leader.id,
+            "formation": spec,
+            "followers": cfg.followers,
+            "spacing": cfg.spacing,
+            "calibration": cal,
+        }
+        if cfg.record_in == "router":
+            router_rec = RouterRecordConfig(**what)
+            procs[0] = proc("router/router", "router", router, **world, record=router_rec)
+        else:
+            rec = RecordConfig(**what)
+            procs.append(proc("recorder/recorder", "recorder", client, **world, record=rec))
     if cfg.robots == "emulated":
         emulator = dataclasses.replace(
             cfg.emulator, serve=cfg.emulator_serve, robots=robots, seed=cfg.seed
@@ -572,6 +606,7 @@ def _run(
     next_table = start + 1.0
     tty = console.isatty()
     restarter = Restarter(RestartPolicy(cfg.restart))
+    parts: dict[str, int] = {}  # name -> the part its recording is in after restarts
     deaths: dict[str, str] = {}
     strangers: set[str] = set()
     silent_since: dict[str, float] = {}
@@ -596,7 +631,7 @@ def _run(
                 plan = "; restart limit hit, not restarted"
             say(deaths[name] + plan)
         for name in restarter.due(now):
-            pid = sup.restart(name)
+            pid = sup.restart(name, restart_options(cfg, name, parts))
             restarter.started(name, now)
             deaths.pop(name, None)
             events.add(now - start, name, "restarted", pid=pid)

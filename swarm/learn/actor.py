@@ -157,7 +157,8 @@ class Actor:
         q_next = q_true = None
         if self.params is not None:  # one forward pass for the next and the final observations
             n = len(next_obs)
-            q_both = self._q(np.concatenate([next_obs, true_next[ended]]) if len(ended) else next_obs)
+            both = np.concatenate([next_obs, true_next[ended]]) if len(ended) else next_obs
+            q_both = self._q(both)
             q_next = q_both[:n]
             q_true = q_next.copy()
             q_true[ended] = q_both[n:]

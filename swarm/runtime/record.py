@@ -76,6 +76,7 @@ from swarm.messages import (
     Stop,
     Truth,
     decode_wire,
+    validate_wire,
 )
 from swarm.metrics import latency_summary
 
@@ -97,8 +98,17 @@ FAMILIES: dict[str, type[Message]] = {
 """The message class of each key family under a fleet's root (training keys are not recorded:
 experience batches are large and say nothing a person watches)."""
 
+DRAWN = frozenset({"truth", "pose", "led", "camera", "status", "log"})
+"""The families whose messages the recorder reads beyond their JSON (the scene, images,
+latency, log lines); the others (sense, commands, stops: most of the traffic) are validated and
+written without being built into messages."""
+
 CHUNK_BYTES = 256 * 1024
 """MCAP chunk size [bytes]: a chunk is written when it is full ..."""
+
+ZSTD_LEVEL = 1
+"""zstd level of the chunks: at 1, a 20-follower run's 36 MB of JSON compresses to 8.4 MB in
+0.20 s of CPU; the writer's default (3, on every core) takes 0.32 s for 8.7 MB."""
 
 FLUSH_S = 1.0
 """... or this long after the last write [s], so a killed recorder loses about a second."""
@@ -302,7 +312,11 @@ class Recorder:
                 str(self.path),
                 allow_overwrite=True,
                 context=self._context,
-                writer_options=MCAPWriteOptions(chunk_size=CHUNK_BYTES),
+                writer_options=MCAPWriteOptions(
+                    chunk_size=CHUNK_BYTES,
+                    compression_level=ZSTD_LEVEL,
+                    compression_threads=0,  # no compression threads beside the robots'
+                ),
             )
         self.server: foxglove.WebSocketServer | None = None
         """The live view's server (its ``port`` is the one bound), or None."""
@@ -373,23 +387,32 @@ class Recorder:
         family = family_of(self._root, key)
         if family is None:
             return
+        cls = FAMILIES[family]
+        msg: Message | None = None
         try:
-            msg, wire = decode_wire(FAMILIES[family], payload)
+            if family in DRAWN:
+                msg, wire = decode_wire(cls, payload)
+                seq, t = msg.seq, msg.t
+            else:
+                wire = validate_wire(cls, payload)
+                seq, t = (wire["seq"], wire["t"]) if isinstance(wire, dict) else (wire.seq, wire.t)
         except MessageError:
             self.stats.dropped += 1
             return
         last = self._seq.get(key)
-        if last is not None and msg.seq > last + 1:
-            self.stats.missed += msg.seq - last - 1
-        self._seq[key] = msg.seq  # a lower one: its sender restarted
-        stamp = int(msg.t * 1e9)
+        if last is not None and seq > last + 1:
+            self.stats.missed += seq - last - 1
+        self._seq[key] = seq  # a lower one: its sender restarted
+        stamp = int(t * 1e9)
         channel = self._json.get(key)
         if channel is None:
             channel = self._json[key] = self._json_channel("/" + key)
-        channel.log(wire_json(wire, msg.family), log_time=stamp)
+        channel.log(wire_json(wire, cls.family), log_time=stamp)
         self.stats.written += 1
         self.stats.by_family[family] = self.stats.by_family.get(family, 0) + 1
-        if isinstance(msg, Truth):
+        if msg is None:
+            pass
+        elif isinstance(msg, Truth):
             self._truth[msg.robot] = (msg.x, msg.y, stamp)
         elif isinstance(msg, Pose):
             self._poses[msg.robot] = (msg.x, msg.y, stamp)
@@ -647,6 +670,14 @@ def recorded_formation(cfg: RecordConfig) -> Formation | None:
     return formations.resolve(cfg.formation, cfg.followers, cfg.spacing, cfg.leader)
 
 
+def part_path(out: str, part: int) -> Path:
+    """The file of part ``part`` of the recording named ``out``: ``out`` itself for part 0,
+    else ``<stem>.<part><suffix>`` beside it (``run.mcap`` -> ``run.2.mcap``), what a
+    recorder restarted after a crash writes, leaving the earlier parts intact."""
+    path = Path(out)
+    return path if part == 0 else path.with_name(f"{path.stem}.{part}{path.suffix or '.mcap'}")
+
+
 def run_recorder(
     bus: Bus,
     cfg: RecordConfig,
@@ -667,7 +698,7 @@ def run_recorder(
     end = time.monotonic() + cfg.duration if cfg.duration else math.inf
     with Recorder(
         bus,
-        cfg.out or None,
+        part_path(cfg.out, cfg.part) if cfg.out else None,
         view=cfg.view,
         scene_hz=cfg.scene_hz,
         robot_radius=robot_radius,

@@ -234,14 +234,58 @@ def test_bad_robot_options_are_one_line_naming_the_option(kwargs: dict, needle: 
         UpConfig(**kwargs)
 
 
-def test_record_and_view_add_a_recorder_after_the_router(tmp_path: Any) -> None:
+def test_record_and_view_run_in_the_router_by_default(tmp_path: Any) -> None:
     _, plain = plan(UpConfig(followers=1))
     assert not any(p.name.startswith("recorder/") for p in plain)
+    assert not any(a.startswith("--record-") for a in plain[0].argv)
     out = tmp_path / "run.mcap"
     _, procs = plan(UpConfig(followers=1, record=str(out), view="127.0.0.1:9999"))
+    assert not any(p.name.startswith("recorder/") for p in procs)
+    argv = procs[0].argv
+    assert procs[0].name == "router/router" and argv[1:3] == ("-m", "agents.router")
+    assert f"--record-out={out.resolve()}" in argv and "--record-view=127.0.0.1:9999" in argv
+    assert any(a.startswith("--record-formation=") for a in argv)  # drawn with its targets
+    _, viewed = plan(UpConfig(followers=1, view="8765"))
+    assert "--record-view=8765" in viewed[0].argv
+    assert not any(a.startswith("--record-out=") for a in viewed[0].argv)
+
+
+def test_record_in_process_adds_a_recorder_after_the_router(tmp_path: Any) -> None:
+    out = tmp_path / "run.mcap"
+    cfg = UpConfig(followers=1, record=str(out), view="127.0.0.1:9999", record_in="process")
+    _, procs = plan(cfg)
     assert [p.name for p in procs[:2]] == ["router/router", "recorder/recorder"]
+    assert not any(a.startswith("--record-") for a in procs[0].argv)
     argv = procs[1].argv
     assert argv[1:3] == ("-m", "agents.recorder")
     assert f"--out={out.resolve()}" in argv and "--view=127.0.0.1:9999" in argv
-    _, viewed = plan(UpConfig(followers=1, view="8765"))
+    _, viewed = plan(UpConfig(followers=1, view="8765", record_in="process"))
     assert "--out=" in viewed[1].argv and "--view=8765" in viewed[1].argv
+
+
+def test_record_in_must_be_router_or_process() -> None:
+    with pytest.raises(ConfigError, match="--record-in must be one of router, process"):
+        UpConfig(record_in="thread")
+
+
+def test_the_recording_process_is_the_one_that_writes_the_file() -> None:
+    from swarm.launch.up import recording_process
+
+    assert recording_process(UpConfig()) == ""
+    assert recording_process(UpConfig(view="8765")) == ""  # nothing to write
+    assert recording_process(UpConfig(record="r.mcap")) == "router/router"
+    assert recording_process(UpConfig(record="r.mcap", record_in="process")) == "recorder/recorder"
+
+
+def test_a_restarted_recording_process_writes_its_next_part() -> None:
+    from swarm.launch.up import restart_options
+
+    parts: dict[str, int] = {}
+    cfg = UpConfig(record="r.mcap")
+    assert restart_options(cfg, "follower/f1", parts) == ()
+    assert restart_options(cfg, "router/router", parts) == ("--record-part=1",)
+    assert restart_options(cfg, "router/router", parts) == ("--record-part=2",)
+    own = UpConfig(record="r.mcap", record_in="process")
+    assert restart_options(own, "router/router", {}) == ()
+    assert restart_options(own, "recorder/recorder", {}) == ("--part=1",)
+    assert restart_options(UpConfig(view="8765"), "router/router", {}) == ()  # no file

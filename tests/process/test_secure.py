@@ -271,22 +271,23 @@ def test_a_formation_run_works_unchanged_under_the_profile(
     argv = [sys.executable, "-m", "swarm", "up", "--out", str(out), "--quiet", "--secure"]
     argv += [str(profile), "--followers", "2", "--duration", "16", "--robots", robots]
     argv += ["--listen", f"tcp/127.0.0.1:{free_port()}"]
+    argv += ["--record", str(tmp_path / "run.mcap")]
     if robots == "emulated":
         argv += ["--emulator-serve", f"127.0.0.1:{free_port()}"]
-    else:  # the recorder, a read-only tool, on the operator's certificate
-        argv += ["--record", str(tmp_path / "run.mcap")]
+        # the recorder as a process of its own: a read-only tool on the operator's certificate
+        argv += ["--record-in", "process"]
+    # (else the recorder runs in the router's process, from the router's own session)
     proc = subprocess.run(argv, capture_output=True, text=True, timeout=180)
     assert proc.returncode == 0, proc.stderr[-3000:]
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["ok"] and metrics["collisions"] == 0
     assert metrics["formation_error_m"]["mean"] < 0.05
     assert metrics["dropped_messages"] == 0
-    if robots == "sim":
-        with (tmp_path / "run.mcap").open("rb") as f:
-            summary = make_reader(f).get_summary()
-        assert summary is not None
-        topics = {c.topic for c in summary.channels.values()}
-        assert {f"/{KEYS.truth('f1')}", f"/{KEYS.cmd('f2')}", "/scene"} <= topics
+    with (tmp_path / "run.mcap").open("rb") as f:
+        summary = make_reader(f).get_summary()
+    assert summary is not None
+    topics = {c.topic for c in summary.channels.values()}
+    assert {f"/{KEYS.truth('f1')}", f"/{KEYS.cmd('f2')}", "/scene"} <= topics
 
 
 def test_a_run_whose_profile_lacks_a_follower_is_refused_before_it_starts(

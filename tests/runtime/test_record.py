@@ -297,3 +297,93 @@ def test_the_live_view_serves_the_channels_to_a_foxglove_client(
             rec.close()
     assert got is not None and got["robot"] == "f1" and got["family"] == "truth"
     assert "/scene" in topics
+
+
+def _wait_for_port(endpoint: str, proc: Any, timeout: float = 60.0) -> None:
+    import socket
+
+    host, port = endpoint.removeprefix("tcp/").rsplit(":", 1)
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        assert proc.poll() is None, proc.stderr.read()
+        with socket.socket() as s:
+            if s.connect_ex((host, int(port))) == 0:
+                return
+        time.sleep(0.1)
+    raise AssertionError(f"the router never listened on {endpoint}")
+
+
+@pytest.mark.slow
+def test_the_router_records_from_its_own_session(endpoint: str, tmp_path: Path) -> None:
+    """``swarm agent router --record-out``: every message through the router lands in the file
+    (here part 2 of it, as after two restarts: ``run.2.mcap``, ``run.mcap`` untouched), its
+    counts go out in the router's status, and SIGTERM finishes the file."""
+    import signal
+    import subprocess
+    import sys
+
+    first = tmp_path / "run.mcap"
+    first.write_bytes(b"the part written before the restarts")
+    argv = [sys.executable, "-m", "agents.router", f"--listen={endpoint}"]
+    argv += [f"--record-out={first}", "--record-part=2", "--record-formation=line"]
+    argv += ["--record-followers=1"]
+    proc = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    written = 0.0
+    try:
+        _wait_for_port(endpoint, proc)
+        with Bus(BusConfig(connect=(endpoint,)), "test", "pub") as pub:
+            statuses = pub.subscribe(pub.keys.status("router", "router"), Status)
+            key = pub.keys.truth("f1")
+            truth = pub.publisher(key, Truth, express=False)
+            deadline = time.monotonic() + 30.0
+            while not truth._pub.matching_status.matching:  # the router's own subscriber
+                assert time.monotonic() < deadline, "the router's recorder never subscribed"
+                time.sleep(0.05)
+            for k in range(200):
+                truth.send(robot="f1", x=0.5, y=1.0, vx=0.0, vy=0.0, sim_time=k / 100)
+                time.sleep(0.005)
+            deadline = time.monotonic() + 30.0
+            while written < 200 and time.monotonic() < deadline:
+                for _, st in statuses.drain():
+                    written = st.counters.get("written", written)
+                time.sleep(0.1)
+    finally:
+        proc.send_signal(signal.SIGTERM)
+        rc = proc.wait(timeout=60)
+    assert rc == 0, proc.stderr.read() if proc.stderr else ""
+    assert written >= 200  # the router's status carried the recorder's counts
+    assert first.read_bytes() == b"the part written before the restarts"
+    schemas, data = _read(tmp_path / "run.2.mcap")  # finished: summary and index readable
+    assert len(data["/" + key]) == 200
+    assert schemas["/scene"] == "foxglove.SceneUpdate"
+
+
+@pytest.mark.slow
+def test_a_recorder_that_fails_leaves_the_router_routing(endpoint: str, tmp_path: Path) -> None:
+    import signal
+    import subprocess
+    import sys
+
+    blocked = tmp_path / "a-file"
+    blocked.write_text("not a directory")
+    argv = [sys.executable, "-m", "agents.router", f"--listen={endpoint}"]
+    argv += [f"--record-out={blocked / 'run.mcap'}"]  # its directory cannot be made
+    proc = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    got: list[Truth] = []
+    try:
+        _wait_for_port(endpoint, proc)
+        cfg = BusConfig(connect=(endpoint,))
+        with Bus(cfg, "test", "pub") as pub, Bus(cfg, "test", "sub") as sub:
+            inbox = sub.subscribe(sub.keys.truth("f1"), Truth)
+            truth = pub.publisher(pub.keys.truth("f1"), Truth, express=False)
+            deadline = time.monotonic() + 30.0
+            while not got and time.monotonic() < deadline:
+                truth.send(robot="f1", x=0.5, y=1.0, vx=0.0, vy=0.0, sim_time=0.0)
+                time.sleep(0.1)
+                got += [m for _, m in inbox.drain()]
+    finally:
+        proc.send_signal(signal.SIGTERM)
+        rc = proc.wait(timeout=60)
+    assert got, "the router stopped routing when its recorder failed"
+    assert rc == 1  # the failed recording is the router's exit status
+    assert "the recorder failed" in (proc.stderr.read() if proc.stderr else "")
