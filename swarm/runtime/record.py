@@ -1,5 +1,7 @@
 """``swarm record`` and ``swarm view``: every message of a fleet, as it arrives, into an MCAP
-file and/or served live over Foxglove's WebSocket protocol (foxglove SDK).
+file and/or served live over Foxglove's WebSocket protocol (foxglove SDK). The same recorder
+runs in a process of its own (``agents/recorder.py``) or in a thread of the router's process
+(``agents/router.py``, what ``swarm up --record`` starts), subscribed in its session.
 
 One Zenoh subscription on the fleet's whole key space (``swarm/<fleet>/**``) keeps what arrives
 in Zenoh's own ring channel (no Python callback per message); :meth:`Recorder.pump`, on the
@@ -410,9 +412,14 @@ class Recorder:
         channel.log(wire_json(wire, cls.family), log_time=stamp)
         self.stats.written += 1
         self.stats.by_family[family] = self.stats.by_family.get(family, 0) + 1
-        if msg is None:
-            pass
-        elif isinstance(msg, Truth):
+        if msg is not None:
+            self._take(key, family, msg, stamp)
+        self._last_stamp = max(self._last_stamp, stamp)
+
+    def _take(self, key: str, family: str, msg: Message, stamp: int) -> None:
+        """What a message of a :data:`DRAWN` family adds beyond its JSON: the newest truth,
+        pose and LED colour of its robot, an image, latency samples or a log line."""
+        if isinstance(msg, Truth):
             self._truth[msg.robot] = (msg.x, msg.y, stamp)
         elif isinstance(msg, Pose):
             self._poses[msg.robot] = (msg.x, msg.y, stamp)
@@ -424,7 +431,6 @@ class Recorder:
             self._latency_samples.setdefault(msg.id, []).extend(msg.latency_ms)
         elif isinstance(msg, Log):
             self._write_log(msg, stamp)
-        self._last_stamp = max(self._last_stamp, stamp)
 
     def _write_log(self, msg: Log, stamp: int) -> None:
         logged = int(msg.stamp * 1e9)
