@@ -78,8 +78,10 @@ def test_a_mismatched_actor_and_a_hostile_batch_never_stop_the_training(
     from swarm.config import BusConfig
     from swarm.messages import Experience, Params, Status
 
+    # No step limit: the run goes on until the polar actor was refused and the learner has
+    # updated after it (a limit raced the refusal once the actors got fast).
     cfg = TrainConfig(
-        n_envs=32, learning_starts=500, steps=10_000, eval_every_s=60.0, eval_episodes=5,
+        n_envs=32, learning_starts=500, steps=0, eval_every_s=60.0, eval_episodes=5,
         out=str(tmp_path / "run"), actors=2,
     )  # fmt: skip
     bus = BusConfig(connect=(router,))
@@ -114,18 +116,26 @@ def test_a_mismatched_actor_and_a_hostile_batch_never_stop_the_training(
             instance="hostile", terms=terms_text(actor_terms(cfg, RobotSpec(), 32)),
         )  # fmt: skip
         bad.join(timeout=60)
-        learner.join(timeout=120)
-        finished = not learner.is_alive()
+        seen: list[dict[str, float]] = []
+
+        def newest(name: str) -> float:
+            seen.extend(st.counters for _, st in statuses.drain())
+            return max((c.get(name, 0.0) for c in seen), default=0.0)
+
+        at_refusal = newest("updates")
+        deadline = time.monotonic() + 120
+        while newest("updates") <= at_refusal + 100 and time.monotonic() < deadline:
+            time.sleep(0.2)  # the learner trains on after the refusals
         stop.set()
         for t in (learner, good, bad):
             t.join(timeout=30)
-        seen = [st.counters for _, st in statuses.drain()]
-    refused = max((c.get("refused_actors", 0.0) for c in seen), default=0.0)
-    updates = max((c.get("updates", 0.0) for c in seen), default=0.0)
+        finished = not learner.is_alive()
+        refused = newest("refused_actors")
+        updates = newest("updates")
     assert results.get("polar") == 2, results  # refused: it stopped with the reason
-    assert finished and results.get("learner") == 0, results  # and training went on to its end
+    assert finished and results.get("learner") == 0, results  # and the learner ended cleanly
     assert refused >= 2, seen[-3:]  # the polar actor and the hostile batch's sender
-    assert updates > 0
+    assert updates > at_refusal + 100, (at_refusal, updates)  # it trained on after them
 
 
 def test_a_released_id_is_free_for_a_restart_at_once() -> None:
