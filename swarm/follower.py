@@ -104,8 +104,9 @@ class FirstOrderVelocityModel:
         self._t.clear()
         self._seg.clear()
 
-    def _floats(self, t: float) -> tuple[float, float, float, float]:
-        """(vx, vy, dx, dy) at time ``t``."""
+    def at(self, t: float) -> tuple[float, float, float, float]:
+        """``(vx, vy, dx, dy)`` at time ``t`` [s]: :meth:`velocity` [m/s] and
+        :meth:`displacement` [m] as plain floats, in one lookup."""
         if not self._t:
             return 0.0, 0.0, 0.0, 0.0
         i = max(bisect.bisect_right(self._t, t) - 1, 0)
@@ -120,14 +121,14 @@ class FirstOrderVelocityModel:
         return vx, vy, dx, dy
 
     def _state(self, t: float) -> tuple[FloatArray, FloatArray]:
-        vx, vy, dx, dy = self._floats(t)
+        vx, vy, dx, dy = self.at(t)
         return np.array((vx, vy)), np.array((dx, dy))
 
     def command(self, t: float, u: ArrayLike) -> None:
         """Command velocity ``u`` (2,) [m/s] from time ``t`` [s] on (clamped to be monotonic)."""
         if self._t:
             t = max(t, self._t[-1])
-        vx, vy, dx, dy = self._floats(t)
+        vx, vy, dx, dy = self.at(t)
         cmd = np.asarray(u, dtype=np.float64).reshape(2)
         self._t.append(t)
         self._seg.append((vx, vy, dx, dy, float(cmd[0]), float(cmd[1])))
@@ -398,9 +399,11 @@ class FollowerController:
         v_ref = self.reference_velocity
         reference = snap.reference
         bodies = snap.bodies
+        vx, vy, dx, dy = self.model.at(now)
         if self.predict_to_now:
             h = max(now - snap.stamp, 0.0)
-            own = self.model.displacement(now) - self.model.displacement(snap.stamp)
+            _, _, dx0, dy0 = self.model.at(snap.stamp)
+            own = np.array((dx - dx0, dy - dy0))  # the model's displacement since the stamp
             reference = reference + v_ref * h - own
             bodies = bodies - own[None, :]
             if snap.reference_index is not None:
@@ -414,7 +417,7 @@ class FollowerController:
             static=snap.static,
             reference_index=snap.reference_index,
             reference_velocity=v_ref,
-            own_velocity=self.own_velocity(now),
+            own_velocity=(vx, vy),
             mode=mode,
             robot=self.robot,
         )

@@ -22,6 +22,7 @@ of many (the training environment). Pure numpy.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from typing import Any
@@ -92,11 +93,19 @@ def mask_of_clearance(clearance: FloatArray) -> BoolArray:
     return out
 
 
+@functools.lru_cache(maxsize=16)
+def _prediction(params: ShieldParams) -> BaselineParams:
+    """The baseline's prediction parameters of ``params``, made once per shield (a follower
+    asks every tick)."""
+    return BaselineParams(
+        tau=params.tau, lookahead_steps=params.lookahead_steps, substeps=params.substeps
+    )
+
+
 def shield_mask(obs: Observation, params: ShieldParams | None = None) -> BoolArray:
     """Safe headings of one observation, shape (8,) bool (at least one True)."""
     p = params if params is not None else ShieldParams()
-    bp = BaselineParams(tau=p.tau, lookahead_steps=p.lookahead_steps, substeps=p.substeps)
-    return mask_of_clearance(predicted_clearance(obs, bp))
+    return mask_of_clearance(predicted_clearance(obs, _prediction(p)))
 
 
 def shield_masks(

@@ -81,6 +81,47 @@ def test_build_observation_sorts_by_surface_distance_and_marks_reference() -> No
     assert surface_order(bodies, radii).tolist() == [1, 2, 0]
 
 
+def test_build_observation_checks_and_freezes_what_it_builds() -> None:
+    """Its own checks stand in for the observation's: the same observation as the checked
+    constructor gives, read-only, sharing nothing with its inputs, and bad input refused."""
+    bodies = np.array([(0.25, 0.0), (0.0, 0.4)])
+    radii = np.array([0.0365, 0.3])
+    static = np.array([False, True])
+    ref, offset = np.array([0.25, 0.0]), np.array([0.0, -0.3])
+    obs = build_observation(ref, offset, bodies, radii, static=static, reference_index=0,
+                            reference_velocity=(0.05, 0.02), own_velocity=(0.01, 0.0))  # fmt: skip
+    checked = Observation(
+        reference=obs.reference, target=obs.target, obstacles=obs.obstacles,
+        obstacle_radii=obs.obstacle_radii, reference_velocity=obs.reference_velocity,
+        own_velocity=obs.own_velocity, mode=obs.mode, dt=obs.dt, speed=obs.speed,
+        safety_distance=obs.safety_distance, obstacle_static=obs.obstacle_static,
+        obstacle_velocities=obs.obstacle_velocities, robot_radius=obs.robot_radius,
+    )  # fmt: skip
+    for name in ("reference", "target", "obstacles", "obstacle_radii", "reference_velocity",
+                 "own_velocity", "obstacle_static", "obstacle_velocities"):  # fmt: skip
+        got, want = getattr(obs, name), getattr(checked, name)
+        assert got.dtype == want.dtype and got.shape == want.shape, name
+        np.testing.assert_array_equal(got, want, err_msg=name)
+        assert not got.flags.writeable, name
+        for given in (bodies, radii, static, ref, offset):
+            assert not np.shares_memory(got, given), name
+    ref[0] = bodies[0, 0] = radii[0] = 9.0  # the caller's arrays change: the observation not
+    assert obs.reference[0] == 0.25 and 9.0 not in obs.obstacles and 9.0 not in obs.obstacle_radii
+    empty = (np.zeros((0, 2)), np.zeros(0))
+    with pytest.raises(ValueError, match="finite"):
+        build_observation((0.3, 0.0), (0.0, 0.0), [(math.nan, 0.0)], [0.0])
+    with pytest.raises(ValueError, match="obstacle_radii"):
+        build_observation((0.3, 0.0), (0.0, 0.0), [(0.2, 0.0)], [-0.1])
+    with pytest.raises(ValueError, match="reference"):
+        build_observation((math.inf, 0.0), (0.0, 0.0), *empty)
+    with pytest.raises(ValueError, match="offset"):
+        build_observation((0.3, 0.0), (0.0, 0.0, 1.0), *empty)
+    with pytest.raises(ValueError, match="own_velocity"):
+        build_observation((0.3, 0.0), (0.0, 0.0), *empty, own_velocity=(math.nan, 0.0))
+    with pytest.raises(ValueError, match="mode"):
+        build_observation((0.3, 0.0), (0.0, 0.0), *empty, mode="lost")  # type: ignore[arg-type]
+
+
 def test_paper_features_layout_and_nearest_two() -> None:
     obs = make_obs(
         obstacles=[(0.2, 0.0), (0.0, 0.5), (1.0, 1.0)],
