@@ -387,3 +387,26 @@ def test_a_recorder_that_fails_leaves_the_router_routing(endpoint: str, tmp_path
     assert got, "the router stopped routing when its recorder failed"
     assert rc == 1  # the failed recording is the router's exit status
     assert "the recorder failed" in (proc.stderr.read() if proc.stderr else "")
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--record-out=x.mcap", "--record-priority=bogus"], "--record-priority must be one of"),
+        (["--record-view=nonsense:port"], "--record-view must be [HOST:]PORT"),
+        (["--record-out=x.mcap", "--record-spacing=-1"], "--record-spacing"),
+        (["--record-out=x.mcap", "--record-calibration=/no/such.json"], "--record-calibration"),
+    ],
+)
+def test_the_routers_record_options_are_one_line_errors(
+    args: list[str], message: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from agents.router import main as router_main
+    from swarm.launch.roles import run_role
+    from tests.conftest import free_port
+
+    rc = run_role("router", router_main, [f"--listen=tcp/127.0.0.1:{free_port()}", *args])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and len(err.splitlines()) == 1, err
+    assert err.startswith("swarm agent router: error: ") and message in err, err
+    assert not Path("x.mcap").exists()  # refused before anything was written
