@@ -93,16 +93,19 @@ def _route_and_record(
             failed.append(exc)
             log.exception("the recorder failed; the router goes on routing without it")
 
+    def counts() -> dict[str, float]:
+        return latest[0].counters() | {"record_failed": len(failed)}
+
     thread = threading.Thread(target=recorder, name="recorder", daemon=True)
     status = StatusReporter(bus)  # published from this thread, at the router's priority
     thread.start()
     while not stop.wait(0.2):
         if status.due():
-            status.maybe_publish(counters=latest[0].counters() | {"record_failed": len(failed)})
+            status.maybe_publish(counters=counts())
     thread.join(JOIN_S)
     if thread.is_alive():
         log.error("the recorder did not finish its file within %.0f s", JOIN_S)
-    status.final(latest[0].counters() | {"record_failed": len(failed)})
+    status.final(counts())
     return 1 if failed or thread.is_alive() else 0
 
 

@@ -780,16 +780,24 @@ def decode(cls: type[M], payload: bytes | bytearray | memoryview) -> M:
 def decode_wire(cls: type[M], payload: bytes | bytearray | memoryview) -> tuple[M, Any]:
     """:func:`decode`, and the validated wire map: a msgspec Struct on the fast path (see
     above; ``msgspec.json.encode`` writes it as JSON), else the map as unpacked."""
-    decoder = _fast_decoder(cls)  # type: ignore[arg-type]
-    if decoder is not None and len(payload) <= cls.max_bytes:
-        try:
-            wire = decoder.decode(payload)
-        except (msgspec.ValidationError, msgspec.DecodeError):
-            pass  # the Python checks say what is wrong
-        else:
-            return _from_struct(cls, wire), wire
+    wire = _fast_wire(cls, payload)
+    if wire is not None:
+        return _from_struct(cls, wire), wire
     data = unpack(cls, payload)
     return _build(cls, data, cls.family), data
+
+
+def _fast_wire(cls: type[Message], payload: bytes | bytearray | memoryview) -> Any | None:
+    """The payload's validated msgspec Struct on the fast path, or None: no fast path for
+    ``cls``, a payload too large, or one msgspec refuses (the Python checks then say what is
+    wrong)."""
+    decoder = _fast_decoder(cls)  # type: ignore[arg-type]
+    if decoder is None or len(payload) > cls.max_bytes:
+        return None
+    try:
+        return decoder.decode(payload)
+    except (msgspec.ValidationError, msgspec.DecodeError):
+        return None
 
 
 def validate_wire(cls: type[Message], payload: bytes | bytearray | memoryview) -> Any:
@@ -797,13 +805,8 @@ def validate_wire(cls: type[Message], payload: bytes | bytearray | memoryview) -
     gives it, without building the message (for a reader that needs only its map, and
     ``seq`` and ``t``: ``wire.seq`` of a Struct, ``wire["seq"]`` of a map); raise
     :class:`MessageError` as :func:`decode` does."""
-    decoder = _fast_decoder(cls)  # type: ignore[arg-type]
-    if decoder is not None and len(payload) <= cls.max_bytes:
-        try:
-            return decoder.decode(payload)
-        except (msgspec.ValidationError, msgspec.DecodeError):
-            pass  # the Python checks say what is wrong
-    return decode_wire(cls, payload)[1]
+    wire = _fast_wire(cls, payload)
+    return wire if wire is not None else decode_wire(cls, payload)[1]
 
 
 def unpack(cls: type[Message], payload: bytes | bytearray | memoryview) -> dict[str, Any]:

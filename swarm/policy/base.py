@@ -51,6 +51,20 @@ def _frozen(a: NDArray[np.generic]) -> NDArray[np.generic]:
     return a
 
 
+def _check_bodies(obstacles: FloatArray, radii: FloatArray, velocities: FloatArray) -> None:
+    """ValueError unless the bodies' vectors and velocities are finite and their radii finite
+    and >= 0 (shapes already checked)."""
+    if not (np.isfinite(obstacles).all() and np.isfinite(velocities).all()):
+        raise ValueError("obstacles and their velocities must be finite")
+    if not (np.isfinite(radii).all() and (radii >= 0).all()):
+        raise ValueError("obstacle_radii must be finite and >= 0")
+
+
+def _check_mode(mode: str) -> None:
+    if mode not in POLICY_MODES:
+        raise ValueError(f"mode must be one of {POLICY_MODES}, got {mode!r}")
+
+
 @dataclass(frozen=True, eq=False)
 class Observation:
     """What a follower knows at one control tick, relative to itself (it sits at the origin).
@@ -111,16 +125,12 @@ class Observation:
                 raise ValueError(f"{name}: {len(arr)} values for {k} obstacles")
         if len(velocities) != k:
             raise ValueError(f"obstacle_velocities: {len(velocities)} rows for {k} obstacles")
-        if not (np.isfinite(obstacles).all() and np.isfinite(velocities).all()):
-            raise ValueError("obstacles and their velocities must be finite")
-        if not (np.isfinite(radii).all() and (radii >= 0).all()):
-            raise ValueError("obstacle_radii must be finite and >= 0")
+        _check_bodies(obstacles, radii, velocities)
         put(self, "obstacles", _frozen(obstacles))
         put(self, "obstacle_radii", _frozen(radii))
         put(self, "obstacle_static", _frozen(static))
         put(self, "obstacle_velocities", _frozen(velocities))
-        if self.mode not in POLICY_MODES:
-            raise ValueError(f"mode must be one of {POLICY_MODES}, got {self.mode!r}")
+        _check_mode(self.mode)
         for name in ("dt", "speed", "safety_distance"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
@@ -210,12 +220,7 @@ def build_observation(
     stat = np.zeros(k, dtype=bool) if static is None else np.asarray(static, dtype=bool)
     if stat.shape != (k,):
         raise ValueError(f"static: shape {stat.shape} for {k} bodies")
-    if not np.isfinite(vecs).all():
-        raise ValueError("obstacles and their velocities must be finite")
-    if not (np.isfinite(rad).all() and (rad >= 0).all()):
-        raise ValueError("obstacle_radii must be finite and >= 0")
-    if mode not in POLICY_MODES:
-        raise ValueError(f"mode must be one of {POLICY_MODES}, got {mode!r}")
+    _check_mode(mode)
     if not (math.isfinite(target[0]) and math.isfinite(target[1])):
         raise ValueError(f"target: not finite: {target}")
     vel = np.zeros((k, 2))
@@ -223,6 +228,7 @@ def build_observation(
         if not 0 <= reference_index < k:
             raise ValueError(f"reference_index {reference_index} outside 0..{k - 1}")
         vel[reference_index] = ref_velocity
+    _check_bodies(vecs, rad, vel)
     order = surface_order(vecs, rad)
     # Every array below is new (indexing by ``order`` copies) and checked above; the spec's
     # numbers are checked by RobotSpec itself.
