@@ -384,6 +384,8 @@ def _up(ns: argparse.Namespace) -> int:
     from swarm.runtime.shutdown import install_stop_flag
 
     cfg = _up_config(ns)
+    if cfg.record or cfg.view:  # before any process starts: the router would fail without it
+        _need_foxglove("swarm up --record" if cfg.record else "swarm up --view")
     stop = install_stop_flag()
     result = run_up(cfg, stop)
     print(up_summary(cfg.followers, result.metrics, str(result.out)))
@@ -596,17 +598,20 @@ def _need_router(bus_cfg: BusConfig) -> None:
         raise UsageError("--connect must name the fleet's router, e.g. tcp/127.0.0.1:7447")
 
 
+def _need_foxglove(what: str) -> None:
+    """UsageError naming ``what`` (a command or its option) unless the view extra is there."""
+    try:
+        import foxglove  # noqa: F401
+    except ImportError as exc:
+        raise UsageError(f"{what} needs foxglove-sdk: pip install -e '.[view]' ({exc})") from None
+
+
 def _record(ns: argparse.Namespace) -> int:
     bus_cfg = from_args(BusConfig, ns)
     cfg: RecordConfig = from_args(ViewConfig if ns.command == "view" else RecordConfig, ns)
     arena = from_args(ArenaConfig, ns)
     _need_router(bus_cfg)
-    try:
-        import foxglove  # noqa: F401
-    except ImportError as exc:
-        raise UsageError(
-            f"swarm {ns.command} needs foxglove-sdk: pip install -e '.[view]' ({exc})"
-        ) from None
+    _need_foxglove(f"swarm {ns.command}")
     from swarm.bus import Bus
     from swarm.runtime.record import lower_priority, recorded_formation, run_recorder
     from swarm.runtime.shutdown import install_stop_flag

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import os
 import struct
+import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -191,6 +192,25 @@ def test_record_options_are_one_line(capsys: pytest.CaptureFixture[str]) -> None
         assert main(argv) == 2
         err = capsys.readouterr().err.strip()
         assert "\n" not in err and name in err and f"swarm {argv[0]}: error" in err, err
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["up", "--record", "never.mcap", "--out", "never-run"],
+        ["up", "--view", "8765", "--out", "never-run"],
+        ["record", "--connect", "tcp/127.0.0.1:1"],
+    ],
+)
+def test_recording_without_the_view_extra_is_one_line_before_anything_starts(
+    argv: list[str], capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setitem(sys.modules, "foxglove", None)  # import foxglove fails
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and "needs foxglove-sdk: pip install -e '.[view]'" in err, err
+    assert f"swarm {argv[0]}" in err and (argv[1] in err or argv[0] == "record"), err
+    assert not Path("never-run").exists() and not Path("never.mcap").exists()
 
 
 @pytest.mark.slow
