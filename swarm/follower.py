@@ -53,7 +53,7 @@ from swarm.config import FollowerConfig
 from swarm.control.reference import ReferenceKalman
 from swarm.geometry import action_velocity, from_polar
 from swarm.messages import Sense
-from swarm.policy.base import FloatArray, Observation, Policy, PolicyMode, build_observation
+from swarm.policy.base import FloatArray, Observation, Policy, PolicyMode, Scene, scene_actor
 from swarm.robot import RobotSpec
 from swarm.runtime.loop import arrival_time
 
@@ -129,9 +129,13 @@ class FirstOrderVelocityModel:
         if self._t:
             t = max(t, self._t[-1])
         vx, vy, dx, dy = self.at(t)
-        cmd = np.asarray(u, dtype=np.float64).reshape(2)
+        if isinstance(u, tuple) and len(u) == 2:  # the controller's own, every tick
+            ux, uy = float(u[0]), float(u[1])
+        else:
+            cmd = np.asarray(u, dtype=np.float64).reshape(2)
+            ux, uy = float(cmd[0]), float(cmd[1])
         self._t.append(t)
-        self._seg.append((vx, vy, dx, dy, float(cmd[0]), float(cmd[1])))
+        self._seg.append((vx, vy, dx, dy, ux, uy))
         while len(self._t) > 2 and self._t[1] < t - self.history:
             del self._t[0]
             del self._seg[0]
@@ -145,16 +149,20 @@ class FirstOrderVelocityModel:
         return self._state(t)[1]
 
 
-@dataclass(frozen=True)
+Vec = tuple[float, float]
+
+
+@dataclass(frozen=True, slots=True)
 class _Snapshot:
-    """The parts of one accepted sense message the controller keeps."""
+    """The parts of one accepted sense message the controller keeps (plain floats: a tick
+    reads them a few times, and numpy's cost per call on 2-vectors was most of the tick's)."""
 
     stamp: float
     arrival: float
-    reference: FloatArray | None  # vector to the reference [m]
-    bodies: FloatArray  # (k, 2) vectors to every sensed body [m]
-    radii: FloatArray  # (k,) [m]
-    static: np.ndarray  # (k,) bool
+    reference: Vec | None  # vector to the reference [m]
+    bodies: tuple[Vec, ...]  # vectors to every sensed body [m]
+    radii: tuple[float, ...]  # [m]
+    static: tuple[bool, ...]
     reference_index: int | None
     reference_seen: float | None = None  # stamp of the reference's last measurement [s]
     predicted: bool = False  # the reference is predicted: this message missed it
@@ -199,6 +207,7 @@ class FollowerController:
             "keep": keep if keep is not None else reach,
         }
         self.offset = np.asarray(cfg.offset, dtype=np.float64)
+        self._offset: Vec = (float(self.offset[0]), float(self.offset[1]))
         self.robot = robot if robot is not None else RobotSpec()
         self.velocity_filter_tau = velocity_filter_tau
         self.reference_filter = reference_filter
@@ -212,8 +221,9 @@ class FollowerController:
         lost_ticks, brake_ticks, mode_switches."""
         self.mode: FollowerMode = "lost"
         self._latest: _Snapshot | None = None
-        self._ref_velocity: FloatArray | None = None
+        self._ref_velocity: Vec | None = None
         self._last_tick: float | None = None
+        self._act = {mode: scene_actor(policy) for mode, policy in self.policies.items()}
 
     # ---------------------------------------------------------------------------------------
     # Input
@@ -265,17 +275,17 @@ class FollowerController:
         return True
 
     def _snapshot(self, sense: Sense, now: float) -> _Snapshot:
-        vecs: list[tuple[float, float]] = []
+        vecs: list[Vec] = []
         radii: list[float] = []
         static: list[bool] = []
-        reference: FloatArray | None = None
+        reference: Vec | None = None
         ref_index: int | None = None
         for e in sense.entries:
             if e.id == self.cfg.id:
                 continue
             vec = from_polar(e.bearing, e.distance)
             if e.id == self.cfg.follow and not e.obstacle and reference is None:
-                reference = np.array(vec)
+                reference = vec
                 ref_index = len(vecs)
             vecs.append(vec)
             radii.append(e.radius)
@@ -284,12 +294,17 @@ class FollowerController:
             stamp=sense.stamp,
             arrival=arrival_time(sense.t, now, self._last_tick),
             reference=reference,
-            bodies=np.array(vecs, dtype=np.float64).reshape(-1, 2),
-            radii=np.array(radii, dtype=np.float64),
-            static=np.array(static, dtype=bool),
+            bodies=tuple(vecs),
+            radii=tuple(radii),
+            static=tuple(static),
             reference_index=ref_index,
             reference_seen=sense.stamp if reference is not None else None,
         )
+
+    def _displacement(self, t: float) -> Vec:
+        """The own-velocity model's displacement at ``t`` [m]."""
+        _, _, dx, dy = self.model.at(t)
+        return dx, dy
 
     def _coast(self, prev: _Snapshot | None, snap: _Snapshot) -> _Snapshot:
         """A message that misses the reference: the reference predicted from its last sight
@@ -300,24 +315,27 @@ class FollowerController:
         if snap.stamp - prev.reference_seen > self.cfg.reference_coast:
             return snap
         kf = self.reference_filter
+        dx, dy = self._displacement(snap.stamp)
         if kf is not None and kf.started:
-            own = self.model.displacement(snap.stamp)
             px, py = kf.predict(snap.stamp)
-            reference = np.array([px - own[0], py - own[1]])
+            reference = (px - dx, py - dy)
         else:
-            own = self.model.displacement(snap.stamp) - self.model.displacement(prev.stamp)
-            reference = prev.reference + self.reference_velocity * (snap.stamp - prev.stamp) - own
+            dx0, dy0 = self._displacement(prev.stamp)
+            vx, vy = self._ref_velocity if self._ref_velocity is not None else (0.0, 0.0)
+            h = snap.stamp - prev.stamp
+            rx, ry = prev.reference
+            reference = (rx + vx * h - (dx - dx0), ry + vy * h - (dy - dy0))
         radius = (
-            float(prev.radii[prev.reference_index])
+            prev.radii[prev.reference_index]
             if prev.reference_index is not None
             else self.robot.radius
         )
         return dataclasses.replace(
             snap,
             reference=reference,
-            bodies=np.vstack([snap.bodies, reference[None, :]]),
-            radii=np.append(snap.radii, radius),
-            static=np.append(snap.static, False),
+            bodies=(*snap.bodies, reference),
+            radii=(*snap.radii, radius),
+            static=(*snap.static, False),
             reference_index=len(snap.bodies),
             reference_seen=prev.reference_seen,
             predicted=True,
@@ -338,17 +356,13 @@ class FollowerController:
         if prev is None or snap.stamp - prev.stamp > self.cfg.sense_timeout:
             kf.reset()
         first = not kf.started
-        own = self.model.displacement(snap.stamp)
-        px, py, vx, vy = kf.update(
-            snap.stamp, snap.reference[0] + own[0], snap.reference[1] + own[1]
+        dx, dy = self._displacement(snap.stamp)
+        px, py, vx, vy = kf.update(snap.stamp, snap.reference[0] + dx, snap.reference[1] + dy)
+        self._ref_velocity = None if first else (vx, vy)
+        reference = (px - dx, py - dy)
+        return dataclasses.replace(
+            snap, reference=reference, bodies=_with(snap.bodies, snap.reference_index, reference)
         )
-        self._ref_velocity = None if first else np.array([vx, vy])
-        reference = np.array([px - own[0], py - own[1]])
-        bodies = snap.bodies
-        if snap.reference_index is not None:
-            bodies = bodies.copy()
-            bodies[snap.reference_index] = reference
-        return dataclasses.replace(snap, reference=reference, bodies=bodies)
 
     def _update_reference_velocity(self, prev: _Snapshot | None, snap: _Snapshot) -> None:
         if snap.reference is None:
@@ -362,13 +376,16 @@ class FollowerController:
         if gap > self.cfg.sense_timeout:
             self._ref_velocity = None
             return
-        own = self.model.displacement(snap.stamp) - self.model.displacement(prev.stamp)
-        raw = (snap.reference - prev.reference + own) / gap
+        dx, dy = self._displacement(snap.stamp)
+        dx0, dy0 = self._displacement(prev.stamp)
+        (sx, sy), (px, py) = snap.reference, prev.reference
+        raw = ((sx - px + (dx - dx0)) / gap, (sy - py + (dy - dy0)) / gap)
         if self._ref_velocity is None:
             self._ref_velocity = raw
         else:
             beta = 1.0 - math.exp(-gap / self.velocity_filter_tau)
-            self._ref_velocity = self._ref_velocity + beta * (raw - self._ref_velocity)
+            vx, vy = self._ref_velocity
+            self._ref_velocity = (vx + beta * (raw[0] - vx), vy + beta * (raw[1] - vy))
 
     # ---------------------------------------------------------------------------------------
     # Estimates and observation
@@ -377,7 +394,7 @@ class FollowerController:
     @property
     def reference_velocity(self) -> FloatArray:
         """Estimated reference velocity, (2,) [m/s, world frame]; zero until two samples."""
-        return np.zeros(2) if self._ref_velocity is None else self._ref_velocity.copy()
+        return np.array((0.0, 0.0) if self._ref_velocity is None else self._ref_velocity)
 
     def own_velocity(self, now: float) -> FloatArray:
         """Modelled own velocity at ``now``, (2,) [m/s, world frame]."""
@@ -388,39 +405,42 @@ class FollowerController:
         snap = self._latest
         return snap is None or snap.reference is None or now - snap.stamp > self.cfg.sense_timeout
 
-    def observation(self, now: float, mode: PolicyMode | None = None) -> Observation | None:
-        """The :class:`Observation` at ``now`` in ``mode`` (default: the current mode, or
-        reaching when lost); None when lost."""
+    def scene(self, now: float, mode: PolicyMode | None = None) -> Scene | None:
+        """What the follower sees at ``now`` in ``mode`` (default: the current mode, or
+        reaching when lost), as plain floats; None when lost."""
         snap = self._latest
         if snap is None or snap.reference is None or self.is_lost(now):
             return None
         if mode is None:
             mode = "reach" if self.mode == "lost" else self.mode
-        v_ref = self.reference_velocity
-        reference = snap.reference
-        bodies = snap.bodies
+        v_ref = self._ref_velocity if self._ref_velocity is not None else (0.0, 0.0)
+        reference, bodies = snap.reference, snap.bodies
         vx, vy, dx, dy = self.model.at(now)
         if self.predict_to_now:
             h = max(now - snap.stamp, 0.0)
             _, _, dx0, dy0 = self.model.at(snap.stamp)
-            own = np.array((dx - dx0, dy - dy0))  # the model's displacement since the stamp
-            reference = reference + v_ref * h - own
-            bodies = bodies - own[None, :]
-            if snap.reference_index is not None:
-                bodies = bodies.copy()
-                bodies[snap.reference_index] = reference
-        return build_observation(
+            ox, oy = dx - dx0, dy - dy0  # the model's displacement since the stamp
+            reference = (reference[0] + v_ref[0] * h - ox, reference[1] + v_ref[1] * h - oy)
+            bodies = _with(
+                tuple([(x - ox, y - oy) for x, y in bodies]), snap.reference_index, reference
+            )
+        return Scene(
             reference,
-            self.offset,
+            self._offset,
             bodies,
             snap.radii,
-            static=snap.static,
-            reference_index=snap.reference_index,
-            reference_velocity=v_ref,
-            own_velocity=(vx, vy),
-            mode=mode,
-            robot=self.robot,
+            snap.static,
+            snap.reference_index,
+            v_ref,
+            (vx, vy),
+            mode,
+            self.robot,
         )
+
+    def observation(self, now: float, mode: PolicyMode | None = None) -> Observation | None:
+        """The :class:`Observation` of :meth:`scene` at ``now`` in ``mode``; None when lost."""
+        scene = self.scene(now, mode)
+        return None if scene is None else scene.observation()
 
     # ---------------------------------------------------------------------------------------
     # Output
@@ -442,8 +462,8 @@ class FollowerController:
         self._last_tick = now
         snap = self._latest
         stamp = None if snap is None else snap.stamp
-        obs = self.observation(now, "reach")
-        if obs is None:
+        scene = self.scene(now, "reach")
+        if scene is None:
             if self.mode != "lost":
                 for policy in self.policies.values():
                     policy.reset()
@@ -451,7 +471,8 @@ class FollowerController:
             self.counters["lost_ticks"] += 1
             self.model.command(now, (0.0, 0.0))
             return Decision(0.0, 0.0, None, "lost", None, stamp)
-        distance = float(np.hypot(obs.target[0], obs.target[1]))
+        tx, ty = scene.target
+        distance = math.hypot(tx, ty)
         mode: PolicyMode
         if self.mode == "keep":
             mode = "reach" if distance > self.cfg.reach_out else "keep"
@@ -460,18 +481,25 @@ class FollowerController:
         else:
             mode = "reach"
         self._switch(mode)
-        if mode != obs.mode:
-            obs = obs.with_mode(mode)
+        if mode != scene.mode:
+            scene = scene.with_mode(mode)
         assert snap is not None  # an observation needs an accepted sense message
         if now - snap.arrival > self.cfg.brake_after:
             # The stream stopped (or stalls): stand still now, keep the mode and estimates.
             self.counters["brake_ticks"] += 1
             self.model.command(now, (0.0, 0.0))
             return Decision(0.0, 0.0, None, mode, distance, stamp)
-        action = int(self.policies[mode].act(obs))
+        action = int(self._act[mode](scene))
         vx, vy = action_velocity(action, self.robot.speed)
         self.model.command(now, (vx, vy))
         return Decision(vx, vy, action, mode, distance, stamp)
+
+
+def _with(bodies: tuple[Vec, ...], index: int | None, vec: Vec) -> tuple[Vec, ...]:
+    """``bodies`` with entry ``index`` replaced by ``vec`` (as it is when ``index`` is None)."""
+    if index is None:
+        return bodies
+    return (*bodies[:index], vec, *bodies[index + 1 :])
 
 
 def reference_filter(cfg: FollowerConfig) -> ReferenceKalman | None:

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import copy
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Literal, Protocol
 
@@ -249,6 +250,93 @@ def build_observation(
     )
 
 
+@dataclass(frozen=True, slots=True)
+class Scene:
+    """One tick's unsorted view in plain floats: the arguments of :func:`build_observation`.
+
+    The follower process builds this at every control tick (numpy's per-call cost on a handful
+    of 2-vectors was most of its CPU); a policy with ``act_scene`` (the learned one) decides on
+    it directly, any other one on :meth:`observation`. Frame and units as in
+    :class:`Observation`: vectors from the follower [m, world frame], velocities [m/s, world
+    frame]. The caller guarantees the shapes (``bodies``, ``radii`` and ``static`` of one
+    length); :meth:`check` tests the values as :func:`build_observation` does.
+    """
+
+    reference: tuple[float, float]
+    """Vector self -> reference robot [m]."""
+    offset: tuple[float, float]
+    """Formation offset of self from its reference [m]; the target is ``reference + offset``."""
+    bodies: tuple[tuple[float, float], ...]
+    """Vectors self -> every other sensed body (the reference included), unsorted [m]."""
+    radii: tuple[float, ...]
+    """Their radii [m]."""
+    static: tuple[bool, ...]
+    """Per body, True for a static cylinder, False for a robot."""
+    reference_index: int | None
+    """The entry of ``bodies`` that is the reference robot (it moves with
+    ``reference_velocity``; every other body is assumed at rest), None when not among them."""
+    reference_velocity: tuple[float, float]
+    """Estimated reference velocity [m/s]."""
+    own_velocity: tuple[float, float]
+    """Estimated own velocity [m/s]."""
+    mode: PolicyMode
+    """Control mode."""
+    robot: RobotSpec
+    """The follower's robot: control period, speed, safety distance and radius."""
+
+    @property
+    def target(self) -> tuple[float, float]:
+        """Vector self -> target point, ``reference + offset`` [m]."""
+        return self.reference[0] + self.offset[0], self.reference[1] + self.offset[1]
+
+    def check(self) -> None:
+        """ValueError unless what :func:`build_observation` checks holds: finite vectors and
+        velocities, finite radii >= 0, a known mode, ``reference_index`` among the bodies."""
+        numbers = (*self.reference, *self.target, *self.reference_velocity, *self.own_velocity)
+        if not all(map(math.isfinite, numbers)):
+            raise ValueError(f"scene: not finite: {numbers}")
+        for x, y in self.bodies:
+            if not (math.isfinite(x) and math.isfinite(y)):
+                raise ValueError("obstacles and their velocities must be finite")
+        if not all(math.isfinite(r) and r >= 0 for r in self.radii):
+            raise ValueError("obstacle_radii must be finite and >= 0")
+        _check_mode(self.mode)
+        k = len(self.bodies)
+        if self.reference_index is not None and not 0 <= self.reference_index < k:
+            raise ValueError(f"reference_index {self.reference_index} outside 0..{k - 1}")
+
+    def observation(self) -> Observation:
+        """The :class:`Observation` of this scene (:func:`build_observation`)."""
+        return build_observation(
+            self.reference,
+            self.offset,
+            self.bodies,
+            self.radii,
+            static=self.static,
+            reference_index=self.reference_index,
+            reference_velocity=self.reference_velocity,
+            own_velocity=self.own_velocity,
+            mode=self.mode,
+            robot=self.robot,
+        )
+
+    def with_mode(self, mode: PolicyMode) -> Scene:
+        """This scene in control mode ``mode``."""
+        _check_mode(mode)
+        return Scene(
+            self.reference,
+            self.offset,
+            self.bodies,
+            self.radii,
+            self.static,
+            self.reference_index,
+            self.reference_velocity,
+            self.own_velocity,
+            mode,
+            self.robot,
+        )
+
+
 def far_placeholder(target: FloatArray, far: float = DEFAULT_FAR) -> FloatArray:
     """The stand-in vector for a missing obstacle, (2,) [m, world frame].
 
@@ -313,3 +401,12 @@ class Policy(Protocol):
     def reset(self) -> None:
         """Forget any internal state."""
         ...
+
+
+def scene_actor(policy: Policy) -> Callable[[Scene], int]:
+    """How ``policy`` acts on a :class:`Scene`: its own ``act_scene`` (the learned policy's
+    plain-float path), else :meth:`Policy.act` on :meth:`Scene.observation`."""
+    fast: Callable[[Scene], int] | None = getattr(policy, "act_scene", None)
+    if fast is not None:
+        return fast
+    return lambda scene: policy.act(scene.observation())

@@ -146,7 +146,9 @@ def predicted_clearance(obs: Observation, params: BaselineParams) -> FloatArray:
     """
     if len(obs.obstacles) == 0:
         return np.full(N_ACTIONS, np.inf)
-    t, u_t, lag = _lookahead(obs.dt, params.substeps, params.lookahead_steps, params.tau, obs.speed)
+    t, u_t, lag = lookahead_samples(
+        obs.dt, params.substeps, params.lookahead_steps, params.tau, obs.speed
+    )
     # lag_response's displacement, (8, n, 2), with its terms that depend on nothing but the
     # parameters computed once.
     p = u_t + (obs.own_velocity[None, None, :] - HEADINGS[:, None, :] * obs.speed) * lag
@@ -159,7 +161,7 @@ def predicted_clearance(obs: Observation, params: BaselineParams) -> FloatArray:
 
 
 @functools.lru_cache(maxsize=16)
-def _lookahead(
+def lookahead_samples(
     dt: float, substeps: int, steps: int, tau: float, speed: float
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
     """The sample times ``t`` (n,) [s] of :func:`predicted_clearance`, each heading's

@@ -23,10 +23,17 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from swarm.geometry import N_ACTIONS
-from swarm.policy.base import Observation
-from swarm.policy.features import ENCODINGS, STATE_KINDS, encode, encoded_size, features_of
+from swarm.policy.base import Observation, Scene
+from swarm.policy.features import (
+    ENCODINGS,
+    STATE_KINDS,
+    encode,
+    encoded_size,
+    features_of,
+    scene_features,
+)
 from swarm.policy.modelio import ModelError, load_model
-from swarm.policy.shield import ShieldParams, masked_argmax, shield_mask, with_mask
+from swarm.policy.shield import ShieldParams, masked_argmax, scene_mask, shield_mask, with_mask
 
 F32 = NDArray[np.float32]
 Layers = list[tuple[F32, F32]]
@@ -160,6 +167,23 @@ class DQNPolicy:
         mask = self.safe_actions(obs)
         x = with_mask(encode(features_of(obs, self.state), self.encoding), mask)
         return int(masked_argmax(layers_forward(self._layers, x), mask))
+
+    def act_scene(self, scene: Scene) -> int:
+        """:meth:`act` on ``scene.observation()``, the same action, in plain floats and one
+        forward pass (the follower process's path: about a quarter of :meth:`act`'s CPU).
+
+        Raises:
+            ValueError: what :func:`~swarm.policy.base.build_observation` refuses.
+        """
+        scene.check()
+        x = scene_features(scene, self.state, self.encoding)
+        if self.shield is None:
+            q = layers_forward(self._layers, np.array(x, dtype=np.float32)).tolist()
+            return max(range(N_ACTIONS), key=q.__getitem__)
+        mask = scene_mask(scene, self.shield)
+        x.extend(1.0 if safe else 0.0 for safe in mask)
+        q = layers_forward(self._layers, np.array(x, dtype=np.float32)).tolist()
+        return max((a for a in range(N_ACTIONS) if mask[a]), key=q.__getitem__)
 
     def reset(self) -> None:
         """Nothing to forget: the policy is stateless."""

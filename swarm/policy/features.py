@@ -39,7 +39,14 @@ from typing import Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from swarm.policy.base import DEFAULT_FAR, Observation, extended_features, paper_features
+from swarm.policy.base import (
+    DEFAULT_FAR,
+    PAPER_N_OBSTACLES,
+    Observation,
+    Scene,
+    extended_features,
+    paper_features,
+)
 
 StateKind = Literal["paper", "extended"]
 Encoding = Literal["cartesian", "polar", "unit"]
@@ -141,6 +148,53 @@ def features_of(obs: Observation, kind: str) -> NDArray[np.float64]:
     if kind == "extended":
         return extended_features(obs)
     raise ValueError(f"state kind must be one of {STATE_KINDS}, got {kind!r}")
+
+
+def scene_features(scene: Scene, kind: str, encoding: str) -> list[float]:
+    """``encode(features_of(scene.observation(), kind), encoding)`` in plain floats (before the
+    cast to float32): the network input of one scene, :func:`encoded_size` numbers.
+
+    The same operations on the same numbers as the array path (the two nearest bodies by
+    ``sqrt(x^2 + y^2) - radius``, ties to the earlier body, as the stable sort of
+    :func:`~swarm.policy.base.surface_order`), so the float32 inputs agree (a test checks it).
+    """
+    size = state_size(kind)
+    if encoding not in ENCODINGS:
+        raise ValueError(f"encoding must be one of {ENCODINGS}, got {encoding!r}")
+    rx, ry = scene.reference
+    tx, ty = scene.target
+    vectors = [(rx, ry), (tx, ty)]
+    surface = [
+        math.sqrt(x * x + y * y) - r for (x, y), r in zip(scene.bodies, scene.radii, strict=True)
+    ]
+    nearest = sorted(range(len(surface)), key=surface.__getitem__)[:PAPER_N_OBSTACLES]
+    vectors.extend(scene.bodies[i] for i in nearest)
+    if len(nearest) < PAPER_N_OBSTACLES:
+        norm = math.hypot(tx, ty)
+        far = (
+            (-DEFAULT_FAR, 0.0)
+            if norm < 1e-9
+            else (-DEFAULT_FAR * tx / norm, -DEFAULT_FAR * ty / norm)
+        )
+        vectors.extend([far] * (PAPER_N_OBSTACLES - len(nearest)))
+    velocity = scene.reference_velocity if size > 2 * N_POSITION_VECTORS else ()
+    out: list[float] = []
+    if encoding == "cartesian":
+        for x, y in vectors:
+            out += (x / POSITION_SCALE_M, y / POSITION_SCALE_M)
+        out += (v / VELOCITY_SCALE_MPS for v in velocity)
+        return out
+    for x, y in vectors:
+        d = math.hypot(x, y)
+        scaled = min(d, POSITION_SCALE_M) / POSITION_SCALE_M
+        if encoding == "polar":
+            out += (math.atan2(y, x) / math.pi, scaled)
+        elif d < 1e-12:
+            out += (1.0, 0.0, scaled)
+        else:
+            out += (x / d, y / d, scaled)
+    out += (min(max(v / VELOCITY_SCALE_MPS, -1.0), 1.0) for v in velocity)
+    return out
 
 
 def two_nearest(

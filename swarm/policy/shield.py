@@ -15,9 +15,11 @@ learns the values of the shielded policy it runs as. The mask travels with the s
 observation is the encoded state followed by the 8 mask entries (1.0 safe, 0.0 unsafe), which
 the network also reads (it tells of bodies beyond the two nearest and of the follower's lag).
 
-Two implementations that agree (a test checks it): :func:`shield_mask` on one runtime
-:class:`~swarm.policy.base.Observation` (the follower process), :func:`shield_masks` on arrays
-of many (the training environment). Pure numpy.
+Three implementations that agree (tests check it): :func:`shield_mask` on one
+:class:`~swarm.policy.base.Observation`, :func:`scene_mask` on one
+:class:`~swarm.policy.base.Scene` in plain floats (what the follower process runs every tick),
+:func:`shield_masks` on arrays of many (the training environment; its compiled twin is in
+:mod:`swarm.learn.env.jit`).
 """
 
 from __future__ import annotations
@@ -31,8 +33,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from swarm.geometry import HEADINGS, N_ACTIONS
-from swarm.policy.base import Observation
-from swarm.policy.baseline import BaselineParams, predicted_clearance
+from swarm.policy.base import Observation, Scene
+from swarm.policy.baseline import BaselineParams, lookahead_samples, predicted_clearance
 from swarm.robot import RobotSpec, safe_distances
 
 BoolArray = NDArray[np.bool_]
@@ -106,6 +108,73 @@ def shield_mask(obs: Observation, params: ShieldParams | None = None) -> BoolArr
     """Safe headings of one observation, shape (8,) bool (at least one True)."""
     p = params if params is not None else ShieldParams()
     return mask_of_clearance(predicted_clearance(obs, _prediction(p)))
+
+
+@functools.lru_cache(maxsize=16)
+def _samples(
+    params: ShieldParams, dt: float, speed: float
+) -> tuple[tuple[tuple[float, float], ...], tuple[tuple[float, float], ...]]:
+    """The prediction of :func:`predicted_clearance` as plain floats: each heading's command
+    ``(ux, uy)`` [m/s] and each sample's ``(t, tau (1 - exp(-t / tau)))`` [s], from the same
+    numpy arrays, so the same numbers."""
+    p = _prediction(params)
+    t, _, lag = lookahead_samples(dt, p.substeps, p.lookahead_steps, p.tau, speed)
+    u = HEADINGS * speed
+    return (
+        tuple((float(x), float(y)) for x, y in u),
+        tuple(zip(t.tolist(), lag.reshape(-1).tolist(), strict=True)),
+    )
+
+
+def scene_clearance(scene: Scene, params: ShieldParams | None = None) -> list[float]:
+    """:func:`predicted_clearance` of one scene in plain floats, 8 values [m] (``inf`` where no
+    body can come within its safe distance).
+
+    A body is skipped when no heading can bring it within its safe distance over the
+    lookahead: the follower's velocity stays a mix of its own velocity and the command, so it
+    moves at most ``max(|own velocity|, speed) * t``, the body ``|its velocity| * t``; a body
+    farther than their sum plus its safe distance (plus 1 nm) has a positive clearance on
+    every heading. Skipping it changes no mask (:func:`mask_of_clearance` reads only the
+    signs, and on a heading that has a negative clearance the negative one is the smallest),
+    and in a formation it skips almost every body.
+    """
+    p = params if params is not None else ShieldParams()
+    robot = scene.robot
+    commands, samples = _samples(p, robot.dt, robot.speed)
+    horizon = samples[-1][0]
+    v0x, v0y = scene.own_velocity
+    own_reach = max(math.sqrt(v0x * v0x + v0y * v0y), robot.speed) * horizon
+    margin = max(robot.safety_distance - 2.0 * robot.radius, 0.0)
+    vrx, vry = scene.reference_velocity
+    ref_reach = math.sqrt(vrx * vrx + vry * vry) * horizon
+    out = [math.inf] * N_ACTIONS
+    for i, (bx, by) in enumerate(scene.bodies):
+        safe = scene.radii[i] + robot.radius + margin if scene.static[i] else robot.safety_distance
+        moving = i == scene.reference_index
+        reach = own_reach + (ref_reach if moving else 0.0)
+        if math.sqrt(bx * bx + by * by) - reach - safe > 1e-9:
+            continue
+        bvx, bvy = (vrx, vry) if moving else (0.0, 0.0)
+        for a, (ux, uy) in enumerate(commands):
+            smallest = out[a]
+            for t, lag in samples:
+                dx = (bx + bvx * t) - (ux * t + (v0x - ux) * lag)
+                dy = (by + bvy * t) - (uy * t + (v0y - uy) * lag)
+                c = math.sqrt(dx * dx + dy * dy) - safe
+                if c < smallest:
+                    smallest = c
+            out[a] = smallest
+    return out
+
+
+def scene_mask(scene: Scene, params: ShieldParams | None = None) -> list[bool]:
+    """:func:`shield_mask` of one scene in plain floats: 8 safe flags, at least one True
+    (where none is safe, only the heading of the largest clearance, ties to the lowest)."""
+    clearance = scene_clearance(scene, params)
+    safe = [c >= 0.0 for c in clearance]
+    if not any(safe):
+        safe[max(range(N_ACTIONS), key=clearance.__getitem__)] = True
+    return safe
 
 
 def shield_masks(
