@@ -360,8 +360,16 @@ class FollowerController:
         px, py, vx, vy = kf.update(snap.stamp, snap.reference[0] + dx, snap.reference[1] + dy)
         self._ref_velocity = None if first else (vx, vy)
         reference = (px - dx, py - dy)
-        return dataclasses.replace(
-            snap, reference=reference, bodies=_with(snap.bodies, snap.reference_index, reference)
+        return _Snapshot(  # not dataclasses.replace: every message comes here
+            snap.stamp,
+            snap.arrival,
+            reference,
+            _with(snap.bodies, snap.reference_index, reference),
+            snap.radii,
+            snap.static,
+            snap.reference_index,
+            snap.reference_seen,
+            snap.predicted,
         )
 
     def _update_reference_velocity(self, prev: _Snapshot | None, snap: _Snapshot) -> None:

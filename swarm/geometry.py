@@ -19,6 +19,9 @@ HEADINGS = np.array(
 )
 """Unit vectors of the 8 action headings, shape (8, 2), world frame."""
 
+HEADING_VECTORS: tuple[tuple[float, float], ...] = tuple((float(x), float(y)) for x, y in HEADINGS)
+""":data:`HEADINGS` as plain floats (the same numbers), for code that runs every tick."""
+
 
 def as_vector2(value: ArrayLike, name: str) -> NDArray[np.float64]:
     """``value`` as a new float64 array of shape (2,); ValueError naming ``name`` unless finite."""
@@ -51,8 +54,8 @@ def action_velocity(action: int, speed: float) -> tuple[float, float]:
     """Velocity (vx, vy) [m/s, world frame] of discrete action ``action`` at ``speed`` [m/s]."""
     if not 0 <= action < N_ACTIONS:
         raise ValueError(f"action must be in 0..{N_ACTIONS - 1}, got {action}")
-    h = HEADINGS[action]
-    return float(h[0] * speed), float(h[1] * speed)
+    hx, hy = HEADING_VECTORS[action]
+    return hx * speed, hy * speed
 
 
 def angle_between(u: NDArray[np.float64], v: NDArray[np.float64]) -> NDArray[np.float64]:

@@ -32,7 +32,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from swarm.geometry import HEADINGS, N_ACTIONS
+from swarm.geometry import HEADING_VECTORS, HEADINGS, N_ACTIONS
 from swarm.policy.base import Observation, Scene
 from swarm.policy.baseline import BaselineParams, lookahead_samples, predicted_clearance
 from swarm.robot import RobotSpec, safe_distances
@@ -119,9 +119,8 @@ def _samples(
     numpy arrays, so the same numbers."""
     p = _prediction(params)
     t, _, lag = lookahead_samples(dt, p.substeps, p.lookahead_steps, p.tau, speed)
-    u = HEADINGS * speed
     return (
-        tuple((float(x), float(y)) for x, y in u),
+        tuple((x * speed, y * speed) for x, y in HEADING_VECTORS),
         tuple(zip(t.tolist(), lag.reshape(-1).tolist(), strict=True)),
     )
 
