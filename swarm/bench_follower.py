@@ -10,6 +10,13 @@ reads ``cmd/f1``. For each ``--control`` mode it reports:
 - ``commands_per_s``, and the latency [ms] from a sense message's send stamp to the send stamp
   of the command computed from it (p50, p99; one host, one clock).
 
+``--floor`` adds a run of the *floor*: the least a Python process can do with the same stream
+(:func:`floor_main`, ``python -m swarm.bench_follower ENDPOINT``): one Zenoh subscriber
+whose callback unpacks the msgpack and wakes the main thread, which runs the reach model's
+network (numpy, the follower's forward pass) on the first four entries and publishes a command.
+No validation, shield, filter, watchdog, pacing or status: what the follower's features cost is
+its figure less the floor's.
+
 Nothing else runs beside them, so the figure is the process's own cost, not a share of a loaded
 machine's (``swarm bench scale`` gives that).
 """
@@ -49,6 +56,7 @@ class FollowerBenchConfig:
     neighbours: int = opt(4, "other robots in each sense message besides the leader")
     seconds: float = opt(20.0, "length of each measurement [s]")
     warmup: float = opt(3.0, "time before the measurement starts [s]")
+    floor: bool = opt(False, "also measure the floor: a bare Zenoh process with the same network")
     port: int = opt(7467, "loopback port of the router")
     out: str = opt("runs/bench", "directory of follower.json")
 
@@ -89,11 +97,12 @@ def measure(cfg: FollowerBenchConfig, control: str) -> dict[str, Any]:
     follower: subprocess.Popen[bytes] | None = None
     try:
         time.sleep(0.5)
-        follower = subprocess.Popen(
-            [*py, "agents.follower", f"--connect={endpoint}", f"--control={control}"],
-            env=env,
-            start_new_session=True,
+        command = (
+            [*py, "swarm.bench_follower", endpoint]
+            if control == "floor"
+            else [*py, "agents.follower", f"--connect={endpoint}", f"--control={control}"]
         )
+        follower = subprocess.Popen(command, env=env, start_new_session=True)
         with Bus(BusConfig(mode="client", connect=(endpoint,)), "tracker", "bench") as bus:
             pub = bus.publisher(bus.keys.sense("f1"), Sense)
             cmds = bus.subscribe(bus.keys.cmd("f1"), Cmd, capacity=4096)
@@ -160,7 +169,8 @@ def run_follower_bench(cfg: FollowerBenchConfig) -> dict[str, Any]:
     """Every mode of ``cfg`` in turn: ``{"runs": [...]}``, also in ``cfg.out/follower.json``."""
     import json
 
-    runs = [measure(cfg, mode) for mode in cfg.control]
+    modes = (*cfg.control, "floor") if cfg.floor else cfg.control
+    runs = [measure(cfg, mode) for mode in modes]
     data = {"bench": "follower", "runs": runs}
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -184,3 +194,61 @@ def follower_table(data: dict[str, Any]) -> str:
             f"| {'-' if p99 is None else f'{p99:.2f}'} |"
         )
     return "\n".join(lines)
+
+
+def floor_main(endpoint: str) -> int:
+    """The floor process of ``--floor`` (see the module docstring): until SIGINT/SIGTERM,
+    answer each ``sense/f1`` with a ``cmd/f1`` from the shipped reach network."""
+    import threading
+
+    import msgpack
+    import numpy as np
+
+    from swarm.geometry import HEADING_VECTORS
+    from swarm.messages import encode
+    from swarm.policy.dqn import DQNPolicy, layers_forward
+    from swarm.policy.registry import model_path
+    from swarm.runtime.shutdown import install_stop_flag
+
+    layers = DQNPolicy(model_path("", "reach"))._layers
+    wake = threading.Event()
+    stop = install_stop_flag(wake=wake)
+    latest: list[dict[str, Any]] = []
+
+    def on_sample(sample: Any) -> None:
+        latest[:] = [msgpack.unpackb(sample.payload.to_bytes())]
+        wake.set()
+
+    with Bus(BusConfig(mode="client", connect=(endpoint,)), "follower", "f1") as bus:
+        sub = bus.session.declare_subscriber(bus.keys.sense("f1"), on_sample)
+        pub = bus.session.declare_publisher(bus.keys.cmd("f1"))
+        seq = 0
+        while not stop.is_set():
+            wake.wait(0.1)
+            wake.clear()
+            if not latest:
+                continue
+            sense = latest.pop()
+            x = [0.0] * 20
+            for i, e in enumerate(sense["entries"][:4]):
+                b, d = e["bearing"], e["distance"]
+                x[3 * i : 3 * i + 3] = (math.cos(b), math.sin(b), min(d, 2.0) / 2.0)
+            q = layers_forward(layers, np.array(x, dtype=np.float32)).tolist()
+            hx, hy = HEADING_VECTORS[max(range(8), key=q.__getitem__)]
+            cmd = Cmd(
+                seq=seq,
+                t=time.time(),
+                robot="f1",
+                vx=0.12 * hx,
+                vy=0.12 * hy,
+                source_stamp=sense["stamp"],
+            )
+            pub.put(encode(cmd))
+            seq += 1
+        sub.undeclare()
+        pub.undeclare()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(floor_main(sys.argv[1]))

@@ -53,3 +53,16 @@ def test_one_follower_is_measured_in_both_modes(tmp_path: Path) -> None:
     assert event["input_ticks"] > 10 * event["deadline_ticks"]  # it acts on its input
     assert (tmp_path / "follower.json").exists()
     assert "| event | 20 |" in follower_table(data)
+
+
+@pytest.mark.slow
+def test_the_floor_process_answers_the_same_stream(tmp_path: Path) -> None:
+    cfg = FollowerBenchConfig(
+        control=("event",), floor=True, seconds=3.0, warmup=2.0, port=free_port(), out=str(tmp_path)
+    )
+    data = run_follower_bench(cfg)
+    assert [r["control"] for r in data["runs"]] == ["event", "floor"]
+    floor = data["runs"][1]
+    assert floor["cpu_ms_per_s"] > 0 and 15.0 < floor["commands_per_s"] < 25.0
+    assert floor["latency_ms"]["samples"] > 20
+    assert "| floor | 20 |" in follower_table(data)
