@@ -48,15 +48,15 @@ services:
   f1:
     <<: *swarm
     command: ["swarm", "agent", "follower", "--connect=tcp/router:7447",
-              "--offset=-0.15,-0.25980762113533157"]
+              "--offset=0.15,-0.25980762113533157"]
   f2:
     <<: *swarm
     command: ["swarm", "agent", "follower", "--connect=tcp/router:7447", "--id=f2",
-              "--offset=0.15,-0.25980762113533157"]
+              "--offset=0.0,-0.5196152422706631"]
   f3:
     <<: *swarm
     command: ["swarm", "agent", "follower", "--connect=tcp/router:7447", "--id=f3",
-              "--offset=0.0,-0.5196152422706631"]
+              "--offset=-0.15,-0.25980762113533157"]
   learner:
     <<: *train
     command: ["swarm", "agent", "learner", "--connect=tcp/router:7447", "--actors=4"]

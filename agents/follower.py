@@ -74,7 +74,9 @@ def main(
                 rate = (loop.ticks - window_ticks) / elapsed
                 window_start, window_ticks = time.monotonic(), loop.ticks
             if status.due():  # the counters are built only when they are sent
-                status.maybe_publish(counters=_counters(loop, controller, rate, distance), mode=mode)
+                status.maybe_publish(
+                    counters=_counters(loop, controller, rate, distance), mode=mode
+                )
         cmd.send(robot=cfg.id, vx=0.0, vy=0.0, source_stamp=None)
         final = _counters(loop, controller, rate, distance)
         status.final(final, mode=mode)

@@ -9,7 +9,7 @@ import time
 from swarm.bus import Bus
 from swarm.camera.model import CameraModel
 from swarm.camera.synthetic import RenderConfig
-from swarm.config import ArenaConfig, BusConfig, SimConfig, parse_obstacles
+from swarm.config import ArenaConfig, BusConfig, SimConfig
 from swarm.keys import last_part
 from swarm.launch.roles import run_role
 from swarm.messages import Cmd, Truth
@@ -18,7 +18,7 @@ from swarm.runtime.loop import RateLoop
 from swarm.runtime.shutdown import install_stop_flag
 from swarm.runtime.status import StatusReporter
 from swarm.sim.camera_feed import CameraFeed
-from swarm.sim.spawn import spawn_positions
+from swarm.sim.spawn import simulator_spawn
 from swarm.sim.world import World
 
 
@@ -42,16 +42,7 @@ def main(
     overhead camera (``camera_model``, ``render``) at ``sim.camera_fps`` on ``camera/<sim.camera>``.
     """
     stop = stop if stop is not None else install_stop_flag()
-    start = (sim.leader_start[0], sim.leader_start[1]) if sim.leader_start else None
-    spawn = spawn_positions(
-        sim.robots,
-        sim.leader,
-        arena,
-        start,
-        sim.seed,
-        parse_obstacles(arena.obstacles),
-        robot_radius=robot.radius,
-    )
+    spawn = simulator_spawn(sim, arena, robot)
     steps = max(1, round(sim.physics_hz / sim.truth_hz))
     robots = set(sim.robots)
     with World(arena, sim, spawn, robot) as world, Bus(bus_cfg, "simulator", "sim") as bus:
@@ -74,6 +65,9 @@ def main(
             )
             feed.start()
         while not stop.is_set() and loop.wait():
+            # The ticks that the loop skipped (this process woke too late) are stepped now, so
+            # that the world keeps wall-clock time (up to MAX_CATCH_UP_TICKS at once).
+            behind = min(loop.last_skipped, MAX_CATCH_UP_TICKS) if sim.realtime else 0
             for key, cmd in cmds.drain():
                 rid = last_part(key)
                 if rid not in robots:
@@ -81,7 +75,7 @@ def main(
                     bus.stats.count_dropped("cmd", f"{key}: no such robot in this world")
                     continue
                 world.set_command(rid, cmd.vx, cmd.vy, world.time)
-            world.step(steps)
+            world.step(steps * (1 + behind))
             states = world.states()
             for rid, s in states.items():
                 truth[rid].send(robot=rid, x=s.x, y=s.y, vx=s.vx, vy=s.vy, sim_time=world.time)
@@ -93,6 +87,12 @@ def main(
             feed.join()
         status.final(_counters(world, loop, misaddressed, feed))
     return 0
+
+
+MAX_CATCH_UP_TICKS = 10
+"""Most skipped ticks whose physics one tick steps (0.2 s at the default 50 Hz): a simulator
+that wakes late keeps the world on wall-clock time, one that cannot keep up at all falls
+behind (the run reports its clock short of the duration) instead of stepping ever more."""
 
 
 def _counters(

@@ -225,6 +225,11 @@ class RecordConfig:
     )
     followers: int = opt(0, "followers of a built-in --formation")
     spacing: float = opt(0.3, "spacing of a built-in --formation [m]")
+    slot_ids: tuple[str, ...] = opt(
+        (),
+        "the followers in the order of the formation's slots, as swarm up --slots assigned gave "
+        "them, comma-separated; empty: the formation's own order",
+    )
     calibration: str = opt(
         "",
         "the camera's calibration file (the tracker's --tracker-calibration), to draw each "

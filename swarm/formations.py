@@ -8,6 +8,13 @@ offset, as in the design (target = leader + offset).
 Formations come from :func:`builtin` (a named shape scaled by a spacing), from a JSON/YAML file
 (:func:`load`), or from either by name (:func:`resolve`). :func:`targets` computes the target
 points from robot positions.
+
+A formation's *slots* are its (reference, offset) entries; which follower takes which slot is
+its ``ids`` order. :func:`assign_slots` gives the slots to the followers by their start
+positions, so that the sum of squared distances from each start to its slot's target is the
+smallest (the assignment of CAPT, Turpin, Michael and Kumar 2014: with it, straight paths to
+the targets at one speed keep robots apart; without it, in a dense grid, followers that settle
+first wall in those whose slots lie behind them). :func:`with_slots` applies an assignment.
 """
 
 from __future__ import annotations
@@ -349,3 +356,57 @@ def to_dict(formation: Formation) -> dict[str, Any]:
         "follow": list(formation.follow),
         "offsets": [[dx, dy] for dx, dy in formation.offsets],
     }
+
+
+def with_slots(formation: Formation, ids: Sequence[str]) -> Formation:
+    """The formation with its slots taken by ``ids`` (slot ``i`` by ``ids[i]``): a permutation
+    of ``formation.ids``. A slot that follows a follower's slot follows whoever takes that slot.
+
+    Raises:
+        ConfigError: ``ids`` is not a permutation of the formation's followers.
+    """
+    ids = tuple(ids)
+    if sorted(ids) != sorted(formation.ids):
+        raise ConfigError(
+            f"slot ids {', '.join(ids)} are not the formation's followers "
+            f"{', '.join(formation.ids)}"
+        )
+    taker = dict(zip(formation.ids, ids, strict=True))  # listed id of a slot -> who takes it
+    follow = tuple(ref if ref == formation.leader else taker[ref] for ref in formation.follow)
+    return Formation(offsets=formation.offsets, follow=follow, ids=ids, leader=formation.leader)
+
+
+def assign_slots(
+    formation: Formation,
+    starts: Mapping[str, tuple[float, float]],
+    leader_start: tuple[float, float],
+) -> Formation:
+    """The formation with each slot given to a follower so that the sum over followers of the
+    squared distance [m^2] from its start to its slot's target at the start (``leader_start``
+    plus the slot's :func:`nominal_offsets`) is the smallest (see the module docstring).
+
+    Args:
+        formation: the formation as listed.
+        starts: start position of every follower (x, y) [m, world frame].
+        leader_start: the leader's start (x, y) [m, world frame].
+
+    Raises:
+        ConfigError: a follower without a start.
+    """
+    import numpy as np
+    from scipy.optimize import linear_sum_assignment
+
+    missing = [fid for fid in formation.ids if fid not in starts]
+    if missing:
+        raise ConfigError(f"no start position for {', '.join(missing)}")
+    nominal = nominal_offsets(formation)
+    slots = np.array(
+        [(leader_start[0] + nominal[f][0], leader_start[1] + nominal[f][1]) for f in formation.ids]
+    )
+    robots = np.array([starts[f] for f in formation.ids], dtype=np.float64)
+    cost = ((robots[:, None, :] - slots[None, :, :]) ** 2).sum(axis=-1)  # (robot, slot)
+    rows, cols = linear_sum_assignment(cost)
+    by_slot = [""] * formation.n
+    for robot, slot in zip(rows.tolist(), cols.tolist(), strict=True):
+        by_slot[slot] = formation.ids[robot]
+    return with_slots(formation, by_slot)

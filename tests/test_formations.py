@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import json
 import math
 from pathlib import Path
@@ -9,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from swarm import formations
 from swarm.config import ConfigError
 from swarm.formations import (
     BUILTIN,
@@ -234,3 +236,58 @@ def test_resolve_builtin_file_and_unknown(tmp_path: Path) -> None:
         resolve(str(p), 3)
     with pytest.raises(ConfigError, match="not one of triangle, line, column, wedge, grid"):
         resolve("diamond", 3)
+
+
+def test_with_slots_moves_the_followers_and_their_chains() -> None:
+    form = formations.Formation(
+        offsets=((0.3, 0.0), (0.0, -0.3), (0.0, -0.3)),
+        follow=("leader", "f1", "f2"),
+        ids=("f1", "f2", "f3"),
+    )
+    moved = formations.with_slots(form, ("f3", "f1", "f2"))
+    # The first slot (after the leader) is f3's now; the slot behind it follows f3.
+    assert moved.slot("f3") == ("leader", (0.3, 0.0))
+    assert moved.slot("f1") == ("f3", (0.0, -0.3))
+    assert moved.slot("f2") == ("f1", (0.0, -0.3))
+    nominal = formations.nominal_offsets(moved)
+    assert nominal["f2"] == pytest.approx((0.3, -0.6))
+    with pytest.raises(ConfigError, match="not the formation's followers"):
+        formations.with_slots(form, ("f1", "f2", "f4"))
+    with pytest.raises(ConfigError, match="not the formation's followers"):
+        formations.with_slots(form, ("f1", "f1", "f2"))
+
+
+def test_assign_slots_gives_the_smallest_sum_of_squared_distances() -> None:
+    rng = np.random.default_rng(4)
+    form = formations.builtin("grid", 6, spacing=0.2)
+    leader = (1.2, 1.0)
+    for _ in range(20):
+        starts = {
+            f: (float(x), float(y))
+            for f, (x, y) in zip(form.ids, rng.uniform(0, 2, (6, 2)), strict=True)
+        }
+        assigned = formations.assign_slots(form, starts, leader)
+
+        def cost(f: formations.Formation, starts: dict[str, tuple[float, float]] = starts) -> float:
+            nominal = formations.nominal_offsets(f)
+            return sum(
+                (starts[r][0] - leader[0] - nominal[r][0]) ** 2
+                + (starts[r][1] - leader[1] - nominal[r][1]) ** 2
+                for r in f.ids
+            )
+
+        best = min(cost(formations.with_slots(form, p)) for p in itertools.permutations(form.ids))
+        assert cost(assigned) == pytest.approx(best)
+        assert sorted(assigned.offsets) == sorted(form.offsets)  # the same slots
+    with pytest.raises(ConfigError, match="no start position for f6"):
+        formations.assign_slots(form, {f: (0.0, 0.0) for f in form.ids[:5]}, leader)
+
+
+def test_a_follower_already_on_its_slot_keeps_it() -> None:
+    form = formations.builtin("line", 4, spacing=0.3)
+    leader = (1.0, 1.0)
+    starts = {
+        f: (leader[0] + dx, leader[1] + dy)
+        for f, (dx, dy) in zip(form.ids, form.offsets, strict=True)
+    }
+    assert formations.assign_slots(form, starts, leader) == form

@@ -55,6 +55,7 @@ from swarm.launch.roles import role_argv
 from swarm.launch.supervisor import Exit, Supervisor
 from swarm.metrics import Recording, formation_metrics, latency_summary, sum_counter
 from swarm.robot import RobotSpec
+from swarm.sim.spawn import simulator_spawn
 from swarm.tracking.calibrate import calibrate_synthetic
 
 CAMERA_ID = "cam0"
@@ -66,6 +67,10 @@ RECORD_IN = ("router", "process")
 """Where ``--record``/``--view`` run (``--record-in``)."""
 
 
+SLOTS = ("assigned", "listed")
+"""Values of ``swarm up --slots``."""
+
+
 @dataclass(frozen=True)
 class UpConfig:
     """A whole simulated formation run."""
@@ -73,6 +78,12 @@ class UpConfig:
     followers: int = opt(3, "number of followers (ids f1..fN)")
     formation: str = opt("triangle", "triangle, line, column, wedge, grid, or a JSON/YAML file")
     spacing: float = opt(0.3, "spacing of built-in formations [m]")
+    slots: str = opt(
+        "assigned",
+        "which follower takes which slot of the formation: assigned (by their simulated starts, "
+        "the smallest sum of squared distances to the slots' targets; with real robots, whose "
+        "starts are not known beforehand: listed) or listed (follower i takes slot i)",
+    )
     trajectory: str = opt("circle", "leader path: circle, square, or a CSV file with header x,y")
     policy: str = opt("dqn", "follower policy: dqn (the models in models/) or baseline")
     camera: str = opt(
@@ -173,6 +184,8 @@ class UpConfig:
         if host_port(self.emulator_serve) is None:
             raise ConfigError(f"--emulator-serve must be HOST:PORT, got {self.emulator_serve!r}")
         RestartPolicy(self.restart)  # validates --restart
+        if self.slots not in SLOTS:
+            raise ConfigError(f"--slots must be one of {', '.join(SLOTS)}, got {self.slots!r}")
         if self.record_in not in RECORD_IN:
             raise ConfigError(
                 f"--record-in must be one of {', '.join(RECORD_IN)}, got {self.record_in!r}"
@@ -285,11 +298,11 @@ def plan(
     (unless ``cfg.tracker.calibration`` names one). ``inventory``: the bridge's inventory with
     ``--robots emulated`` (:func:`emulated_inventory` writes it).
     """
-    form = formations.resolve(cfg.formation, cfg.followers, cfg.spacing, cfg.leader.id)
-    cfg = dataclasses.replace(cfg, leader=fit_leader(cfg, form))
+    listed = formations.resolve(cfg.formation, cfg.followers, cfg.spacing, cfg.leader.id)
+    cfg = dataclasses.replace(cfg, leader=fit_leader(cfg, listed))
     path = trajectory.make(cfg.trajectory, cfg.leader.resolved_size, cfg.leader.resolved_center)
     start, _ = path.reference(0.0, cfg.leader.speed)
-    robots = (cfg.leader.id, *form.ids)
+    robots = (cfg.leader.id, *listed.ids)
     router, client = run_buses(cfg.listen, cfg.fleet, cfg.secure)
     sim = dataclasses.replace(
         cfg.sim,
@@ -300,6 +313,10 @@ def plan(
         camera=CAMERA_ID if cfg.camera == "synthetic" else "",
         hardware=cfg.robots == "emulated",
     )
+    form = listed
+    if cfg.slots == "assigned" and not cfg.real:
+        starts = simulator_spawn(sim, cfg.arena, cfg.robot)
+        form = formations.assign_slots(listed, starts, starts[cfg.leader.id])
     tracker = dataclasses.replace(cfg.tracker, leader=cfg.leader.id, seed=cfg.seed, robots=robots)
     if cfg.real:
         tracker = dataclasses.replace(tracker, camera=cfg.camera, cam=CAMERA_ID)
@@ -333,6 +350,7 @@ def plan(
             "formation": spec,
             "followers": cfg.followers,
             "spacing": cfg.spacing,
+            "slot_ids": form.ids if form.ids != listed.ids else (),
             "calibration": cal,
         }
         if cfg.record_in == "router":
@@ -369,7 +387,8 @@ def plan(
         proc("tracker/tracker", "tracker", client, **world, tracker=tracker, **pipeline),
         proc(f"leader/{leader.id}", "leader", client, robot=cfg.robot, leader=leader),
     ]
-    for fid, ref, off in zip(form.ids, form.follow, form.offsets, strict=True):
+    for fid in listed.ids:  # in the order of their ids, whichever slot each took
+        ref, off = form.slot(fid)
         fcfg = dataclasses.replace(
             cfg.follower,
             id=fid,

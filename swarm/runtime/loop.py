@@ -14,7 +14,8 @@ class RateLoop:
     """Paces a loop at ``rate_hz`` on an absolute schedule t0 + k / rate_hz.
 
     A tick that starts later than its slot's end has overrun: the slots it skipped are counted
-    in :attr:`missed` and the schedule moves on (no burst of catch-up ticks).
+    in :attr:`missed` (and :attr:`last_skipped`, those of the last :meth:`wait`) and the schedule
+    moves on (no burst of catch-up ticks; a simulator steps their time in its next tick).
     """
 
     def __init__(
@@ -28,6 +29,8 @@ class RateLoop:
         self.period = 1.0 / rate_hz
         self.ticks = 0
         self.missed = 0
+        self.last_skipped = 0
+        """Slots that the last :meth:`wait` skipped (0 when on time)."""
         self._stop = stop
         self._clock = clock
         self._next = clock()
@@ -35,10 +38,11 @@ class RateLoop:
     def wait(self) -> bool:
         """Sleep until the next slot; return False once the stop flag is set."""
         now = self._clock()
+        self.last_skipped = 0
         if now - self._next >= self.period:
-            skipped = int((now - self._next) // self.period)
-            self.missed += skipped
-            self._next += skipped * self.period
+            self.last_skipped = int((now - self._next) // self.period)
+            self.missed += self.last_skipped
+            self._next += self.last_skipped * self.period
         delay = self._next - now
         if delay > 0 and self._stop.wait(delay):
             return False

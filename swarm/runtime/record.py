@@ -664,7 +664,8 @@ def lower_priority(priority: str) -> None:
 
 
 def recorded_formation(cfg: RecordConfig) -> Formation | None:
-    """The formation ``cfg`` names (``--formation``, ``--followers``, ``--spacing``), or None.
+    """The formation ``cfg`` names (``--formation``, ``--followers``, ``--spacing``, its slots
+    taken as ``--slot-ids`` says), or None.
 
     Raises:
         ConfigError: a formation that does not resolve (an unknown name, a bad file).
@@ -673,7 +674,8 @@ def recorded_formation(cfg: RecordConfig) -> Formation | None:
         return None
     if cfg.formation in formations.BUILTIN and cfg.followers < 1:
         raise ConfigError(f"--formation {cfg.formation} needs --followers N (N >= 1)")
-    return formations.resolve(cfg.formation, cfg.followers, cfg.spacing, cfg.leader)
+    form = formations.resolve(cfg.formation, cfg.followers, cfg.spacing, cfg.leader)
+    return formations.with_slots(form, cfg.slot_ids) if cfg.slot_ids else form
 
 
 def part_path(out: str, part: int) -> Path:

@@ -10,7 +10,7 @@ from collections.abc import Sequence
 import numpy as np
 from numpy.typing import NDArray
 
-from swarm.config import ArenaConfig, ConfigError
+from swarm.config import ArenaConfig, ConfigError, SimConfig, parse_obstacles
 from swarm.robot import RobotSpec
 
 LEADER_CLEARANCE_M = 0.25
@@ -96,6 +96,25 @@ def spawn_positions(
         f"cannot place {len(followers)} robots in the {width} x {height} m arena with "
         f"min_gap {min_gap} m, margin {margin} m and {len(obs)} obstacles "
         f"({_PASSES} tries of {_BATCHES_PER_ROBOT * _BATCH} draws per robot)"
+    )
+
+
+def simulator_spawn(
+    sim: SimConfig, arena: ArenaConfig, robot: RobotSpec
+) -> dict[str, tuple[float, float]]:
+    """Where the simulator of ``sim`` starts its robots (:func:`spawn_positions` of its robots,
+    leader, leader start and seed, the arena's obstacles and the robot's radius): the one call
+    that the simulator makes and that ``swarm up`` repeats to give the slots (the same
+    arguments, the same positions) [m, world frame]."""
+    start = (sim.leader_start[0], sim.leader_start[1]) if sim.leader_start else None
+    return spawn_positions(
+        sim.robots,
+        sim.leader,
+        arena,
+        start,
+        sim.seed,
+        parse_obstacles(arena.obstacles),
+        robot_radius=robot.radius,
     )
 
 

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import yaml
 
-from swarm import cli, formations, trajectory
+from swarm import cli, trajectory
 from swarm.config import ConfigError
 from swarm.launch.compose import CONNECT, LISTEN, agent_command, compose_yaml, services
 from swarm.launch.roles import ROLES, add_role_arguments, parse_role
@@ -90,7 +90,7 @@ def test_leader_path_start_and_offsets_agree() -> None:
     start, _ = path.reference(0.0, leader.speed)
     np.testing.assert_allclose(sim["sim"].leader_start, start, atol=1e-12)
     assert sim["sim"].robots == ("leader", "f1", "f2", "f3")
-    form = formations.resolve("triangle", 3, 0.3, "leader")
+    form, _ = plan(UpConfig())  # its slots as assigned by the simulated starts
     offsets = {}
     for fid in ("f1", "f2", "f3"):
         _, _, f = parse(svc[fid]["command"])

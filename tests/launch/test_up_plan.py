@@ -66,7 +66,8 @@ def test_chained_followers_count_with_their_chain(tmp_path) -> None:
     )
     cfg = UpConfig(followers=3, formation=str(path))
     form, _ = plan(cfg)
-    assert formations.nominal_offsets(form)["f3"] == pytest.approx((0.0, -0.9))
+    nominal = sorted(formations.nominal_offsets(form).values(), key=lambda o: o[1])
+    assert nominal[0] == pytest.approx((0.0, -0.9))  # the end of the chain, whoever holds it
     assert _target_box(cfg)[1] >= ARENA_MARGIN_M - 1e-9
 
 
@@ -289,3 +290,79 @@ def test_a_restarted_recording_process_writes_its_next_part() -> None:
     assert restart_options(own, "router/router", {}) == ()
     assert restart_options(own, "recorder/recorder", {}) == ("--part=1",)
     assert restart_options(UpConfig(view="8765"), "router/router", {}) == ()  # no file
+
+
+def _slots(procs: list[Any]) -> dict[str, tuple[float, float]]:
+    from swarm.config import FollowerConfig
+
+    out = {}
+    default = ",".join(map(str, FollowerConfig().offset))  # an option left at its default
+    for p in procs:
+        if p.name.startswith("follower/"):
+            given = [a.split("=", 1)[1] for a in p.argv if a.startswith("--offset=")]
+            x, y = (given[0] if given else default).split(",")
+            out[p.name.split("/")[1]] = (float(x), float(y))
+    return out
+
+
+def test_the_slots_go_to_the_followers_by_their_simulated_starts() -> None:
+    from swarm.sim.spawn import simulator_spawn
+
+    cfg = UpConfig(followers=12, formation="grid", spacing=0.15, seed=4)
+    listed_form, listed = plan(dataclasses.replace(cfg, slots="listed"))
+    form, procs = plan(cfg)
+    sim = _argv(procs, "simulator/sim")
+    starts = simulator_spawn(
+        dataclasses.replace(
+            cfg.sim,
+            robots=tuple(_value(sim, "--robots").split(",")),
+            leader="leader",
+            leader_start=tuple(float(v) for v in _value(sim, "--leader-start").split(",")),
+            seed=cfg.seed,
+        ),
+        cfg.arena,
+        cfg.robot,
+    )
+    lead = starts["leader"]
+
+    def cost(slots: dict[str, tuple[float, float]]) -> float:
+        return sum(
+            (starts[f][0] - lead[0] - dx) ** 2 + (starts[f][1] - lead[1] - dy) ** 2
+            for f, (dx, dy) in slots.items()
+        )
+
+    assigned, as_listed = _slots(procs), _slots(listed)
+    assert sorted(assigned.values()) == sorted(as_listed.values())  # the same slots
+    assert assigned != as_listed  # given to other followers
+    assert cost(assigned) < cost(as_listed)
+    assert form == formations.assign_slots(listed_form, starts, lead)  # from the same starts
+    assert as_listed == dict(zip(listed_form.ids, listed_form.offsets, strict=True))
+    assert assigned == dict(zip(form.ids, form.offsets, strict=True))  # the report's formation
+
+
+def test_a_recording_of_assigned_slots_draws_them(tmp_path: Any) -> None:
+    from swarm.config import RecordConfig
+    from swarm.runtime.record import recorded_formation
+
+    cfg = UpConfig(followers=6, formation="grid", seed=2, record=str(tmp_path / "r.mcap"))
+    form, procs = plan(cfg)
+    ids = _value(procs[0].argv, "--record-slot-ids").split(",")
+    assert tuple(ids) == form.ids
+    rec = RecordConfig(formation="grid", followers=6, slot_ids=tuple(ids))
+    assert recorded_formation(rec) == form
+
+
+def test_real_robots_and_listed_slots_keep_the_formation_s_order() -> None:
+    real = UpConfig(
+        robots="lab.yaml",
+        camera="0",
+        followers=5,
+        formation="grid",
+        tracker=dataclasses.replace(UpConfig().tracker, calibration="cal.json"),
+    )
+    form, _ = plan(real)
+    assert form.ids == formations.default_ids(5)
+    form, _ = plan(UpConfig(followers=5, formation="grid", slots="listed"))
+    assert form.ids == formations.default_ids(5)
+    with pytest.raises(ConfigError, match=r"^--slots must be one of assigned, listed"):
+        UpConfig(slots="random")

@@ -75,9 +75,10 @@ def test_overrun_counts_the_skipped_slots() -> None:
     assert loop.wait()  # slot 0
     ft.work(3.5)  # slots 1 and 2 pass while working; slot 3 has begun
     assert loop.wait()
-    assert loop.missed == 2
+    assert loop.missed == 2 and loop.last_skipped == 2
     assert ft.waits == []  # late already: no sleep
     assert loop.wait()  # the next tick waits for slot 4
+    assert loop.last_skipped == 0  # on time
     assert ft.waits == pytest.approx([0.5])
     assert ft.now == pytest.approx(4.0)
     assert (loop.ticks, loop.missed) == (3, 2)
