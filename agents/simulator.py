@@ -89,8 +89,8 @@ def main(
     return 0
 
 
-MAX_CATCH_UP_TICKS = 10
-"""Most skipped ticks whose physics one tick steps (0.2 s at the default 50 Hz): a simulator
+MAX_CATCH_UP_TICKS = 25
+"""Most skipped ticks whose physics one tick steps (0.5 s at the default 50 Hz): a simulator
 that wakes late keeps the world on wall-clock time, one that cannot keep up at all falls
 behind (the run reports its clock short of the duration) instead of stepping ever more."""
 

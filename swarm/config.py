@@ -496,6 +496,12 @@ class FollowerConfig:
     )
     reference_noise: float = opt(0.01, "kalman: std of one sensed reference position [m]")
     reference_accel: float = opt(0.1, "kalman: std of the reference's acceleration [m/s^2]")
+    neighbour_tau: float = opt(
+        0.2,
+        "time constant of the estimated velocities of the other robots near it (their sensed "
+        "positions differenced and low-pass filtered), with which the shield predicts them "
+        "moving [s]; 0: every robot but the reference at rest, as in training",
+    )
     control: str = opt(
         "event",
         "event: decide on each new sense message (at most at --robot-control-hz, a deadline "
@@ -524,6 +530,8 @@ class FollowerConfig:
             raise ConfigError("--reference-coast must not exceed --sense-timeout")
         _positive(self.reference_noise, "--reference-noise")
         _positive(self.reference_accel, "--reference-accel")
+        if not (math.isfinite(self.neighbour_tau) and self.neighbour_tau >= 0):
+            raise ConfigError(f"--neighbour-tau must be >= 0, got {self.neighbour_tau}")
         _control_mode(self.control)
         if self.follow == self.id:
             raise ConfigError("--follow must name another robot than --id")

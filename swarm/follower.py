@@ -166,6 +166,7 @@ class _Snapshot:
     reference_index: int | None
     reference_seen: float | None = None  # stamp of the reference's last measurement [s]
     predicted: bool = False  # the reference is predicted: this message missed it
+    velocities: tuple[Vec, ...] = ()  # estimated velocity of each body [m/s]; (): all at rest
 
 
 class FollowerController:
@@ -224,6 +225,12 @@ class FollowerController:
         self._ref_velocity: Vec | None = None
         self._last_tick: float | None = None
         self._act = {mode: scene_actor(policy) for mode, policy in self.policies.items()}
+        self._neighbours: dict[str, tuple[float, float, float, float, float]] = {}
+        """Robots near enough to track: id -> (stamp [s], ground-fixed position x, y [m],
+        velocity x, y [m/s])."""
+        self._neighbour_range = (
+            self.robot.safety_distance + 2.0 * self.robot.speed * NEIGHBOUR_LEAD_S
+        )
 
     # ---------------------------------------------------------------------------------------
     # Input
@@ -233,6 +240,7 @@ class FollowerController:
         """Forget everything (sense, estimates, mode); the policies are reset too."""
         self._latest = None
         self._ref_velocity = None
+        self._neighbours = {}
         if self.reference_filter is not None:
             self.reference_filter.reset()
         self.mode = "lost"
@@ -278,18 +286,31 @@ class FollowerController:
         vecs: list[Vec] = []
         radii: list[float] = []
         static: list[bool] = []
+        velocities: list[Vec] = []
         reference: Vec | None = None
         ref_index: int | None = None
+        tau = self.cfg.neighbour_tau
+        if tau > 0:
+            dx, dy = self._displacement(sense.stamp)
+            before, self._neighbours = self._neighbours, {}
         for e in sense.entries:
             if e.id == self.cfg.id:
                 continue
             vec = from_polar(e.bearing, e.distance)
+            velocity = (0.0, 0.0)  # static, far, or the reference (its estimate is its own)
             if e.id == self.cfg.follow and not e.obstacle and reference is None:
                 reference = vec
                 ref_index = len(vecs)
+            elif tau > 0 and not e.obstacle and e.distance < self._neighbour_range:
+                velocity = self._track(e.id, sense.stamp, vec[0] + dx, vec[1] + dy, before)
+            velocities.append(velocity)
             vecs.append(vec)
             radii.append(e.radius)
             static.append(e.obstacle)
+        if tau > 0:  # one missed message does not lose an estimate
+            for rid, state in before.items():
+                if rid not in self._neighbours and sense.stamp - state[0] <= self.cfg.sense_timeout:
+                    self._neighbours[rid] = state
         return _Snapshot(
             stamp=sense.stamp,
             arrival=arrival_time(sense.t, now, self._last_tick),
@@ -299,7 +320,30 @@ class FollowerController:
             static=tuple(static),
             reference_index=ref_index,
             reference_seen=sense.stamp if reference is not None else None,
+            velocities=tuple(velocities) if tau > 0 else (),
         )
+
+    def _track(
+        self,
+        rid: str,
+        stamp: float,
+        x: float,
+        y: float,
+        before: dict[str, tuple[float, float, float, float, float]],
+    ) -> Vec:
+        """The velocity estimate [m/s] of robot ``rid`` seen at ground-fixed ``(x, y)`` [m] at
+        ``stamp`` [s]: its position differenced with its previous sighting (within
+        ``sense_timeout``), low-pass filtered with ``neighbour_tau``; zero at first sight."""
+        vx = vy = 0.0
+        prev = before.get(rid)
+        if prev is not None:
+            gap = stamp - prev[0]
+            if 0.0 < gap <= self.cfg.sense_timeout:
+                beta = 1.0 - math.exp(-gap / self.cfg.neighbour_tau)
+                vx = prev[3] + beta * ((x - prev[1]) / gap - prev[3])
+                vy = prev[4] + beta * ((y - prev[2]) / gap - prev[4])
+        self._neighbours[rid] = (stamp, x, y, vx, vy)
+        return vx, vy
 
     def _displacement(self, t: float) -> Vec:
         """The own-velocity model's displacement at ``t`` [m]."""
@@ -336,6 +380,7 @@ class FollowerController:
             bodies=(*snap.bodies, reference),
             radii=(*snap.radii, radius),
             static=(*snap.static, False),
+            velocities=(*snap.velocities, (0.0, 0.0)) if snap.velocities else (),
             reference_index=len(snap.bodies),
             reference_seen=prev.reference_seen,
             predicted=True,
@@ -370,6 +415,7 @@ class FollowerController:
             snap.reference_index,
             snap.reference_seen,
             snap.predicted,
+            snap.velocities,
         )
 
     def _update_reference_velocity(self, prev: _Snapshot | None, snap: _Snapshot) -> None:
@@ -429,9 +475,14 @@ class FollowerController:
             _, _, dx0, dy0 = self.model.at(snap.stamp)
             ox, oy = dx - dx0, dy - dy0  # the model's displacement since the stamp
             reference = (reference[0] + v_ref[0] * h - ox, reference[1] + v_ref[1] * h - oy)
-            bodies = _with(
-                tuple([(x - ox, y - oy) for x, y in bodies]), snap.reference_index, reference
-            )
+            if snap.velocities:  # every body moves with its estimate
+                moved = [
+                    (x + vx * h - ox, y + vy * h - oy)
+                    for (x, y), (vx, vy) in zip(bodies, snap.velocities, strict=True)
+                ]
+            else:
+                moved = [(x - ox, y - oy) for x, y in bodies]
+            bodies = _with(tuple(moved), snap.reference_index, reference)
         return Scene(
             reference,
             self._offset,
@@ -443,6 +494,7 @@ class FollowerController:
             (vx, vy),
             mode,
             self.robot,
+            snap.velocities,
         )
 
     def observation(self, now: float, mode: PolicyMode | None = None) -> Observation | None:
@@ -501,6 +553,12 @@ class FollowerController:
         vx, vy = action_velocity(action, self.robot.speed)
         self.model.command(now, (vx, vy))
         return Decision(vx, vy, action, mode, distance, stamp)
+
+
+NEIGHBOUR_LEAD_S = 1.0
+"""A robot is tracked (its velocity estimated for the shield) while it could come within the
+safety distance in this long, both robots at full speed [s]: from ``safety_distance + 2 * speed *
+NEIGHBOUR_LEAD_S`` centre to centre (0.34 m for the default robot)."""
 
 
 def _with(bodies: tuple[Vec, ...], index: int | None, vec: Vec) -> tuple[Vec, ...]:

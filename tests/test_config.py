@@ -137,6 +137,7 @@ NON_DEFAULT: list[Any] = [
         reference_coast=0.1,
         reference_noise=0.02,
         reference_accel=0.5,
+        neighbour_tau=0.3,
         control="tick",
         reach_model="r.safetensors",
         keep_model="k.safetensors",

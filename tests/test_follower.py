@@ -492,3 +492,68 @@ def test_reference_velocity_from_own_stream_while_moving() -> None:
     assert np.linalg.norm(my_v) > 0.1  # it did move
     assert ctl.reference_velocity == pytest.approx(v_leader, abs=2e-3)
     assert ctl.own_velocity(T0 + 60 * DT) == pytest.approx(my_v, abs=1e-3)
+
+
+# --------------------------------------------------------------------------------------------
+# Neighbours' velocities (the shield predicts them moving)
+# --------------------------------------------------------------------------------------------
+
+
+def robot_at(rid: str, dx: float, dy: float, obstacle: bool = False) -> SenseEntry:
+    b, d = bearing_distance(dx, dy)
+    return entry(rid, b, d, obstacle=obstacle, radius=0.05 if obstacle else R)
+
+
+def test_a_near_robot_s_velocity_is_estimated_and_a_far_one_s_is_not() -> None:
+    ctl = controller()  # no commands: at rest, the own-velocity model adds nothing
+    v = (-0.1, 0.05)
+    for k in range(40):  # 2 s at 20 Hz
+        t = T0 + k * DT
+        entries = [
+            leader_at(0.0, 0.3),
+            robot_at("f2", 0.25 + v[0] * k * DT, v[1] * k * DT),  # near, moving
+            robot_at("f3", 0.9 - 0.1 * k * DT, 0.0),  # beyond the 0.34 m range
+            robot_at("c1", -0.2, 0.0, obstacle=True),  # a cylinder
+        ]
+        assert ctl.observe(sense(t, entries, seq=k), t)
+    scene = ctl.scene(t)
+    assert scene is not None
+    by_body = dict(zip(scene.bodies, scene.velocities, strict=True))
+    near = next(vel for (x, _), vel in by_body.items() if abs(x - (0.25 + v[0] * 39 * DT)) < 1e-6)
+    assert near == pytest.approx(v, abs=2e-3)  # converged (tau 0.2 s, 2 s of samples)
+    assert [vel for (x, _), vel in by_body.items() if x > 0.5] == [(0.0, 0.0)]  # far
+    assert [vel for (x, _), vel in by_body.items() if x < 0] == [(0.0, 0.0)]  # static
+    obs = scene.observation()
+    moving = np.linalg.norm(obs.obstacle_velocities, axis=1) > 0
+    assert moving.sum() == 1  # the near robot (the leader stands still)
+
+
+def test_without_neighbour_velocities_every_robot_but_the_reference_is_at_rest() -> None:
+    ctl = controller(neighbour_tau=0.0)
+    for k in range(10):
+        t = T0 + k * DT
+        entries = [leader_at(0.0, 0.3), robot_at("f2", 0.25 - 0.1 * k * DT, 0.0)]
+        ctl.observe(sense(t, entries, seq=k), t)
+    scene = ctl.scene(t)
+    assert scene is not None and scene.velocities == ()
+    with pytest.raises(ConfigError, match=r"^--neighbour-tau"):
+        FollowerConfig(neighbour_tau=-1.0)
+
+
+def test_a_robot_approaching_makes_the_headings_towards_it_unsafe_sooner() -> None:
+    # f2 comes straight at the follower at 0.12 m/s, to 0.13 m: at rest it would still leave
+    # room to go towards it for the shield's 0.2 s; moving, the shield forbids it.
+    from swarm.policy.shield import scene_mask
+
+    masks = {}
+    for tau in (0.0, 0.2):
+        ctl = controller(neighbour_tau=tau)
+        for k in range(21):
+            t = T0 + k * DT
+            x = 0.25 - 0.12 * k * DT
+            ctl.observe(sense(t, [leader_at(0.0, 0.3), robot_at("f2", x, 0.0)], seq=k), t)
+            scene = ctl.scene(t)
+        assert scene is not None
+        masks[tau] = scene_mask(scene)
+    assert masks[0.0][0]  # east, towards f2: allowed when f2 is taken to stand still
+    assert not masks[0.2][0]  # not when it is known to come closer

@@ -189,6 +189,7 @@ def build_observation(
     own_velocity: ArrayLike = (0.0, 0.0),
     mode: PolicyMode = "reach",
     robot: RobotSpec | None = None,
+    velocities: ArrayLike | None = None,
 ) -> Observation:
     """Build an :class:`Observation` from unsorted relative measurements.
 
@@ -200,13 +201,14 @@ def build_observation(
         radii: their radii, (k,) [m].
         static: per body, True for a static cylinder (default: all robots).
         reference_index: the row of ``bodies`` that is the reference robot, if sensed; it is
-            given ``reference_velocity``, every other body is assumed at rest (the follower
-            estimates only its reference's velocity).
+            given ``reference_velocity``, every other body ``velocities`` (default: at rest).
         reference_velocity: estimated reference velocity, (2,) [m/s, world frame].
         own_velocity: estimated own velocity, (2,) [m/s, world frame].
         mode: see :class:`Observation`.
         robot: the follower's robot spec: its control period, speed, safety distance and radius
             go into the observation (default: :class:`~swarm.robot.RobotSpec`'s defaults).
+        velocities: estimated velocities of the bodies, (k, 2) [m/s, world frame] (the
+            reference's row is replaced by ``reference_velocity``); None: all at rest.
     """
     spec = robot if robot is not None else RobotSpec()
     ref = as_vector2(reference, "reference")
@@ -224,7 +226,12 @@ def build_observation(
     _check_mode(mode)
     if not (math.isfinite(target[0]) and math.isfinite(target[1])):
         raise ValueError(f"target: not finite: {target}")
-    vel = np.zeros((k, 2))
+    if velocities is None:
+        vel = np.zeros((k, 2))
+    else:
+        vel = np.array(velocities, dtype=np.float64).reshape(-1, 2)
+        if len(vel) != k:
+            raise ValueError(f"velocities: {len(vel)} rows for {k} bodies")
     if reference_index is not None:
         if not 0 <= reference_index < k:
             raise ValueError(f"reference_index {reference_index} outside 0..{k - 1}")
@@ -283,6 +290,9 @@ class Scene:
     """Control mode."""
     robot: RobotSpec
     """The follower's robot: control period, speed, safety distance and radius."""
+    velocities: tuple[tuple[float, float], ...] = ()
+    """Estimated velocity of each body [m/s] (the reference's entry is replaced by
+    ``reference_velocity``); empty: every body but the reference at rest."""
 
     @property
     def target(self) -> tuple[float, float]:
@@ -295,9 +305,13 @@ class Scene:
         numbers = (*self.reference, *self.target, *self.reference_velocity, *self.own_velocity)
         if not all(map(math.isfinite, numbers)):
             raise ValueError(f"scene: not finite: {numbers}")
-        for x, y in self.bodies:
+        for x, y in (*self.bodies, *self.velocities):
             if not (math.isfinite(x) and math.isfinite(y)):
                 raise ValueError("obstacles and their velocities must be finite")
+        if self.velocities and len(self.velocities) != len(self.bodies):
+            raise ValueError(
+                f"velocities: {len(self.velocities)} rows for {len(self.bodies)} bodies"
+            )
         if not all(math.isfinite(r) and r >= 0 for r in self.radii):
             raise ValueError("obstacle_radii must be finite and >= 0")
         _check_mode(self.mode)
@@ -318,6 +332,7 @@ class Scene:
             own_velocity=self.own_velocity,
             mode=self.mode,
             robot=self.robot,
+            velocities=self.velocities or None,
         )
 
     def with_mode(self, mode: PolicyMode) -> Scene:
@@ -334,6 +349,7 @@ class Scene:
             self.own_velocity,
             mode,
             self.robot,
+            self.velocities,
         )
 
 

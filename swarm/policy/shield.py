@@ -129,9 +129,11 @@ def scene_clearance(scene: Scene, params: ShieldParams | None = None) -> list[fl
     """:func:`predicted_clearance` of one scene in plain floats, 8 values [m] (``inf`` where no
     body can come within its safe distance).
 
-    A body is skipped when no heading can bring it within its safe distance over the
-    lookahead: the follower's velocity stays a mix of its own velocity and the command, so it
-    moves at most ``max(|own velocity|, speed) * t``, the body ``|its velocity| * t``; a body
+    Bodies move with ``scene.velocities`` (the reference with its estimated velocity), as the
+    observation's ``obstacle_velocities``. A body is skipped when no heading can bring it within
+    its safe distance over the lookahead: the follower's velocity stays a mix of its own
+    velocity and the command, so it moves at most ``max(|own velocity|, speed) * t``, the body
+    ``|its velocity| * t``; a body
     farther than their sum plus its safe distance (plus 1 nm) has a positive clearance on
     every heading. Skipping it changes no mask (:func:`mask_of_clearance` reads only the
     signs, and on a heading that has a negative clearance the negative one is the smallest),
@@ -144,16 +146,19 @@ def scene_clearance(scene: Scene, params: ShieldParams | None = None) -> list[fl
     v0x, v0y = scene.own_velocity
     own_reach = max(math.sqrt(v0x * v0x + v0y * v0y), robot.speed) * horizon
     margin = max(robot.safety_distance - 2.0 * robot.radius, 0.0)
-    vrx, vry = scene.reference_velocity
-    ref_reach = math.sqrt(vrx * vrx + vry * vry) * horizon
+    velocities = scene.velocities
     out = [math.inf] * N_ACTIONS
     for i, (bx, by) in enumerate(scene.bodies):
         safe = scene.radii[i] + robot.radius + margin if scene.static[i] else robot.safety_distance
-        moving = i == scene.reference_index
-        reach = own_reach + (ref_reach if moving else 0.0)
+        if i == scene.reference_index:
+            bvx, bvy = scene.reference_velocity
+        elif velocities:
+            bvx, bvy = velocities[i]
+        else:
+            bvx, bvy = 0.0, 0.0
+        reach = own_reach + math.sqrt(bvx * bvx + bvy * bvy) * horizon
         if math.sqrt(bx * bx + by * by) - reach - safe > 1e-9:
             continue
-        bvx, bvy = (vrx, vry) if moving else (0.0, 0.0)
         for a, (ux, uy) in enumerate(commands):
             smallest = out[a]
             for t, lag in samples:

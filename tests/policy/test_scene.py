@@ -42,6 +42,9 @@ def random_scene(rng: np.random.Generator, robot: RobotSpec | None = None) -> Sc
         reference = bodies[index]
     else:
         reference = pair(rng, 0.35)
+    velocities: tuple[tuple[float, float], ...] = ()
+    if rng.random() < 0.5:  # the other robots' estimated velocities (cylinders at rest)
+        velocities = tuple((0.0, 0.0) if st else pair(rng, 0.12) for st in static)
     return Scene(
         reference,
         pair(rng, 0.4),
@@ -53,6 +56,7 @@ def random_scene(rng: np.random.Generator, robot: RobotSpec | None = None) -> Sc
         pair(rng, 0.12),
         "reach" if rng.random() < 0.5 else "keep",
         robot if robot is not None else RobotSpec(),
+        velocities,
     )
 
 
@@ -80,6 +84,8 @@ def test_a_scene_is_the_observation_of_its_arguments() -> None:
         ({"radii": (-0.1,)}, "obstacle_radii"),
         ({"mode": "lost"}, "mode"),
         ({"reference_index": 1}, "reference_index"),
+        ({"velocities": ((0.0, math.nan),), "reference_index": None}, "finite"),
+        ({"velocities": ((0.0, 0.0), (0.0, 0.0))}, "velocities"),
     ],
 )
 def test_a_scene_refuses_what_build_observation_refuses(
