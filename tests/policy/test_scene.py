@@ -187,30 +187,14 @@ def test_a_body_just_outside_the_reach_is_skipped_and_one_inside_is_not() -> Non
     robot = RobotSpec()
     horizon = 4 * robot.dt  # the default lookahead
     edge = robot.safety_distance + robot.speed * horizon
-    far = Scene(
-        (1.0, 0.0),
-        (0.0, 0.0),
-        ((0.0, edge + 1e-6),),
-        (R,),
-        (False,),
-        None,
-        (0.0, 0.0),
-        (0.0, 0.0),
-        "reach",
-        robot,
-    )
-    near = Scene(
-        (1.0, 0.0),
-        (0.0, 0.0),
-        ((0.0, edge - 1e-3),),
-        (R,),
-        (False,),
-        None,
-        (0.0, 0.0),
-        (0.0, 0.0),
-        "reach",
-        robot,
-    )
+
+    def one_robot_at(y: float) -> Scene:
+        return Scene(
+            (1.0, 0.0), (0.0, 0.0), ((0.0, y),), (R,), (False,), None, (0.0, 0.0), (0.0, 0.0),
+            "reach", robot,
+        )  # fmt: skip
+
+    far, near = one_robot_at(edge + 1e-6), one_robot_at(edge - 1e-3)
     assert scene_clearance(far) == [math.inf] * 8
     fast = scene_clearance(near)
     assert max(fast) < math.inf  # computed, not skipped
