@@ -20,10 +20,15 @@ that arrived and then :meth:`FollowerController.decide`. The controller
   own-motion term is the model's mean velocity over exactly that interval); v_ref_raw is
   low-pass filtered with time constant ``velocity_filter_tau`` (exponential smoothing with
   ``1 - exp(-(s1 - s0) / velocity_filter_tau)``),
-- builds the :class:`~swarm.policy.base.Observation` (optionally predicted from the sense stamp
-  to ``now``: the reference moves with its estimated velocity, static bodies stay, the follower
-  moves by its modelled displacement), switches modes with hysteresis and asks the mode's policy
-  for an action.
+- estimates the velocity of every other robot within ``safety_distance + 2 * speed *``
+  :data:`NEIGHBOUR_LEAD_S` the same way (its sensed vector plus the own displacement,
+  differenced between messages and low-pass filtered with ``neighbour_tau``; zero at first
+  sight, none with ``neighbour_tau`` 0), for the shield to predict it moving,
+- builds the :class:`~swarm.policy.base.Scene` of the tick, plain floats (optionally predicted
+  from the sense stamp to ``now``: the reference and the other robots move with their
+  estimated velocities, static bodies stay, the follower moves by its modelled displacement),
+  switches modes with hysteresis and asks the mode's policy for an action (on the scene, or on
+  its :class:`~swarm.policy.base.Observation` for a policy without ``act_scene``).
 
 Braking: no sense message accepted for ``brake_after`` (measured from its *arrival*, so a
 constant sensing latency does not count; the arrival is the send time clipped to the interval
@@ -174,7 +179,7 @@ class FollowerController:
 
     Args:
         cfg: the follower's configuration (id, offset, follow, reach_in, reach_out,
-            sense_timeout are used).
+            sense_timeout, brake_after, reference_coast and neighbour_tau are used).
         reach: policy of the reach mode (the reaching model).
         keep: policy of the keep mode (the keeping model; default: the reach policy).
         robot: the robot and its control loop: speed, control period, safety distance, radius
