@@ -204,13 +204,16 @@ def floor_main(endpoint: str) -> int:
     import msgpack
     import numpy as np
 
-    from swarm.geometry import HEADING_VECTORS
+    from swarm.geometry import HEADING_VECTORS, N_ACTIONS
     from swarm.messages import encode
     from swarm.policy.dqn import DQNPolicy, layers_forward
     from swarm.policy.registry import model_path
+    from swarm.robot import RobotSpec
     from swarm.runtime.shutdown import install_stop_flag
 
     layers = DQNPolicy(model_path("", "reach"))._layers
+    width = layers[0][0].shape[1]  # the network's input: the encoded state and the mask
+    speed = RobotSpec().speed
     wake = threading.Event()
     stop = install_stop_flag(wake=wake)
     latest: list[dict[str, Any]] = []
@@ -229,18 +232,18 @@ def floor_main(endpoint: str) -> int:
             if not latest:
                 continue
             sense = latest.pop()
-            x = [0.0] * 20
+            x = [0.0] * width
             for i, e in enumerate(sense["entries"][:4]):
                 b, d = e["bearing"], e["distance"]
                 x[3 * i : 3 * i + 3] = (math.cos(b), math.sin(b), min(d, 2.0) / 2.0)
             q = layers_forward(layers, np.array(x, dtype=np.float32)).tolist()
-            hx, hy = HEADING_VECTORS[max(range(8), key=q.__getitem__)]
+            hx, hy = HEADING_VECTORS[max(range(N_ACTIONS), key=q.__getitem__)]
             cmd = Cmd(
                 seq=seq,
                 t=time.time(),
                 robot="f1",
-                vx=0.12 * hx,
-                vy=0.12 * hy,
+                vx=speed * hx,
+                vy=speed * hy,
                 source_stamp=sense["stamp"],
             )
             pub.put(encode(cmd))

@@ -344,9 +344,8 @@ class FollowerController:
         if prev is not None:
             gap = stamp - prev[0]
             if 0.0 < gap <= self.cfg.sense_timeout:
-                beta = 1.0 - math.exp(-gap / self.cfg.neighbour_tau)
-                vx = prev[3] + beta * ((x - prev[1]) / gap - prev[3])
-                vy = prev[4] + beta * ((y - prev[2]) / gap - prev[4])
+                raw = ((x - prev[1]) / gap, (y - prev[2]) / gap)
+                vx, vy = _low_pass((prev[3], prev[4]), raw, gap, self.cfg.neighbour_tau)
         self._neighbours[rid] = (stamp, x, y, vx, vy)
         return vx, vy
 
@@ -442,9 +441,7 @@ class FollowerController:
         if self._ref_velocity is None:
             self._ref_velocity = raw
         else:
-            beta = 1.0 - math.exp(-gap / self.velocity_filter_tau)
-            vx, vy = self._ref_velocity
-            self._ref_velocity = (vx + beta * (raw[0] - vx), vy + beta * (raw[1] - vy))
+            self._ref_velocity = _low_pass(self._ref_velocity, raw, gap, self.velocity_filter_tau)
 
     # ---------------------------------------------------------------------------------------
     # Estimates and observation
@@ -482,8 +479,8 @@ class FollowerController:
             reference = (reference[0] + v_ref[0] * h - ox, reference[1] + v_ref[1] * h - oy)
             if snap.velocities:  # every body moves with its estimate
                 moved = [
-                    (x + vx * h - ox, y + vy * h - oy)
-                    for (x, y), (vx, vy) in zip(bodies, snap.velocities, strict=True)
+                    (x + bvx * h - ox, y + bvy * h - oy)
+                    for (x, y), (bvx, bvy) in zip(bodies, snap.velocities, strict=True)
                 ]
             else:
                 moved = [(x - ox, y - oy) for x, y in bodies]
@@ -564,6 +561,14 @@ NEIGHBOUR_LEAD_S = 1.0
 """A robot is tracked (its velocity estimated for the shield) while it could come within the
 safety distance in this long, both robots at full speed [s]: from ``safety_distance + 2 * speed *
 NEIGHBOUR_LEAD_S`` centre to centre (0.34 m for the default robot)."""
+
+
+def _low_pass(v: Vec, raw: Vec, gap: float, tau: float) -> Vec:
+    """``v`` moved towards ``raw`` by exponential smoothing over ``gap`` [s] with time constant
+    ``tau`` [s]: ``v + (1 - exp(-gap / tau)) (raw - v)``, the reference's and the other robots'
+    velocity estimates [m/s]."""
+    beta = 1.0 - math.exp(-gap / tau)
+    return v[0] + beta * (raw[0] - v[0]), v[1] + beta * (raw[1] - v[1])
 
 
 def _with(bodies: tuple[Vec, ...], index: int | None, vec: Vec) -> tuple[Vec, ...]:

@@ -109,6 +109,16 @@ def safe_distances(
     return np.where(np.asarray(static, dtype=bool), cylinder, safety_distance)
 
 
+def safe_distance(
+    radius: float, static: bool, safety_distance: float, robot_radius: float
+) -> float:
+    """:func:`safe_distances` of one body in plain floats (the same operations, so the same
+    number) [m]: for code that runs every tick."""
+    if static:
+        return radius + robot_radius + max(safety_distance - 2.0 * robot_radius, 0.0)
+    return safety_distance
+
+
 def spec_differences(run: RobotSpec, trained: RobotSpec) -> list[str]:
     """One ``--robot-x RUN differs from the model's TRAINED`` phrase per differing field.
 

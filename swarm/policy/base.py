@@ -281,7 +281,8 @@ class Scene:
     """Per body, True for a static cylinder, False for a robot."""
     reference_index: int | None
     """The entry of ``bodies`` that is the reference robot (it moves with
-    ``reference_velocity``; every other body is assumed at rest), None when not among them."""
+    ``reference_velocity``, every other body with its entry of ``velocities``), None when not
+    among them."""
     reference_velocity: tuple[float, float]
     """Estimated reference velocity [m/s]."""
     own_velocity: tuple[float, float]

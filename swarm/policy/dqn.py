@@ -177,13 +177,13 @@ class DQNPolicy:
         """
         scene.check()
         x = scene_features(scene, self.state, self.encoding)
-        if self.shield is None:
-            q = layers_forward(self._layers, np.array(x, dtype=np.float32)).tolist()
-            return max(range(N_ACTIONS), key=q.__getitem__)
-        mask = scene_mask(scene, self.shield)
-        x.extend(1.0 if safe else 0.0 for safe in mask)
+        allowed: list[int] | range = range(N_ACTIONS)
+        if self.shield is not None:
+            mask = scene_mask(scene, self.shield)
+            x.extend(1.0 if safe else 0.0 for safe in mask)
+            allowed = [a for a in range(N_ACTIONS) if mask[a]]
         q = layers_forward(self._layers, np.array(x, dtype=np.float32)).tolist()
-        return max((a for a in range(N_ACTIONS) if mask[a]), key=q.__getitem__)
+        return max(allowed, key=q.__getitem__)
 
     def reset(self) -> None:
         """Nothing to forget: the policy is stateless."""

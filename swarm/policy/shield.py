@@ -35,7 +35,7 @@ from numpy.typing import ArrayLike, NDArray
 from swarm.geometry import HEADING_VECTORS, HEADINGS, N_ACTIONS
 from swarm.policy.base import Observation, Scene
 from swarm.policy.baseline import BaselineParams, lookahead_samples, predicted_clearance
-from swarm.robot import RobotSpec, safe_distances
+from swarm.robot import RobotSpec, safe_distance, safe_distances
 
 BoolArray = NDArray[np.bool_]
 FloatArray = NDArray[np.float64]
@@ -133,11 +133,10 @@ def scene_clearance(scene: Scene, params: ShieldParams | None = None) -> list[fl
     observation's ``obstacle_velocities``. A body is skipped when no heading can bring it within
     its safe distance over the lookahead: the follower's velocity stays a mix of its own
     velocity and the command, so it moves at most ``max(|own velocity|, speed) * t``, the body
-    ``|its velocity| * t``; a body
-    farther than their sum plus its safe distance (plus 1 nm) has a positive clearance on
-    every heading. Skipping it changes no mask (:func:`mask_of_clearance` reads only the
-    signs, and on a heading that has a negative clearance the negative one is the smallest),
-    and in a formation it skips almost every body.
+    ``|its velocity| * t``; a body farther than their sum plus its safe distance (plus 1 nm)
+    has a positive clearance on every heading. Skipping it changes no mask
+    (:func:`mask_of_clearance` reads only the signs, and on a heading that has a negative
+    clearance the negative one is the smallest), and in a formation it skips almost every body.
     """
     p = params if params is not None else ShieldParams()
     robot = scene.robot
@@ -145,11 +144,10 @@ def scene_clearance(scene: Scene, params: ShieldParams | None = None) -> list[fl
     horizon = samples[-1][0]
     v0x, v0y = scene.own_velocity
     own_reach = max(math.sqrt(v0x * v0x + v0y * v0y), robot.speed) * horizon
-    margin = max(robot.safety_distance - 2.0 * robot.radius, 0.0)
     velocities = scene.velocities
     out = [math.inf] * N_ACTIONS
     for i, (bx, by) in enumerate(scene.bodies):
-        safe = scene.radii[i] + robot.radius + margin if scene.static[i] else robot.safety_distance
+        safe = safe_distance(scene.radii[i], scene.static[i], robot.safety_distance, robot.radius)
         if i == scene.reference_index:
             bvx, bvy = scene.reference_velocity
         elif velocities:
