@@ -557,3 +557,17 @@ def test_a_robot_approaching_makes_the_headings_towards_it_unsafe_sooner() -> No
         masks[tau] = scene_mask(scene)
     assert masks[0.0][0]  # east, towards f2: allowed when f2 is taken to stand still
     assert not masks[0.2][0]  # not when it is known to come closer
+
+
+def test_a_neighbour_that_jumps_between_close_stamps_gives_a_bounded_estimate() -> None:
+    # Hostile or broken input: a robot 0.3 m away, then 0.1 m away a microsecond later. The
+    # estimate moves by at most the jump over tau (1 m/s here), stays finite, and the
+    # follower keeps deciding.
+    ctl = controller()
+    for k, (x, dt) in enumerate([(0.3, 0.0), (0.1, 1e-6), (0.3, 2e-6)]):
+        t = T0 + dt
+        assert ctl.observe(sense(t, [leader_at(0.0, 0.3), robot_at("f2", x, 0.0)], seq=k), t)
+        scene = ctl.scene(t)
+        assert scene is not None
+        assert all(math.isfinite(v) and abs(v) <= 0.2 / 0.2 + 1e-9 for v in scene.velocities[1])
+        assert ctl.decide(t).action is not None
