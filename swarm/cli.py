@@ -48,20 +48,33 @@ class UsageError(Exception):
     """A one-line error for the user (exit status 2)."""
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """The whole command-line surface."""
-    from swarm.launch.roles import ROLES, add_role_arguments
-    from swarm.launch.up import UP_SECTIONS, UpConfig
-
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The whole command-line surface, or, given a command's name, the root and that command
+    alone: the parsers of ``up``, ``eval`` and ``bench`` import SciPy, numba and the camera
+    pipeline (about a second), which a ``swarm up`` does not need to pay for ``swarm eval``'s."""
     root = _Parser(prog="swarm", description=__doc__.splitlines()[0])
     root.add_argument("--log-level", default="WARNING", help="Python logging level")
     sub = root.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    for name, add in _COMMANDS.items():
+        if command is None or command == name:
+            add(sub)
+    return root
+
+
+def _add_up_parser(sub: Any) -> None:
+    """``swarm up``: :class:`~swarm.launch.up.UpConfig` and its sections."""
+    from swarm.launch.up import UP_SECTIONS, UpConfig
 
     up = sub.add_parser("up", help="start a whole simulated formation run on this machine")
     up.add_argument("--config", help="JSON/YAML file: UpConfig keys and sections arena, sim, ...")
     add_arguments(up, UpConfig)
     for _, cls, prefix, exclude in UP_SECTIONS:
         add_arguments(up, cls, prefix, exclude)
+
+
+def _add_compose_parser(sub: Any) -> None:
+    """``swarm compose``: ``swarm up``'s options, the train profile's actors and the output."""
+    from swarm.launch.up import UP_SECTIONS, UpConfig
 
     comp = sub.add_parser("compose", help="write compose.yaml: swarm up's run as Docker services")
     comp.add_argument("--config", help="JSON/YAML file, as for swarm up")
@@ -71,17 +84,28 @@ def build_parser() -> argparse.ArgumentParser:
     comp.add_argument("--actors", type=int, default=4, help="actor slots of the train profile")
     comp.add_argument("--output", default="-", help="file to write (-: standard output)")
 
-    chaos = sub.add_parser("chaos", help="inject faults (kill, freeze, hostile input), a run each")
-    chaos.add_argument("--config", help="JSON/YAML file of each run's UpConfig, as for swarm up")
+
+def _add_chaos_parser(sub: Any) -> None:
+    """``swarm chaos``: :class:`~swarm.launch.chaos.ChaosConfig`."""
     from swarm.launch.chaos import ChaosConfig
 
+    chaos = sub.add_parser("chaos", help="inject faults (kill, freeze, hostile input), a run each")
+    chaos.add_argument("--config", help="JSON/YAML file of each run's UpConfig, as for swarm up")
     add_arguments(chaos, ChaosConfig)
+
+
+def _add_agent_parser(sub: Any) -> None:
+    """``swarm agent ROLE``: one subcommand per role of the registry."""
+    from swarm.launch.roles import ROLES, add_role_arguments
 
     agent = sub.add_parser("agent", help="run one process of one role (place roles on machines)")
     roles = agent.add_subparsers(dest="role", required=True, parser_class=_Parser)
     for name, spec in ROLES.items():
         add_role_arguments(roles.add_parser(name, help=spec.help), name)
 
+
+def _add_train_parser(sub: Any) -> None:
+    """``swarm train``: :class:`~swarm.learn.config.TrainConfig`, the robot and the placement."""
     train = sub.add_parser("train", help="Ape-X training: a learner and K actor processes")
     train.add_argument("--config", help="JSON/YAML file of TrainConfig keys (or a model card)")
     train.add_argument("--listen", default="tcp/127.0.0.1:7448", help="embedded router endpoint")
@@ -104,8 +128,9 @@ def build_parser() -> argparse.ArgumentParser:
     add_arguments(train, TrainConfig)
     add_arguments(train, RobotSpec, "robot-")
 
-    _add_eval_parser(sub)
 
+def _add_calibrate_parser(sub: Any) -> None:
+    """``swarm calibrate``: the camera's calibration (``calibrate bridge`` has its own parser)."""
     cal = sub.add_parser(
         "calibrate",
         help="fit and save the camera calibration (pixels -> world); swarm calibrate bridge: a "
@@ -125,11 +150,17 @@ def build_parser() -> argparse.ArgumentParser:
         add_arguments(cal, cls, prefix)
     add_arguments(cal, DetectorConfig, "detect-")
 
+
+def _add_stop_parser(sub: Any) -> None:
+    """``swarm stop``: the emergency stop."""
     estop = sub.add_parser("stop", help="emergency stop: every bridge stops and holds every robot")
     add_arguments(estop, BusConfig)
     estop.add_argument("--release", action="store_true", help="release a stop instead")
     estop.add_argument("--reason", default="swarm stop", help="text the bridges log")
 
+
+def _add_record_parser(sub: Any) -> None:
+    """``swarm record``: a running fleet into an MCAP file."""
     rec = sub.add_parser(
         "record", help="record every message of a running fleet into an MCAP file (Foxglove)"
     )
@@ -137,6 +168,9 @@ def build_parser() -> argparse.ArgumentParser:
     add_arguments(rec, RecordConfig)
     add_arguments(rec, ArenaConfig)
 
+
+def _add_view_parser(sub: Any) -> None:
+    """``swarm view``: a running fleet live to Foxglove."""
     view = sub.add_parser(
         "view", help="serve a running fleet live to Foxglove (its WebSocket protocol)"
     )
@@ -144,6 +178,9 @@ def build_parser() -> argparse.ArgumentParser:
     add_arguments(view, ViewConfig)
     add_arguments(view, ArenaConfig)
 
+
+def _add_replay_parser(sub: Any) -> None:
+    """``swarm replay``: a recording republished on Zenoh."""
     rep = sub.add_parser(
         "replay", help="republish a recording (swarm record) on Zenoh, stamps moved to now"
     )
@@ -151,20 +188,25 @@ def build_parser() -> argparse.ArgumentParser:
     add_arguments(rep, BusConfig)
     add_arguments(rep, ReplayConfig)
 
+
+def _add_inspect_parser(sub: Any) -> None:
+    """``swarm inspect``: a run's live processes and their subscriptions."""
     ins = sub.add_parser("inspect", help="list a run's live processes and their subscriptions")
     add_arguments(ins, BusConfig)
     ins.add_argument("--json", action="store_true", help="print JSON")
 
-    _add_bench_parsers(sub)
-    _add_hosts_parser(sub)
-    _add_secure_parser(sub)
 
+def _add_fuzz_parser(sub: Any) -> None:
+    """``swarm fuzz``: :class:`~swarm.runtime.fuzz.FuzzConfig`."""
     from swarm.runtime.fuzz import FuzzConfig
 
     fz = sub.add_parser("fuzz", help="publish hostile payloads on every subscribed key of a fleet")
     add_arguments(fz, BusConfig)
     add_arguments(fz, FuzzConfig)
 
+
+def _add_plot_parser(sub: Any) -> None:
+    """``swarm plot``: the picture of a run, a training run or a chaos report."""
     plot = sub.add_parser(
         "plot",
         help="draw a run's paths, formation error and reach times from its --out, a training "
@@ -186,7 +228,6 @@ def build_parser() -> argparse.ArgumentParser:
         help="an animation of a swarm up run (the robots moving, 10 frames per second of run): "
         "a GIF, or an MP4 for an --output ending in .mp4",
     )
-    return root
 
 
 def _add_secure_parser(sub: Any) -> None:
@@ -940,6 +981,28 @@ def _calibrate_bridge(argv: list[str]) -> int:
     return 0
 
 
+_COMMANDS: dict[str, Callable[[Any], None]] = {
+    "up": _add_up_parser,
+    "compose": _add_compose_parser,
+    "chaos": _add_chaos_parser,
+    "agent": _add_agent_parser,
+    "train": _add_train_parser,
+    "eval": _add_eval_parser,
+    "calibrate": _add_calibrate_parser,
+    "stop": _add_stop_parser,
+    "record": _add_record_parser,
+    "view": _add_view_parser,
+    "replay": _add_replay_parser,
+    "inspect": _add_inspect_parser,
+    "bench": _add_bench_parsers,
+    "hosts": _add_hosts_parser,
+    "secure": _add_secure_parser,
+    "fuzz": _add_fuzz_parser,
+    "plot": _add_plot_parser,
+}
+"""Each command's parser builder, in the order ``swarm --help`` lists them."""
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``swarm`` console script."""
     raw = list(sys.argv[1:] if argv is None else argv)
@@ -954,7 +1017,8 @@ def main(argv: Sequence[str] | None = None) -> int:
 
         if raw[1] in ROLES:
             return _agent_fast(raw[1], raw[2:])
-    parser = build_parser()
+    known = raw[0] if raw and raw[0] in _COMMANDS else None  # else the whole help or error
+    parser = build_parser(known)
     ns = parser.parse_args(raw)
     ns.raw_argv = raw
     logging.basicConfig(level=ns.log_level.upper(), format="%(asctime)s %(name)s: %(message)s")

@@ -276,6 +276,21 @@ def test_building_the_parser_imports_neither_torch_nor_the_camera_pipeline() -> 
     assert proc.stdout.strip() == "[]"
 
 
+def test_one_command_s_parser_imports_only_what_that_command_needs() -> None:
+    # swarm up (the command every formation run starts with) pays for none of eval's numba, the
+    # bench's or the camera's SciPy and OpenCV; its options are the whole parser's.
+    code = (
+        "import sys; from swarm.cli import build_parser; build_parser('up'); "
+        "print(sorted({'scipy', 'numba', 'cv2', 'torch'} & set(sys.modules)))"
+    )
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.strip() == "[]"
+    whole, alone = build_parser(), build_parser("up")
+    argv = ["up", "--followers", "4", "--robot-speed", "0.11", "--tracker-dropout", "0.1"]
+    assert vars(whole.parse_args(argv)) == vars(alone.parse_args(argv))
+
+
 def test_the_summary_line_says_when_the_figures_cover_less_than_the_run() -> None:
     from swarm.cli import up_summary
 

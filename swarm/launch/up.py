@@ -56,7 +56,6 @@ from swarm.launch.supervisor import Exit, Supervisor
 from swarm.metrics import Recording, formation_metrics, latency_summary, sum_counter
 from swarm.robot import RobotSpec
 from swarm.sim.spawn import simulator_spawn
-from swarm.tracking.calibrate import calibrate_synthetic
 
 CAMERA_ID = "cam0"
 """Id of the simulated overhead camera in a ``swarm up --camera synthetic`` run."""
@@ -466,6 +465,8 @@ def run_up(
     out.mkdir(parents=True, exist_ok=True)
     calibration = out / "calibration.json"
     if cfg.camera == "synthetic" and not cfg.tracker.calibration:
+        from swarm.tracking.calibrate import calibrate_synthetic  # SciPy and OpenCV: camera runs
+
         calibrate_synthetic(camera_model(cfg), render_config(cfg), cfg.detect, cfg.arena).save(
             calibration
         )

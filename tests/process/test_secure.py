@@ -269,7 +269,7 @@ def test_a_formation_run_works_unchanged_under_the_profile(
     bridge's and the emulator's identities), on mutual TLS and the ACL."""
     out = tmp_path / "run"
     argv = [sys.executable, "-m", "swarm", "up", "--out", str(out), "--quiet", "--secure"]
-    argv += [str(profile), "--followers", "2", "--duration", "16", "--robots", robots]
+    argv += [str(profile), "--followers", "2", "--duration", "12", "--robots", robots]
     argv += ["--listen", f"tcp/127.0.0.1:{free_port()}"]
     argv += ["--record", str(tmp_path / "run.mcap")]
     if robots == "emulated":

@@ -131,12 +131,13 @@ def test_robot_stops_when_its_follower_is_killed(tmp_path: Path, endpoint: str) 
         stopped_after = time.monotonic() - killed
         time.sleep(1.0)
         assert speed() < 0.005
+    proc.send_signal(signal.SIGINT)  # no need to wait out the run: the death is on record
     rc, _, stderr = finish(proc)
     assert rc == 1
     assert "follower/f1 died" in stderr
     m = json.loads((out / "metrics.json").read_text())
     assert m["processes"]["follower/f1"]["unexpected"]
-    # The others ran on to the end and stopped cleanly.
+    # The others ran on until the Ctrl-C and stopped cleanly.
     for name in ("follower/f2", "leader/leader", "simulator/sim", "tracker/tracker"):
         assert m["processes"][name]["returncode"] == 0, m["processes"][name]
     assert stopped_after < 3.0
