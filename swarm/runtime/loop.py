@@ -73,6 +73,14 @@ def arrival_time(sent: float, now: float, previous_poll: float | None) -> float:
     return min(now, max(sent, previous_poll))
 
 
+MAX_HOLD_PERIODS = 0.05
+"""How long an :class:`EventLoop` holds input for a token by default [periods]: 2.5 ms at 20 Hz,
+the jitter of an input at the loop's own rate. Holding longer only ages the decision: a 30 Hz
+sense stream into a 20 Hz follower, held up to a quarter period, gave a sense-to-command p99 of
+14.4 ms with 3 followers (3.6 ms with this hold) at the same 20 ticks a second
+(docs/benchmarks.md)."""
+
+
 class EventLoop:
     """Paces a loop on its input: a tick as soon as :meth:`notify` says that new input arrived,
     within a rate cap; with no input, a deadline tick ``deadline_s`` after the previous tick,
@@ -82,7 +90,8 @@ class EventLoop:
     The cap is a token bucket: ticks cost a token, tokens come back at ``rate_hz`` and at most
     ``burst`` wait: ``rate_hz`` ticks a second in the long run, never more than ``burst`` in a
     row. Input that finds no token is held until one is there if that is within ``max_hold``
-    (default a quarter period; the tick then takes the newest input), else skipped: the next
+    (default :data:`MAX_HOLD_PERIODS` of a period; the tick then takes the newest input), else
+    skipped: the next
     input, or the deadline tick, takes its place, so a tick never acts on input older than
     ``max_hold``. Input at the rate itself is decided at once, also after a tick that ran late
     (a cap counted from the previous tick would hold every later input back by that delay, for
@@ -116,7 +125,7 @@ class EventLoop:
         if not (math.isfinite(burst) and burst >= 1):
             raise ValueError(f"burst must be at least 1 tick, got {burst}")
         self.burst = burst
-        self.max_hold = 0.25 * self.period if max_hold_s is None else max_hold_s
+        self.max_hold = MAX_HOLD_PERIODS * self.period if max_hold_s is None else max_hold_s
         if not (math.isfinite(self.max_hold) and self.max_hold >= 0):
             raise ValueError(f"max_hold must be >= 0, got {max_hold_s}")
         self.skipped = 0

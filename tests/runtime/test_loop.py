@@ -8,9 +8,10 @@ import math
 import threading
 import time
 
+import numpy as np
 import pytest
 
-from swarm.runtime.loop import EventLoop, RateLoop
+from swarm.runtime.loop import MAX_HOLD_PERIODS, EventLoop, RateLoop
 
 
 class FakeTime:
@@ -228,10 +229,12 @@ class FakeInput(threading.Event):
         return self.is_set()
 
 
-def run_event_loop(arrivals: list[float], until: float, rate_hz: float = 20.0) -> tuple:
+def run_event_loop(
+    arrivals: list[float], until: float, rate_hz: float = 20.0, hold_s: float | None = None
+) -> tuple:
     ft = FakeTime(0.0)
     wake = FakeInput(ft, arrivals)
-    loop = EventLoop(rate_hz, ft.stop, clock=ft, wake=wake)
+    loop = EventLoop(rate_hz, ft.stop, clock=ft, wake=wake, max_hold_s=hold_s)
     times = []
     while ft.now < until and loop.wait():
         times.append(round(ft.now, 6))
@@ -259,13 +262,46 @@ def test_an_event_loop_holds_input_that_comes_faster_than_its_rate() -> None:
 
 
 def test_an_event_loop_holds_input_that_finds_a_token_soon() -> None:
-    # 25 Hz input into a 20 Hz loop: some inputs wait for a token, never beyond a quarter
-    # period; the others are left to the next input.
+    # 25 Hz input into a 20 Hz loop holding up to 12.5 ms: some inputs wait for a token, never
+    # beyond the hold; the others are left to the next input. With the default hold (a
+    # twentieth of a period) none finds a token that soon here: each is decided or skipped.
     arrivals = [0.001 + k / 25.0 for k in range(50)]
-    loop, _ = run_event_loop(arrivals, until=2.0)
+    loop, _ = run_event_loop(arrivals, until=2.0, hold_s=0.0125)
     assert loop.held > 0 and loop.skipped > 0
     assert loop.held_s / loop.held <= 0.0125 + 1e-9
     assert 38 <= loop.input_ticks <= 43
+    loop, _ = run_event_loop(arrivals, until=2.0)
+    assert loop.max_hold == MAX_HOLD_PERIODS * 0.05 and loop.held == 0 and loop.skipped > 0
+    assert 38 <= loop.input_ticks <= 43
+
+
+@pytest.mark.parametrize("hold_s", [None, 0.0125])
+def test_jittered_input_faster_than_the_rate_is_decided_fresh_at_the_rate(
+    hold_s: float | None,
+) -> None:
+    # 30 Hz sensing with +-4 ms of jitter into a 20 Hz loop whose decision takes 1 ms: about 20
+    # ticks a second, each on an input at most the hold old; the default hold keeps every
+    # decision within 2.5 ms of its input, where a quarter period let some wait up to 12.5 ms
+    # for the same rate.
+    rng = np.random.default_rng(0)
+    arrivals = sorted(0.001 + k / 30.0 + rng.uniform(-0.004, 0.004) for k in range(300))
+    ft = FakeTime(0.0)
+    loop = EventLoop(20.0, ft.stop, clock=ft, wake=FakeInput(ft, arrivals), max_hold_s=hold_s)
+    ages = []
+    pending = list(arrivals)
+    while ft.now < 10.0 and loop.wait():
+        seen = [a for a in pending if a <= ft.now]
+        if seen:
+            ages.append(ft.now - seen[-1])  # the tick takes the newest input
+            pending = pending[len(seen) :]
+        ft.work(0.001)
+    assert 195 <= loop.input_ticks <= 201  # 20 Hz over the 10 s, either hold
+    limit = loop.max_hold + 1e-9
+    assert max(ages) <= limit and loop.held_s <= loop.held * limit
+    if hold_s is None:
+        assert max(ages) <= 0.0025 + 1e-9
+    else:
+        assert max(ages) > 0.0025  # the longer hold does make some decisions older
 
 
 def test_an_event_loop_without_input_ticks_at_its_deadline() -> None:
