@@ -608,20 +608,34 @@ def _wire_names(cls: type[Message]) -> tuple[str, ...]:
     return tuple(name for name, _ in _schema(cls)[0])  # type: ignore[arg-type]
 
 
+@functools.cache
+def _off_wire(cls: type[Message]) -> tuple[str, ...]:
+    """The fields of ``cls`` that are not on the wire: a nested entry's unused header."""
+    wired = set(_wire_names(cls))  # type: ignore[arg-type]
+    return tuple(f.name for f in fields(cls) if f.name not in wired)
+
+
 def to_wire(msg: Message) -> dict[str, Any]:
     """The map that :func:`encode` packs: ``v`` and the fields on the wire (nested entries as
-    maps without their unused header); :func:`from_wire` is its inverse."""
+    maps without their unused header); :func:`from_wire` is its inverse.
+
+    A message is a frozen dataclass without ``__slots__`` or extra attributes, so its
+    ``__dict__`` is its fields in order: copying it is several times faster than a ``getattr``
+    per field (tests/test_messages.py checks the map against the fields on every message type).
+    """
     out: dict[str, Any] = {"v": SCHEMA_VERSION}
-    for name in _wire_names(type(msg)):  # type: ignore[arg-type]
-        value = getattr(msg, name)
-        if isinstance(value, tuple):
-            value = [_entry_to_wire(v) if isinstance(v, Message) else v for v in value]
-        out[name] = value
+    out.update(msg.__dict__)
+    for name, value in out.items():
+        if type(value) is tuple and value and isinstance(value[0], Message):
+            out[name] = [_entry_to_wire(v) for v in value]
     return out
 
 
 def _entry_to_wire(msg: Message) -> dict[str, Any]:
-    return {name: getattr(msg, name) for name in _wire_names(type(msg))}  # type: ignore[arg-type]
+    out = msg.__dict__.copy()
+    for name in _off_wire(type(msg)):  # type: ignore[arg-type]
+        del out[name]
+    return out
 
 
 def wire_encoding(cls: type[Message]) -> str:
@@ -630,9 +644,15 @@ def wire_encoding(cls: type[Message]) -> str:
     return f"application/msgpack;swarm/{cls.family}/v{SCHEMA_VERSION}"
 
 
+_ENCODER = msgspec.msgpack.Encoder()
+"""Packs a wire map to the bytes ``msgpack.packb(..., use_bin_type=True)`` gives (the same
+smallest int forms, float64, str and bin), about three times faster (tests/test_messages.py
+compares the two on every kind of message)."""
+
+
 def encode(msg: Message) -> bytes:
     """Serialise ``msg`` to msgpack bytes."""
-    return msgpack.packb(to_wire(msg), use_bin_type=True)
+    return _ENCODER.encode(to_wire(msg))
 
 
 @functools.cache

@@ -45,6 +45,7 @@ from swarm.messages import (
     encode,
     entry,
     field_docs,
+    to_wire,
 )
 
 T0 = 1_700_000_000.25  # a plausible Unix time [s]
@@ -206,6 +207,42 @@ def test_round_trip(name: str) -> None:
     back = decode(type(msg), payload)
     assert back == msg
     assert type(back) is type(msg)
+
+
+def _reference_wire(msg: Message) -> dict[str, Any]:
+    """The wire map field by field: ``v``, then every field (a sense entry without its header)."""
+
+    def value(v: Any) -> Any:
+        if isinstance(v, tuple) and v and isinstance(v[0], SenseEntry):
+            keep = [f.name for f in dataclasses.fields(SenseEntry) if f.name not in ("seq", "t")]
+            return [{name: getattr(e, name) for name in keep} for e in v]
+        return v
+
+    fields = dataclasses.fields(msg)  # type: ignore[arg-type]
+    return {"v": SCHEMA_VERSION} | {f.name: value(getattr(msg, f.name)) for f in fields}
+
+
+@pytest.mark.parametrize("name", list(VALID))
+def test_the_encoder_packs_what_msgpack_packs(name: str) -> None:
+    # encode() packs with msgspec for speed, from each message's __dict__; the wire stays
+    # msgpack-python's packing of the fields, byte for byte and in the same order.
+    msg = VALID[name]
+    wire = _reference_wire(msg)
+    assert list(to_wire(msg).items()) == list(wire.items())
+    assert encode(msg) == msgpack.packb(wire, use_bin_type=True)
+
+
+_INTS = [0, 1, 127, 128, 255, 256, 65535, 65536, 2**32 - 1, 2**32, 2**63 - 1, 2**64 - 1]
+_NEGATIVE = [-1, -32, -33, -128, -129, -32768, -32769, -(2**31), -(2**31) - 1, -(2**63)]
+_OTHERS = [0.0, -0.0, 1.5, 1e300, math.inf, -math.inf, True, False, None, "", "é" * 40, b"\x00"]
+_NESTED = [[1, 2.5, "x"], {"a": 1, "b": [None]}, "s" * 70_000, b"b" * 70_000]
+
+
+@pytest.mark.parametrize("value", [*_INTS, *_NEGATIVE, *_OTHERS, *_NESTED])
+def test_the_encoder_packs_every_wire_value_as_msgpack_does(value: Any) -> None:
+    from swarm.messages import _ENCODER
+
+    assert _ENCODER.encode({"k": value}) == msgpack.packb({"k": value}, use_bin_type=True)
 
 
 def test_every_message_type_has_a_round_trip_case() -> None:
