@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import ast
 import json
 import signal
 import subprocess
@@ -265,27 +266,29 @@ def test_eval_prints_one_line_or_json(capsys: pytest.CaptureFixture[str]) -> Non
     assert f"success_rate={figures['success_rate']:.4f}" in line
 
 
-def test_building_the_parser_imports_neither_torch_nor_the_camera_pipeline() -> None:
-    # Every process of a run starts through this parser: it must stay quick to import.
+def _imported_by_the_parser(call: str, modules: set[str]) -> list[str]:
+    """Which of ``modules`` a fresh interpreter has imported after ``call`` (from swarm.cli)."""
     code = (
-        "import sys; from swarm.cli import build_parser; build_parser(); "
-        "print(sorted({'torch', 'filterpy', 'motmetrics', 'pybullet'} & set(sys.modules)))"
+        f"import sys; from swarm.cli import build_parser; {call}; "
+        f"print(sorted(set({sorted(modules)!r}) & set(sys.modules)))"
     )
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert proc.returncode == 0, proc.stderr
-    assert proc.stdout.strip() == "[]"
+    return list(ast.literal_eval(proc.stdout.strip()))
+
+
+def test_building_the_parser_imports_neither_torch_nor_the_camera_pipeline() -> None:
+    # Every process of a run starts through this parser: it must stay quick to import.
+    heavy = {"torch", "filterpy", "motmetrics", "pybullet"}
+    assert _imported_by_the_parser("build_parser()", heavy) == []
 
 
 def test_one_command_s_parser_imports_only_what_that_command_needs() -> None:
     # swarm up (the command every formation run starts with) pays for none of eval's numba, the
     # bench's or the camera's SciPy and OpenCV; its options are the whole parser's.
-    code = (
-        "import sys; from swarm.cli import build_parser; build_parser('up'); "
-        "print(sorted({'scipy', 'numba', 'cv2', 'torch'} & set(sys.modules)))"
-    )
-    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
-    assert proc.returncode == 0, proc.stderr
-    assert proc.stdout.strip() == "[]"
+    heavy = {"scipy", "numba", "cv2", "torch"}
+    assert _imported_by_the_parser("build_parser('up')", heavy) == []
+    assert _imported_by_the_parser("build_parser()", heavy) != []  # the whole one does
     whole, alone = build_parser(), build_parser("up")
     argv = ["up", "--followers", "4", "--robot-speed", "0.11", "--tracker-dropout", "0.1"]
     assert vars(whole.parse_args(argv)) == vars(alone.parse_args(argv))
