@@ -36,6 +36,7 @@ from swarm.runtime.shutdown import install_stop_flag
 from swarm.runtime.status import StatusReporter
 from swarm.tracking.calibration import load_option
 from swarm.tracking.debug import DebugRecorder
+from swarm.tracking.gate import SenseGate
 from swarm.tracking.identify import LedState
 from swarm.tracking.pipeline import CameraSettings, CameraTracker, detection_cap
 from swarm.tracking.sources import BusSource, CaptureSource, FrameSource
@@ -76,8 +77,9 @@ def main(
     sensor = TruthSensor(
         cfg, parse_obstacles(arena.obstacles), robot.radius, np.random.default_rng(cfg.seed)
     )
+    gate = sense_gate(cfg, robot)
     if cfg.camera_mode:
-        return _run_camera(bus_cfg, cfg, sensor, settings, stop)
+        return _run_camera(bus_cfg, cfg, sensor, settings, gate, stop)
     with Bus(bus_cfg, "tracker", "tracker") as bus:
         truths = bus.subscribe(bus.keys.truth(), Truth, capacity=4096)
         poses: dict[str, Publisher[Pose]] = {}
@@ -101,12 +103,28 @@ def main(
             }
             delay.push(sensor.measure(states), now)
             for stamp, m in delay.pop_due(now):
-                _publish(bus, m, stamp, poses, senses)
-            status.maybe_publish(
-                counters={"ticks": loop.ticks, "missed_ticks": loop.missed, "robots": len(states)}
-            )
-        status.final()
+                _publish(bus, m, stamp, poses, senses, gate)
+            if status.due():
+                status.maybe_publish(counters=_truth_counters(loop, len(states), gate))
+        status.final(_truth_counters(loop, len(latest), gate))
     return 0
+
+
+def sense_gate(cfg: TrackerConfig, robot: RobotSpec) -> SenseGate:
+    """The gate of ``--sense-hz``: the robots' control rate for 0, none at or above the
+    frame rate (``--rate-hz``; a camera's frames come at most that fast)."""
+    rate = cfg.sense_hz or robot.control_hz
+    return SenseGate(0.0 if rate >= cfg.rate_hz else rate)
+
+
+def _truth_counters(loop: RateLoop, robots: int, gate: SenseGate) -> dict[str, float]:
+    return {
+        "ticks": loop.ticks,
+        "missed_ticks": loop.missed,
+        "robots": robots,
+        "sense_sent": gate.sent,
+        "sense_held_back": gate.held_back,
+    }
 
 
 def _publish(
@@ -115,6 +133,7 @@ def _publish(
     stamp: float,
     poses: dict[str, Publisher[Pose]],
     senses: dict[str, Publisher[Sense]],
+    gate: SenseGate,
 ) -> None:
     if m.pose is not None:
         if m.robot not in poses:
@@ -122,7 +141,7 @@ def _publish(
             poses[m.robot] = bus.publisher(bus.keys.pose(m.robot), Pose, express=False)
         p = m.pose
         poses[m.robot].send(robot=m.robot, x=p.x, y=p.y, vx=p.vx, vy=p.vy, stamp=stamp)
-    if m.entries is not None:
+    if m.entries is not None and gate.due(m.robot, stamp):
         if m.robot not in senses:
             senses[m.robot] = bus.publisher(bus.keys.sense(m.robot), Sense, express=False)
         senses[m.robot].send(robot=m.robot, stamp=stamp, entries=m.entries)
@@ -133,9 +152,11 @@ def _run_camera(
     cfg: TrackerConfig,
     sensor: TruthSensor,
     settings: CameraSettings,
+    gate: SenseGate,
     stop: threading.Event,
 ) -> int:
-    """Camera mode: frames in, LEDs driven for identification, pose and sense out."""
+    """Camera mode: frames in, LEDs driven for identification, pose and sense out (each
+    robot's sense through ``gate``)."""
     try:
         settings = detection_cap(settings, len(cfg.robots))
     except ValueError as exc:
@@ -175,14 +196,15 @@ def _run_camera(
                             leds[robot] = led
                             _send_led(led_pubs[robot], robot, led)
                         for m in sensor.measure(step.estimates):
-                            _publish(bus, m, cap.stamp, poses, senses)
+                            _publish(bus, m, cap.stamp, poses, senses, gate)
                         recorder.record(cap.image, step, cap.index)
                 if time.monotonic() >= next_refresh:
                     next_refresh += LED_REFRESH_S
                     for robot, led in leds.items():
                         _send_led(led_pubs[robot], robot, led)
-                status.maybe_publish(counters=health.counters(tracker, source))
-            status.final(health.counters(tracker, source))
+                if status.due():
+                    status.maybe_publish(counters=health.counters(tracker, source, gate))
+            status.final(health.counters(tracker, source, gate))
         finally:
             recorder.close()
             source.close()
@@ -205,9 +227,12 @@ class _Health:
         self._stamps.append(time.monotonic())
         self._ms.append(ms)
 
-    def counters(self, tracker: CameraTracker, source: FrameSource) -> dict[str, float]:
+    def counters(
+        self, tracker: CameraTracker, source: FrameSource, gate: SenseGate
+    ) -> dict[str, float]:
         out = tracker.counters()
         out["bad_frames"] = self.bad_frames + source.bad_frames
+        out["sense_sent"], out["sense_held_back"] = gate.sent, gate.held_back
         if len(self._stamps) >= 2:
             span = self._stamps[-1] - self._stamps[0]
             out["frame_rate_hz"] = round((len(self._stamps) - 1) / span, 2) if span > 0 else 0.0

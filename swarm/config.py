@@ -324,6 +324,12 @@ class TrackerConfig:
     leader: str = opt("leader", "id of the leader, marked as such in sense messages")
     rate_hz: float = opt(30.0, "truth mode: pose/sense publish rate [Hz] (a camera's frame rate)")
     sense_range: float = opt(3.0, "robots and obstacles within this distance are sensed [m]")
+    sense_hz: float = opt(
+        0.0,
+        "most sense messages a robot gets per second, at the frames of a token bucket spread "
+        "over the robots (swarm/tracking/gate.py) [Hz]; 0: the robots' control rate "
+        "(--robot-control-hz), the most each decides on; at or above --rate-hz: every frame's",
+    )
     sense_max_entries: int = opt(
         12,
         "at most this many bodies per sense message, the nearest by surface distance (the "
@@ -354,6 +360,8 @@ class TrackerConfig:
             raise ConfigError("--camera must be truth, synthetic, a video file or a device index")
         _positive(self.rate_hz, "--rate-hz")
         _positive(self.sense_range, "--sense-range")
+        if not (math.isfinite(self.sense_hz) and self.sense_hz >= 0):
+            raise ConfigError("--sense-hz must be >= 0 (0: the robots' control rate)")
         _int_in(self.sense_max_entries, 0, 511, "--sense-max-entries")
         _positive(self.truth_timeout, "--truth-timeout")
         _positive(self.frame_timeout, "--frame-timeout")

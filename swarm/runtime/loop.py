@@ -87,15 +87,17 @@ class EventLoop:
     and every ``deadline_s`` after that, so that a watchdog downstream is still fed and the loop
     notices that its input stopped.
 
-    The cap is a token bucket: ticks cost a token, tokens come back at ``rate_hz`` and at most
-    ``burst`` wait: ``rate_hz`` ticks a second in the long run, never more than ``burst`` in a
-    row. Input that finds no token is held until one is there if that is within ``max_hold``
-    (default :data:`MAX_HOLD_PERIODS` of a period; the tick then takes the newest input), else
-    skipped: the next
-    input, or the deadline tick, takes its place, so a tick never acts on input older than
-    ``max_hold``. Input at the rate itself is decided at once, also after a tick that ran late
-    (a cap counted from the previous tick would hold every later input back by that delay, for
-    good); input at 30 Hz into a 20 Hz loop is decided at once or skipped, not held a period.
+    The cap is a token bucket: input ticks cost a token, tokens come back at ``rate_hz`` and at
+    most ``burst`` wait: ``rate_hz`` input ticks a second in the long run, never more than
+    ``burst`` in a row. A deadline tick costs none: it comes only after two periods without
+    input, and charged, it would leave a loop fed at exactly its rate (the tracker's gated
+    sense, ``swarm/tracking/gate.py``) a token short for good. Input that finds no token is
+    held until one is there if that is within ``max_hold`` (default :data:`MAX_HOLD_PERIODS` of
+    a period; the tick then takes the newest input), else skipped: the next input, or the
+    deadline tick, takes its place, so a tick never acts on input older than ``max_hold``.
+    Input at the rate itself is decided at once, also after a tick that ran late (a cap
+    counted from the previous tick would hold every later input back by that delay, for good);
+    input at 30 Hz into a 20 Hz loop is decided at once or skipped, not held a period.
 
     :meth:`notify` may be called from any thread (a Zenoh callback: it only sets an event).
     Counters: :attr:`ticks` (all), :attr:`input_ticks`, :attr:`deadline_ticks`, :attr:`held`
@@ -143,6 +145,7 @@ class EventLoop:
         self._arrived: float | None = None
         self._last: float | None = None
         self._tokens = burst
+        self._refilled: float | None = None  # when the tokens were last counted
         self._token_at = -math.inf  # when the bucket holds a whole token again
 
     def notify(self) -> None:
@@ -205,9 +208,11 @@ class EventLoop:
         else:
             self.deadline_ticks += 1
         self._arrived = None
-        if self._last is not None:
-            self._tokens = min(self.burst, self._tokens + (now - self._last) * self.rate)
-        self._tokens = max(0.0, self._tokens - 1.0)  # a deadline tick may run without one
+        if self._refilled is not None:
+            self._tokens = min(self.burst, self._tokens + (now - self._refilled) * self.rate)
+        self._refilled = now
+        if kind == "input":  # a deadline tick costs none: it comes only after input stopped
+            self._tokens = max(0.0, self._tokens - 1.0)
         self._token_at = now + max(0.0, 1.0 - self._tokens) * self.period
         self._last = now
         self.ticks += 1

@@ -251,11 +251,13 @@ def test_an_event_loop_ticks_on_each_input_at_once() -> None:
 
 
 def test_an_event_loop_holds_input_that_comes_faster_than_its_rate() -> None:
-    # 30 Hz input into a 20 Hz loop: 20 ticks a second, never three within a period (its burst
-    # is two); each input is decided when it arrives or left to the next one.
+    # 30 Hz input into a 20 Hz loop: 20 input ticks a second, never three within a period (its
+    # burst is two; the first tick, a deadline tick, costs no token); each input is decided
+    # when it arrives or left to the next one.
     arrivals = [0.001 + k / 30.0 for k in range(60)]
     loop, times = run_event_loop(arrivals, until=2.0)
-    assert all(c - a >= 0.05 - 1e-9 for a, c in zip(times, times[2:], strict=False))
+    inputs = times[1:]
+    assert all(c - a >= 0.05 - 1e-9 for a, c in zip(inputs, inputs[2:], strict=False))
     assert {t for t in times[1:] if t <= arrivals[-1]} <= {round(a, 6) for a in arrivals}
     assert loop.held == 0 and loop.skipped > 15
     assert 38 <= loop.input_ticks <= 43  # about 20 Hz, not 30
