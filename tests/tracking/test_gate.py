@@ -53,6 +53,16 @@ def test_a_gap_in_the_frames_does_not_burst_more_than_two() -> None:
     assert after[:2] == [True, True] and sum(after) in (20, 21)
 
 
+def test_frames_at_the_rate_itself_all_go_through_the_margin() -> None:
+    # A 20 fps camera with +-3 ms of jitter into a 20 Hz gate: at most one frame is held back
+    # (the margin's first wait), then every one goes, the banked tokens covering the jitter.
+    rng = np.random.default_rng(1)
+    stamps = [k / 20.0 + rng.uniform(-0.003, 0.003) for k in range(200)]
+    gate = SenseGate(20.0)
+    sent = [gate.due("f1", t) for t in stamps]
+    assert gate.held_back <= 2 and all(sent[5:])
+
+
 def test_a_bad_rate_is_refused() -> None:
     with pytest.raises(ValueError, match="sense rate"):
         SenseGate(-1.0)
