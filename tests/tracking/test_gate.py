@@ -4,7 +4,8 @@ one decided at once by the robot's own event loop."""
 from __future__ import annotations
 
 import collections
-import threading
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -14,6 +15,9 @@ from swarm.config import TrackerConfig
 from swarm.robot import RobotSpec
 from swarm.runtime.loop import EventLoop
 from swarm.tracking.gate import SenseGate
+
+sys.path.insert(0, str(Path(__file__).parents[1] / "runtime"))
+from test_loop import FakeInput, FakeTime
 
 FRAME_HZ = 30.0
 
@@ -70,31 +74,6 @@ def test_a_bad_rate_is_refused() -> None:
         SenseGate(float("nan"))
 
 
-class _Clock:
-    def __init__(self) -> None:
-        self.now = 0.0
-
-    def __call__(self) -> float:
-        return self.now
-
-
-class _Arrivals(threading.Event):
-    """A wake event whose wait moves a fake clock to the next arrival (or by the timeout)."""
-
-    def __init__(self, clock: _Clock, arrivals: list[float]) -> None:
-        super().__init__()
-        self.clock, self.arrivals = clock, arrivals
-
-    def wait(self, timeout: float | None = None) -> bool:
-        assert timeout is not None
-        if self.arrivals and self.arrivals[0] <= self.clock.now + timeout:
-            self.clock.now = max(self.clock.now, self.arrivals.pop(0))
-            self.set()
-            return True
-        self.clock.now += timeout
-        return self.is_set()
-
-
 @pytest.mark.parametrize("robot_index", range(12))
 def test_the_robot_decides_every_gated_message_at_once(robot_index: int) -> None:
     # The gate at 20 Hz on 30 Hz frames; the messages reach a 20 Hz event loop with +-4 ms of
@@ -108,11 +87,10 @@ def test_the_robot_decides_every_gated_message_at_once(robot_index: int) -> None
     rng = np.random.default_rng(robot_index)
     sent = [t for t in frames(10.0) if gate.due("me", t)]
     arrivals = sorted(t + 0.005 + rng.uniform(-0.004, 0.004) for t in sent)
-    clock = _Clock()
-    stop = threading.Event()
-    loop = EventLoop(20.0, stop, clock=clock, wake=_Arrivals(clock, list(arrivals)))
+    clock = FakeTime(0.0)
+    loop = EventLoop(20.0, clock.stop, clock=clock, wake=FakeInput(clock, list(arrivals)))
     while clock.now < 10.0 and loop.wait():
-        clock.now += 0.001
+        clock.work(0.001)
     assert 197 <= len(sent) <= 201
     assert loop.skipped == 0 and loop.held == 0
     assert loop.input_ticks == len(arrivals)
