@@ -8,10 +8,12 @@ to identify them.
 
 from __future__ import annotations
 
+import math
 import sys
 import threading
 import time
 from collections import deque
+from collections.abc import Iterable
 
 import numpy as np
 
@@ -89,6 +91,8 @@ def main(
         delay = DelayLine(cfg.delay)
         status = StatusReporter(bus)
         loop = RateLoop(cfg.rate_hz, stop)
+        measured = -math.inf  # the world time of the last frame measured
+        unchanged = 0
         while loop.wait():
             now = time.time()
             for key, msg in truths.drain():
@@ -96,17 +100,19 @@ def main(
                     bus.stats.count_dropped("truth", f"{key}: no such robot in this run")
                     continue
                 latest[msg.robot] = (msg, now)
-            states = {
-                r: BodyState(m.x, m.y, m.vx, m.vy)
-                for r, (m, seen) in latest.items()
-                if now - seen <= cfg.truth_timeout
-            }
-            delay.push(sensor.measure(states), now)
+            fresh = [(r, m) for r, (m, seen) in latest.items() if now - seen <= cfg.truth_timeout]
+            world = frame_time(m for _, m in fresh)
+            if world is not None and world <= measured:  # no new truth since the last frame
+                unchanged += 1
+            elif world is not None:
+                measured = world
+                states = {r: BodyState(m.x, m.y, m.vx, m.vy) for r, m in fresh}
+                delay.push(sensor.measure(states), min(world, now))
             for stamp, m in delay.pop_due(now):
                 _publish(bus, m, stamp, poses, senses, gate)
             if status.due():
-                status.maybe_publish(counters=_truth_counters(loop, len(states), gate))
-        status.final(_truth_counters(loop, len(latest), gate))
+                status.maybe_publish(counters=_truth_counters(loop, len(fresh), gate, unchanged))
+        status.final(_truth_counters(loop, len(latest), gate, unchanged))
     return 0
 
 
@@ -117,13 +123,28 @@ def sense_gate(cfg: TrackerConfig, robot: RobotSpec) -> SenseGate:
     return SenseGate(0.0 if rate >= cfg.rate_hz else rate)
 
 
-def _truth_counters(loop: RateLoop, robots: int, gate: SenseGate) -> dict[str, float]:
+def frame_time(truths: Iterable[Truth]) -> float | None:
+    """When the world was as a frame of ``truths`` shows it [s, Unix epoch, the simulator's
+    clock]: the newest truth's send time (the simulator sends every robot's truth of a step at
+    once; a robot whose truth lags is as stale as it was before). None without truth.
+
+    A frame's measurements are stamped with it, not with the tracker's own clock: a simulator
+    that stalled for 150 ms then gives sense messages 150 ms old, which a follower predicts
+    forward by that age, and a frame with no newer truth is not sent again as a new one, so a
+    follower whose world stopped brakes (``--brake-after``) as one whose sensing stopped."""
+    return max((m.t for m in truths), default=None)
+
+
+def _truth_counters(
+    loop: RateLoop, robots: int, gate: SenseGate, unchanged: int
+) -> dict[str, float]:
     return {
         "ticks": loop.ticks,
         "missed_ticks": loop.missed,
         "robots": robots,
         "sense_sent": gate.sent,
         "sense_held_back": gate.held_back,
+        "frames_without_new_truth": unchanged,
     }
 
 
