@@ -145,7 +145,6 @@ class EventLoop:
         self._arrived: float | None = None
         self._last: float | None = None
         self._tokens = burst
-        self._refilled: float | None = None  # when the tokens were last counted
         self._token_at = -math.inf  # when the bucket holds a whole token again
 
     def notify(self) -> None:
@@ -208,9 +207,8 @@ class EventLoop:
         else:
             self.deadline_ticks += 1
         self._arrived = None
-        if self._refilled is not None:
-            self._tokens = min(self.burst, self._tokens + (now - self._refilled) * self.rate)
-        self._refilled = now
+        if self._last is not None:
+            self._tokens = min(self.burst, self._tokens + (now - self._last) * self.rate)
         if kind == "input":  # a deadline tick costs none: it comes only after input stopped
             self._tokens = max(0.0, self._tokens - 1.0)
         self._token_at = now + max(0.0, 1.0 - self._tokens) * self.period
