@@ -61,26 +61,27 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     return root
 
 
-def _add_up_parser(sub: Any) -> None:
-    """``swarm up``: :class:`~swarm.launch.up.UpConfig` and its sections."""
+def _add_up_options(parser: argparse.ArgumentParser) -> None:
+    """:class:`~swarm.launch.up.UpConfig` and its sections' options (``up`` and ``compose``)."""
     from swarm.launch.up import UP_SECTIONS, UpConfig
 
+    add_arguments(parser, UpConfig)
+    for _, cls, prefix, exclude in UP_SECTIONS:
+        add_arguments(parser, cls, prefix, exclude)
+
+
+def _add_up_parser(sub: Any) -> None:
+    """``swarm up``: :class:`~swarm.launch.up.UpConfig` and its sections."""
     up = sub.add_parser("up", help="start a whole simulated formation run on this machine")
     up.add_argument("--config", help="JSON/YAML file: UpConfig keys and sections arena, sim, ...")
-    add_arguments(up, UpConfig)
-    for _, cls, prefix, exclude in UP_SECTIONS:
-        add_arguments(up, cls, prefix, exclude)
+    _add_up_options(up)
 
 
 def _add_compose_parser(sub: Any) -> None:
     """``swarm compose``: ``swarm up``'s options, the train profile's actors and the output."""
-    from swarm.launch.up import UP_SECTIONS, UpConfig
-
     comp = sub.add_parser("compose", help="write compose.yaml: swarm up's run as Docker services")
     comp.add_argument("--config", help="JSON/YAML file, as for swarm up")
-    add_arguments(comp, UpConfig)
-    for _, cls, prefix, exclude in UP_SECTIONS:
-        add_arguments(comp, cls, prefix, exclude)
+    _add_up_options(comp)
     comp.add_argument("--actors", type=int, default=4, help="actor slots of the train profile")
     comp.add_argument("--output", default="-", help="file to write (-: standard output)")
 
