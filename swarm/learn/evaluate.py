@@ -32,6 +32,7 @@ from swarm.config import ConfigError, opt
 from swarm.geometry import HEADINGS
 from swarm.learn.config import TrainConfig
 from swarm.learn.env import KEEP_PATHS, FormationEnv, baseline_actions, heading_to_target_actions
+from swarm.learn.episodes import ReachEpisodes, paired_figures
 from swarm.policy.baseline import BaselineParams, BaselinePolicy
 from swarm.policy.dqn import mlp_forward
 from swarm.policy.shield import mask_of_obs, masked_argmax
@@ -75,7 +76,14 @@ farther than 0.1 m): the best heading there is the one best aligned with the tar
 
 
 def run_reach(env: FormationEnv, act: ActFn, seed: int) -> dict[str, Any]:
-    """Run the first episode of every env of a reach env; its outcome figures.
+    """Run the first episode of every env of a reach env; its outcome figures
+    (:func:`reach_rollout`'s, without the table of episodes)."""
+    return reach_rollout(env, act, seed)[0]
+
+
+def reach_rollout(env: FormationEnv, act: ActFn, seed: int) -> tuple[dict[str, Any], ReachEpisodes]:
+    """Run the first episode of every env of a reach env; its outcome figures, and each
+    episode's row (:class:`~swarm.learn.episodes.ReachEpisodes`).
 
     Besides the outcome rates: ``timeout_rate_by_start_m`` (time-outs per bin of the initial
     target distance, :data:`START_BINS_M`) and ``free_space_best_heading_rate`` (how often, in
@@ -126,6 +134,7 @@ def run_reach(env: FormationEnv, act: ActFn, seed: int) -> dict[str, Any]:
             steps[ended] = info["episode_steps"][ended]
         if (outcome != 0).all():
             break
+    steps[outcome == 0] = env.cfg.max_steps
     outcome[outcome == 0] = 3
     success = outcome == 1
     unreachable = (outcome == 3) & ~_reachable(env, origin, np.stack(targets))
@@ -134,7 +143,7 @@ def run_reach(env: FormationEnv, act: ActFn, seed: int) -> dict[str, Any]:
         rows = (start >= lo) & (start < hi) if hi < START_BINS_M[-1] else (start >= lo)
         key = f"{lo:g}-{hi:g}"
         by_start[key] = float((outcome[rows] == 3).mean()) if rows.any() else None
-    return {
+    figures = {
         "episodes": n,
         "success_rate": float(success.mean()),
         "collision_rate": float((outcome == 2).mean()),
@@ -148,6 +157,8 @@ def run_reach(env: FormationEnv, act: ActFn, seed: int) -> dict[str, Any]:
         ),
         "timeout_unreachable_rate": float(unreachable.mean()),
     }
+    table = ReachEpisodes(start, outcome, steps, closest, ~unreachable)
+    return figures, table
 
 
 def _reachable(env: FormationEnv, origin: NDArray[np.float64], targets: NDArray[np.float64]) -> Any:
@@ -262,6 +273,14 @@ class EvalConfig:
     polyline: str | None = opt(
         None, "keep suite: also follow this closed path (CSV, header x,y, metres)"
     )
+    episodes_out: str | None = opt(
+        None, "reach suite: write each episode's start, outcome and steps to this CSV"
+    )
+    paired_with: tuple[str, ...] = opt(
+        (),
+        "reach suite: --episodes-out CSVs of other runs on the same episodes, comma-separated: "
+        "the failures shared with them",
+    )
 
     def __post_init__(self) -> None:
         if self.suite not in ("reach", "keep"):
@@ -280,6 +299,10 @@ class EvalConfig:
             raise ConfigError("--env bullet runs --model, --policy baseline or pursuit")
         if self.polyline and self.suite != "keep":
             raise ConfigError("--polyline applies to --suite keep")
+        for name in ("episodes_out", "paired_with"):
+            if getattr(self, name) and (self.suite != "reach" or self.env != "numpy"):
+                flag = name.replace("_", "-")
+                raise ConfigError(f"--{flag} applies to --suite reach with --env numpy")
 
     @property
     def episode_count(self) -> int:
@@ -356,6 +379,14 @@ def run_eval(cfg: EvalConfig) -> dict[str, Any]:
         env = make_env(train, episodes, cfg.seed, robot=robot, reach_tolerance=1e-9, **keep_kw)
         tolerance = make_env(train, 1, 0, robot=robot).cfg.reach_tolerance
         result = run_bullet(env, [runtime() for _ in range(episodes)], cfg.seed, tolerance)
+    elif cfg.suite == "reach" and (cfg.episodes_out or cfg.paired_with):
+        others = {p: ReachEpisodes.read_csv(Path(p)) for p in cfg.paired_with}  # fail early
+        env = make_env(train, episodes, cfg.seed, robot=robot)
+        result, table = reach_rollout(env, act, cfg.seed)
+        if others:
+            result.update(paired_figures(table, others))
+        if cfg.episodes_out:
+            table.write_csv(Path(cfg.episodes_out))
     else:
         result = evaluate_act(train, act, episodes, cfg.seed, polyline, robot=robot)
     return {

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 from typing import Any
 
@@ -104,6 +105,8 @@ def test_eval_checks_the_polyline(tmp_path: Path) -> None:
         (dict(policy="magic"), "^--policy must be baseline, pursuit or heading"),
         (dict(policy="heading", env="bullet"), "^--env bullet runs"),
         (dict(suite="reach", polyline="p.csv"), "^--polyline applies to --suite keep"),
+        (dict(suite="keep", episodes_out="e.csv"), "^--episodes-out applies to --suite reach"),
+        (dict(suite="reach", env="bullet", paired_with=("e.csv",)), "^--paired-with applies"),
     ],
 )
 def test_eval_config_errors_name_the_option(kwargs: dict[str, Any], error: str) -> None:
@@ -158,3 +161,77 @@ def test_an_unreachable_target_is_one_no_robot_at_full_speed_reaches_in_time() -
     targets[:, 1] = (1.85, 0.0)
     targets[:, 2, 0] = np.linspace(3.0, 1.0, steps + 1)  # coming closer
     assert _reachable(env, origin, targets).tolist() == [True, False, True]
+
+
+def test_the_episodes_table_pairs_two_policies_episode_by_episode(tmp_path: Path) -> None:
+    """Both runs meet the same 40 starts; the table holds each episode's row, the figures the
+    failures shared, and a third run on other episodes is refused by name."""
+    from swarm.learn.episodes import ReachEpisodes
+
+    straight = tmp_path / "heading.csv"
+    alone = run_eval(EvalConfig(policy="heading", episodes=40, seed=4, episodes_out=str(straight)))
+    table = ReachEpisodes.read_csv(straight)
+    assert len(table) == 40 and straight.read_text().startswith("episode,start_distance_m,")
+    assert float((table.outcome == 1).mean()) == alone["success_rate"]
+    assert float((table.outcome == 3).mean()) == alone["timeout_rate"]
+    assert ((table.start_m >= 0.3) & (table.start_m <= 1.5)).all()
+    assert (table.steps[table.outcome == 3] == 300).all()
+    assert (table.closest_m[table.outcome == 1] < 0.05).all()
+    assert float((~table.reachable).mean()) == alone["timeout_unreachable_rate"]
+
+    paired = run_eval(
+        EvalConfig(policy="baseline", episodes=40, seed=4, paired_with=(str(straight),))
+    )
+    base_out = tmp_path / "baseline.csv"
+    run_eval(EvalConfig(policy="baseline", episodes=40, seed=4, episodes_out=str(base_out)))
+    base = ReachEpisodes.read_csv(base_out)
+    assert np.allclose(base.start_m, table.start_m)  # the same starts
+    both = float((base.failed & table.failed).mean())
+    assert paired["failed_by_all_rate"] == both
+    assert paired["failed_here_solved_elsewhere_rate"] == float(
+        (base.failed & ~table.failed).mean()
+    )
+    assert paired["solved_here_failed_elsewhere_rate"] == float(
+        (~base.failed & table.failed).mean()
+    )
+    # Heading straight through every body collides where the baseline's filter does not.
+    assert paired["solved_here_failed_elsewhere_rate"] > 0.0
+
+    with pytest.raises(ConfigError, match=r"^--paired-with .*heading\.csv: not the same episodes"):
+        run_eval(EvalConfig(policy="baseline", episodes=40, seed=5, paired_with=(str(straight),)))
+
+
+@pytest.mark.parametrize(
+    ("text", "error"),
+    [
+        ("x,y\n1,2\n", "not an episodes table"),
+        ("episode,start_distance_m,outcome,steps,closest_m,reachable\n", "not an episodes table"),
+        (
+            "episode,start_distance_m,outcome,steps,closest_m,reachable\n1,0.5,success,9,0.01,1\n",
+            "not numbered",
+        ),
+        (
+            "episode,start_distance_m,outcome,steps,closest_m,reachable\n0,0.5,won,9,0.01,1\n",
+            "unknown outcome 'won'",
+        ),
+        (
+            "episode,start_distance_m,outcome,steps,closest_m,reachable\n0,nan,success,9,0.01,1\n",
+            "not finite",
+        ),
+        (
+            "episode,start_distance_m,outcome,steps,closest_m,reachable\n0,0.5,success,x,0.01,1\n",
+            "invalid literal",
+        ),
+    ],
+)
+def test_a_bad_episodes_table_is_an_error_naming_the_file(
+    tmp_path: Path, text: str, error: str
+) -> None:
+    from swarm.learn.episodes import ReachEpisodes
+
+    path = tmp_path / "bad.csv"
+    path.write_text(text)
+    with pytest.raises(ConfigError, match=f"^--paired-with {re.escape(str(path))}: .*{error}"):
+        ReachEpisodes.read_csv(path)
+    with pytest.raises(ConfigError, match=r"^--paired-with .*missing\.csv: No such file"):
+        ReachEpisodes.read_csv(tmp_path / "missing.csv")
