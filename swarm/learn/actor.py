@@ -3,9 +3,10 @@
 Runs the network with numpy alone (:func:`swarm.policy.dqn.layers_forward`, the followers' own
 inference), so an actor process, and a cluster node that runs only actors, needs no torch
 (checked by import-linter). After Horgan et al., *Distributed Prioritized Experience Replay*
-(2018): actor i of N explores with its own epsilon, eps_i = 0.4^(1 + 7 i / (N - 1)) (or the
-paper's per-episode decay), builds n-step transitions, and computes their initial priorities with
-its own copy of the network, so the learner never has to. The learner's side is
+(2018): actor i of N explores with its own epsilon, eps_i = 0.4^(1 + 7 i / (N - 1)) (or that
+law over every env of every actor, ``apex-env``, or the paper's per-episode decay), builds
+n-step transitions, and computes their initial priorities with its own copy of the network, so
+the learner never has to. The learner's side is
 :mod:`swarm.learn.apex`.
 """
 
@@ -38,6 +39,17 @@ def apex_epsilon(index: int, n_actors: int, base: float = 0.4, alpha: float = 7.
     return float(base ** (1.0 + alpha * index / (n_actors - 1)))
 
 
+def env_epsilons(index: int, n_actors: int, n_envs: int) -> NDArray[np.float64]:
+    """Ape-X's law spread over envs: env j of actor ``index`` explores as actor
+    ``index * n_envs + j`` of ``n_actors * n_envs``, shape (n_envs,).
+
+    One actor of 128 envs then explores from 0.4 down to 0.4^8 as 128 Ape-X actors would,
+    where ``apex`` gives all its envs 0.4 (and a lone actor sees no near-greedy experience).
+    """
+    total = max(1, n_actors) * n_envs
+    return np.array([apex_epsilon(index * n_envs + j, total) for j in range(n_envs)])
+
+
 @dataclass(frozen=True)
 class ActorConfig:
     """Exploration and batching of one actor."""
@@ -45,7 +57,8 @@ class ActorConfig:
     index: int = 0
     n_actors: int = 1
     epsilon: str = "apex"
-    """"apex" (fixed eps_i) or "paper" (1 -> 0.05, x0.9975 per finished episode, per env)."""
+    """"apex" (fixed eps_i per actor), "apex-env" (the same law over every env of every actor:
+    :func:`env_epsilons`) or "paper" (1 -> 0.05, x0.9975 per finished episode, per env)."""
     n_step: int = 3
     gamma: float = 0.99
     batch_transitions: int = 1024
@@ -73,6 +86,7 @@ class Actor:
             cfg.batch_transitions + env.cfg.n_envs * cfg.n_step, env.observation_size + N_ACTIONS
         )
         self._recent: deque[bool] = deque(maxlen=200)
+        self._env_epsilons = env_epsilons(cfg.index, cfg.n_actors, env.cfg.n_envs)
 
     def fits(self, params: Arrays) -> bool:
         """Whether ``params`` is a network this actor can act with: its input as wide as the
@@ -106,6 +120,8 @@ class Actor:
         if self.cfg.epsilon == "paper":
             p = PAPER_PRESET
             return np.maximum(p.eps_end, p.eps_start * p.eps_decay**self._episodes_per_env)
+        if self.cfg.epsilon == "apex-env":
+            return self._env_epsilons
         return np.full(n, apex_epsilon(self.cfg.index, self.cfg.n_actors))
 
     def _q(self, obs: NDArray[np.float32]) -> NDArray[np.float32]:

@@ -97,7 +97,11 @@ class TrainConfig:
     replay_ratio: float = opt(
         0.0, "actors wait to keep sampled/collected transitions near this (0: actors run free)"
     )
-    epsilon: str = opt("apex", "exploration: apex (eps_i = 0.4^(1+7i/(N-1))) or paper (decay)")
+    epsilon: str = opt(
+        "apex",
+        "exploration: apex (actor i of N: eps_i = 0.4^(1+7i/(N-1))), apex-env (that law over "
+        "every env of every actor) or paper (decay)",
+    )
     max_steps: int = opt(300, "steps per episode (truncation)")
     velocity_lag: bool = opt(
         True, "model the robots' velocity loop in the env (the robot spec's velocity_tau)"
@@ -129,7 +133,7 @@ class TrainConfig:
             "reward": ("shaped", "paper"),
             "loss": ("mse", "huber"),
             "target_update": ("soft", "hard"),
-            "epsilon": ("apex", "paper"),
+            "epsilon": ("apex", "apex-env", "paper"),
         }
         for name, allowed in checks.items():
             if getattr(self, name) not in allowed:

@@ -12,7 +12,7 @@ import pytest
 from swarm.learn.apex import Actor, ActorConfig, LearnerConfig, LearnerCore, apex_epsilon
 from swarm.learn.config import ActorSlot, TrainConfig
 from swarm.learn.ddqn import DDQNConfig
-from swarm.learn.setup import make_env
+from swarm.learn.setup import learner_config, make_env
 from swarm.messages import Experience, MessageError, Params, decode, encode
 from swarm.robot import RobotSpec
 
@@ -25,6 +25,37 @@ def test_apex_epsilons() -> None:
     assert eps == sorted(eps, reverse=True)
     with pytest.raises(ValueError):
         apex_epsilon(8, 8)
+
+
+def test_apex_env_spreads_the_law_over_every_env_of_every_actor() -> None:
+    """Two actors of 4 envs explore as 8 Ape-X actors: together the 8 rates of
+    ``apex_epsilon(i, 8)``, the first actor's the larger; a lone actor of 4 envs spans 0.4 to
+    0.4^8 where ``apex`` gives all its envs 0.4; the actor acts by it, env by env."""
+    from swarm.learn.actor import env_epsilons
+    from swarm.policy.shield import mask_of_obs, masked_argmax
+
+    both = np.concatenate([env_epsilons(0, 2, 4), env_epsilons(1, 2, 4)])
+    assert both == pytest.approx([apex_epsilon(i, 8) for i in range(8)])
+    lone = env_epsilons(0, 1, 4)
+    assert lone[0] == pytest.approx(0.4) and lone[-1] == pytest.approx(0.4**8)
+    assert env_epsilons(0, 1, 1) == pytest.approx([0.4])
+
+    cfg = TrainConfig(n_envs=4, epsilon="apex-env")
+    env = make_env(cfg, 4, seed=3)
+    per_env = Actor(env, ActorConfig(n_actors=1, epsilon="apex-env"), seed=3)
+    per_actor = Actor(make_env(cfg, 4, seed=3), ActorConfig(n_actors=1), seed=3)
+    assert (per_actor.epsilon() == 1.0).all()  # no parameters yet: every action random
+    core = LearnerCore(learner_config(cfg, env.observation_size))
+    per_env.set_params(core.params(), 0)
+    per_actor.set_params(core.params(), 0)
+    assert per_env.epsilon() == pytest.approx(lone)
+    assert per_actor.epsilon() == pytest.approx([0.4] * 4)
+    # Env 3 (eps 0.4^8) acts greedily in every one of 300 steps; env 0 (0.4) does not.
+    obs = env.last_obs
+    greedy = masked_argmax(per_env._q(obs), mask_of_obs(obs))  # the shield's greedy action
+    acts = np.stack([per_env.act(obs) for _ in range(300)])
+    assert (acts[:, 3] == greedy[3]).all()
+    assert (acts[:, 0] != greedy[0]).mean() > 0.2
 
 
 def _experience_msg(actor: Actor, t: dict[str, np.ndarray]) -> bytes:
