@@ -128,12 +128,11 @@ def paired_figures(this: ReachEpisodes, others: dict[str, ReachEpisodes]) -> dic
                 "and --episodes must match)"
             )
     failed_elsewhere = np.stack([o.failed for o in others.values()])
+    failed_by_all_others = failed_elsewhere.all(axis=0)
     n = len(this)
     return {
-        "failed_by_all_rate": float((this.failed & failed_elsewhere.all(axis=0)).sum() / n),
-        "failed_here_solved_elsewhere_rate": float(
-            (this.failed & ~failed_elsewhere.all(axis=0)).sum() / n
-        ),
+        "failed_by_all_rate": float((this.failed & failed_by_all_others).sum() / n),
+        "failed_here_solved_elsewhere_rate": float((this.failed & ~failed_by_all_others).sum() / n),
         "solved_here_failed_elsewhere_rate": float(
             (~this.failed & failed_elsewhere.any(axis=0)).sum() / n
         ),

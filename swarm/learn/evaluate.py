@@ -379,7 +379,7 @@ def run_eval(cfg: EvalConfig) -> dict[str, Any]:
         env = make_env(train, episodes, cfg.seed, robot=robot, reach_tolerance=1e-9, **keep_kw)
         tolerance = make_env(train, 1, 0, robot=robot).cfg.reach_tolerance
         result = run_bullet(env, [runtime() for _ in range(episodes)], cfg.seed, tolerance)
-    elif cfg.suite == "reach" and (cfg.episodes_out or cfg.paired_with):
+    elif cfg.suite == "reach":
         others = {p: ReachEpisodes.read_csv(Path(p)) for p in cfg.paired_with}  # fail early
         env = make_env(train, episodes, cfg.seed, robot=robot)
         result, table = reach_rollout(env, act, cfg.seed)
