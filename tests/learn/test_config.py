@@ -58,3 +58,12 @@ def test_polyak_reaches_the_ddqn_config() -> None:
     assert ddqn_config(TrainConfig(polyak=0.02), obs_size=12).polyak == 0.02
     with pytest.raises(ValueError, match="polyak"):
         DDQNConfig(obs_size=8, polyak=0.0)
+
+
+def test_epsilon_takes_apex_apex_env_or_paper_and_names_a_bad_one() -> None:
+    for ok in ("apex", "apex-env", "paper"):
+        assert TrainConfig(epsilon=ok).epsilon == ok
+    with pytest.raises(
+        ConfigError, match=r"^--epsilon must be one of \('apex', 'apex-env', 'paper'\)"
+    ):
+        TrainConfig(epsilon="greedy")
