@@ -82,6 +82,9 @@ class TrainConfig:
     )
     n_envs: int = opt(128, "environments stepped together by each actor")
     n_step: int = opt(3, "n-step returns")
+    advantage: float = opt(
+        0.0, "advantage learning: the target loses alpha*(max Q(s) - Q(s, a)), alpha in [0, 1)"
+    )
     gamma: float = opt(0.99, "discount factor")
     lr: float = opt(3e-4, "Adam learning rate")
     batch_size: int = opt(64, "minibatch size of an update")
@@ -143,6 +146,8 @@ class TrainConfig:
                 raise ConfigError(f"--{name.replace('_', '-')} must be >= 1")
         if not 0 < self.gamma <= 1:
             raise ConfigError("--gamma must be in (0, 1]")
+        if not 0 <= self.advantage < 1:
+            raise ConfigError(f"--advantage must be in [0, 1), got {self.advantage}")
 
     @property
     def out_dir(self) -> str:

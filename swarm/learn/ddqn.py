@@ -51,12 +51,17 @@ from torch import Tensor, nn
 
 from swarm.config import ConfigError
 from swarm.learn.hyper import DDQNConfig
-from swarm.learn.numpy_mlp import BatchLike, ddqn_targets_np, init_params, param_names
+from swarm.learn.numpy_mlp import (
+    BatchLike,
+    ddqn_targets_np,
+    init_params,
+    param_names,
+)
 
 F32 = NDArray[np.float32]
 Params = dict[str, F32]
 
-__all__ = ["DDQNConfig", "DDQNLearner", "QNetwork", "ddqn_targets"]
+__all__ = ["DDQNConfig", "DDQNLearner", "QNetwork", "action_gap", "ddqn_targets"]
 
 
 class QNetwork(nn.Module):
@@ -131,6 +136,20 @@ def ddqn_targets(
     best = q_next_online.argmax(dim=-1, keepdim=True)
     value = q_next_target.gather(-1, best).squeeze(-1)
     return torch.addcmul(torch.as_tensor(reward), torch.as_tensor(discount), value)
+
+
+def action_gap(q_target: Tensor, action: Tensor, mask: Tensor | None = None) -> Tensor:
+    """``max_b Q_target(s, b) - Q_target(s, a)``, (n,) [Q units]: advantage learning's term.
+
+    ``q_target`` (n, n_actions) the target network on s, ``action`` (n, 1) int64, ``mask``
+    (n, n_actions) bool, optional: the max runs over the actions the shield allows in s. Never
+    negative (clipped at 0 where the taken action itself is masked out); as
+    :func:`swarm.learn.numpy_mlp.action_gap_np`.
+    """
+    taken = q_target.gather(1, action).squeeze(1)
+    if mask is not None:
+        q_target = q_target.masked_fill(~mask, -math.inf)
+    return (q_target.amax(dim=1) - taken).clamp_(min=0.0)
 
 
 @dataclass(frozen=True)
@@ -210,8 +229,10 @@ class _Work:
         """Online-network outputs of each layer on [obs; next_obs] (after ReLU)."""
         self.h_obs = [h[:n] for h in self.h]
         self.h_next = [h[n:] for h in self.h]
-        self.t = [torch.zeros(n, k) for k in widths]
-        """Target-network outputs of each layer on next_obs."""
+        self.t = [torch.zeros(2 * n, k) for k in widths]
+        """Target-network outputs of each layer on [obs; next_obs] (on obs only with
+        advantage learning)."""
+        self.t_next = [t[n:] for t in self.t]
         self.d = [torch.zeros(n, k) for k in widths]
         """dloss / d(pre-activation) of each layer on obs."""
         self.dtd = torch.zeros(n)
@@ -363,6 +384,9 @@ class DDQNLearner:
                 _f32(batch.discount, dev),
                 self._next_mask(batch),
             )
+            if cfg.advantage > 0:
+                gap = action_gap(self.target(obs), action[:, None], self._mask(batch.obs))
+                y = y - cfg.advantage * gap
         q_sa = self.online(obs).gather(1, action[:, None]).squeeze(1)
         weight = _f32(batch.weight, self.device)
         if cfg.loss == "mse":
@@ -385,10 +409,14 @@ class DDQNLearner:
 
     def _next_mask(self, batch: BatchLike) -> Tensor | None:
         """The shield's mask of the next states (the last n_actions entries), if masked."""
+        return self._mask(batch.next_obs)
+
+    def _mask(self, states: NDArray[Any]) -> Tensor | None:
+        """The shield's mask of ``states`` (their last n_actions entries), if masked."""
         if not self.cfg.masked:
             return None
         k = self.cfg.n_actions
-        return torch.from_numpy(np.asarray(batch.next_obs)[:, -k:] > 0.5).to(self.device)
+        return torch.from_numpy(np.asarray(states)[:, -k:] > 0.5).to(self.device)
 
     def _buffers(self, n: int) -> _Work:
         work = self._work.get(n)
@@ -404,25 +432,31 @@ class DDQNLearner:
         w = self._buffers(n)
         w.x_obs.copy_(torch.from_numpy(batch.obs))
         w.x_next.copy_(torch.from_numpy(batch.next_obs))
-        # Forward: online on [obs; next_obs], target on next_obs; ReLU in place.
+        # Forward: online on [obs; next_obs], target on next_obs (on both with advantage
+        # learning); ReLU in place.
         last = len(self._online_layers) - 1
-        h, ht = w.x, w.x_next
+        both = cfg.advantage > 0
+        h, ht = w.x, (w.x if both else w.x_next)
+        t_out = w.t if both else w.t_next
         for i, (lo, lt) in enumerate(zip(self._online_layers, self._target_layers, strict=True)):
             torch.addmm(lo.bias, h, lo.weight_t, out=w.h[i])
-            torch.addmm(lt.bias, ht, lt.weight_t, out=w.t[i])
-            h, ht = w.h[i], w.t[i]
+            torch.addmm(lt.bias, ht, lt.weight_t, out=t_out[i])
+            h, ht = w.h[i], t_out[i]
             if i < last:
                 h.relu_()
                 ht.relu_()
         y = ddqn_targets(
             w.h_next[last],
-            ht,
+            w.t_next[last],
             _f32(batch.reward, self.device),
             _f32(batch.discount, self.device),
             self._next_mask(batch),
         )
         action = torch.from_numpy(np.asarray(batch.action, dtype=np.int64)).to(self.device)
         action = action.unsqueeze(1)
+        if both:
+            gap = action_gap(w.t[last][:n], action, self._mask(batch.obs))
+            y.sub_(gap.mul_(cfg.advantage))
         q_sa = w.h_obs[last].gather(1, action).squeeze(1)
         td = y.sub_(q_sa)  # y is a fresh tensor: reuse it as td = y - Q(s, a)
         weight = _f32(batch.weight, self.device)

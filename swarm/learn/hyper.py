@@ -40,6 +40,11 @@ class DDQNConfig:
     """Updates between hard target copies."""
     polyak: float = 0.005
     """Soft update: ``target += polyak * (online - target)`` after every update [-]."""
+    advantage: float = 0.0
+    """Advantage learning's coefficient alpha in [0, 1) (Baird 1999; Bellemare et al. 2016,
+    "Increasing the Action Gap"): the target loses ``alpha * (max_b Q_target(s, b) -
+    Q_target(s, a))``, which widens the gap between the best action and the others so that a
+    greedy policy survives the network's errors (0: plain Double DQN)."""
     n_step: int = 1
     """Steps per return of the experience (recorded; the discount carries it)."""
     seed: int = 0
@@ -70,6 +75,8 @@ class DDQNConfig:
             raise ValueError("target_period, batch_size and n_step must be >= 1")
         if not (0 < self.polyak <= 1 and 0 < self.gamma <= 1):
             raise ValueError("polyak and gamma must be in (0, 1]")
+        if not 0.0 <= self.advantage < 1.0:
+            raise ValueError(f"advantage must be in [0, 1), got {self.advantage}")
         if not (self.lr > 0 and self.grad_clip >= 0 and self.huber_delta > 0):
             raise ValueError("lr and huber_delta must be > 0, grad_clip >= 0")
 

@@ -179,6 +179,23 @@ def ddqn_targets_np(
     return np.asarray(reward) + np.asarray(discount) * value
 
 
+def action_gap_np(
+    q_target: ArrayLike, action: ArrayLike, mask: ArrayLike | None = None
+) -> NDArray[Any]:
+    """``max_b Q_target(s, b) - Q_target(s, a)`` [Q units], >= 0: advantage learning's term.
+
+    Shapes: ``q_target`` (..., n_actions) the target network on s, ``action`` (...) int, ``mask``
+    (..., n_actions) bool, optional: the max runs over the actions allowed in s (the shield's).
+    Where the taken action is itself masked out the term is clipped at 0 (it is never negative).
+    """
+    q = np.asarray(q_target)
+    taken = np.take_along_axis(q, np.asarray(action)[..., None], axis=-1)[..., 0]
+    if mask is not None:
+        q = np.where(np.asarray(mask, dtype=bool), q, -np.inf)
+    gap: NDArray[Any] = np.maximum(q.max(axis=-1) - taken, 0.0)
+    return gap
+
+
 class Adam:
     """Adam on a dict of float32 arrays, updated in place (torch.optim.Adam's exact formula).
 
@@ -261,6 +278,10 @@ class NumpyDDQN:
         q_next_online, _ = forward(self.params, batch.next_obs)
         mask = batch.next_obs[:, -cfg.n_actions :] > 0.5 if cfg.masked else None
         target = ddqn_targets_np(q_next_online, q_next_target, batch.reward, batch.discount, mask)
+        if cfg.advantage > 0:
+            q_target, _ = forward(self.target, batch.obs)
+            mask_s = batch.obs[:, -cfg.n_actions :] > 0.5 if cfg.masked else None
+            target = target - cfg.advantage * action_gap_np(q_target, batch.action, mask_s)
         q, inputs = forward(self.params, batch.obs)
         loss, td, dq = weighted_loss(
             q, batch.action, target, batch.weight, cfg.loss, cfg.huber_delta

@@ -54,6 +54,7 @@ def ddqn_config(cfg: TrainConfig, obs_size: int) -> DDQNConfig:
         target_period=cfg.target_period,
         polyak=cfg.polyak,
         n_step=cfg.n_step,
+        advantage=cfg.advantage,
         seed=cfg.seed,
         masked=cfg.shield,
         device=cfg.device,

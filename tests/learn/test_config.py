@@ -67,3 +67,11 @@ def test_epsilon_takes_apex_apex_env_or_paper_and_names_a_bad_one() -> None:
         ConfigError, match=r"^--epsilon must be one of \('apex', 'apex-env', 'paper'\)"
     ):
         TrainConfig(epsilon="greedy")
+
+
+def test_advantage_reaches_the_ddqn_config_and_a_bad_one_is_a_one_line_error() -> None:
+    assert TrainConfig().advantage == 0.0 == DDQNConfig(obs_size=8).advantage
+    assert ddqn_config(TrainConfig(advantage=0.9), obs_size=20).advantage == 0.9
+    for bad in (-0.5, 1.0, 2.0):
+        with pytest.raises(ConfigError, match=r"^--advantage must be in \[0, 1\), got"):
+            TrainConfig(advantage=bad)

@@ -115,6 +115,48 @@ def test_a_masked_learner_reads_the_mask_from_the_next_states(engine: str) -> No
         DDQNConfig(obs_size=8, masked=True)
 
 
+@pytest.mark.parametrize("engine", ENGINES)
+def test_advantage_learning_lowers_the_target_by_alpha_times_the_action_gap(engine: str) -> None:
+    """The target of (s, a) loses alpha * (max over the shield's actions in s of Q_target(s, .)
+    - Q_target(s, a)); the numpy reference agrees, and alpha 0 is plain Double DQN."""
+    from swarm.learn.numpy_mlp import NumpyDDQN, action_gap_np
+
+    rng = np.random.default_rng(11)
+    alpha = 0.6
+    cfg = DDQNConfig(
+        obs_size=16, masked=True, engine=engine, target_update="soft", lr=1e-3, advantage=alpha
+    )
+    learner, reference = DDQNLearner(cfg), NumpyDDQN(cfg)
+    for _ in range(5):
+        batch = random_batch(rng, obs_size=16)
+        for states in (batch.obs, batch.next_obs):
+            mask = rng.random((64, 8)) < 0.5
+            mask[np.arange(64), rng.integers(0, 8, 64)] = True
+            states[:, 8:] = mask
+        mask_s = batch.obs[:, 8:] > 0.5
+        target = learner.target_params()
+        plain = ddqn_targets_np(
+            learner.q_values(batch.next_obs),
+            mlp_forward(target, batch.next_obs),
+            batch.reward,
+            batch.discount,
+            batch.next_obs[:, 8:] > 0.5,
+        )
+        q_target_s = mlp_forward(target, batch.obs)
+        gap = action_gap_np(q_target_s, batch.action, mask_s)
+        allowed = np.where(mask_s, q_target_s, -np.inf).max(axis=1)
+        taken = q_target_s[np.arange(64), batch.action]
+        assert gap == pytest.approx(np.maximum(allowed - taken, 0.0))
+        assert (gap >= 0).all() and (gap > 0).any()
+        q_sa = learner.q_values(batch.obs)[np.arange(64), batch.action]
+        result = learner.update(batch)
+        assert result.td_error == pytest.approx(plain - alpha * gap - q_sa, abs=1e-4)
+        assert reference.update(batch).td_error == pytest.approx(result.td_error, abs=1e-4)
+    for bad in (-0.1, 1.0):
+        with pytest.raises(ValueError, match="advantage"):
+            DDQNConfig(obs_size=8, advantage=bad)
+
+
 # --------------------------------------------------------------------------- the network
 
 
