@@ -9,6 +9,10 @@ Double DQN (van Hasselt et al., 2016): the target of a transition (s, a, R, s', 
 With a safety shield (``DDQNConfig.masked``: the last ``n_actions`` entries of every state are
 the shield's mask of allowed actions, :mod:`swarm.policy.shield`) the argmax runs over the
 actions the shield allows in s', the action the shielded policy would take there.
+With advantage learning (``DDQNConfig.advantage`` alpha > 0, Bellemare et al. 2016) the target
+also loses ``alpha * (max_b Q_target(s, b) - Q_target(s, a))`` (:func:`action_gap`, the max over
+the shield's actions of s): the greedy action's value is unchanged and the others' fall, which
+widens the action gap by about ``1 / (1 - alpha)``.
 The loss is the importance-weighted MSE or Huber loss of ``y - Q_online(s, a)``, the gradient is
 clipped by its global norm, Adam steps, and the target network follows the online one either
 hard (a copy every ``target_period`` updates) or soft (Polyak, ``polyak`` per update).
