@@ -281,6 +281,11 @@ class EvalConfig:
         "reach suite: --episodes-out CSVs of other runs on the same episodes, comma-separated: "
         "the failures shared with them",
     )
+    scene: str = opt(
+        "full",
+        "reach suite: full, or the same suite without its cylinders (no-obstacles), its other "
+        "robots (no-others) or both (free), to see which part a policy's failures come from",
+    )
 
     def __post_init__(self) -> None:
         if self.suite not in ("reach", "keep"):
@@ -299,6 +304,10 @@ class EvalConfig:
             raise ConfigError("--env bullet runs --model, --policy baseline or pursuit")
         if self.polyline and self.suite != "keep":
             raise ConfigError("--polyline applies to --suite keep")
+        if self.scene not in SCENES:
+            raise ConfigError(f"--scene must be one of {tuple(SCENES)}, got {self.scene!r}")
+        if self.scene != "full" and self.suite != "reach":
+            raise ConfigError("--scene applies to --suite reach")
         for name in ("episodes_out", "paired_with"):
             if getattr(self, name) and (self.suite != "reach" or self.env != "numpy"):
                 flag = name.replace("_", "-")
@@ -315,6 +324,16 @@ class EvalConfig:
 
 POLICIES = ("baseline", "pursuit", "heading")
 """The named policies of ``swarm eval --policy``."""
+
+SCENES: dict[str, dict[str, int]] = {
+    "full": {},
+    "no-obstacles": {"n_obstacles": 0},
+    "no-others": {"n_others": 0},
+    "free": {"n_obstacles": 0, "n_others": 0},
+}
+"""``swarm eval --scene``: the reach suite's :class:`EnvConfig` overrides of each scene. A scene
+without a part draws its episodes without it, so its starts are not the full suite's (and
+``--paired-with`` pairs only runs of the same scene)."""
 
 
 def run_eval(cfg: EvalConfig) -> dict[str, Any]:
@@ -376,12 +395,20 @@ def run_eval(cfg: EvalConfig) -> dict[str, Any]:
         if cfg.suite == "keep":
             paths = (*KEEP_PATHS, "polyline") if polyline else KEEP_PATHS
             keep_kw = dict(max_steps=KEEP_STEPS, keep_paths=paths, keep_polyline=polyline)
-        env = make_env(train, episodes, cfg.seed, robot=robot, reach_tolerance=1e-9, **keep_kw)
+        env = make_env(
+            train,
+            episodes,
+            cfg.seed,
+            robot=robot,
+            reach_tolerance=1e-9,
+            **keep_kw,
+            **SCENES[cfg.scene],
+        )
         tolerance = make_env(train, 1, 0, robot=robot).cfg.reach_tolerance
         result = run_bullet(env, [runtime() for _ in range(episodes)], cfg.seed, tolerance)
     elif cfg.suite == "reach":
         others = {p: ReachEpisodes.read_csv(Path(p)) for p in cfg.paired_with}  # fail early
-        env = make_env(train, episodes, cfg.seed, robot=robot)
+        env = make_env(train, episodes, cfg.seed, robot=robot, **SCENES[cfg.scene])
         result, table = reach_rollout(env, act, cfg.seed)
         if others:
             result.update(paired_figures(table, others))
@@ -394,6 +421,7 @@ def run_eval(cfg: EvalConfig) -> dict[str, Any]:
         "suite": cfg.suite,
         "seed": cfg.seed,
         **({"polyline": cfg.polyline} if polyline else {}),
+        **({"scene": cfg.scene} if cfg.scene != "full" else {}),
         **result,
     }
 

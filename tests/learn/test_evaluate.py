@@ -201,6 +201,30 @@ def test_the_episodes_table_pairs_two_policies_episode_by_episode(tmp_path: Path
         run_eval(EvalConfig(policy="baseline", episodes=40, seed=5, paired_with=(str(straight),)))
 
 
+def test_a_scene_without_parts_removes_them_from_the_reach_suite() -> None:
+    """--scene draws the suite without its cylinders, its other robots or both: no such body is
+    ever active, and heading straight at the target (through everything) collides far less."""
+    from swarm.learn.evaluate import SCENES
+    from swarm.learn.setup import make_env
+
+    for scene, overrides in SCENES.items():
+        env = make_env(TrainConfig(model="reach"), 64, 3, **overrides)
+        env.reset(seed=3)
+        w = env._w
+        cylinders = (w.active & w.static).any()
+        others = (w.active[:, 1:] & ~w.static[:, 1:]).any()
+        assert cylinders == (scene in ("full", "no-others")), scene
+        assert others == (scene in ("full", "no-obstacles")), scene
+    full = run_eval(EvalConfig(policy="heading", episodes=200, seed=6))
+    free = run_eval(EvalConfig(policy="heading", episodes=200, seed=6, scene="free"))
+    assert "scene" not in full and free["scene"] == "free"
+    assert free["collision_rate"] < full["collision_rate"] - 0.2
+    with pytest.raises(ConfigError, match=r"^--scene must be one of \('full', 'no-obstacles'"):
+        EvalConfig(policy="heading", scene="empty")
+    with pytest.raises(ConfigError, match=r"^--scene applies to --suite reach"):
+        EvalConfig(policy="heading", suite="keep", scene="free")
+
+
 @pytest.mark.parametrize(
     ("text", "error"),
     [
