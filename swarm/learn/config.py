@@ -82,6 +82,7 @@ class TrainConfig:
     )
     n_envs: int = opt(128, "environments stepped together by each actor")
     n_step: int = opt(3, "n-step returns")
+    hidden: tuple[int, ...] = opt((64, 64), "widths of the Q-network's ReLU hidden layers")
     advantage: float = opt(
         0.0, "advantage learning: the target loses alpha*(max Q(s) - Q(s, a)), alpha in [0, 1)"
     )
@@ -146,6 +147,8 @@ class TrainConfig:
                 raise ConfigError(f"--{name.replace('_', '-')} must be >= 1")
         if not 0 < self.gamma <= 1:
             raise ConfigError("--gamma must be in (0, 1]")
+        if not self.hidden or any(h < 1 for h in self.hidden):
+            raise ConfigError(f"--hidden must be one or more widths >= 1, got {self.hidden}")
         if not 0 <= self.advantage < 1:
             raise ConfigError(f"--advantage must be in [0, 1), got {self.advantage}")
 

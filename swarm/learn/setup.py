@@ -46,6 +46,7 @@ def ddqn_config(cfg: TrainConfig, obs_size: int) -> DDQNConfig:
     """The Double-DQN hyper-parameters of a run."""
     return DDQNConfig(
         obs_size=obs_size,
+        hidden=cfg.hidden,
         gamma=cfg.gamma,
         lr=cfg.lr,
         batch_size=cfg.batch_size,

@@ -75,3 +75,11 @@ def test_advantage_reaches_the_ddqn_config_and_a_bad_one_is_a_one_line_error() -
     for bad in (-0.5, 1.0, 2.0):
         with pytest.raises(ConfigError, match=r"^--advantage must be in \[0, 1\), got"):
             TrainConfig(advantage=bad)
+
+
+def test_hidden_reaches_the_ddqn_config_and_a_bad_one_is_a_one_line_error() -> None:
+    assert TrainConfig().hidden == (64, 64) == DDQNConfig(obs_size=8).hidden
+    assert ddqn_config(TrainConfig(hidden=(128, 128)), obs_size=20).hidden == (128, 128)
+    for bad in ((), (64, 0)):
+        with pytest.raises(ConfigError, match=r"^--hidden must be one or more widths >= 1"):
+            TrainConfig(hidden=bad)
