@@ -55,12 +55,7 @@ from torch import Tensor, nn
 
 from swarm.config import ConfigError
 from swarm.learn.hyper import DDQNConfig
-from swarm.learn.numpy_mlp import (
-    BatchLike,
-    ddqn_targets_np,
-    init_params,
-    param_names,
-)
+from swarm.learn.numpy_mlp import BatchLike, ddqn_targets_np, init_params, param_names
 
 F32 = NDArray[np.float32]
 Params = dict[str, F32]
