@@ -271,17 +271,25 @@ class NumpyDDQN:
         self.adam = Adam(self.params, lr=cfg.lr)
         self.updates = 0
 
+    def _mask(self, states: NDArray[Any]) -> NDArray[np.bool_] | None:
+        """The shield's mask of ``states`` (their last n_actions entries), if masked."""
+        if not self.cfg.masked:
+            return None
+        mask: NDArray[np.bool_] = np.asarray(states)[:, -self.cfg.n_actions :] > 0.5
+        return mask
+
     def update(self, batch: BatchLike) -> NumpyUpdate:
         """One gradient step on ``batch``."""
         cfg = self.cfg
         q_next_target, _ = forward(self.target, batch.next_obs)
         q_next_online, _ = forward(self.params, batch.next_obs)
-        mask = batch.next_obs[:, -cfg.n_actions :] > 0.5 if cfg.masked else None
-        target = ddqn_targets_np(q_next_online, q_next_target, batch.reward, batch.discount, mask)
+        target = ddqn_targets_np(
+            q_next_online, q_next_target, batch.reward, batch.discount, self._mask(batch.next_obs)
+        )
         if cfg.advantage > 0:
             q_target, _ = forward(self.target, batch.obs)
-            mask_s = batch.obs[:, -cfg.n_actions :] > 0.5 if cfg.masked else None
-            target = target - cfg.advantage * action_gap_np(q_target, batch.action, mask_s)
+            gap = action_gap_np(q_target, batch.action, self._mask(batch.obs))
+            target = target - cfg.advantage * gap
         q, inputs = forward(self.params, batch.obs)
         loss, td, dq = weighted_loss(
             q, batch.action, target, batch.weight, cfg.loss, cfg.huber_delta

@@ -210,9 +210,9 @@ def test_a_scene_without_parts_removes_them_from_the_reach_suite() -> None:
     for scene, overrides in SCENES.items():
         env = make_env(TrainConfig(model="reach"), 64, 3, **overrides)
         env.reset(seed=3)
-        w = env._w
-        cylinders = (w.active & w.static).any()
-        others = (w.active[:, 1:] & ~w.static[:, 1:]).any()
+        _, _, present, static = env.bodies
+        cylinders = (present & static).any()
+        others = (present[:, 1:] & ~static[:, 1:]).any()
         assert cylinders == (scene in ("full", "no-others")), scene
         assert others == (scene in ("full", "no-obstacles")), scene
     full = run_eval(EvalConfig(policy="heading", episodes=200, seed=6))
