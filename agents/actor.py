@@ -19,7 +19,7 @@ from swarm.learn.actor import Actor, ActorConfig
 from swarm.learn.config import ActorSlot, TrainConfig, claim_slot, with_preset
 from swarm.learn.handshake import actor_terms, refusal_for, terms_text
 from swarm.learn.schedule import transition_budget
-from swarm.learn.setup import make_env
+from swarm.learn.setup import train_env
 from swarm.messages import Experience, Params
 from swarm.robot import RobotSpec
 from swarm.runtime.shutdown import install_stop_flag
@@ -84,7 +84,7 @@ def main(
     with actor_bus(bus_cfg, slot, cfg.actors, instance, stop) as (slot, bus):
         index, ident = slot.index, slot.id
         seed = cfg.seed * 1000 + index + 1
-        env = make_env(cfg, cfg.n_envs, seed, robot=robot)
+        env = train_env(cfg, cfg.n_envs, seed, robot=robot)
         actor = Actor(
             env,
             ActorConfig(

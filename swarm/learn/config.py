@@ -7,6 +7,7 @@ reproduced with ``swarm train --config CARD`` (the card's ``train`` section).
 from __future__ import annotations
 
 import dataclasses
+import math
 import re
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
@@ -15,6 +16,9 @@ from typing import Any
 from swarm.config import ConfigError, opt
 from swarm.learn.rewards import COLLISION_PENALTY
 from swarm.messages import ID_PATTERN
+
+REACH_STARTS_M = (0.3, 1.5)
+"""Start distances [m] of the reach episodes: ``EnvConfig.reach_distance``, the suites' range."""
 
 
 @dataclass(frozen=True)
@@ -107,6 +111,11 @@ class TrainConfig:
         "every env of every actor) or paper (decay)",
     )
     max_steps: int = opt(300, "steps per episode (truncation)")
+    reach_starts: tuple[float, ...] = opt(
+        REACH_STARTS_M,
+        "reach: lo,hi of the training episodes' start distance to the target [m]; validation "
+        "and swarm eval keep the suite's 0.3,1.5",
+    )
     velocity_lag: bool = opt(
         True, "model the robots' velocity loop in the env (the robot spec's velocity_tau)"
     )
@@ -151,6 +160,13 @@ class TrainConfig:
             raise ConfigError(f"--hidden must be one or more widths >= 1, got {self.hidden}")
         if not 0 <= self.advantage < 1:
             raise ConfigError(f"--advantage must be in [0, 1), got {self.advantage}")
+        lo_hi = self.reach_starts
+        if (
+            len(lo_hi) != 2
+            or not all(math.isfinite(v) for v in lo_hi)
+            or not 0 < lo_hi[0] <= lo_hi[1]
+        ):
+            raise ConfigError(f"--reach-starts must be lo,hi with 0 < lo <= hi [m], got {lo_hi}")
 
     @property
     def out_dir(self) -> str:

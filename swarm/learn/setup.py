@@ -42,6 +42,16 @@ def make_env(
     return FormationEnv(env_config(cfg, n_envs, seed, robot, **overrides))
 
 
+def train_env(
+    cfg: TrainConfig, n_envs: int, seed: int, robot: RobotSpec | None = None
+) -> FormationEnv:
+    """The vector env an actor collects experience in: :func:`make_env` with the run's
+    training start range (``cfg.reach_starts``, reach only). Validation and ``swarm eval``
+    build theirs with :func:`make_env`, so they keep the suites' range whatever a run trained on."""
+    lo, hi = cfg.reach_starts
+    return make_env(cfg, n_envs, seed, robot, reach_distance=(lo, hi))
+
+
 def ddqn_config(cfg: TrainConfig, obs_size: int) -> DDQNConfig:
     """The Double-DQN hyper-parameters of a run."""
     return DDQNConfig(
