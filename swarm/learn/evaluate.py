@@ -20,7 +20,7 @@ defaults to other seeds (the test set), so the exported model is never chosen on
 from __future__ import annotations
 
 import itertools
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -56,12 +56,20 @@ KEEP_STEPS = 1200
 ActFn = Callable[[FormationEnv, NDArray[np.float32]], NDArray[np.int64]]
 
 
-def greedy(params: dict[str, NDArray[Any]], shield: bool = False) -> ActFn:
+def greedy(
+    params: dict[str, NDArray[Any]],
+    shield: bool = False,
+    more: Sequence[dict[str, NDArray[Any]]] = (),
+) -> ActFn:
     """Acting function of a Q-network: argmax of its Q-values (numpy inference); with
-    ``shield`` the best action the shield allows (the mask at the end of each observation)."""
+    ``shield`` the best action the shield allows (the mask at the end of each observation).
+    ``more``: further networks of the same input; the argmax is then of the mean of all their
+    Q-values (an ensemble)."""
 
     def act(env: FormationEnv, obs: NDArray[np.float32]) -> NDArray[np.int64]:
         q = mlp_forward(params, obs)
+        if more:
+            q = np.mean([q, *(mlp_forward(other, obs) for other in more)], axis=0)
         return masked_argmax(q, mask_of_obs(obs)) if shield else np.argmax(q, axis=-1)
 
     return act
@@ -286,6 +294,11 @@ class EvalConfig:
         "reach suite: full, or the same suite without its cylinders (no-obstacles), its other "
         "robots (no-others) or both (free), to see which part a policy's failures come from",
     )
+    ensemble: tuple[str, ...] = opt(
+        (),
+        "more models (comma-separated .safetensors) of --model's card: act by the mean of all "
+        "their Q-values (--env numpy)",
+    )
 
     def __post_init__(self) -> None:
         if self.suite not in ("reach", "keep"):
@@ -308,6 +321,8 @@ class EvalConfig:
             raise ConfigError(f"--scene must be one of {tuple(SCENES)}, got {self.scene!r}")
         if self.scene != "full" and self.suite != "reach":
             raise ConfigError("--scene applies to --suite reach")
+        if self.ensemble and (not self.model or self.env != "numpy"):
+            raise ConfigError("--ensemble applies to --model with --env numpy")
         for name in ("episodes_out", "paired_with"):
             if getattr(self, name) and (self.suite != "reach" or self.env != "numpy"):
                 flag = name.replace("_", "-")
@@ -336,12 +351,36 @@ without a part draws its episodes without it, so its starts are not the full sui
 ``--paired-with`` pairs only runs of the same scene)."""
 
 
+ENSEMBLE_CARD_KEYS = ("model", "state", "encoding", "shield", "n_actions", "robot")
+"""Entries of a model card that every model of an ensemble must share with ``--model``'s: its
+task, its input (state, encoding, shield), its actions and the robot it was trained for."""
+
+
+def _ensemble(paths: Sequence[str], card: dict[str, Any]) -> list[dict[str, NDArray[Any]]]:
+    """The parameters of ``swarm eval --ensemble``'s models, each checked against ``card``."""
+    from swarm.policy.modelio import ModelError, load_model
+
+    out = []
+    for path in paths:
+        try:
+            params, other = load_model(Path(path))
+        except (ModelError, OSError) as exc:
+            raise ConfigError(f"--ensemble: {exc}") from None
+        for key in ENSEMBLE_CARD_KEYS:
+            if other.get(key) != card.get(key):
+                raise ConfigError(
+                    f"--ensemble: {path} has {key} {other.get(key)!r}, --model {card.get(key)!r}"
+                )
+        out.append(params)
+    return out
+
+
 def run_eval(cfg: EvalConfig) -> dict[str, Any]:
     """``swarm eval``: the figures of a model (with its card) or a named policy on a suite.
 
-    Returns ``policy`` (the model path or policy name), ``suite``, ``seed``, ``polyline`` (with
-    one) and the suite's figures (:func:`evaluate_act`, or
-    :func:`swarm.learn.bullet_eval.run_bullet` with ``env`` bullet).
+    Returns ``policy`` (the model path, with ``--ensemble`` all the paths comma-separated, or
+    the policy name), ``suite``, ``seed``, ``polyline`` (with one) and the suite's figures
+    (:func:`evaluate_act`, or :func:`swarm.learn.bullet_eval.run_bullet` with ``env`` bullet).
     """
     from swarm.learn.setup import make_env
     from swarm.policy.modelio import ModelError, load_model
@@ -364,8 +403,8 @@ def run_eval(cfg: EvalConfig) -> dict[str, Any]:
         train = TrainConfig(
             model=cfg.suite, state=card["state"], encoding=card["encoding"], shield=shield
         )
-        act = greedy(params, shield)
-        name = cfg.model
+        act = greedy(params, shield, _ensemble(cfg.ensemble, card))
+        name = ",".join((cfg.model, *cfg.ensemble))
         robot = RobotSpec.from_card(card.get("robot"))  # the robot it was trained for
     else:
         assert cfg.policy is not None  # EvalConfig: exactly one of model and policy

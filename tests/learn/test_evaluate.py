@@ -12,7 +12,16 @@ import pytest
 from swarm.config import ConfigError
 from swarm.learn.config import TrainConfig
 from swarm.learn.env import EnvConfig, FormationEnv, baseline_actions, heading_to_target_actions
-from swarm.learn.evaluate import EvalConfig, evaluate_act, figures_text, load_polyline, run_eval
+from swarm.learn.evaluate import (
+    EvalConfig,
+    evaluate_act,
+    figures_text,
+    greedy,
+    load_polyline,
+    run_eval,
+)
+from swarm.policy.modelio import load_model, save_model
+from swarm.policy.registry import models_dir
 from swarm.trajectory import load_csv
 
 TRIANGLE = "x,y\n0.8,0.6\n1.7,0.7\n1.2,1.4\n"
@@ -107,6 +116,11 @@ def test_eval_checks_the_polyline(tmp_path: Path) -> None:
         (dict(suite="reach", polyline="p.csv"), "^--polyline applies to --suite keep"),
         (dict(suite="keep", episodes_out="e.csv"), "^--episodes-out applies to --suite reach"),
         (dict(suite="reach", env="bullet", paired_with=("e.csv",)), "^--paired-with applies"),
+        (dict(ensemble=("m.safetensors",)), "^--ensemble applies to --model with --env numpy"),
+        (
+            dict(policy=None, model="m.safetensors", env="bullet", ensemble=("n.safetensors",)),
+            "^--ensemble applies to --model with --env numpy",
+        ),
     ],
 )
 def test_eval_config_errors_name_the_option(kwargs: dict[str, Any], error: str) -> None:
@@ -259,3 +273,31 @@ def test_a_bad_episodes_table_is_an_error_naming_the_file(
         ReachEpisodes.read_csv(path)
     with pytest.raises(ConfigError, match=r"^--paired-with .*missing\.csv: No such file"):
         ReachEpisodes.read_csv(tmp_path / "missing.csv")
+
+
+def test_an_ensemble_acts_by_the_mean_of_its_models_q_values(tmp_path: Path) -> None:
+    """--ensemble: the model with itself acts as the model alone; with another network of the
+    same card, by the argmax of the two networks' mean Q-values; a card that differs in what
+    the network reads or does is a one-line error naming --ensemble."""
+    shipped = models_dir() / "reach.safetensors"
+    params, card = load_model(shipped)
+    rng = np.random.default_rng(0)
+    other = {k: v + rng.normal(0.0, 0.5 * float(np.std(v)), v.shape) for k, v in params.items()}
+    save_model(tmp_path / "other.safetensors", other, card)
+    base: dict[str, Any] = dict(model=str(shipped), suite="reach", episodes=64, seed=3)
+    alone = run_eval(EvalConfig(**base))
+    twice = run_eval(EvalConfig(**base, ensemble=(str(shipped),)))
+    assert twice.pop("policy") == f"{shipped},{shipped}"
+    assert twice == {k: v for k, v in alone.items() if k != "policy"}
+    pair = run_eval(EvalConfig(**base, ensemble=(str(tmp_path / "other.safetensors"),)))
+    train = TrainConfig(model="reach", state=card["state"], encoding=card["encoding"])
+    mean = evaluate_act(train, greedy(params, True, [other]), 64, 3)
+    assert {k: v for k, v in pair.items() if k != "policy"} == {"suite": "reach", "seed": 3, **mean}
+    lone_other = evaluate_act(train, greedy(other, True), 64, 3)
+    lone = {k: v for k, v in alone.items() if k not in ("policy", "suite", "seed")}
+    assert mean != lone_other and mean != lone  # neither network's choice alone
+    save_model(tmp_path / "polar.safetensors", params, {**card, "encoding": "polar"})
+    with pytest.raises(ConfigError, match=r"^--ensemble: .*polar.safetensors has encoding 'polar'"):
+        run_eval(EvalConfig(**base, ensemble=(str(tmp_path / "polar.safetensors"),)))
+    with pytest.raises(ConfigError, match=r"^--ensemble: "):
+        run_eval(EvalConfig(**base, ensemble=(str(tmp_path / "missing.safetensors"),)))
