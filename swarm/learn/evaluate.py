@@ -31,7 +31,13 @@ from numpy.typing import NDArray
 from swarm.config import ConfigError, opt
 from swarm.geometry import HEADINGS
 from swarm.learn.config import TrainConfig
-from swarm.learn.env import KEEP_PATHS, FormationEnv, baseline_actions, heading_to_target_actions
+from swarm.learn.env import (
+    KEEP_PATHS,
+    FormationEnv,
+    baseline_actions,
+    heading_to_target_actions,
+    tangent_actions,
+)
 from swarm.learn.episodes import ReachEpisodes, paired_figures
 from swarm.policy.baseline import BaselineParams, BaselinePolicy
 from swarm.policy.dqn import mlp_forward
@@ -269,7 +275,11 @@ class EvalConfig:
     """swarm eval: a model (with its card) or a named policy on a suite fixed by a seed."""
 
     model: str | None = opt(None, "a model .safetensors (its card beside it)")
-    policy: str | None = opt(None, "baseline, pursuit or heading instead of --model")
+    policy: str | None = opt(
+        None,
+        "baseline, pursuit, heading or tangent (a planner from the world's truth) instead of "
+        "--model",
+    )
     suite: str = opt("reach", "reach or keep")
     episodes: int | None = opt(
         None,
@@ -309,11 +319,13 @@ class EvalConfig:
             raise ConfigError(f"--episodes must be >= 1, got {self.episodes}")
         if bool(self.model) == bool(self.policy):
             raise ConfigError(
-                "give exactly one of --model PATH or --policy baseline|pursuit|heading"
+                "give exactly one of --model PATH or --policy baseline|pursuit|heading|tangent"
             )
         if self.policy and self.policy not in POLICIES:
-            raise ConfigError(f"--policy must be baseline, pursuit or heading, got {self.policy!r}")
-        if self.policy == "heading" and self.env == "bullet":
+            raise ConfigError(
+                f"--policy must be baseline, pursuit, heading or tangent, got {self.policy!r}"
+            )
+        if self.policy in ("heading", "tangent") and self.env == "bullet":
             raise ConfigError("--env bullet runs --model, --policy baseline or pursuit")
         if self.polyline and self.suite != "keep":
             raise ConfigError("--polyline applies to --suite keep")
@@ -337,7 +349,7 @@ class EvalConfig:
         return BULLET_EPISODES if self.env == "bullet" else DEFAULT_EPISODES
 
 
-POLICIES = ("baseline", "pursuit", "heading")
+POLICIES = ("baseline", "pursuit", "heading", "tangent")
 """The named policies of ``swarm eval --policy``."""
 
 SCENES: dict[str, dict[str, int]] = {
@@ -413,6 +425,7 @@ def run_eval(cfg: EvalConfig) -> dict[str, Any]:
             "baseline": lambda env, obs: baseline_actions(env),
             "pursuit": lambda env, obs: baseline_actions(env, pursuit),
             "heading": lambda env, obs: heading_to_target_actions(env),
+            "tangent": lambda env, obs: tangent_actions(env),
         }
         train = TrainConfig(model=cfg.suite)
         act = policies[cfg.policy]

@@ -17,6 +17,7 @@ from swarm.learn.env import (
     baseline_actions,
     first_episodes,
     heading_to_target_actions,
+    tangent_actions,
 )
 from swarm.learn.rewards import paper_keeping_reward, paper_reaching_reward, shaped_reward
 from swarm.policy.base import Observation, build_observation, paper_features
@@ -262,6 +263,31 @@ def test_heading_to_target_in_a_hand_made_layout() -> None:
     assert info["success"][0] and not info["collision"][0]
     assert steps == math.ceil((0.503 - 0.05) / (SPEED * DT))
     assert reward[0] == pytest.approx(0.1 * (100 * SPEED * DT - 0.1 + 10.0), rel=1e-5)
+
+
+def test_tangent_heads_round_a_cylinder_in_the_way_and_straight_otherwise() -> None:
+    """Target 0.6 m east (heading 0). A cylinder 0.25 m ahead on the line: its safe circle
+    (0.06 + R + margin + buffer = 0.134 m) is seen at +-32 deg, so the tangent's best heading is
+    45 deg off the line (heading 1, the left side on a tie), where heading-to-target keeps 0;
+    off the line or behind the follower the cylinder changes nothing."""
+    env = make(n_envs=3, velocity_lag=False, leader_speed=1e-6, shield=True)
+    env.reset()
+    lay: dict[str, Any] = {"leader": (2.0, 0.3), "offset": (-0.4, 0.7), "follower": (1.0, 1.0)}
+    env.set_layout(0, **lay, obstacles=[(1.25, 1.0, 0.06)])
+    env.set_layout(1, **lay, obstacles=[(1.25, 1.5, 0.06)])
+    env.set_layout(2, **lay, obstacles=[(0.75, 1.0, 0.06)])
+    np.testing.assert_array_equal(heading_to_target_actions(env), [0, 0, 0])
+    np.testing.assert_array_equal(tangent_actions(env), [1, 0, 0])
+    done = np.zeros(3, dtype=bool)
+    success = np.zeros(3, dtype=bool)
+    for _ in range(200):
+        _, _, terminated, truncated, info = env.step(tangent_actions(env))
+        assert not info["collision"][~done].any()
+        success |= info["success"] & ~done
+        done |= terminated | truncated
+        if done.all():
+            break
+    assert success.all()
 
 
 @pytest.mark.parametrize(

@@ -111,8 +111,9 @@ def test_eval_checks_the_polyline(tmp_path: Path) -> None:
         (dict(episodes=0), "^--episodes must be >= 1, got 0"),
         (dict(model="m.safetensors"), "exactly one of --model"),
         (dict(policy=None), "exactly one of --model"),
-        (dict(policy="magic"), "^--policy must be baseline, pursuit or heading"),
+        (dict(policy="magic"), "^--policy must be baseline, pursuit, heading or tangent"),
         (dict(policy="heading", env="bullet"), "^--env bullet runs"),
+        (dict(policy="tangent", env="bullet"), "^--env bullet runs"),
         (dict(suite="reach", polyline="p.csv"), "^--polyline applies to --suite keep"),
         (dict(suite="keep", episodes_out="e.csv"), "^--episodes-out applies to --suite reach"),
         (dict(suite="reach", env="bullet", paired_with=("e.csv",)), "^--paired-with applies"),
@@ -301,3 +302,13 @@ def test_an_ensemble_acts_by_the_mean_of_its_models_q_values(tmp_path: Path) -> 
         run_eval(EvalConfig(**base, ensemble=(str(tmp_path / "polar.safetensors"),)))
     with pytest.raises(ConfigError, match=r"^--ensemble: "):
         run_eval(EvalConfig(**base, ensemble=(str(tmp_path / "missing.safetensors"),)))
+
+
+def test_the_tangent_planner_goes_round_the_cylinders_that_straight_ahead_hits() -> None:
+    """--policy tangent on the cylinders-only suite: where heading-to-target runs into the
+    cylinders on the path, the planner's detours reach the target."""
+    base: dict[str, Any] = dict(suite="reach", episodes=200, seed=4, scene="no-others")
+    tangent = run_eval(EvalConfig(policy="tangent", **base))
+    heading = run_eval(EvalConfig(policy="heading", **base))
+    assert heading["collision_rate"] > 0.2
+    assert tangent["collision_rate"] <= 0.02 and tangent["success_rate"] >= 0.95

@@ -104,6 +104,7 @@ from swarm.learn.env.rollout import (
     baseline_actions,
     first_episodes,
     heading_to_target_actions,
+    tangent_actions,
 )
 
 __all__ = [
@@ -119,4 +120,5 @@ __all__ = [
     "baseline_actions",
     "first_episodes",
     "heading_to_target_actions",
+    "tangent_actions",
 ]

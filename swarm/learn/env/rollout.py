@@ -2,8 +2,8 @@
 
 :func:`first_episodes` runs every env until it has finished one episode, so the set of scenarios
 is fixed by the seed (a paired comparison of policies run from the same seed); the actions come
-from any ``act(env)``: :func:`heading_to_target_actions`, :func:`baseline_actions` or a network
-applied to ``env.last_obs``.
+from any ``act(env)``: :func:`heading_to_target_actions`, :func:`baseline_actions`,
+:func:`tangent_actions` or a network applied to ``env.last_obs``.
 """
 
 from __future__ import annotations
@@ -19,6 +19,7 @@ from swarm.geometry import HEADINGS
 from swarm.learn.env.config import BoolArray, FloatArray, IntArray
 from swarm.learn.env.core import FormationEnv
 from swarm.policy.baseline import BaselinePolicy
+from swarm.robot import safe_distances
 
 
 @dataclass(frozen=True)
@@ -63,6 +64,54 @@ def heading_to_target_actions(env: FormationEnv) -> IntArray:
     """The heading best aligned with each follower's sensed target vector, (n,) int."""
     target = env.raw_features[:, 2:4]
     actions: IntArray = np.argmax(target @ HEADINGS.T, axis=1).astype(np.int64)
+    return actions
+
+
+TANGENT_BUFFER_M = 0.01
+"""What :func:`tangent_actions` adds to each body's safe distance when it plans round it [m]."""
+
+
+def tangent_actions(env: FormationEnv, buffer: float = TANGENT_BUFFER_M) -> IntArray:
+    """A planner's actions from the world's truth, (n,) int: a reference, not a robot's policy.
+
+    Each follower heads straight for its target unless the first present body whose safe
+    circle (:func:`swarm.robot.safe_distances` + ``buffer``) the straight segment crosses is in
+    the way; then it heads along the tangent to that circle on the side nearer the target
+    (along the circle where it is already inside it), taking the shield's safe heading
+    (``env.action_mask``) best aligned with that direction. A body whose circle holds the
+    target is not routed round. It sees every body's true position, not only the two nearest,
+    so ``swarm eval --policy tangent`` shows what a policy that plans its detours from perfect
+    knowledge of the present (not of the leader's future) would score on a suite.
+    """
+    p, t = env.follower_position, env.target_position
+    pos, radii, present, static = env.bodies
+    robot = env.cfg.robot
+    rho = safe_distances(radii, static, robot.safety_distance, robot.radius) + buffer  # (n, B)
+    d = t - p
+    length = np.hypot(d[:, 0], d[:, 1])
+    u = d / np.maximum(length, 1e-12)[:, None]
+    rel = pos - p[:, None, :]  # (n, B, 2)
+    along = np.einsum("nbk,nk->nb", rel, u)
+    across = np.abs(rel[..., 0] * u[:, None, 1] - rel[..., 1] * u[:, None, 0])
+    dist = np.hypot(rel[..., 0], rel[..., 1])
+    holds_target = np.hypot(*(pos - t[:, None, :]).transpose(2, 0, 1)) <= rho
+    blocks = present & ~holds_target & (along > 0) & (along < length[:, None] + rho)
+    blocks &= (across < rho) & (dist > 1e-9)
+    first = np.argmin(np.where(blocks, along, np.inf), axis=1)
+    rows = np.nonzero(blocks.any(axis=1))[0]
+    want = u.copy()
+    if len(rows):
+        c, dc, r = rel[rows, first[rows]], dist[rows, first[rows]], rho[rows, first[rows]]
+        centre = np.arctan2(c[:, 1], c[:, 0])
+        half = np.where(dc > r, np.arcsin(np.clip(r / dc, 0.0, 1.0)), math.pi / 2)
+        goal = np.arctan2(u[rows, 1], u[rows, 0])
+        left, right = centre + half, centre - half
+        off_left = np.abs(np.angle(np.exp(1j * (left - goal))))
+        off_right = np.abs(np.angle(np.exp(1j * (right - goal))))
+        a = np.where(off_left <= off_right, left, right)
+        want[rows] = np.stack([np.cos(a), np.sin(a)], axis=1)
+    alignment = np.where(env.action_mask, want @ HEADINGS.T, -np.inf)
+    actions: IntArray = np.argmax(alignment, axis=1).astype(np.int64)
     return actions
 
 
