@@ -74,10 +74,10 @@ TANGENT_BUFFER_M = 0.01
 def tangent_actions(env: FormationEnv, buffer: float = TANGENT_BUFFER_M) -> IntArray:
     """A planner's actions from the world's truth, (n,) int: a reference, not a robot's policy.
 
-    Each follower heads straight for its target unless the first present body whose safe
-    circle (:func:`swarm.robot.safe_distances` + ``buffer``) the straight segment crosses is in
-    the way; then it heads along the tangent to that circle on the side nearer the target
-    (along the circle where it is already inside it), taking the shield's safe heading
+    Each follower heads straight for its target; where the straight segment crosses the safe
+    circle of a present body (:func:`swarm.robot.safe_distances` + ``buffer`` [m]), it heads
+    along the tangent to the first such circle on the side nearer the target's direction
+    (along the circle where it is already inside it). It takes the shield's safe heading
     (``env.action_mask``) best aligned with that direction. A body whose circle holds the
     target is not routed round. It sees every body's true position, not only the two nearest,
     so ``swarm eval --policy tangent`` shows what a policy that plans its detours from perfect
