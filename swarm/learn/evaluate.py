@@ -107,7 +107,9 @@ def reach_rollout(env: FormationEnv, act: ActFn, seed: int) -> tuple[dict[str, A
     episodes), which show whether failures come from slow approaches or from hovering, and
     ``timeout_unreachable_rate``: the share of episodes that timed out and that not even a robot
     knowing the leader's future could have ended in time (:func:`_reachable`), so that
-    ``1 - timeout_unreachable_rate`` bounds the success any policy can have on the suite.
+    ``1 - timeout_unreachable_rate`` bounds the success any policy can have on the suite, and
+    ``wall_collision_rate``: the share of episodes ended by touching a wall (part of
+    ``collision_rate``; walls are not among the sensed bodies that the shield predicts).
     """
     n = env.cfg.n_envs
     obs, info = env.reset(seed=seed)
@@ -115,6 +117,7 @@ def reach_rollout(env: FormationEnv, act: ActFn, seed: int) -> tuple[dict[str, A
     origin = env.follower_position.copy()
     targets = [env.target_position.copy()]  # the targets' path, valid while an episode runs
     outcome = np.zeros(n, dtype=np.int8)  # 0 running, 1 success, 2 collision, 3 timeout
+    wall = np.zeros(n, dtype=bool)  # the collision touched a wall
     steps = np.zeros(n, dtype=np.int64)
     free_steps = free_best = 0
     closest = np.full(n, np.inf)
@@ -145,6 +148,7 @@ def reach_rollout(env: FormationEnv, act: ActFn, seed: int) -> tuple[dict[str, A
         if ended.any():
             kind = np.where(info["success"], 1, np.where(info["collision"], 2, 3))
             outcome[ended] = kind[ended]
+            wall[ended] = info["collision"][ended] & info["wall_collision"][ended]
             steps[ended] = info["episode_steps"][ended]
         if (outcome != 0).all():
             break
@@ -170,6 +174,7 @@ def reach_rollout(env: FormationEnv, act: ActFn, seed: int) -> tuple[dict[str, A
             float(np.median(closest[outcome == 3])) if (outcome == 3).any() else None
         ),
         "timeout_unreachable_rate": float(unreachable.mean()),
+        "wall_collision_rate": float(wall.mean()),
     }
     table = ReachEpisodes(start, outcome, steps, closest, ~unreachable)
     return figures, table

@@ -102,7 +102,8 @@ class FormationVectorEnv(VectorEnv):
 class FormationSingleEnv(gymnasium.Env):
     """One formation episode at a time (``gymnasium.make("swarm/FormationReach-v0")``).
 
-    ``info`` holds ``success``, ``collision``, ``target_distance`` [m] and ``episode_steps``.
+    ``info`` holds ``success``, ``collision``, ``wall_collision``, ``target_distance`` [m],
+    ``episode_steps`` and ``episode_return``.
     """
 
     metadata = {"render_modes": []}  # noqa: RUF012 - Gymnasium's own

@@ -312,6 +312,7 @@ def test_collisions_detected(layout: dict[str, Any], action: int, collides: bool
     env.set_layout(0, **kw)
     _, reward, terminated, truncated, info = env.step(np.array([action]))
     assert bool(info["collision"][0]) is collides
+    assert bool(info["wall_collision"][0]) is (collides and "follower" in layout)
     assert bool(terminated[0]) is collides
     assert not truncated[0] and not info["success"][0]
     if collides:

@@ -160,6 +160,20 @@ def test_reach_figures_break_the_failures_down() -> None:
     rates = figures["success_rate"] + figures["collision_rate"] + figures["timeout_rate"]
     assert rates == pytest.approx(1.0)
     assert 0.0 <= figures["timeout_unreachable_rate"] <= figures["timeout_rate"]
+    # Straight for the target runs into the cylinders on its path, not into the walls.
+    assert figures["wall_collision_rate"] < figures["collision_rate"]
+
+
+def test_wall_collisions_are_the_collisions_that_touch_a_wall() -> None:
+    """Always west, in scenes without cylinders or other robots: the episodes that do not
+    reach their target first end at the west wall (or, rarely, on the leader)."""
+    from swarm.learn.evaluate import run_reach
+
+    env = FormationEnv(EnvConfig(n_envs=64, seed=3, n_obstacles=0, n_others=0))
+    figures = run_reach(env, lambda env, obs: np.full(env.n_envs, 4), 3)
+    assert figures["collision_rate"] > 0.5
+    assert 0.8 * figures["collision_rate"] <= figures["wall_collision_rate"]
+    assert figures["wall_collision_rate"] <= figures["collision_rate"]
 
 
 def test_an_unreachable_target_is_one_no_robot_at_full_speed_reaches_in_time() -> None:

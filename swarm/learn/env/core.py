@@ -205,7 +205,9 @@ class FormationEnv:
             (step limit, not terminated). ``info``: ``final_obs`` (n, d) float32, the
             observation after this step before any reset (equal to ``obs`` where nothing
             ended; bootstrap from it), ``_final_obs`` (n,) bool (the episode ended),
-            ``success``, ``collision`` (n,) bool, ``episode_steps`` (n,) int (steps of the
+            ``success``, ``collision`` (n,) bool, ``wall_collision`` (n,) bool (the
+            collisions in which the follower touched a wall; the shield, which predicts only
+            the sensed bodies, does not see walls), ``episode_steps`` (n,) int (steps of the
             episode this step belonged to), ``episode_return`` (n,) float, and
             ``target_distance`` (n,) [m] after this step, before any reset.
         """
@@ -273,6 +275,7 @@ class FormationEnv:
             "_final_obs": done,
             "success": success,
             "collision": collided,
+            "wall_collision": wall,
             "episode_steps": self._steps.copy(),
             "episode_return": self._return.copy(),
             "target_distance": d,
