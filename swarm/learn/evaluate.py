@@ -148,7 +148,7 @@ def reach_rollout(env: FormationEnv, act: ActFn, seed: int) -> tuple[dict[str, A
         if ended.any():
             kind = np.where(info["success"], 1, np.where(info["collision"], 2, 3))
             outcome[ended] = kind[ended]
-            wall[ended] = info["collision"][ended] & info["wall_collision"][ended]
+            wall[ended] = info["wall_collision"][ended]  # a wall contact is a collision
             steps[ended] = info["episode_steps"][ended]
         if (outcome != 0).all():
             break

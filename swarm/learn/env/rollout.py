@@ -15,10 +15,11 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike
 
-from swarm.geometry import HEADINGS
+from swarm.geometry import HEADINGS, angle_between
 from swarm.learn.env.config import BoolArray, FloatArray, IntArray
 from swarm.learn.env.core import FormationEnv
 from swarm.policy.baseline import BaselinePolicy
+from swarm.policy.shield import masked_argmax
 from swarm.robot import safe_distances
 
 
@@ -94,7 +95,8 @@ def tangent_actions(env: FormationEnv, buffer: float = TANGENT_BUFFER_M) -> IntA
     along = np.einsum("nbk,nk->nb", rel, u)
     across = np.abs(rel[..., 0] * u[:, None, 1] - rel[..., 1] * u[:, None, 0])
     dist = np.hypot(rel[..., 0], rel[..., 1])
-    holds_target = np.hypot(*(pos - t[:, None, :]).transpose(2, 0, 1)) <= rho
+    to_target = pos - t[:, None, :]
+    holds_target = np.hypot(to_target[..., 0], to_target[..., 1]) <= rho
     blocks = present & ~holds_target & (along > 0) & (along < length[:, None] + rho)
     blocks &= (across < rho) & (dist > 1e-9)
     first = np.argmin(np.where(blocks, along, np.inf), axis=1)
@@ -104,15 +106,12 @@ def tangent_actions(env: FormationEnv, buffer: float = TANGENT_BUFFER_M) -> IntA
         c, dc, r = rel[rows, first[rows]], dist[rows, first[rows]], rho[rows, first[rows]]
         centre = np.arctan2(c[:, 1], c[:, 0])
         half = np.where(dc > r, np.arcsin(np.clip(r / dc, 0.0, 1.0)), math.pi / 2)
-        goal = np.arctan2(u[rows, 1], u[rows, 0])
-        left, right = centre + half, centre - half
-        off_left = np.abs(np.angle(np.exp(1j * (left - goal))))
-        off_right = np.abs(np.angle(np.exp(1j * (right - goal))))
-        a = np.where(off_left <= off_right, left, right)
-        want[rows] = np.stack([np.cos(a), np.sin(a)], axis=1)
-    alignment = np.where(env.action_mask, want @ HEADINGS.T, -np.inf)
-    actions: IntArray = np.argmax(alignment, axis=1).astype(np.int64)
-    return actions
+        left, right = (
+            np.stack([np.cos(a), np.sin(a)], axis=1) for a in (centre + half, centre - half)
+        )
+        nearer_left = angle_between(left, u[rows]) <= angle_between(right, u[rows])
+        want[rows] = np.where(nearer_left[:, None], left, right)
+    return masked_argmax(want @ HEADINGS.T, env.action_mask)
 
 
 def baseline_actions(env: FormationEnv, policy: BaselinePolicy | None = None) -> IntArray:
