@@ -18,7 +18,8 @@ from swarm.learn.rewards import COLLISION_PENALTY
 from swarm.messages import ID_PATTERN
 
 REACH_STARTS_M = (0.3, 1.5)
-"""Start distances [m] of the reach episodes: ``EnvConfig.reach_distance``, the suites' range."""
+"""Start distances [m] of the reach episodes: the default of ``EnvConfig.reach_distance`` (the
+suites' range) and of ``TrainConfig.reach_starts``."""
 
 
 @dataclass(frozen=True)

@@ -14,6 +14,7 @@ from typing import Literal
 import numpy as np
 from numpy.typing import NDArray
 
+from swarm.learn.config import REACH_STARTS_M
 from swarm.learn.rewards import ShapedReward
 from swarm.policy.features import ENCODINGS, STATE_KINDS, Encoding, StateKind
 from swarm.policy.shield import ShieldParams
@@ -74,7 +75,7 @@ class EnvConfig:
     """Arena size along y [m]."""
     reach_tolerance: float = 0.05
     """A reaching episode succeeds when the target distance falls below this [m]."""
-    reach_distance: tuple[float, float] = (0.3, 1.5)
+    reach_distance: tuple[float, float] = REACH_STARTS_M
     """Range of the follower's initial target distance in reaching [m]."""
     offset_range: tuple[float, float] = (0.2, 0.5)
     """Range of |offset| of uniformly drawn formation offsets [m]."""
