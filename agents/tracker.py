@@ -77,7 +77,11 @@ def main(
     )
     stop = stop if stop is not None else install_stop_flag()
     sensor = TruthSensor(
-        cfg, parse_obstacles(arena.obstacles), robot.radius, np.random.default_rng(cfg.seed)
+        cfg,
+        parse_obstacles(arena.obstacles),
+        robot.radius,
+        np.random.default_rng(cfg.seed),
+        arena=(arena.arena_width, arena.arena_height),
     )
     gate = sense_gate(cfg, robot)
     if cfg.camera_mode:

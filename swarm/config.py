@@ -335,6 +335,11 @@ class TrackerConfig:
         "at most this many bodies per sense message, the nearest by surface distance (the "
         "leader in addition); 0: every body within --sense-range [count]",
     )
+    walls: bool = opt(
+        True,
+        "tell each robot the arena's walls within --sense-range (bearing and distance to each "
+        "wall's nearest point, as sense entries marked wall) for the followers' shield",
+    )
     bearing_noise: float = opt(0.0, "std of Gaussian noise on each bearing [rad]")
     distance_noise: float = opt(0.0, "std of Gaussian noise on each distance [m]")
     position_noise: float = opt(0.0, "std of Gaussian noise on each pose coordinate [m]")

@@ -56,7 +56,7 @@ from numpy.typing import ArrayLike
 
 from swarm.config import FollowerConfig
 from swarm.control.reference import ReferenceKalman
-from swarm.geometry import action_velocity, from_polar
+from swarm.geometry import MIN_WALL_DISTANCE_M, action_velocity, from_polar
 from swarm.messages import Sense
 from swarm.policy.base import FloatArray, Observation, Policy, PolicyMode, Scene, scene_actor
 from swarm.robot import RobotSpec
@@ -172,6 +172,7 @@ class _Snapshot:
     reference_seen: float | None = None  # stamp of the reference's last measurement [s]
     predicted: bool = False  # the reference is predicted: this message missed it
     velocities: tuple[Vec, ...] = ()  # estimated velocity of each body [m/s]; (): all at rest
+    walls: tuple[Vec, ...] = ()  # vectors to the nearest point of each wall [m]
 
 
 class FollowerController:
@@ -292,6 +293,7 @@ class FollowerController:
         radii: list[float] = []
         static: list[bool] = []
         velocities: list[Vec] = []
+        walls: list[Vec] = []
         reference: Vec | None = None
         ref_index: int | None = None
         tau = self.cfg.neighbour_tau
@@ -302,6 +304,9 @@ class FollowerController:
             if e.id == self.cfg.id:
                 continue
             vec = from_polar(e.bearing, e.distance)
+            if e.wall:  # for the shield only: not a body, never the reference
+                walls.append(vec)
+                continue
             velocity = (0.0, 0.0)  # static, far, or the reference (its estimate is its own)
             if e.id == self.cfg.follow and not e.obstacle and reference is None:
                 reference = vec
@@ -326,6 +331,7 @@ class FollowerController:
             reference_index=ref_index,
             reference_seen=sense.stamp if reference is not None else None,
             velocities=tuple(velocities) if tau > 0 else (),
+            walls=tuple(walls),
         )
 
     def _track(
@@ -470,7 +476,7 @@ class FollowerController:
         if mode is None:
             mode = "reach" if self.mode == "lost" else self.mode
         v_ref = self._ref_velocity if self._ref_velocity is not None else (0.0, 0.0)
-        reference, bodies = snap.reference, snap.bodies
+        reference, bodies, walls = snap.reference, snap.bodies, snap.walls
         vx, vy, dx, dy = self.model.at(now)
         if self.predict_to_now:
             h = max(now - snap.stamp, 0.0)
@@ -485,6 +491,7 @@ class FollowerController:
             else:
                 moved = [(x - ox, y - oy) for x, y in bodies]
             bodies = _with(tuple(moved), snap.reference_index, reference)
+            walls = tuple(_wall_moved(w, ox, oy) for w in walls)
         return Scene(
             reference,
             self._offset,
@@ -497,6 +504,7 @@ class FollowerController:
             mode,
             self.robot,
             snap.velocities,
+            walls,
         )
 
     def observation(self, now: float, mode: PolicyMode | None = None) -> Observation | None:
@@ -569,6 +577,19 @@ def _low_pass(v: Vec, raw: Vec, gap: float, tau: float) -> Vec:
     velocity estimates [m/s]."""
     beta = 1.0 - math.exp(-gap / tau)
     return v[0] + beta * (raw[0] - v[0]), v[1] + beta * (raw[1] - v[1])
+
+
+def _wall_moved(wall: Vec, ox: float, oy: float) -> Vec:
+    """The vector to a wall's nearest point [m] after the follower moved by ``(ox, oy)`` [m]:
+    the wall is a line, so only the move along its normal changes it (a follower predicted on
+    or past it is :data:`~swarm.geometry.MIN_WALL_DISTANCE_M` inside)."""
+    wx, wy = wall
+    d = math.sqrt(wx * wx + wy * wy)
+    if d <= 0.0:
+        return wall
+    nx, ny = wx / d, wy / d
+    gap = max(d - (ox * nx + oy * ny), MIN_WALL_DISTANCE_M)
+    return gap * nx, gap * ny
 
 
 def _with(bodies: tuple[Vec, ...], index: int | None, vec: Vec) -> tuple[Vec, ...]:

@@ -77,3 +77,9 @@ def pairwise_min_distance(points: NDArray[np.float64]) -> float:
     d = np.linalg.norm(points[:, None, :] - points[None, :, :], axis=-1)
     d[np.arange(n), np.arange(n)] = np.inf
     return float(d.min())
+
+
+MIN_WALL_DISTANCE_M = 1e-3
+"""A robot on or beyond a wall is taken to be this far inside it [m] (the tracker's wall
+entries, the follower's prediction of them), so that the vector to the wall keeps its
+direction: a zero vector would leave the shield no side to back off to."""

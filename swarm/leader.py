@@ -138,12 +138,12 @@ class LeaderController:
         return True
 
     def observe_sense(self, sense: Sense, now: float) -> bool:
-        """Take ``sense`` (the leader's own local view) as the newest, arrived at ``now`` [s];
-        return whether it was taken (another robot's, or one stamped more than
-        ``max_clock_skew`` ahead, is dropped)."""
+        """Take ``sense`` (the leader's own local view; its walls are left out, the trajectory
+        keeps inside them) as the newest, arrived at ``now`` [s]; return whether it was taken
+        (another robot's, or one stamped more than ``max_clock_skew`` ahead, is dropped)."""
         if sense.robot != self.cfg.id or sense.stamp - now > self.max_clock_skew:
             return False
-        entries = [e for e in sense.entries if e.id != self.cfg.id]
+        entries = [e for e in sense.entries if e.id != self.cfg.id and not e.wall]
         self._bodies = np.array(
             [from_polar(e.bearing, e.distance) for e in entries], dtype=np.float64
         ).reshape(-1, 2)

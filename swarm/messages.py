@@ -25,8 +25,9 @@ import msgpack
 import msgspec
 from msgspec import Meta
 
-SCHEMA_VERSION = 2
-"""Version of every schema in this module; bump on any incompatible change."""
+SCHEMA_VERSION = 3
+"""Version of every schema in this module; bump on any incompatible change (3: sense entries
+say whether they are a wall)."""
 
 MAX_MESSAGE_BYTES = 1 << 20
 """Larger payloads are rejected before unpacking [bytes]."""
@@ -282,9 +283,12 @@ class Pose(Message):
 
 @dataclass(frozen=True)
 class SenseEntry(Message):
-    """One thing a robot senses: a robot or a static obstacle (inside :class:`Sense`).
+    """One thing a robot senses: a robot, a static obstacle or a wall (inside :class:`Sense`).
 
-    The header fields are unused (0) inside a sense message.
+    A wall's entry gives the bearing and distance from the robot's centre to the nearest point
+    of the wall (the wall is the line through that point normal to the bearing); a reader
+    ignores a wall's ``leader``, ``obstacle`` and ``radius`` (a sender sets them false, false,
+    0). The header fields are unused (0) inside a sense message.
     """
 
     id: str = spec(_ident, "id of the sensed robot or obstacle")
@@ -293,6 +297,7 @@ class SenseEntry(Message):
     leader: bool = spec(_bool, "whether the sensed robot is the leader")
     obstacle: bool = spec(_bool, "whether this is a static obstacle rather than a robot")
     radius: float = spec(_real(0.0, 10.0), "radius of the sensed body [m]")
+    wall: bool = spec(_bool, "whether this is a wall: bearing and distance to its nearest point")
 
 
 @dataclass(frozen=True)
@@ -853,8 +858,9 @@ def entry(
     leader: bool = False,
     obstacle: bool = False,
     radius: float = 0.0365,
+    wall: bool = False,
 ) -> SenseEntry:
-    """Build a :class:`SenseEntry` (its unused header set to zero)."""
+    """Build a :class:`SenseEntry` (its unused header set to zero; a ``wall`` has radius 0)."""
     return SenseEntry(
         seq=0,
         t=0.0,
@@ -863,7 +869,8 @@ def entry(
         distance=distance,
         leader=leader,
         obstacle=obstacle,
-        radius=radius,
+        radius=0.0 if wall else radius,
+        wall=wall,
     )
 
 

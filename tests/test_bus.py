@@ -43,7 +43,7 @@ def test_payloads_carry_their_zenoh_encoding(client_cfg: BusConfig) -> None:
         pub.send(robot="f1", vx=0.0, vy=0.0, source_stamp=None)
         assert wait_for(lambda: bool(seen))
         raw.undeclare()
-        assert seen == ["application/msgpack;swarm/cmd/v2"] == [wire_encoding(Cmd)]
+        assert seen == ["application/msgpack;swarm/cmd/v3"] == [wire_encoding(Cmd)]
 
 
 def test_latest_keeps_only_the_newest(client_cfg: BusConfig) -> None:

@@ -93,6 +93,7 @@ NON_DEFAULT: list[Any] = [
         sense_range=1.1,
         sense_hz=10.0,
         sense_max_entries=4,
+        walls=False,
         bearing_noise=0.02,
         distance_noise=0.01,
         position_noise=0.005,

@@ -21,7 +21,7 @@ from swarm.follower import (
     FollowerController,
     reference_filter,
 )
-from swarm.geometry import bearing_distance
+from swarm.geometry import HEADINGS, bearing_distance
 from swarm.messages import Sense, SenseEntry, entry
 from swarm.policy.base import Observation
 from swarm.policy.baseline import BaselineParams, BaselinePolicy
@@ -571,3 +571,74 @@ def test_a_neighbour_that_jumps_between_close_stamps_gives_a_bounded_estimate() 
         assert scene is not None
         assert all(math.isfinite(v) and abs(v) <= 0.2 / 0.2 + 1e-9 for v in scene.velocities[1])
         assert ctl.decide(t).action is not None
+
+
+# --------------------------------------------------------------------------------------------
+# Walls (told by the tracker, for the shield only)
+# --------------------------------------------------------------------------------------------
+
+
+def wall_at(name: str, bearing: float, distance: float) -> SenseEntry:
+    return entry(name, bearing, distance, wall=True)
+
+
+def test_walls_reach_the_scene_and_nothing_else() -> None:
+    """A wall entry becomes a wall of the scene: not a body, not in the observation's
+    obstacles, so the network's state is what it was without it."""
+    ctl = controller(predict_to_now=False)
+    t = T0
+    entries = [leader_at(0.0, 0.3), robot_at("f2", 0.4, 0.0), wall_at("wall-east", 0.0, 0.2)]
+    assert ctl.observe(sense(t, entries), t)
+    scene = ctl.scene(t)
+    assert scene is not None
+    np.testing.assert_allclose(scene.walls, [(0.2, 0.0)], atol=1e-12)
+    assert len(scene.bodies) == 2  # the leader and f2
+    plain = controller(predict_to_now=False)
+    assert plain.observe(sense(t, entries[:2]), t)
+    bare = plain.scene(t)
+    assert bare is not None
+    obs, obs_bare = scene.observation(), bare.observation()
+    np.testing.assert_array_equal(obs.obstacles, obs_bare.obstacles)
+    np.testing.assert_allclose(obs.walls, [(0.2, 0.0)])
+
+
+def test_walls_are_predicted_along_their_normal() -> None:
+    """Predicted to ``now``, the follower moving east 0.1 m since the stamp: the east wall
+    0.3 m away is 0.2 m away, the north wall as far as it was (the line does not move), and
+    a wall it would have passed is just inside it."""
+    from swarm.follower import _wall_moved
+    from swarm.geometry import MIN_WALL_DISTANCE_M
+
+    assert _wall_moved((0.3, 0.0), 0.1, 0.0) == pytest.approx((0.2, 0.0))
+    assert _wall_moved((0.0, 0.5), 0.1, 0.0) == pytest.approx((0.0, 0.5))
+    assert _wall_moved((0.05, 0.0), 0.1, 0.0) == pytest.approx((MIN_WALL_DISTANCE_M, 0.0))
+
+
+def test_a_wall_aware_model_does_not_head_into_a_near_wall() -> None:
+    """A model that always values east most, its card's shield with walls, at rest 0.07 m
+    from the east wall: it takes the best heading the shield allows, off the wall; the same
+    model told no wall heads east."""
+    from swarm.learn.numpy_mlp import init_params
+    from swarm.policy.dqn import DQNPolicy
+    from swarm.policy.features import encoded_size
+    from swarm.policy.shield import ShieldParams
+
+    params = init_params(encoded_size("paper", "unit") + 8, (16,), 8, seed=1)
+    params = {k: v * 0.0 for k, v in params.items()}
+    params["fc1.bias"][:] = [8.0, 7.0, 3.0, 1.0, 0.0, 1.0, 2.0, 7.0]  # east, then NE and SE
+    card = {"state": "paper", "encoding": "unit", "shield": ShieldParams().card()}
+    for walls, into in ((True, False), (False, True)):
+        policy = DQNPolicy((params, card))
+        ctl = FollowerController(
+            FollowerConfig(id="f1", offset=(0.6, -0.5), follow="leader"), policy
+        )
+        entries = [leader_at(0.0, 0.5)]
+        if walls:
+            entries.append(wall_at("wall-east", 0.0, 0.07))
+        assert ctl.observe(sense(T0, entries), T0)
+        scene = ctl.scene(T0)
+        assert scene is not None
+        action = policy.act_scene(scene)
+        assert bool(HEADINGS[action][0] > 0.1) is into
+        if walls:
+            assert action == 2  # north: the best-valued heading that keeps off the wall

@@ -214,6 +214,25 @@ def test_the_filter_never_drives_into_a_robot_it_sees() -> None:
     assert c.tracking_error < 0.05  # past the blocker and back on the path
 
 
+def test_the_leader_leaves_the_walls_of_its_view_out() -> None:
+    """A wall entry (for the followers' shield) is no body of the leader's safety filter: a
+    wall 0.02 m ahead changes no command."""
+    cfg = LeaderConfig(trajectory="circle", size=0.5, center=(1.25, 1.0))
+    commands = []
+    for walls in (False, True):
+        c = LeaderController(cfg, DT)
+        p = start(cfg)
+        c.observe(pose(float(p[0]), float(p[1]), T0), T0)
+        sense = view(T0, ("f1", 0.3, 0.0, False))
+        if walls:
+            wall = entry("wall-east", 0.0, 0.02, wall=True)
+            sense = dataclasses.replace(sense, entries=(*sense.entries, wall))
+        assert c.observe_sense(sense, T0)
+        d = c.decide(T0)
+        commands.append((d.vx, d.vy))
+    assert commands[0] == commands[1]
+
+
 def test_filtering_leader_stops_without_a_view() -> None:
     cfg = LeaderConfig(pose_timeout=0.1)
     c = LeaderController(cfg, DT)

@@ -269,6 +269,7 @@ def test_wire_format_is_a_versioned_map() -> None:
         "leader": True,
         "obstacle": False,
         "radius": 0.0365,
+        "wall": False,
     }
 
 

@@ -8,10 +8,11 @@ robots' motion are what the world's leader and robots are commanded to follow (t
 velocity plus a position correction towards the numpy position), and its follower is put where
 the world's follower is before every step, so that the scripted robots react to the real one.
 
-The follower is the policy under test, as in the runtime: at every control period (20 Hz) it
-sees an :class:`~swarm.policy.base.Observation` built from the world's positions (true sensing;
-the reference velocity estimated from consecutive measurements and low-pass filtered as the
-follower does), acts, and the world runs that command for one control period of physics steps.
+The follower is the policy under test, as in the runtime: at every control period (20 Hz) it sees an
+:class:`~swarm.policy.base.Observation` built from the world's positions (true sensing; the
+reference velocity estimated from consecutive measurements and low-pass filtered as the follower
+does; the arena's walls, as the tracker tells them), acts, and the world runs that command for one
+control period of physics steps.
 
 Outcomes use the world: success when the follower is within the reach tolerance of the world
 leader's position plus the offset, collision on any PyBullet contact of the follower (robot,
@@ -35,6 +36,7 @@ from swarm.config import ArenaConfig, SimConfig
 from swarm.geometry import HEADINGS
 from swarm.learn.env import FormationEnv
 from swarm.policy.base import Observation, Policy, build_observation
+from swarm.policy.shield import arena_walls
 
 PHYSICS_HZ = 240.0
 """Physics rate of the evaluation worlds [Hz]: 12 physics steps per 20 Hz control period."""
@@ -157,6 +159,7 @@ def run_bullet(
                     own_velocity=f_vel[i],
                     mode=mode,  # type: ignore[arg-type]
                     robot=cfg.robot,
+                    walls=arena_walls(f_pos[i], cfg.arena_width, cfg.arena_height)[0],
                 )
                 actions[i] = policies[int(i)].act(obs)
                 env.place_follower(int(i), f_pos[i], f_vel[i])

@@ -82,6 +82,9 @@ class TrainConfig:
     shield: bool = opt(
         True, "safety shield: act by the best safe heading, mask in the state and DDQN target"
     )
+    shield_walls: bool = opt(
+        True, "the shield also predicts the arena's walls (false: the bodies only, as before)"
+    )
     augment: bool = opt(
         True, "learn from a random rotation/reflection (D8) of every sampled transition"
     )

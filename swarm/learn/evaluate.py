@@ -20,7 +20,7 @@ defaults to other seeds (the test set), so the exported model is never chosen on
 from __future__ import annotations
 
 import itertools
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -41,7 +41,7 @@ from swarm.learn.env import (
 from swarm.learn.episodes import ReachEpisodes, paired_figures
 from swarm.policy.baseline import BaselineParams, BaselinePolicy
 from swarm.policy.dqn import mlp_forward
-from swarm.policy.shield import mask_of_obs, masked_argmax
+from swarm.policy.shield import ShieldParams, mask_of_obs, masked_argmax
 from swarm.robot import RobotSpec
 
 Polyline = tuple[tuple[float, float], ...]
@@ -109,7 +109,7 @@ def reach_rollout(env: FormationEnv, act: ActFn, seed: int) -> tuple[dict[str, A
     knowing the leader's future could have ended in time (:func:`_reachable`), so that
     ``1 - timeout_unreachable_rate`` bounds the success any policy can have on the suite, and
     ``wall_collision_rate``: the share of episodes ended by touching a wall (part of
-    ``collision_rate``; walls are not among the sensed bodies that the shield predicts).
+    ``collision_rate``; a shield without walls predicts only the sensed bodies).
     """
     n = env.cfg.n_envs
     obs, info = env.reset(seed=seed)
@@ -368,6 +368,27 @@ without a part draws its episodes without it, so its starts are not the full sui
 ``--paired-with`` pairs only runs of the same scene)."""
 
 
+def model_train_config(card: Mapping[str, Any], suite: str) -> TrainConfig:
+    """The run whose env a model is evaluated in on ``suite``: its card's state, encoding and
+    shield (with walls where the card's shield has them: a card from before walls has none).
+
+    Raises:
+        ConfigError: the card's shield entry is malformed.
+    """
+    shield = bool(card.get("shield"))
+    try:
+        walls = shield and ShieldParams.from_card(card["shield"]).walls
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(f"--model: card 'shield': {exc}") from None
+    return TrainConfig(
+        model=suite,
+        state=card["state"],
+        encoding=card["encoding"],
+        shield=shield,
+        shield_walls=walls,
+    )
+
+
 ENSEMBLE_CARD_KEYS = ("model", "state", "encoding", "shield", "n_actions", "robot")
 """Entries of a model card that every model of an ensemble must share with ``--model``'s: its
 task, its input (state, encoding, shield), its actions and the robot it was trained for."""
@@ -416,11 +437,8 @@ def run_eval(cfg: EvalConfig) -> dict[str, Any]:
 
             return DQNPolicy((params, card))
 
-        shield = bool(card.get("shield"))
-        train = TrainConfig(
-            model=cfg.suite, state=card["state"], encoding=card["encoding"], shield=shield
-        )
-        act = greedy(params, shield, _ensemble(cfg.ensemble, card))
+        train = model_train_config(card, cfg.suite)
+        act = greedy(params, train.shield, _ensemble(cfg.ensemble, card))
         name = ",".join((cfg.model, *cfg.ensemble))
         robot = RobotSpec.from_card(card.get("robot"))  # the robot it was trained for
     else:

@@ -28,6 +28,7 @@ def env_config(
         velocity_lag=cfg.velocity_lag,
         shaped=ShapedReward(collision_penalty=cfg.collision_penalty),
         shield=cfg.shield,
+        shield_walls=cfg.shield_walls,
         seed=seed,
         robot=robot if robot is not None else RobotSpec(),
     )
@@ -102,7 +103,11 @@ def model_card_base(cfg: TrainConfig, robot: RobotSpec | None = None) -> dict[st
         "state": cfg.state,
         "encoding": cfg.encoding,
         "reward": cfg.reward,
-        "shield": ShieldParams(tau=spec.velocity_tau).card() if cfg.shield else False,
+        "shield": (
+            ShieldParams(tau=spec.velocity_tau, walls=cfg.shield_walls).card()
+            if cfg.shield
+            else False
+        ),
         "n_actions": 8,
         "robot": spec.card(),
     }

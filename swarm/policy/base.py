@@ -105,6 +105,10 @@ class Observation:
     Empty (the default) means: all at rest."""
     robot_radius: float = RobotSpec().radius
     """Radius of the follower itself [m]."""
+    walls: FloatArray = field(default_factory=lambda: np.zeros((0, 2)))
+    """Vectors self -> the nearest point of each wall it is told of, shape (w, 2) [m, world
+    frame] (:func:`swarm.policy.shield.wall_clearances`); empty (the default): none. Only the
+    shield reads them; they are not bodies and not in any network's state."""
 
     def __post_init__(self) -> None:
         put = object.__setattr__
@@ -127,6 +131,8 @@ class Observation:
         if len(velocities) != k:
             raise ValueError(f"obstacle_velocities: {len(velocities)} rows for {k} obstacles")
         _check_bodies(obstacles, radii, velocities)
+        walls = _walls(self.walls)
+        put(self, "walls", _frozen(walls))
         put(self, "obstacles", _frozen(obstacles))
         put(self, "obstacle_radii", _frozen(radii))
         put(self, "obstacle_static", _frozen(static))
@@ -190,6 +196,7 @@ def build_observation(
     mode: PolicyMode = "reach",
     robot: RobotSpec | None = None,
     velocities: ArrayLike | None = None,
+    walls: ArrayLike | None = None,
 ) -> Observation:
     """Build an :class:`Observation` from unsorted relative measurements.
 
@@ -209,6 +216,7 @@ def build_observation(
             go into the observation (default: :class:`~swarm.robot.RobotSpec`'s defaults).
         velocities: estimated velocities of the bodies, (k, 2) [m/s, world frame] (the
             reference's row is replaced by ``reference_velocity``); None: all at rest.
+        walls: vectors self -> nearest point of each wall, (w, 2) [m, world frame]; None: none.
     """
     spec = robot if robot is not None else RobotSpec()
     ref = as_vector2(reference, "reference")
@@ -237,6 +245,7 @@ def build_observation(
             raise ValueError(f"reference_index {reference_index} outside 0..{k - 1}")
         vel[reference_index] = ref_velocity
     _check_bodies(vecs, rad, vel)
+    wall_vecs = _walls(walls if walls is not None else ())
     order = surface_order(vecs, rad)
     # Every array below is new (indexing by ``order`` copies) and checked above; the spec's
     # numbers are checked by RobotSpec itself.
@@ -254,7 +263,16 @@ def build_observation(
         obstacle_static=stat[order],
         obstacle_velocities=vel[order],
         robot_radius=spec.radius,
+        walls=wall_vecs,
     )
+
+
+def _walls(walls: ArrayLike) -> FloatArray:
+    """Wall vectors as a new (w, 2) float64 array; ValueError unless finite."""
+    out = np.array(walls, dtype=np.float64).reshape(-1, 2)
+    if not np.all(np.isfinite(out)):
+        raise ValueError("walls must be finite")
+    return out
 
 
 @dataclass(frozen=True, slots=True)
@@ -294,6 +312,9 @@ class Scene:
     velocities: tuple[tuple[float, float], ...] = ()
     """Estimated velocity of each body [m/s] (the reference's entry is replaced by
     ``reference_velocity``); empty: every body but the reference at rest."""
+    walls: tuple[tuple[float, float], ...] = ()
+    """Vectors self -> the nearest point of each wall it is told of [m] (as
+    :attr:`Observation.walls`); empty: none."""
 
     @property
     def target(self) -> tuple[float, float]:
@@ -309,6 +330,9 @@ class Scene:
         for x, y in (*self.bodies, *self.velocities):
             if not (math.isfinite(x) and math.isfinite(y)):
                 raise ValueError("obstacles and their velocities must be finite")
+        for x, y in self.walls:
+            if not (math.isfinite(x) and math.isfinite(y)):
+                raise ValueError("walls must be finite")
         if self.velocities and len(self.velocities) != len(self.bodies):
             raise ValueError(
                 f"velocities: {len(self.velocities)} rows for {len(self.bodies)} bodies"
@@ -334,6 +358,7 @@ class Scene:
             mode=self.mode,
             robot=self.robot,
             velocities=self.velocities or None,
+            walls=self.walls,
         )
 
     def with_mode(self, mode: PolicyMode) -> Scene:
@@ -351,6 +376,7 @@ class Scene:
             mode,
             self.robot,
             self.velocities,
+            self.walls,
         )
 
 

@@ -4,10 +4,12 @@ The shield is the baseline's lag-aware safety filter (:func:`swarm.policy.baseli
 predicted_clearance`) turned into an *action mask*: heading ``a`` is safe when its predicted path
 over the next ``lookahead_steps`` control periods keeps every sensed body at its safe distance
 (robots ``safety_distance`` centre to centre, a cylinder of radius r ``r + robot_radius +
-margin``), the follower's velocity lagging its command through the first-order loop (``tau``)
-from its estimated own velocity, the reference moving with its estimated velocity, every other
-body at rest. When no heading is safe, the one with the largest smallest clearance is the only
-one allowed (brake and back off, as the baseline does), so a mask always allows one action.
+margin``) and, with ``walls``, its centre ``robot_radius + margin`` inside every wall it is
+told of (:func:`wall_clearances`), the follower's velocity lagging its command through the
+first-order loop (``tau``) from its estimated own velocity, the reference moving with its
+estimated velocity, every other body at rest. When no heading is safe, the one with the largest
+smallest clearance is the only one allowed (brake and back off, as the baseline does), so a
+mask always allows one action.
 
 A shielded Q-network acts by the *masked argmax* (the best safe action) and learns with the mask
 of the next state in its Double-DQN target (:func:`swarm.learn.ddqn.ddqn_targets`), so it
@@ -51,6 +53,9 @@ class ShieldParams:
     """Control periods of predicted path checked [-]."""
     substeps: int = 2
     """Path samples per control period [-]."""
+    walls: bool = True
+    """Predict the walls the follower is told of, as well as the bodies (:func:`wall_clearances`).
+    False: the bodies only, the shield of every model trained before walls were predicted."""
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.tau) and self.tau > 0):
@@ -60,19 +65,29 @@ class ShieldParams:
 
     def card(self) -> dict[str, Any]:
         """The shield's entry of a model card."""
-        return {"tau": self.tau, "lookahead_steps": self.lookahead_steps, "substeps": self.substeps}
+        return {
+            "tau": self.tau,
+            "lookahead_steps": self.lookahead_steps,
+            "substeps": self.substeps,
+            "walls": self.walls,
+        }
 
     @classmethod
     def from_card(cls, entry: Any) -> ShieldParams:
-        """Inverse of :meth:`card` (``True`` means the defaults)."""
+        """Inverse of :meth:`card`. ``True``, and a mapping without ``walls``, come from cards
+        written before the shield predicted walls: their shield is the defaults' without walls."""
         if entry is True:
-            return cls()
+            return cls(walls=False)
         if not isinstance(entry, dict):
             raise ValueError(f"shield entry must be true or a mapping, got {entry!r}")
+        walls = entry.get("walls", False)
+        if not isinstance(walls, bool):
+            raise ValueError(f"shield 'walls' must be true or false, got {walls!r}")
         return cls(
             tau=float(entry.get("tau", RobotSpec().velocity_tau)),
             lookahead_steps=int(entry.get("lookahead_steps", 4)),
             substeps=int(entry.get("substeps", 2)),
+            walls=walls,
         )
 
 
@@ -105,9 +120,99 @@ def _prediction(params: ShieldParams) -> BaselineParams:
 
 
 def shield_mask(obs: Observation, params: ShieldParams | None = None) -> BoolArray:
-    """Safe headings of one observation, shape (8,) bool (at least one True)."""
+    """Safe headings of one observation, shape (8,) bool (at least one True); with
+    ``params.walls``, ``obs.walls`` are predicted as well."""
     p = params if params is not None else ShieldParams()
-    return mask_of_clearance(predicted_clearance(obs, _prediction(p)))
+    clearance = predicted_clearance(obs, _prediction(p))
+    if p.walls and len(obs.walls):
+        walls = wall_clearances(
+            obs.walls[None],
+            obs.own_velocity[None],
+            dt=obs.dt,
+            speed=obs.speed,
+            safety_distance=obs.safety_distance,
+            robot_radius=obs.robot_radius,
+            params=p,
+        )[0]
+        clearance = np.minimum(clearance, walls)
+    return mask_of_clearance(clearance)
+
+
+def wall_safe_distance(safety_distance: float, robot_radius: float) -> float:
+    """Distance from a robot's centre to a wall below which it is too close [m]:
+    ``robot_radius + margin``, the safe distance of a cylinder of radius 0 (the same surface
+    gap as between two robots, :func:`swarm.robot.safe_distance`)."""
+    return safe_distance(0.0, True, safety_distance, robot_radius)
+
+
+def arena_walls(position: ArrayLike, width: float, height: float) -> FloatArray:
+    """The walls of a ``width`` x ``height`` arena [m] seen from robots at ``position`` (n, 2)
+    [m, arena frame: origin at the south-west corner, x east, y north]: the vectors robot ->
+    nearest point of the west, east, south and north wall, (n, 4, 2) [m, world frame]."""
+    pos = np.asarray(position, dtype=np.float64).reshape(-1, 2)
+    out = np.zeros((len(pos), 4, 2))
+    out[:, 0, 0] = -pos[:, 0]
+    out[:, 1, 0] = width - pos[:, 0]
+    out[:, 2, 1] = -pos[:, 1]
+    out[:, 3, 1] = height - pos[:, 1]
+    return out
+
+
+def _paths(v0: FloatArray, dt: float, speed: float, p: ShieldParams) -> FloatArray:
+    """Each heading's predicted displacement at each sample, (n, 8, m, 2) [m, world frame]:
+    ``u t + (v0 - u) tau (1 - exp(-t / tau))`` for the 8 commands ``u`` from own velocities
+    ``v0`` (n, 1, 1, 2) [m/s]."""
+    m = p.lookahead_steps * p.substeps
+    t = dt / p.substeps * np.arange(1, m + 1)  # (m,)
+    decay = np.exp(-t / p.tau)[None, None, :, None]
+    u = (HEADINGS * speed)[None, :, None, :]  # (1, 8, 1, 2)
+    tt = t[None, None, :, None]
+    path: FloatArray = u * tt + (v0 - u) * p.tau * (1.0 - decay)
+    return path
+
+
+def wall_clearances(
+    walls: ArrayLike,
+    own_velocity: ArrayLike,
+    *,
+    dt: float,
+    speed: float,
+    safety_distance: float,
+    robot_radius: float,
+    params: ShieldParams | None = None,
+) -> FloatArray:
+    """Smallest clearance of each heading's predicted path to the walls, (n, 8) [m] (``inf``
+    with no walls).
+
+    A wall is the straight line through the point ``w`` (a vector from the follower) normal
+    to ``w``, the follower on its inner side; the path point ``x`` keeps ``|w| - x . w / |w|``
+    from it, and the clearance is the smallest of these over the lookahead's samples less
+    :func:`wall_safe_distance`. A follower on a wall (``|w| = 0``) has ``-wall_safe_distance``
+    on every heading. The path is the shield's (:func:`shield_masks`).
+
+    Args:
+        walls: vectors follower -> nearest point of each wall, (n, W, 2) [m, world frame]
+            (:func:`arena_walls` for a rectangular arena).
+        own_velocity: estimated own velocities, (n, 2) [m/s, world frame].
+        dt, speed, safety_distance, robot_radius: as in :class:`Observation`.
+        params: the prediction (default :class:`ShieldParams`).
+    """
+    p = params if params is not None else ShieldParams()
+    wv = np.asarray(walls, dtype=np.float64)
+    n = wv.shape[0]
+    if wv.shape[1] == 0:
+        return np.full((n, N_ACTIONS), np.inf)
+    path = _paths(np.asarray(own_velocity, dtype=np.float64).reshape(n, 1, 1, 2), dt, speed, p)
+    d = np.sqrt(wv[..., 0] * wv[..., 0] + wv[..., 1] * wv[..., 1])  # (n, W)
+    on = d > 0.0
+    safe_d = np.where(on, d, 1.0)
+    nx, ny = wv[..., 0] / safe_d, wv[..., 1] / safe_d
+    px, py = path[:, :, None, :, 0], path[:, :, None, :, 1]  # (n, 8, 1, m)
+    proj = px * nx[:, None, :, None] + py * ny[:, None, :, None]  # (n, 8, W, m)
+    gap = (d[:, None, :, None] - proj).min(axis=-1)  # (n, 8, W)
+    gap = np.where(on[:, None, :], gap, 0.0) - wall_safe_distance(safety_distance, robot_radius)
+    out: FloatArray = gap.min(axis=-1)
+    return out
 
 
 @functools.lru_cache(maxsize=16)
@@ -134,9 +239,10 @@ def scene_clearance(scene: Scene, params: ShieldParams | None = None) -> list[fl
     its safe distance over the lookahead: the follower's velocity stays a mix of its own
     velocity and the command, so it moves at most ``max(|own velocity|, speed) * t``, the body
     ``|its velocity| * t``; a body farther than their sum plus its safe distance (plus 1 nm)
-    has a positive clearance on every heading. Skipping it changes no mask
-    (:func:`mask_of_clearance` reads only the signs, and on a heading that has a negative
-    clearance the negative one is the smallest), and in a formation it skips almost every body.
+    has a positive clearance on every heading (a wall, with ``params.walls``, likewise).
+    Skipping it changes no mask (:func:`mask_of_clearance` reads only the signs, and on a
+    heading that has a negative clearance the negative one is the smallest), and in a
+    formation it skips almost every body.
     """
     p = params if params is not None else ShieldParams()
     robot = scene.robot
@@ -166,6 +272,25 @@ def scene_clearance(scene: Scene, params: ShieldParams | None = None) -> list[fl
                 if c < smallest:
                     smallest = c
             out[a] = smallest
+    if p.walls and scene.walls:
+        wall_safe = wall_safe_distance(robot.safety_distance, robot.radius)
+        for wx, wy in scene.walls:
+            d = math.sqrt(wx * wx + wy * wy)
+            if d - own_reach - wall_safe > 1e-9:
+                continue
+            if d <= 0.0:
+                out = [min(c, -wall_safe) for c in out]
+                continue
+            nx, ny = wx / d, wy / d
+            for a, (ux, uy) in enumerate(commands):
+                smallest = out[a]
+                for t, lag in samples:
+                    px = ux * t + (v0x - ux) * lag
+                    py = uy * t + (v0y - uy) * lag
+                    c = d - (px * nx + py * ny) - wall_safe
+                    if c < smallest:
+                        smallest = c
+                out[a] = smallest
     return out
 
 
@@ -192,6 +317,7 @@ def shield_masks(
     safety_distance: float,
     robot_radius: float,
     params: ShieldParams | None = None,
+    walls: ArrayLike | None = None,
 ) -> BoolArray:
     """Safe headings of n followers at once, shape (n, 8) bool: :func:`shield_mask` in bulk.
 
@@ -205,6 +331,8 @@ def shield_masks(
         own_velocity: estimated own velocities, (n, 2) [m/s, world frame].
         dt, speed, safety_distance, robot_radius: as in :class:`Observation`.
         params: the prediction (default :class:`ShieldParams`).
+        walls: vectors follower -> nearest point of each wall, (n, W, 2) [m, world frame]
+            (:func:`wall_clearances`); predicted where ``params.walls``. None: no walls.
     """
     p = params if params is not None else ShieldParams()
     r = np.asarray(rel, dtype=np.float64)
@@ -215,10 +343,7 @@ def shield_masks(
     v0 = np.asarray(own_velocity, dtype=np.float64).reshape(n, 1, 1, 2)
     m = p.lookahead_steps * p.substeps
     t = dt / p.substeps * np.arange(1, m + 1)  # (m,)
-    decay = np.exp(-t / p.tau)[None, None, :, None]
-    u = (HEADINGS * speed)[None, :, None, :]  # (1, 8, 1, 2)
-    tt = t[None, None, :, None]
-    path = u * tt + (v0 - u) * p.tau * (1.0 - decay)  # (n, 8, m, 2)
+    path = _paths(v0, dt, speed, p)  # (n, 8, m, 2)
     vel = np.zeros((n, b, 2))
     vel[:, 0] = np.asarray(reference_velocity, dtype=np.float64)
     bodies = r[:, :, None, :] + vel[:, :, None, :] * t[None, None, :, None]  # (n, B, m, 2)
@@ -227,6 +352,17 @@ def shield_masks(
     safe_d = safe_distances(rad, stat, safety_distance, robot_radius)  # (n, B)
     clearance = dist.min(axis=-1) - safe_d[:, None, :]  # (n, 8, B)
     clearance = np.where(vis[:, None, :], clearance, np.inf).min(axis=-1)  # (n, 8)
+    if walls is not None and p.walls:
+        near = wall_clearances(
+            walls,
+            own_velocity,
+            dt=dt,
+            speed=speed,
+            safety_distance=safety_distance,
+            robot_radius=robot_radius,
+            params=p,
+        )
+        clearance = np.minimum(clearance, near)
     return mask_of_clearance(clearance)
 
 

@@ -3,7 +3,8 @@
 This stands in for the camera pipeline in simulation. Its errors are configurable so that
 robustness can be tested: Gaussian noise on positions, bearings and distances, dropout of single
 entries or whole messages, and a fixed latency (:class:`DelayLine`, which the tracker process
-puts between the sensor and its publishers).
+puts between the sensor and its publishers). With ``walls`` each robot is also told the
+arena's walls (:func:`wall_entries`), from its own (estimated) position.
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from swarm.config import TrackerConfig
-from swarm.geometry import wrap_angle
+from swarm.geometry import MIN_WALL_DISTANCE_M, wrap_angle
 from swarm.messages import SenseEntry, entry
 
 
@@ -39,7 +40,7 @@ class Measurement:
     pose: BodyState | None
     """Estimated own pose (None: the pose message is dropped)."""
     entries: tuple[SenseEntry, ...] | None
-    """Sensed robots and obstacles (None: the sense message is dropped)."""
+    """Sensed robots, obstacles and walls (None: the sense message is dropped)."""
 
 
 @dataclass(frozen=True)
@@ -63,18 +64,23 @@ class TruthSensor:
         obstacles: Sequence[tuple[float, float, float]],
         robot_radius: float,
         rng: np.random.Generator,
+        arena: tuple[float, float] | None = None,
     ) -> None:
         self.cfg = cfg
         self.obstacles = tuple(obstacles)
         self.robot_radius = robot_radius
         self._rng = rng
+        self.arena = arena if cfg.walls else None
+        """(width, height) of the arena [m] whose walls every robot is told of; None: none."""
 
     def measure(self, states: Mapping[str, BodyState]) -> list[Measurement]:
         """One measurement per robot in ``states``; noise and dropout drawn from the rng.
 
         Each robot's entries are the bodies (robots and cylinders, itself left out) within
         ``sense_range``, at most ``sense_max_entries`` of them, the nearest by surface distance
-        (the leader in addition), in the order robots then cylinders. The geometry of every pair
+        (the leader in addition), in the order robots then cylinders, then with an ``arena``
+        its walls within ``sense_range`` (:func:`wall_entries`; no noise or dropout: the arena
+        is known, its errors are those of the robot's position). The geometry of every pair
         is computed at once (numpy), so a frame costs little more than the entries it sends.
         """
         cfg = self.cfg
@@ -114,6 +120,8 @@ class TruthSensor:
             entries: tuple[SenseEntry, ...] | None = None
             if rng.random() >= cfg.message_dropout:
                 entries = self._entries(np.flatnonzero(visible[i]), bearing[i], dist[i], bodies)
+                if self.arena is not None:
+                    entries += wall_entries(me.x, me.y, *self.arena, cfg.sense_range)
             out.append(Measurement(robot, pose, entries))
         return out
 
@@ -147,6 +155,30 @@ class TruthSensor:
             )
             for j, bj, dj in zip(cols.tolist(), b.tolist(), d.tolist(), strict=True)
         )
+
+
+WALLS = (
+    ("wall-west", math.pi),
+    ("wall-east", 0.0),
+    ("wall-south", -math.pi / 2),
+    ("wall-north", math.pi / 2),
+)
+"""Id and bearing [rad, world frame] of the nearest point of each wall of the arena."""
+
+
+def wall_entries(
+    x: float, y: float, width: float, height: float, sense_range: float
+) -> tuple[SenseEntry, ...]:
+    """The sense entries of the walls of a ``width`` x ``height`` arena [m] (spanning [0,
+    width] x [0, height], world frame) within ``sense_range`` [m] of a robot at ``(x, y)``
+    [m]: bearing and distance from it to each wall's nearest point, ``wall`` set, in the order
+    west, east, south, north (distances below :data:`MIN_WALL_DISTANCE_M` raised to it)."""
+    gaps = (x, width - x, y, height - y)
+    return tuple(
+        entry(name, bearing, max(gap, MIN_WALL_DISTANCE_M), wall=True)
+        for (name, bearing), gap in zip(WALLS, gaps, strict=True)
+        if gap <= sense_range
+    )
 
 
 DELAY_SLACK_S = 1e-4

@@ -43,6 +43,7 @@ CASES: dict[str, dict[str, Any]] = {
         delay_steps=2,
         randomize_sensing=True,
         shield=True,
+        shield_walls=False,  # that code's shield: the bodies only
     ),
     "robot_spec": dict(
         n_envs=32,
@@ -52,6 +53,7 @@ CASES: dict[str, dict[str, Any]] = {
         ),
         wall_margin=0.16,
         shield=True,
+        shield_walls=False,
         shaped=P50,
     ),
     "robot_lag": dict(

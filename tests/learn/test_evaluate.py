@@ -326,3 +326,22 @@ def test_the_tangent_planner_goes_round_the_cylinders_that_straight_ahead_hits()
     heading = run_eval(EvalConfig(policy="heading", **base))
     assert heading["collision_rate"] > 0.2
     assert tangent["collision_rate"] <= 0.02 and tangent["success_rate"] >= 0.95
+
+
+def test_a_model_is_evaluated_with_the_shield_its_card_names() -> None:
+    """Walls in the env's shield where the card's shield has them; a card from before walls
+    (no ``walls`` entry) gets the bodies-only shield it was trained with; a bad entry is a
+    one-line error naming the card's shield."""
+    from swarm.config import ConfigError
+    from swarm.learn.evaluate import model_train_config
+
+    base = {"state": "paper", "encoding": "unit"}
+    old = {"tau": 0.15, "lookahead_steps": 4, "substeps": 2}
+    walls = model_train_config({**base, "shield": {**old, "walls": True}}, "reach")
+    assert walls.shield and walls.shield_walls
+    before = model_train_config({**base, "shield": old}, "reach")
+    assert before.shield and not before.shield_walls
+    bare = model_train_config({**base, "shield": False}, "keep")
+    assert not bare.shield and not bare.shield_walls and bare.model == "keep"
+    with pytest.raises(ConfigError, match="card 'shield'"):
+        model_train_config({**base, "shield": {**old, "walls": 1}}, "reach")

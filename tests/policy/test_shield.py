@@ -119,7 +119,7 @@ def test_masked_argmax_and_the_mask_entries() -> None:
 def test_shield_params_round_trip_and_validation() -> None:
     p = ShieldParams(tau=0.2, lookahead_steps=3, substeps=1)
     assert ShieldParams.from_card(p.card()) == p
-    assert ShieldParams.from_card(True) == ShieldParams()
+    assert ShieldParams.from_card(True) == ShieldParams(walls=False)  # a card from before walls
     with pytest.raises(ValueError):
         ShieldParams(lookahead_steps=0)
     with pytest.raises(ValueError):
@@ -131,8 +131,9 @@ def test_a_shielded_model_acts_as_the_env_masked_greedy() -> None:
     env = FormationEnv(cfg)
     obs, _ = env.reset()
     params = init_params(16, (64, 64), 8, seed=4)
-    policy = DQNPolicy((params, {"state": "paper", "encoding": "polar", "shield": True}))
-    assert policy.shield == ShieldParams()
+    card = {"state": "paper", "encoding": "polar", "shield": ShieldParams().card()}
+    policy = DQNPolicy((params, card))
+    assert policy.shield == ShieldParams()  # with walls, as the env's shield
     rng = np.random.default_rng(2)
     for _ in range(20):
         want = masked_argmax(mlp_forward(params, obs), mask_of_obs(obs))

@@ -325,3 +325,60 @@ def test_delay_line_matches_the_old_inline_queue() -> None:
         got = line.pop_due(now)
         assert [(s, id(m)) for s, m in got] == [(s, id(m)) for s, m in expected], k
     assert len(line) == len(pending)
+
+
+# --------------------------------------------------------------------------------------------
+# Walls
+# --------------------------------------------------------------------------------------------
+
+
+def test_each_robot_is_told_the_walls_within_range() -> None:
+    """In a 2.5 x 2 arena, f1 at (1, 0.3): every wall within 3 m, in the order west, east,
+    south, north; within 1 m only the west and south ones; none without the arena or with
+    ``walls`` off. The walls travel in the sense message and decode as such."""
+    states = {"leader": BodyState(1.0, 1.0, 0.0, 0.0), "f1": BodyState(1.0, 0.3, 0.0, 0.0)}
+    cfg = TrackerConfig(sense_range=3.0)
+    sensor = TruthSensor(cfg, (), R, np.random.default_rng(0), arena=(2.5, 2.0))
+    entries = _by_robot(sensor.measure(states))["f1"].entries
+    assert entries is not None
+    walls = [e for e in entries if e.wall]
+    assert [e.id for e in walls] == ["wall-west", "wall-east", "wall-south", "wall-north"]
+    got = [(e.bearing, e.distance) for e in walls]
+    want = [(math.pi, 1.0), (0.0, 1.5), (-math.pi / 2, 0.3), (math.pi / 2, 1.7)]
+    np.testing.assert_allclose(got, want, atol=1e-12)
+    assert all(e.radius == 0.0 and not e.leader and not e.obstacle for e in walls)
+    assert [e.id for e in entries if not e.wall] == ["leader"]
+    msg = decode(Sense, encode(Sense(seq=0, t=1.0, robot="f1", stamp=1.0, entries=entries)))
+    assert [e.wall for e in msg.entries] == [e.wall for e in entries]
+
+    near = TruthSensor(TrackerConfig(sense_range=1.0), (), R, np.random.default_rng(0), (2.5, 2.0))
+    entries = _by_robot(near.measure(states))["f1"].entries
+    assert entries is not None
+    assert [e.id for e in entries if e.wall] == ["wall-west", "wall-south"]
+    for sensor in (
+        TruthSensor(cfg, (), R, np.random.default_rng(0)),
+        TruthSensor(TrackerConfig(walls=False), (), R, np.random.default_rng(0), (2.5, 2.0)),
+    ):
+        entries = _by_robot(sensor.measure(states))["f1"].entries
+        assert entries is not None and not any(e.wall for e in entries)
+
+
+def test_a_robot_beyond_a_wall_is_told_it_is_just_inside() -> None:
+    from swarm.geometry import MIN_WALL_DISTANCE_M
+    from swarm.tracking.truth import wall_entries
+
+    walls = {e.id: e for e in wall_entries(-0.02, 1.0, 2.5, 2.0, 3.0)}
+    assert walls["wall-west"].distance == MIN_WALL_DISTANCE_M
+    assert walls["wall-west"].bearing == pytest.approx(math.pi)  # the side to back off from
+    assert walls["wall-east"].distance == pytest.approx(2.52)
+
+
+def test_walls_are_neither_noised_nor_dropped() -> None:
+    states = {"leader": BodyState(1.0, 1.0, 0.0, 0.0), "f1": BodyState(1.0, 0.3, 0.0, 0.0)}
+    cfg = TrackerConfig(bearing_noise=0.2, distance_noise=0.1, dropout=0.9)
+    sensor = TruthSensor(cfg, (), R, np.random.default_rng(3), arena=(2.5, 2.0))
+    for _ in range(20):
+        entries = _by_robot(sensor.measure(states))["f1"].entries
+        assert entries is not None
+        south = {e.id: e for e in entries if e.wall}["wall-south"]
+        assert (south.bearing, south.distance) == pytest.approx((-math.pi / 2, 0.3))

@@ -141,6 +141,10 @@ class EnvConfig:
     shield: bool = False
     """Append the safety shield's mask of safe headings (:mod:`swarm.policy.shield`, 8 entries,
     1.0 safe) to every observation; :attr:`FormationEnv.action_mask` holds it as bools."""
+    shield_walls: bool = True
+    """With ``shield``, the shield also predicts the arena's four walls, from the follower's
+    measured position (:func:`swarm.policy.shield.wall_clearances`); False: the bodies only,
+    the shield of the models trained before it predicted walls."""
     start_pool: bool = True
     """Draw episode starts ``n_envs`` at a time and hand them out in order (resets of a few
     envs cost one draw's overhead per ``n_envs`` episodes, not one per step; the first reset's
@@ -151,8 +155,9 @@ class EnvConfig:
 
     @property
     def shield_params(self) -> ShieldParams:
-        """Prediction of the shield: its velocity loop is the robot's (``velocity_tau``)."""
-        return ShieldParams(tau=self.robot.velocity_tau)
+        """Prediction of the shield: its velocity loop is the robot's (``velocity_tau``), walls
+        as ``shield_walls``."""
+        return ShieldParams(tau=self.robot.velocity_tau, walls=self.shield_walls)
 
     def __post_init__(self) -> None:
         def positive(name: str) -> None:

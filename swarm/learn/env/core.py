@@ -206,9 +206,9 @@ class FormationEnv:
             observation after this step before any reset (equal to ``obs`` where nothing
             ended; bootstrap from it), ``_final_obs`` (n,) bool (the episode ended),
             ``success``, ``collision`` (n,) bool, ``wall_collision`` (n,) bool (the
-            collisions in which the follower touched a wall; the shield, which predicts only
-            the sensed bodies, does not see walls), ``episode_steps`` (n,) int (steps of the
-            episode this step belonged to), ``episode_return`` (n,) float, and
+            collisions in which the follower touched a wall; a shield without
+            ``shield_walls`` predicts only the sensed bodies), ``episode_steps`` (n,) int
+            (steps of the episode this step belonged to), ``episode_return`` (n,) float, and
             ``target_distance`` (n,) [m] after this step, before any reset.
         """
         if not self._started:
@@ -369,9 +369,11 @@ class FormationEnv:
         observation vector: bodies in the order leader, other robots, cylinders (missing ones
         left out), the leader as ``reference_index`` 0 with the estimated reference velocity,
         the follower's true velocity as its own velocity (the runtime models it from its
-        commands), mode ``reach`` or ``keep`` (the task), the env's robot spec.
+        commands), mode ``reach`` or ``keep`` (the task), the env's robot spec, and with the
+        shield's walls the arena's walls as the shield saw them.
         """
         w, s = self._w, self._sensing
+        walls = self.cfg.shield and self.cfg.shield_walls
         out: list[Observation] = []
         for i in range(self.n_envs):
             vis = s.cur_vis[i]
@@ -388,6 +390,7 @@ class FormationEnv:
                     own_velocity=w.vel[i, 0],
                     mode=self.mode,
                     robot=self.cfg.robot,
+                    walls=s.cur_walls[i] if walls else None,
                 )
             )
         return out

@@ -115,6 +115,57 @@ def _clearance_kernel(
             out[i, h] = best
 
 
+def _wall_kernel(
+    walls: Any,
+    v0: Any,
+    t: Any,
+    g: Any,
+    tau: float,
+    headings: Any,
+    wall_safe: float,
+    out: Any,
+) -> None:  # pragma: no cover - compiled by numba; the numpy twin is tested against it
+    """Lower each follower's clearance per heading in ``out`` (n, 8) [m] to its smallest
+    clearance to the walls (vectors follower -> nearest wall point, (n, W, 2) [m]): the
+    operations of :func:`swarm.policy.shield.wall_clearances` in its order. A wall farther
+    than the follower can move within the horizon plus ``wall_safe`` is skipped (its
+    clearance is positive on every heading, so no mask changes)."""
+    n, nw = walls.shape[0], walls.shape[1]
+    m = t.shape[0]
+    nh = headings.shape[0]
+    horizon = t[m - 1]
+    speed = math.sqrt(headings[0, 0] ** 2 + headings[0, 1] ** 2)
+    for i in range(n):
+        own = math.sqrt(v0[i, 0] ** 2 + v0[i, 1] ** 2)
+        reach = speed * horizon + (own + speed) * tau * g[m - 1]
+        for k in range(nw):
+            wx = walls[i, k, 0]
+            wy = walls[i, k, 1]
+            d = math.sqrt(wx * wx + wy * wy)
+            if d - reach > wall_safe + 1e-6:
+                continue
+            if d <= 0.0:
+                for h in range(nh):
+                    if -wall_safe < out[i, h]:
+                        out[i, h] = -wall_safe
+                continue
+            nx = wx / d
+            ny = wy / d
+            for h in range(nh):
+                ux = headings[h, 0]
+                uy = headings[h, 1]
+                gap = np.inf
+                for j in range(m):
+                    px = ux * t[j] + (v0[i, 0] - ux) * tau * g[j]
+                    py = uy * t[j] + (v0[i, 1] - uy) * tau * g[j]
+                    c = d - (px * nx + py * ny)
+                    if c < gap:
+                        gap = c
+                c = gap - wall_safe
+                if c < out[i, h]:
+                    out[i, h] = c
+
+
 def _lag_kernel(
     follower: Any,
     bodies: Any,
@@ -373,6 +424,7 @@ _compile = compile_kernel
 
 
 _kernel = _compile(_clearance_kernel)
+_walls = _compile(_wall_kernel)
 _lag = _compile(_lag_kernel)
 _others = _compile(_others_kernel)
 _walk = _compile(_walk_kernel)
@@ -532,10 +584,11 @@ def shield_masks(
     safety_distance: float,
     robot_radius: float,
     params: ShieldParams | None = None,
+    walls: ArrayLike | None = None,
 ) -> BoolArray:
     """:func:`swarm.policy.shield.shield_masks`, compiled: safe headings of n followers, (n, 8)
     bool. Arguments, units and frames as there."""
-    if _kernel is None:
+    if _kernel is None or _walls is None:
         return numpy_shield.shield_masks(
             rel,
             radii,
@@ -548,6 +601,7 @@ def shield_masks(
             safety_distance=safety_distance,
             robot_radius=robot_radius,
             params=params,
+            walls=walls,
         )
     p = params if params is not None else ShieldParams()
     r = np.ascontiguousarray(rel, dtype=np.float64)
@@ -564,4 +618,8 @@ def shield_masks(
     headings = np.ascontiguousarray(HEADINGS * speed, dtype=np.float64)
     clearance = np.empty((n, N_ACTIONS))
     _kernel(r, vis, safe_d, vref, v0, t, g, p.tau, headings, clearance)
+    if walls is not None and p.walls:
+        wall_safe = numpy_shield.wall_safe_distance(safety_distance, robot_radius)
+        wv = np.ascontiguousarray(walls, dtype=np.float64).reshape(n, -1, 2)
+        _walls(wv, v0, t, g, p.tau, headings, wall_safe, clearance)
     return numpy_shield.mask_of_clearance(clearance)

@@ -12,7 +12,9 @@ reference (the leader's entry is never dropped here).
 The measurements then become the raw state (:func:`swarm.policy.features.raw_features`), the
 network input (:func:`~swarm.policy.features.encode`) and, with ``shield``, the shield's mask
 (:func:`swarm.policy.shield.shield_masks`, compiled by :mod:`swarm.learn.env.jit` where numba
-is installed).
+is installed). With ``shield_walls`` the shield is also told the arena's four walls as seen
+from the follower's position at the time of the measurement (the same delay, no noise: the
+runtime's tracker knows the arena and the follower's pose).
 """
 
 from __future__ import annotations
@@ -26,7 +28,7 @@ from swarm.learn.env.config import EnvConfig, FloatArray, IntArray
 from swarm.learn.env.jit import observe_unit, shield_masks
 from swarm.learn.env.state import WorldState
 from swarm.policy.features import encode, encoded_size, raw_features, state_size
-from swarm.policy.shield import with_mask
+from swarm.policy.shield import arena_walls, with_mask
 
 Rows = slice | IntArray
 """Which episodes: ``slice(None)`` (all) or an index array."""
@@ -61,6 +63,7 @@ class Sensing:
         self._buf_rel = np.zeros((depth, n, b, 2))
         self._buf_vis = np.zeros((depth, n, b), dtype=bool)
         self._buf_vel = np.zeros((depth, n, 2))
+        self._buf_pos = np.zeros((depth, n, 2))  # the follower's position when measured
         self._ptr = 0
         self._ref_prev = np.zeros((n, 2))
         self._follower_prev = np.zeros((n, 2))
@@ -71,6 +74,7 @@ class Sensing:
         self.cur_rel = np.zeros((n, b, 2))
         self.cur_vis = np.zeros((n, b), dtype=bool)
         self.cur_vel = np.zeros((n, 2))
+        self.cur_walls = np.zeros((n, 4, 2))
         self.raw = np.zeros((n, state_size(cfg.state)))
         self.mask = np.ones((n, N_ACTIONS), dtype=bool)
         self.obs = np.zeros((n, self.observation_size), dtype=np.float32)
@@ -135,12 +139,14 @@ class Sensing:
             self._buf_rel[:, idx] = rel
             self._buf_vis[:, idx] = vis
             self._buf_vel[:, idx] = self._vel_est[idx]
+            self._buf_pos[:, idx] = w.follower[idx]
         else:
             depth = self.cfg.delay_steps + 1
             self._ptr = (self._ptr + 1) % depth
             self._buf_rel[self._ptr] = rel
             self._buf_vis[self._ptr] = vis
             self._buf_vel[self._ptr] = self._vel_est
+            self._buf_pos[self._ptr] = w.follower
 
     def observe(self, idx: Rows, w: WorldState) -> None:
         """Set what envs ``idx`` see (the delayed measurement), their raw features, shield
@@ -149,20 +155,23 @@ class Sensing:
         depth = cfg.delay_steps + 1
         if depth == 1:
             rel, vis, vel = self._buf_rel[0, idx], self._buf_vis[0, idx], self._buf_vel[0, idx]
+            pos = self._buf_pos[0, idx]
         elif not cfg.randomize_sensing:
             slot = (self._ptr - cfg.delay_steps) % depth
-            rel, vis, vel = (
+            rel, vis, vel, pos = (
                 self._buf_rel[slot, idx],
                 self._buf_vis[slot, idx],
                 self._buf_vel[slot, idx],
+                self._buf_pos[slot, idx],
             )
         else:
             envs = np.arange(self._n)[idx]
             slots = (self._ptr - self.delay[envs]) % depth
-            rel, vis, vel = (
+            rel, vis, vel, pos = (
                 self._buf_rel[slots, envs],
                 self._buf_vis[slots, envs],
                 self._buf_vel[slots, envs],
+                self._buf_pos[slots, envs],
             )
         self.cur_rel[idx] = rel
         self.cur_vis[idx] = vis
@@ -170,6 +179,10 @@ class Sensing:
         mask = None
         if cfg.shield:
             robot = cfg.robot
+            walls = None
+            if cfg.shield_walls:
+                walls = arena_walls(pos, cfg.arena_width, cfg.arena_height)
+                self.cur_walls[idx] = walls
             mask = shield_masks(
                 rel,
                 w.radii[idx],
@@ -182,6 +195,7 @@ class Sensing:
                 safety_distance=robot.safety_distance,
                 robot_radius=robot.radius,
                 params=cfg.shield_params,
+                walls=walls,
             )
             self.mask[idx] = mask
         fast = (
