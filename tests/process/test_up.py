@@ -16,7 +16,7 @@ import pytest
 
 from swarm.bus import Bus
 from swarm.config import BusConfig
-from swarm.messages import Truth
+from swarm.messages import Sense, Truth
 from swarm.runtime.introspect import subscriptions
 
 pytestmark = pytest.mark.slow
@@ -91,7 +91,18 @@ def test_formation_run_is_clean_decentralised_and_robust(tmp_path: Path, endpoin
         for key in bad:
             for payload in garbage:
                 bus.session.put(key, payload)
+        # The tracker tells f1 the arena's four walls (2.5 x 2 m, all within its 3 m range).
+        senses = bus.subscribe(bus.keys.sense("f1"), Sense, capacity=64)
         time.sleep(20.0)
+        seen = [msg for _, msg in senses.drain()]
+        assert seen, "no sense message for f1"
+        for msg in seen:
+            assert sorted(e.id for e in msg.entries if e.wall) == [
+                "wall-east",
+                "wall-north",
+                "wall-south",
+                "wall-west",
+            ]
     proc.send_signal(signal.SIGINT)  # Ctrl-C: a clean stop, reports written
     rc, stdout, stderr = finish(proc)
     assert rc == 0, stderr
