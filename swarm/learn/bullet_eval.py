@@ -118,6 +118,7 @@ def run_bullet(
     substeps = max(1, round(cfg.robot.dt * PHYSICS_HZ))
     outcome = np.zeros(n, dtype=np.int8)  # 0 running, 1 success, 2 collision, 3 time-out
     steps = np.zeros(n, dtype=np.int64)
+    walls = np.zeros(n, dtype=bool)  # the follower touched a wall
     errors: list[float] = []
     beta = 1.0 - math.exp(-cfg.robot.dt / cfg.velocity_filter_tau)
     vel_est = env.leader_velocity if keep else np.zeros((n, 2))
@@ -186,7 +187,13 @@ def run_bullet(
                 after = world.states()
                 me, lead = after[FOLLOWER], after["leader"]
                 d = math.hypot(lead.x + offset[i, 0] - me.x, lead.y + offset[i, 1] - me.y)
-                hit = any(a == FOLLOWER or b == FOLLOWER for _, a, b in world.collision_log)
+                mine = [  # what the follower touched: a robot, a cylinder or "wall:<side>"
+                    b if a == FOLLOWER else a
+                    for _, a, b in world.collision_log
+                    if FOLLOWER in (a, b)
+                ]
+                hit = bool(mine)
+                walls[i] = any(o.startswith("wall:") for o in mine)
                 if keep:
                     errors.append(d)
                 if hit or terminated[i]:
@@ -218,6 +225,7 @@ def run_bullet(
         "episodes": n,
         "success_rate": float(success.mean()),
         "collision_rate": float((outcome == 2).mean()),
+        "wall_collision_rate": float(((outcome == 2) & walls).mean()),
         "timeout_rate": float((outcome == 3).mean()),
         "mean_steps_to_reach": float(steps[success].mean()) if success.any() else None,
     }

@@ -53,6 +53,42 @@ def test_contacts_in_the_world_are_collisions() -> None:
     figures = run_bullet(FormationEnv(cfg), [East() for _ in range(6)], 1)
     assert figures["timeout_rate"] == 0.0
     assert figures["collision_rate"] > 0.0
+    assert 0.0 < figures["wall_collision_rate"] <= figures["collision_rate"]
+
+
+def test_a_wall_aware_shield_keeps_off_the_world_s_walls() -> None:
+    """The same arena, a network that values east most acting by its shield's best safe
+    heading: with the walls in its card's shield it never touches a wall of the PyBullet world
+    (the follower is told them, as the tracker tells it); with the bodies-only shield it does."""
+    from swarm.learn.numpy_mlp import init_params
+    from swarm.policy.dqn import DQNPolicy
+    from swarm.policy.features import encoded_size
+    from swarm.policy.shield import ShieldParams
+
+    cfg = EnvConfig(
+        n_envs=4,
+        seed=1,
+        arena_width=1.0,
+        arena_height=1.0,
+        reach_distance=(0.3, 0.4),
+        offset_range=(0.2, 0.25),
+        formation_offset_prob=0.0,
+        n_others=0,
+        n_obstacles=0,
+        reach_tolerance=1e-9,
+        max_steps=120,
+    )
+    params = init_params(encoded_size("paper", "unit") + 8, (8,), 8, seed=0)
+    params = {k: v * 0.0 for k, v in params.items()}
+    params["fc1.bias"][:] = [8.0, 7.0, 3.0, 1.0, 0.0, 1.0, 2.0, 7.0]
+    figures = {}
+    for walls in (True, False):
+        card = {"state": "paper", "encoding": "unit", "shield": ShieldParams(walls=walls).card()}
+        policies = [DQNPolicy((params, card)) for _ in range(4)]
+        figures[walls] = run_bullet(FormationEnv(cfg), policies, 1)
+    assert figures[True]["collision_rate"] == 0.0  # slides along the wall until time-out
+    assert figures[True]["timeout_rate"] == 1.0
+    assert figures[False]["wall_collision_rate"] > 0.5
 
 
 def test_keep_in_the_world_along_a_polyline() -> None:
