@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from typing import Any
 
 import pytest
 
@@ -36,10 +37,10 @@ def test_reach_in_the_world_succeeds_like_the_numpy_suite() -> None:
     assert figures["success_rate"] >= 0.5
 
 
-def test_contacts_in_the_world_are_collisions() -> None:
-    # A small empty arena: heading east, every follower reaches its target or the east wall.
-    cfg = EnvConfig(
-        n_envs=6,
+def small_empty_arena(n_envs: int, **kw: Any) -> EnvConfig:
+    """A 1 x 1 m arena with the leader and the follower alone, no reach (tolerance 1e-9)."""
+    return EnvConfig(
+        n_envs=n_envs,
         seed=1,
         arena_width=1.0,
         arena_height=1.0,
@@ -49,8 +50,13 @@ def test_contacts_in_the_world_are_collisions() -> None:
         n_others=0,
         n_obstacles=0,
         reach_tolerance=1e-9,
+        **kw,
     )
-    figures = run_bullet(FormationEnv(cfg), [East() for _ in range(6)], 1)
+
+
+def test_contacts_in_the_world_are_collisions() -> None:
+    # Heading east, every follower reaches its target or the east wall.
+    figures = run_bullet(FormationEnv(small_empty_arena(6)), [East() for _ in range(6)], 1)
     assert figures["timeout_rate"] == 0.0
     assert figures["collision_rate"] > 0.0
     assert 0.0 < figures["wall_collision_rate"] <= figures["collision_rate"]
@@ -65,19 +71,7 @@ def test_a_wall_aware_shield_keeps_off_the_world_s_walls() -> None:
     from swarm.policy.features import encoded_size
     from swarm.policy.shield import ShieldParams
 
-    cfg = EnvConfig(
-        n_envs=4,
-        seed=1,
-        arena_width=1.0,
-        arena_height=1.0,
-        reach_distance=(0.3, 0.4),
-        offset_range=(0.2, 0.25),
-        formation_offset_prob=0.0,
-        n_others=0,
-        n_obstacles=0,
-        reach_tolerance=1e-9,
-        max_steps=120,
-    )
+    cfg = small_empty_arena(4, max_steps=120)
     params = init_params(encoded_size("paper", "unit") + 8, (8,), 8, seed=0)
     params = {k: v * 0.0 for k, v in params.items()}
     params["fc1.bias"][:] = [8.0, 7.0, 3.0, 1.0, 0.0, 1.0, 2.0, 7.0]

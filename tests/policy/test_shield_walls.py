@@ -113,18 +113,6 @@ def test_the_four_implementations_agree_with_walls() -> None:
     near = wall_clearances(walls, vown, **KW)  # type: ignore[arg-type]
     for i in range(n):
         v = present[i]
-        obs = build_observation(
-            rel[i, 0],
-            (0.1, 0.0),
-            rel[i][v],
-            radii[i][v],
-            static=static[i][v],
-            reference_index=0,
-            reference_velocity=vref[i],
-            own_velocity=vown[i],
-            walls=walls[i],
-        )
-        assert np.array_equal(shield_mask(obs), bulk[i])
         scene = Scene(
             tuple(rel[i, 0]),
             (0.1, 0.0),
@@ -139,6 +127,7 @@ def test_the_four_implementations_agree_with_walls() -> None:
             walls=tuple(map(tuple, walls[i])),
         )
         assert scene_mask(scene) == bulk[i].tolist()
+        assert np.array_equal(shield_mask(scene.observation()), bulk[i])  # build_observation
         bodies_only = scene_clearance(
             Scene(**{**_fields(scene), "walls": ()})  # type: ignore[arg-type]
         )
