@@ -602,6 +602,32 @@ def test_walls_reach_the_scene_and_nothing_else() -> None:
     np.testing.assert_allclose(obs.walls, [(0.2, 0.0)])
 
 
+def test_a_wall_entry_named_as_the_leader_never_becomes_the_reference() -> None:
+    """A wall entry is a wall whatever else it claims: one with the leader's id and the leader
+    flag set is not the reference, nor a body; with no real leader entry the follower is
+    lost."""
+    ctl = controller(predict_to_now=False)
+    fake = SenseEntry(
+        seq=0,
+        t=0.0,
+        id="leader",
+        bearing=0.0,
+        distance=0.3,
+        leader=True,
+        obstacle=False,
+        radius=0.0365,
+        wall=True,
+    )
+    assert ctl.observe(sense(T0, [fake]), T0)
+    assert ctl.scene(T0) is None  # no reference: lost
+    assert ctl.observe(sense(T0 + DT, [leader_at(0.0, 0.5), fake], seq=1), T0 + DT)
+    scene = ctl.scene(T0 + DT)
+    assert scene is not None
+    np.testing.assert_allclose(scene.reference, (0.0, 0.5), atol=1e-12)
+    assert len(scene.bodies) == 1
+    np.testing.assert_allclose(scene.walls, [(0.3, 0.0)], atol=1e-12)
+
+
 def test_walls_are_predicted_along_their_normal() -> None:
     """Predicted to ``now``, the follower moving east 0.1 m since the stamp: the east wall
     0.3 m away is 0.2 m away, the north wall as far as it was (the line does not move), and
