@@ -36,6 +36,7 @@ from swarm.learn.env import (
     FormationEnv,
     baseline_actions,
     heading_to_target_actions,
+    lead_actions,
     tangent_actions,
 )
 from swarm.learn.episodes import ReachEpisodes, paired_figures
@@ -88,6 +89,13 @@ FREE_CLEARANCE_M = 0.3
 """A step is in free space when every body's surface is farther than this [m] (and the target
 farther than 0.1 m): the best heading there is the one best aligned with the target."""
 
+STALL_WINDOW_STEPS = 100
+"""A timed-out follower *stalled* when it ended within :data:`STALL_DISTANCE_M` of where it
+was this many steps before (5 s; at full speed it covers 0.6 m in them) [steps]."""
+
+STALL_DISTANCE_M = 0.1
+"""See :data:`STALL_WINDOW_STEPS` [m]."""
+
 
 def run_reach(env: FormationEnv, act: ActFn, seed: int) -> dict[str, Any]:
     """Run the first episode of every env of a reach env; its outcome figures
@@ -109,13 +117,16 @@ def reach_rollout(env: FormationEnv, act: ActFn, seed: int) -> tuple[dict[str, A
     knowing the leader's future could have ended in time (:func:`_reachable`), so that
     ``1 - timeout_unreachable_rate`` bounds the success any policy can have on the suite, and
     ``wall_collision_rate``: the share of episodes ended by touching a wall (part of
-    ``collision_rate``; a shield without walls predicts only the sensed bodies).
+    ``collision_rate``; a shield without walls predicts only the sensed bodies), and
+    ``timeout_stalled_rate``: the share of episodes that timed out with the follower stalled
+    (:data:`STALL_WINDOW_STEPS`), caught at a body or a gap rather than chasing its target.
     """
     n = env.cfg.n_envs
     obs, info = env.reset(seed=seed)
     start = np.asarray(info["target_distance"], dtype=np.float64)
     origin = env.follower_position.copy()
     targets = [env.target_position.copy()]  # the targets' path, valid while an episode runs
+    followers = [origin]  # the followers' path, likewise
     outcome = np.zeros(n, dtype=np.int8)  # 0 running, 1 success, 2 collision, 3 timeout
     wall = np.zeros(n, dtype=bool)  # the collision touched a wall
     steps = np.zeros(n, dtype=np.int64)
@@ -143,6 +154,7 @@ def reach_rollout(env: FormationEnv, act: ActFn, seed: int) -> tuple[dict[str, A
         free_best += int((free & (action == best)).sum())
         obs, _, terminated, truncated, info = env.step(action)
         targets.append(env.target_position.copy())
+        followers.append(env.follower_position.copy())
         closest = np.where(live, np.minimum(closest, info["target_distance"]), closest)
         ended = (terminated | truncated) & (outcome == 0)
         if ended.any():
@@ -156,6 +168,7 @@ def reach_rollout(env: FormationEnv, act: ActFn, seed: int) -> tuple[dict[str, A
     outcome[outcome == 0] = 3
     success = outcome == 1
     unreachable = (outcome == 3) & ~_reachable(env, origin, np.stack(targets))
+    stalled = (outcome == 3) & _stalled(np.stack(followers), env.cfg.max_steps)
     by_start: dict[str, float | None] = {}
     for lo, hi in itertools.pairwise(START_BINS_M):
         rows = (start >= lo) & (start < hi) if hi < START_BINS_M[-1] else (start >= lo)
@@ -175,9 +188,21 @@ def reach_rollout(env: FormationEnv, act: ActFn, seed: int) -> tuple[dict[str, A
         ),
         "timeout_unreachable_rate": float(unreachable.mean()),
         "wall_collision_rate": float(wall.mean()),
+        "timeout_stalled_rate": float(stalled.mean()),
     }
     table = ReachEpisodes(start, outcome, steps, closest, ~unreachable)
     return figures, table
+
+
+def _stalled(followers: NDArray[np.float64], max_steps: int) -> Any:
+    """Per episode, whether the follower stalled before its time-out: it was within
+    :data:`STALL_DISTANCE_M` after step ``max_steps - 1`` (its last position before the
+    auto-reset) of where it was :data:`STALL_WINDOW_STEPS` steps before (the episode's start if
+    shorter), from the followers' path ``followers`` (steps + 1, n, 2) [m] (``followers[k]``:
+    after ``k`` steps). Meaningful for the episodes that ran to the limit."""
+    end = min(max_steps - 1, len(followers) - 1)
+    moved = followers[end] - followers[max(0, end - STALL_WINDOW_STEPS)]
+    return np.hypot(moved[:, 0], moved[:, 1]) < STALL_DISTANCE_M
 
 
 def _reachable(env: FormationEnv, origin: NDArray[np.float64], targets: NDArray[np.float64]) -> Any:
@@ -282,8 +307,8 @@ class EvalConfig:
     model: str | None = opt(None, "a model .safetensors (its card beside it)")
     policy: str | None = opt(
         None,
-        "baseline, pursuit, heading or tangent (a planner from the world's truth) instead of "
-        "--model",
+        "baseline, pursuit, heading, tangent (a planner from the world's truth) or lead (that "
+        "planner aimed where the walk is expected to carry the target) instead of --model",
     )
     suite: str = opt("reach", "reach or keep")
     episodes: int | None = opt(
@@ -314,6 +339,11 @@ class EvalConfig:
         "more models (comma-separated .safetensors) of --model's card: act by the mean of all "
         "their Q-values (--env numpy)",
     )
+    max_steps: int | None = opt(
+        None,
+        "reach suite: a step limit instead of the suite's (300): the same episodes, run longer "
+        "or shorter, to see what the limit costs (--env numpy)",
+    )
 
     def __post_init__(self) -> None:
         if self.suite not in ("reach", "keep"):
@@ -323,15 +353,18 @@ class EvalConfig:
         if self.episodes is not None and self.episodes < 1:
             raise ConfigError(f"--episodes must be >= 1, got {self.episodes}")
         if bool(self.model) == bool(self.policy):
-            raise ConfigError(
-                "give exactly one of --model PATH or --policy baseline|pursuit|heading|tangent"
-            )
+            raise ConfigError("give exactly one of --model PATH or --policy " + "|".join(POLICIES))
         if self.policy and self.policy not in POLICIES:
-            raise ConfigError(
-                f"--policy must be baseline, pursuit, heading or tangent, got {self.policy!r}"
-            )
-        if self.policy in ("heading", "tangent") and self.env == "bullet":
+            raise ConfigError(f"--policy must be one of {POLICIES}, got {self.policy!r}")
+        if self.policy in ("heading", "tangent", "lead") and self.env == "bullet":
             raise ConfigError("--env bullet runs --model, --policy baseline or pursuit")
+        if self.policy == "lead" and self.suite != "reach":
+            raise ConfigError("--policy lead predicts the reach suite's random walk: --suite reach")
+        if self.max_steps is not None:
+            if self.max_steps < 1:
+                raise ConfigError(f"--max-steps must be >= 1, got {self.max_steps}")
+            if self.suite != "reach" or self.env != "numpy":
+                raise ConfigError("--max-steps applies to --suite reach with --env numpy")
         if self.polyline and self.suite != "keep":
             raise ConfigError("--polyline applies to --suite keep")
         if self.scene not in SCENES:
@@ -354,7 +387,7 @@ class EvalConfig:
         return BULLET_EPISODES if self.env == "bullet" else DEFAULT_EPISODES
 
 
-POLICIES = ("baseline", "pursuit", "heading", "tangent")
+POLICIES = ("baseline", "pursuit", "heading", "tangent", "lead")
 """The named policies of ``swarm eval --policy``."""
 
 SCENES: dict[str, dict[str, int]] = {
@@ -449,6 +482,7 @@ def run_eval(cfg: EvalConfig) -> dict[str, Any]:
             "pursuit": lambda env, obs: baseline_actions(env, pursuit),
             "heading": lambda env, obs: heading_to_target_actions(env),
             "tangent": lambda env, obs: tangent_actions(env),
+            "lead": lambda env, obs: lead_actions(env),
         }
         train = TrainConfig(model=cfg.suite)
         act = policies[cfg.policy]
@@ -483,7 +517,8 @@ def run_eval(cfg: EvalConfig) -> dict[str, Any]:
         result = run_bullet(env, [runtime() for _ in range(episodes)], cfg.seed, tolerance)
     elif cfg.suite == "reach":
         others = {p: ReachEpisodes.read_csv(Path(p)) for p in cfg.paired_with}  # fail early
-        env = make_env(train, episodes, cfg.seed, robot=robot, **SCENES[cfg.scene])
+        steps = {} if cfg.max_steps is None else {"max_steps": cfg.max_steps}
+        env = make_env(train, episodes, cfg.seed, robot=robot, **steps, **SCENES[cfg.scene])
         result, table = reach_rollout(env, act, cfg.seed)
         if others:
             result.update(paired_figures(table, others))
@@ -497,6 +532,7 @@ def run_eval(cfg: EvalConfig) -> dict[str, Any]:
         "seed": cfg.seed,
         **({"polyline": cfg.polyline} if polyline else {}),
         **({"scene": cfg.scene} if cfg.scene != "full" else {}),
+        **({"max_steps": cfg.max_steps} if cfg.max_steps is not None else {}),
         **result,
     }
 

@@ -15,8 +15,10 @@ from swarm.learn.env import (
     EnvConfig,
     FormationEnv,
     baseline_actions,
+    expected_lead,
     first_episodes,
     heading_to_target_actions,
+    lead_actions,
     tangent_actions,
 )
 from swarm.learn.rewards import paper_keeping_reward, paper_reaching_reward, shaped_reward
@@ -611,3 +613,38 @@ def bearing_error(env: FormationEnv) -> np.ndarray:
     true = env.leader_position - env.follower_position
     diff = np.arctan2(raw[:, 1], raw[:, 0]) - np.arctan2(true[:, 1], true[:, 0])
     return np.angle(np.exp(1j * diff))
+
+
+def test_the_expected_lead_follows_the_walks_decaying_persistence() -> None:
+    """The walk's expected displacement over the time to go T: v tau (1 - exp(-T / tau)),
+    tau = 2 / leader_turn_std^2, T the straight-line time to the target at the robot's speed;
+    with no diffusion, v T (a constant-velocity intercept)."""
+    for turn_std in (1.5, 0.0):
+        env = make(n_envs=2, leader_turn_std=turn_std, velocity_lag=False)
+        env.reset(seed=3)
+        lay: dict[str, Any] = {"leader": (2.0, 1.0), "offset": (-0.5, 0.0)}
+        env.set_layout(0, **lay, follower=(0.3, 1.0))  # 1.2 m to the target
+        env.set_layout(1, **lay, follower=(1.44, 1.0))  # 0.06 m
+        v = env.leader_velocity
+        time_to_go = np.array([1.2, 0.06]) / SPEED
+        tau = 2.0 / turn_std**2 if turn_std else math.inf
+        scale = tau * -np.expm1(-time_to_go / tau) if turn_std else time_to_go
+        np.testing.assert_allclose(expected_lead(env), v * scale[:, None], rtol=1e-9)
+        if turn_std:  # however far the follower is: at most v tau
+            assert np.hypot(*expected_lead(env)[0]) <= np.hypot(*v[0]) * tau
+
+
+def test_the_lead_planner_aims_ahead_of_a_moving_target() -> None:
+    """A target 1 m north of its follower, on a leader walking at 0.08 m/s without diffusion:
+    crossing east, the lead planner aims v T = 0.67 m east of it (56 deg: heading 1, north-
+    east) where the tangent planner heads due north (heading 2); walking north, away along
+    the line, both head north."""
+    env = make(n_envs=2, leader_turn_std=0.0, velocity_lag=False, leader_speed=0.08)
+    env.reset(seed=1)
+    for i, heading in enumerate((0.0, math.pi / 2)):
+        env.set_layout(
+            i, leader=(1.5, 2.0), offset=(0.0, 0.0), follower=(1.5, 1.0), leader_heading=heading
+        )
+    np.testing.assert_allclose(expected_lead(env)[0], [0.08 / SPEED, 0.0], atol=1e-12)
+    np.testing.assert_array_equal(tangent_actions(env), [2, 2])
+    np.testing.assert_array_equal(lead_actions(env), [1, 2])

@@ -111,7 +111,12 @@ def test_eval_checks_the_polyline(tmp_path: Path) -> None:
         (dict(episodes=0), "^--episodes must be >= 1, got 0"),
         (dict(model="m.safetensors"), "exactly one of --model"),
         (dict(policy=None), "exactly one of --model"),
-        (dict(policy="magic"), "^--policy must be baseline, pursuit, heading or tangent"),
+        (dict(policy="magic"), r"^--policy must be one of \('baseline', 'pursuit', .*'lead'\)"),
+        (dict(policy="lead", env="bullet"), "^--env bullet runs"),
+        (dict(policy="lead", suite="keep"), "^--policy lead predicts the reach suite's"),
+        (dict(max_steps=0), "^--max-steps must be >= 1, got 0"),
+        (dict(max_steps=400, suite="keep"), "^--max-steps applies to --suite reach"),
+        (dict(max_steps=400, env="bullet"), "^--max-steps applies to --suite reach"),
         (dict(policy="heading", env="bullet"), "^--env bullet runs"),
         (dict(policy="tangent", env="bullet"), "^--env bullet runs"),
         (dict(suite="reach", polyline="p.csv"), "^--polyline applies to --suite keep"),
@@ -174,6 +179,30 @@ def test_wall_collisions_are_the_collisions_that_touch_a_wall() -> None:
     assert figures["collision_rate"] > 0.5
     assert 0.8 * figures["collision_rate"] <= figures["wall_collision_rate"]
     assert figures["wall_collision_rate"] <= figures["collision_rate"]
+
+
+def test_a_stalled_time_out_is_a_follower_that_ended_where_it_was_100_steps_before() -> None:
+    """East and west in turn: a follower that dithers in place stalls in every time-out; one
+    that drives a 0.3 m square (50 steps a side) ends 0.42 m from where it was 100 steps
+    before, and no time-out of it stalls."""
+    import itertools
+
+    from swarm.learn.evaluate import run_reach
+
+    def every_env(action_of_step: Any) -> Any:
+        steps = itertools.count()
+        return lambda env, obs: np.full(env.n_envs, action_of_step(next(steps)))
+
+    scene = dict(n_envs=64, seed=3, n_obstacles=0, n_others=0, leader_speed=1e-3)
+    policies = {"dither": lambda t: 4 * (t % 2), "square": lambda t: 2 * ((t // 50) % 4)}
+    figures = {
+        name: run_reach(FormationEnv(EnvConfig(**scene)), every_env(of_step), 3)
+        for name, of_step in policies.items()
+    }
+    assert figures["dither"]["timeout_rate"] > 0.5
+    assert figures["dither"]["timeout_stalled_rate"] == figures["dither"]["timeout_rate"]
+    assert figures["square"]["timeout_rate"] > 0.1
+    assert figures["square"]["timeout_stalled_rate"] == 0.0
 
 
 def test_an_unreachable_target_is_one_no_robot_at_full_speed_reaches_in_time() -> None:
@@ -326,6 +355,28 @@ def test_the_tangent_planner_goes_round_the_cylinders_that_straight_ahead_hits()
     heading = run_eval(EvalConfig(policy="heading", **base))
     assert heading["collision_rate"] > 0.2
     assert tangent["collision_rate"] <= 0.02 and tangent["success_rate"] >= 0.95
+
+
+def test_a_step_limit_runs_the_same_episodes_shorter_or_longer(tmp_path: Path) -> None:
+    """--max-steps: the same starts and the same walk step for step, so a deterministic policy
+    reaches, in as many steps, every target it reached under the shorter limit, and more of
+    the far ones under the longer; the figures name the limit."""
+    from swarm.learn.episodes import ReachEpisodes
+
+    base: dict[str, Any] = dict(policy="tangent", suite="reach", episodes=200, seed=5)
+    runs = {}
+    for limit in (120, None):
+        out = tmp_path / f"{limit}.csv"
+        figures = run_eval(EvalConfig(**base, max_steps=limit, episodes_out=str(out)))
+        assert figures.get("max_steps") == limit
+        runs[limit] = ReachEpisodes.read_csv(out)
+    short, suite = runs[120], runs[None]
+    np.testing.assert_array_equal(short.start_m, suite.start_m)
+    reached = short.outcome == 1
+    assert (suite.outcome[reached] == 1).all()
+    np.testing.assert_array_equal(short.steps[reached], suite.steps[reached])
+    assert (short.steps <= 120).all() and suite.steps.max() > 120
+    assert (suite.outcome == 1).sum() > reached.sum()
 
 
 def test_a_model_is_evaluated_with_the_shield_its_card_names() -> None:

@@ -102,8 +102,10 @@ from swarm.learn.env.core import FormationEnv
 from swarm.learn.env.rollout import (
     Outcomes,
     baseline_actions,
+    expected_lead,
     first_episodes,
     heading_to_target_actions,
+    lead_actions,
     tangent_actions,
 )
 
@@ -118,7 +120,9 @@ __all__ = [
     "RewardKind",
     "Task",
     "baseline_actions",
+    "expected_lead",
     "first_episodes",
     "heading_to_target_actions",
+    "lead_actions",
     "tangent_actions",
 ]

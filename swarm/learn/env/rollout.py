@@ -72,19 +72,23 @@ TANGENT_BUFFER_M = 0.01
 """What :func:`tangent_actions` adds to each body's safe distance when it plans round it [m]."""
 
 
-def tangent_actions(env: FormationEnv, buffer: float = TANGENT_BUFFER_M) -> IntArray:
+def tangent_actions(
+    env: FormationEnv, buffer: float = TANGENT_BUFFER_M, aim: FloatArray | None = None
+) -> IntArray:
     """A planner's actions from the world's truth, (n,) int: a reference, not a robot's policy.
 
-    Each follower heads straight for its target; where the straight segment crosses the safe
-    circle of a present body (:func:`swarm.robot.safe_distances` + ``buffer`` [m]), it heads
-    along the tangent to the first such circle on the side nearer the target's direction
-    (along the circle where it is already inside it). It takes the shield's safe heading
+    Each follower heads straight for its target (or for ``aim``, (n, 2) [m, world frame]);
+    where the straight segment crosses the safe circle of a present body
+    (:func:`swarm.robot.safe_distances` + ``buffer`` [m]), it heads along the tangent to the
+    first such circle on the side nearer the target's direction (along the circle where it is
+    already inside it). It takes the shield's safe heading
     (``env.action_mask``) best aligned with that direction. A body whose circle holds the
     target is not routed round. It sees every body's true position, not only the two nearest,
     so ``swarm eval --policy tangent`` shows what a policy that plans its detours from perfect
     knowledge of the present (not of the leader's future) would score on a suite.
     """
-    p, t = env.follower_position, env.target_position
+    p = env.follower_position
+    t = env.target_position if aim is None else np.asarray(aim, dtype=np.float64)
     pos, radii, present, static = env.bodies
     robot = env.cfg.robot
     rho = safe_distances(radii, static, robot.safety_distance, robot.radius) + buffer  # (n, B)
@@ -112,6 +116,37 @@ def tangent_actions(env: FormationEnv, buffer: float = TANGENT_BUFFER_M) -> IntA
         nearer_left = angle_between(left, u[rows]) <= angle_between(right, u[rows])
         want[rows] = np.where(nearer_left[:, None], left, right)
     return masked_argmax(want @ HEADINGS.T, env.action_mask)
+
+
+def expected_lead(env: FormationEnv) -> FloatArray:
+    """Where each target is expected to have moved when its follower gets there, (n, 2) [m].
+
+    The leader's random walk diffuses its heading at ``leader_turn_std`` [rad/s^0.5], so its
+    expected velocity decays from the present one as ``exp(-t / tau)``, ``tau = 2 /
+    leader_turn_std^2`` [s] (0.89 s at the default 1.5), and its expected displacement over a
+    time ``T`` is ``v tau (1 - exp(-T / tau))``: at most ``v tau`` (0.071 m at 0.08 m/s),
+    however far the follower is. ``T`` is the straight-line time to the present target at the
+    robot's speed. The walk's turns back at walls and cylinders are not predicted. With no
+    diffusion (``leader_turn_std`` 0) the lead is ``v T``, a constant-velocity intercept.
+    """
+    cfg = env.cfg
+    d = env.target_position - env.follower_position
+    time_to_go = np.hypot(d[:, 0], d[:, 1]) / cfg.robot.speed  # (n,) [s]
+    if cfg.leader_turn_std > 0:
+        tau = 2.0 / cfg.leader_turn_std**2
+        scale = tau * -np.expm1(-time_to_go / tau)
+    else:
+        scale = time_to_go
+    lead: FloatArray = env.leader_velocity * scale[:, None]
+    return lead
+
+
+def lead_actions(env: FormationEnv) -> IntArray:
+    """:func:`tangent_actions` aimed at the target's expected position when the follower gets
+    there (:func:`expected_lead`): the planner given the leader's true velocity and the law of
+    its walk, so ``swarm eval --policy lead`` shows what knowing the reference's motion (the
+    ``extended`` state's extra input, and more: the true velocity, the walk's law) is worth."""
+    return tangent_actions(env, aim=env.target_position + expected_lead(env))
 
 
 def baseline_actions(env: FormationEnv, policy: BaselinePolicy | None = None) -> IntArray:
