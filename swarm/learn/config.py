@@ -85,6 +85,11 @@ class TrainConfig:
     shield_walls: bool = opt(
         True, "the shield also predicts the arena's walls (false: the bodies only, as before)"
     )
+    shield_gaps: float = opt(
+        0.0,
+        "the shield closes gaps narrower than this [m] between two cylinders or a cylinder and "
+        "a wall, so the follower goes round them (0: none)",
+    )
     augment: bool = opt(
         True, "learn from a random rotation/reflection (D8) of every sampled transition"
     )
@@ -164,6 +169,8 @@ class TrainConfig:
             raise ConfigError(f"--hidden must be one or more widths >= 1, got {self.hidden}")
         if not 0 <= self.advantage < 1:
             raise ConfigError(f"--advantage must be in [0, 1), got {self.advantage}")
+        if not (math.isfinite(self.shield_gaps) and self.shield_gaps >= 0):
+            raise ConfigError(f"--shield-gaps must be >= 0 [m], got {self.shield_gaps}")
         lo_hi = self.reach_starts
         if (
             len(lo_hi) != 2

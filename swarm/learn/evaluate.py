@@ -403,14 +403,15 @@ without a part draws its episodes without it, so its starts are not the full sui
 
 def model_train_config(card: Mapping[str, Any], suite: str) -> TrainConfig:
     """The run whose env a model is evaluated in on ``suite``: its card's state, encoding and
-    shield (with walls where the card's shield has them: a card from before walls has none).
+    shield (with walls where the card's shield has them: a card from before walls has none;
+    closing the gaps its ``gaps`` names).
 
     Raises:
         ConfigError: the card's shield entry is malformed.
     """
     shield = bool(card.get("shield"))
     try:
-        walls = shield and ShieldParams.from_card(card["shield"]).walls
+        prediction = ShieldParams.from_card(card["shield"]) if shield else None
     except (TypeError, ValueError) as exc:
         raise ConfigError(f"--model: card 'shield': {exc}") from None
     return TrainConfig(
@@ -418,7 +419,8 @@ def model_train_config(card: Mapping[str, Any], suite: str) -> TrainConfig:
         state=card["state"],
         encoding=card["encoding"],
         shield=shield,
-        shield_walls=walls,
+        shield_walls=prediction is not None and prediction.walls,
+        shield_gaps=prediction.gaps if prediction is not None else 0.0,
     )
 
 

@@ -29,6 +29,7 @@ def env_config(
         shaped=ShapedReward(collision_penalty=cfg.collision_penalty),
         shield=cfg.shield,
         shield_walls=cfg.shield_walls,
+        shield_gaps=cfg.shield_gaps,
         seed=seed,
         robot=robot if robot is not None else RobotSpec(),
     )
@@ -104,7 +105,7 @@ def model_card_base(cfg: TrainConfig, robot: RobotSpec | None = None) -> dict[st
         "encoding": cfg.encoding,
         "reward": cfg.reward,
         "shield": (
-            ShieldParams(tau=spec.velocity_tau, walls=cfg.shield_walls).card()
+            ShieldParams(tau=spec.velocity_tau, walls=cfg.shield_walls, gaps=cfg.shield_gaps).card()
             if cfg.shield
             else False
         ),

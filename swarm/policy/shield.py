@@ -56,12 +56,19 @@ class ShieldParams:
     walls: bool = True
     """Predict the walls the follower is told of, as well as the bodies (:func:`wall_clearances`).
     False: the bodies only, the shield of every model trained before walls were predicted."""
+    gaps: float = 0.0
+    """Close every gap narrower than this [m] between the safe circles of two sensed cylinders,
+    or between a sensed cylinder's safe circle and a wall's safe line (with ``walls``): the
+    follower may not enter the convex hull of such a pair unless its target lies in it
+    (:func:`gap_clearances`). 0: no gap is closed."""
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.tau) and self.tau > 0):
             raise ValueError(f"ShieldParams.tau must be positive, got {self.tau}")
         if self.lookahead_steps < 1 or self.substeps < 1:
             raise ValueError("ShieldParams.lookahead_steps and substeps must be >= 1")
+        if not (math.isfinite(self.gaps) and self.gaps >= 0):
+            raise ValueError(f"ShieldParams.gaps must be >= 0, got {self.gaps}")
 
     def card(self) -> dict[str, Any]:
         """The shield's entry of a model card."""
@@ -70,12 +77,14 @@ class ShieldParams:
             "lookahead_steps": self.lookahead_steps,
             "substeps": self.substeps,
             "walls": self.walls,
+            "gaps": self.gaps,
         }
 
     @classmethod
     def from_card(cls, entry: Any) -> ShieldParams:
         """Inverse of :meth:`card`. ``True``, and a mapping without ``walls``, come from cards
-        written before the shield predicted walls: their shield is the defaults' without walls."""
+        written before the shield predicted walls: their shield is the defaults' without walls;
+        a mapping without ``gaps`` closes no gap."""
         if entry is True:
             return cls(walls=False)
         if not isinstance(entry, dict):
@@ -83,11 +92,15 @@ class ShieldParams:
         walls = entry.get("walls", False)
         if not isinstance(walls, bool):
             raise ValueError(f"shield 'walls' must be true or false, got {walls!r}")
+        gaps = entry.get("gaps", 0.0)
+        if isinstance(gaps, bool) or not isinstance(gaps, int | float):
+            raise ValueError(f"shield 'gaps' must be a number of metres, got {gaps!r}")
         return cls(
             tau=float(entry.get("tau", RobotSpec().velocity_tau)),
             lookahead_steps=int(entry.get("lookahead_steps", 4)),
             substeps=int(entry.get("substeps", 2)),
             walls=walls,
+            gaps=float(gaps),
         )
 
 
@@ -135,6 +148,22 @@ def shield_mask(obs: Observation, params: ShieldParams | None = None) -> BoolArr
             params=p,
         )[0]
         clearance = np.minimum(clearance, walls)
+    if p.gaps > 0.0 and len(obs.obstacles):
+        gaps = gap_clearances(
+            obs.obstacles[None],
+            obs.obstacle_radii[None],
+            np.ones((1, len(obs.obstacles)), dtype=bool),
+            obs.obstacle_static[None],
+            obs.target[None],
+            obs.own_velocity[None],
+            obs.walls[None] if p.walls and len(obs.walls) else None,
+            dt=obs.dt,
+            speed=obs.speed,
+            safety_distance=obs.safety_distance,
+            robot_radius=obs.robot_radius,
+            params=p,
+        )[0]
+        clearance = np.minimum(clearance, gaps)
     return mask_of_clearance(clearance)
 
 
@@ -215,6 +244,121 @@ def wall_clearances(
     return out
 
 
+def hull_distance(
+    point: FloatArray, c1: FloatArray, r1: FloatArray, c2: FloatArray, r2: FloatArray
+) -> FloatArray:
+    """Signed distance [m] from ``point`` to the convex hull of the circles (``c1``, ``r1``) and
+    (``c2``, ``r2``): negative inside. Arrays broadcast: points and centres (..., 2) [m],
+    radii (...) [m]. Neither circle may hold the other (``|c2 - c1| > |r1 - r2|``).
+
+    In the frame of the axis ``c1 -> c2`` (length ``h``, ``y`` along it, ``x >= 0`` across),
+    the hull's straight sides are the outer tangents, of direction ``(b, a)`` with
+    ``b = (r1 - r2) / h``, ``a = sqrt(1 - b^2)``; a point on the ``c1`` side of the normal
+    through the first tangent point is nearest the first circle, beyond the second's nearest
+    the second, and between them nearest the tangent."""
+    d = c2 - c1
+    h = np.maximum(np.sqrt(d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1]), 1e-12)
+    ux, uy = d[..., 0] / h, d[..., 1] / h
+    qx, qy = point[..., 0] - c1[..., 0], point[..., 1] - c1[..., 1]
+    y = qx * ux + qy * uy
+    x = np.abs(qx * uy - qy * ux)
+    b = np.clip((r1 - r2) / h, -1.0, 1.0)
+    a = np.sqrt(1.0 - b * b)
+    k = a * y - b * x
+    near1 = np.sqrt(qx * qx + qy * qy) - r1
+    near2 = np.sqrt((point[..., 0] - c2[..., 0]) ** 2 + (point[..., 1] - c2[..., 1]) ** 2) - r2
+    out: FloatArray = np.where(k < 0.0, near1, np.where(k > a * h, near2, a * x + b * y - r1))
+    return out
+
+
+def gap_clearances(
+    rel: ArrayLike,
+    radii: ArrayLike,
+    present: ArrayLike,
+    static: ArrayLike,
+    target: ArrayLike,
+    own_velocity: ArrayLike,
+    walls: ArrayLike | None = None,
+    *,
+    dt: float,
+    speed: float,
+    safety_distance: float,
+    robot_radius: float,
+    params: ShieldParams | None = None,
+) -> FloatArray:
+    """Smallest clearance of each heading's predicted path to the closed gaps, (n, 8) [m]
+    (``inf`` where none is closed or ``params.gaps`` is 0).
+
+    A follower whose target lies beyond two cylinders set closer than it can pass heads into
+    the bay between them, and the shield stops it at the neck: it dithers there until its
+    time runs out (``timeout_stalled_rate`` of ``swarm eval``). So a pair of sensed cylinders
+    whose safe circles (:func:`swarm.robot.safe_distances`) leave a gap narrower than
+    ``params.gaps``, or a cylinder whose safe circle leaves such a gap to a wall's safe line
+    (``walls`` given and ``params.walls``: :func:`wall_safe_distance` inside the wall), is
+    closed: the follower keeps out of the convex hull of the two circles
+    (:func:`hull_distance`), a cylinder and a wall making the hull of its safe circle and the
+    same circle at its foot on the wall, and goes round the pair. A pair whose hull holds the
+    target stays open (the target may lie in the bay), and so does a pair one of whose
+    circles holds the other. Robots are never paired: they move, their gaps open and close.
+    The path is the shield's (:func:`shield_masks`).
+
+    Args:
+        rel, radii, present, static: the sensed bodies, as :func:`shield_masks`'s.
+        target: vectors follower -> target, (n, 2) [m, world frame].
+        own_velocity: estimated own velocities, (n, 2) [m/s, world frame].
+        walls: vectors follower -> nearest point of each wall, (n, W, 2) [m, world frame],
+            or None.
+        dt, speed, safety_distance, robot_radius: as in :class:`Observation`.
+        params: the prediction and ``gaps`` (default :class:`ShieldParams`: no gap closed).
+    """
+    p = params if params is not None else ShieldParams()
+    r = np.asarray(rel, dtype=np.float64)
+    n = r.shape[0]
+    out = np.full((n, N_ACTIONS), np.inf)
+    cyl = np.asarray(present, dtype=bool) & np.asarray(static, dtype=bool)  # (n, B)
+    cols = np.nonzero(cyl.any(axis=0))[0]  # the bodies that are a cylinder somewhere
+    if p.gaps <= 0.0 or not len(cols):
+        return out
+    r, cyl = r[:, cols], cyl[:, cols]
+    safe = safe_distances(
+        np.asarray(radii, dtype=np.float64)[:, cols], cyl, safety_distance, robot_radius
+    )
+    i, j = np.triu_indices(len(cols), 1)
+    c1, c2, r1, r2 = r[:, i], r[:, j], safe[:, i], safe[:, j]  # pairs of cylinders, (n, P)
+    apart = np.sqrt(((c2 - c1) ** 2).sum(axis=-1))
+    closed = cyl[:, i] & cyl[:, j] & (apart - r1 - r2 < p.gaps) & (apart > np.abs(r1 - r2))
+    if walls is not None and p.walls:
+        wv = np.asarray(walls, dtype=np.float64).reshape(n, -1, 2)
+        d = np.sqrt((wv**2).sum(axis=-1))  # (n, W)
+        normal = wv / np.maximum(d, 1e-12)[..., None]
+        # each cylinder against each wall, (n, C, W): the centre's distance to the wall
+        to_wall = d[:, None, :] - np.einsum("nck,nwk->ncw", r, normal)
+        foot = r[:, :, None, :] + normal[:, None, :, :] * to_wall[..., None]
+        gap = to_wall - safe[:, :, None] - wall_safe_distance(safety_distance, robot_radius)
+        near = cyl[:, :, None] & (gap < p.gaps) & (to_wall > 0.0) & (d[:, None, :] > 0.0)
+        w = wv.shape[1]
+        c1 = np.concatenate([c1, np.repeat(r, w, axis=1)], axis=1)
+        c2 = np.concatenate([c2, foot.reshape(n, -1, 2)], axis=1)
+        r1 = np.concatenate([r1, np.repeat(safe, w, axis=1)], axis=1)
+        r2 = np.concatenate([r2, np.repeat(safe, w, axis=1)], axis=1)
+        closed = np.concatenate([closed, near.reshape(n, -1)], axis=1)
+    row, pair = np.nonzero(closed)  # one entry per closed gap
+    if not len(row):
+        return out
+    c1, c2, r1, r2 = c1[row, pair], c2[row, pair], r1[row, pair], r2[row, pair]
+    tgt = np.asarray(target, dtype=np.float64).reshape(n, 2)[row]
+    keep = hull_distance(tgt, c1, r1, c2, r2) >= 0.0  # a hull that holds the target is open
+    if not keep.any():
+        return out
+    row, c1, c2, r1, r2 = row[keep], c1[keep], c2[keep], r1[keep], r2[keep]
+    v0 = np.asarray(own_velocity, dtype=np.float64).reshape(n, 2)[row]
+    path = _paths(v0.reshape(-1, 1, 1, 2), dt, speed, p)  # (E, 8, m, 2)
+    e = (slice(None), None, None)  # (E, ...) -> (E, 1, 1, ...)
+    dist = hull_distance(path, c1[e], r1[e], c2[e], r2[e]).min(axis=-1)  # (E, 8)
+    np.minimum.at(out, row, dist)
+    return out
+
+
 @functools.lru_cache(maxsize=16)
 def _samples(
     params: ShieldParams, dt: float, speed: float
@@ -242,7 +386,8 @@ def scene_clearance(scene: Scene, params: ShieldParams | None = None) -> list[fl
     has a positive clearance on every heading (a wall, with ``params.walls``, likewise).
     Skipping it changes no mask (:func:`mask_of_clearance` reads only the signs, and on a
     heading that has a negative clearance the negative one is the smallest), and in a
-    formation it skips almost every body.
+    formation it skips almost every body. Closed gaps (``params.gaps``) come from
+    :func:`gap_clearances`, in numpy: only a scene with a cylinder pays for them.
     """
     p = params if params is not None else ShieldParams()
     robot = scene.robot
@@ -291,7 +436,67 @@ def scene_clearance(scene: Scene, params: ShieldParams | None = None) -> list[fl
                     if c < smallest:
                         smallest = c
                 out[a] = smallest
+    if p.gaps > 0.0 and _closed_gap_within(scene, p, own_reach):
+        gaps = gap_clearances(
+            np.array(scene.bodies, dtype=np.float64).reshape(1, -1, 2),
+            np.array(scene.radii, dtype=np.float64).reshape(1, -1),
+            np.ones((1, len(scene.bodies)), dtype=bool),
+            np.array(scene.static, dtype=bool).reshape(1, -1),
+            np.array(scene.target, dtype=np.float64).reshape(1, 2),
+            np.array(scene.own_velocity, dtype=np.float64).reshape(1, 2),
+            np.array(scene.walls, dtype=np.float64).reshape(1, -1, 2) if p.walls else None,
+            dt=robot.dt,
+            speed=robot.speed,
+            safety_distance=robot.safety_distance,
+            robot_radius=robot.radius,
+            params=p,
+        )[0]
+        out = [min(c, float(g)) for c, g in zip(out, gaps, strict=True)]
     return out
+
+
+def _segment_distance(ax: float, ay: float, bx: float, by: float) -> float:
+    """Distance from the origin to the segment from (ax, ay) to (bx, by) [m]."""
+    dx, dy = bx - ax, by - ay
+    length2 = dx * dx + dy * dy
+    t = 0.0 if length2 <= 0.0 else min(1.0, max(0.0, -(ax * dx + ay * dy) / length2))
+    return math.hypot(ax + t * dx, ay + t * dy)
+
+
+def _closed_gap_within(scene: Scene, p: ShieldParams, reach: float) -> bool:
+    """Whether ``scene`` may hold a gap that :func:`gap_clearances` closes within ``reach``
+    [m] of the follower, in plain floats: a pair of cylinders, or a cylinder and a wall, whose
+    gap is narrower than ``p.gaps`` and whose hull comes within ``reach`` (the hull lies
+    within the larger radius of the segment between the two centres). False is certain: no
+    heading's path can enter a closed hull, so :func:`scene_clearance` skips the numpy call."""
+    robot = scene.robot
+    cylinders = [
+        (x, y, safe_distance(r, True, robot.safety_distance, robot.radius))
+        for (x, y), r, static in zip(scene.bodies, scene.radii, scene.static, strict=True)
+        if static
+    ]
+    for k, (x1, y1, r1) in enumerate(cylinders):
+        for x2, y2, r2 in cylinders[k + 1 :]:
+            apart = math.hypot(x2 - x1, y2 - y1)
+            if (
+                apart - r1 - r2 < p.gaps
+                and _segment_distance(x1, y1, x2, y2) - max(r1, r2) < reach + 1e-9
+            ):
+                return True
+    if p.walls:
+        wall_safe = wall_safe_distance(robot.safety_distance, robot.radius)
+        for wx, wy in scene.walls:
+            d = math.hypot(wx, wy)
+            if d <= 0.0:
+                continue
+            nx, ny = wx / d, wy / d
+            for x, y, r in cylinders:
+                to_wall = d - (x * nx + y * ny)
+                if to_wall > 0.0 and to_wall - r - wall_safe < p.gaps:
+                    foot_x, foot_y = x + nx * to_wall, y + ny * to_wall
+                    if _segment_distance(x, y, foot_x, foot_y) - r < reach + 1e-9:
+                        return True
+    return False
 
 
 def scene_mask(scene: Scene, params: ShieldParams | None = None) -> list[bool]:
@@ -318,6 +523,7 @@ def shield_masks(
     robot_radius: float,
     params: ShieldParams | None = None,
     walls: ArrayLike | None = None,
+    target: ArrayLike | None = None,
 ) -> BoolArray:
     """Safe headings of n followers at once, shape (n, 8) bool: :func:`shield_mask` in bulk.
 
@@ -333,6 +539,8 @@ def shield_masks(
         params: the prediction (default :class:`ShieldParams`).
         walls: vectors follower -> nearest point of each wall, (n, W, 2) [m, world frame]
             (:func:`wall_clearances`); predicted where ``params.walls``. None: no walls.
+        target: vectors follower -> target, (n, 2) [m, world frame]; needed where
+            ``params.gaps`` closes gaps (:func:`gap_clearances`).
     """
     p = params if params is not None else ShieldParams()
     r = np.asarray(rel, dtype=np.float64)
@@ -363,7 +571,62 @@ def shield_masks(
             params=p,
         )
         clearance = np.minimum(clearance, near)
+    if p.gaps > 0.0:
+        clearance = np.minimum(
+            clearance,
+            bulk_gap_clearances(
+                r,
+                rad,
+                vis,
+                stat,
+                target,
+                own_velocity,
+                walls,
+                dt,
+                speed,
+                safety_distance,
+                robot_radius,
+                p,
+            ),
+        )
     return mask_of_clearance(clearance)
+
+
+def bulk_gap_clearances(
+    rel: ArrayLike,
+    radii: ArrayLike,
+    present: ArrayLike,
+    static: ArrayLike,
+    target: ArrayLike | None,
+    own_velocity: ArrayLike,
+    walls: ArrayLike | None,
+    dt: float,
+    speed: float,
+    safety_distance: float,
+    robot_radius: float,
+    params: ShieldParams,
+) -> FloatArray:
+    """:func:`gap_clearances` as :func:`shield_masks` and its compiled twin call it.
+
+    Raises:
+        ValueError: ``params.gaps`` closes gaps and no ``target`` is given.
+    """
+    if target is None:
+        raise ValueError("a shield that closes gaps needs the followers' targets")
+    return gap_clearances(
+        rel,
+        radii,
+        present,
+        static,
+        target,
+        own_velocity,
+        walls if params.walls else None,
+        dt=dt,
+        speed=speed,
+        safety_distance=safety_distance,
+        robot_radius=robot_radius,
+        params=params,
+    )
 
 
 def masked_argmax(q: ArrayLike, mask: ArrayLike) -> NDArray[np.int64]:

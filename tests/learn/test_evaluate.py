@@ -18,6 +18,7 @@ from swarm.learn.evaluate import (
     figures_text,
     greedy,
     load_polyline,
+    model_train_config,
     run_eval,
 )
 from swarm.policy.modelio import load_model, save_model
@@ -334,7 +335,7 @@ def test_an_ensemble_acts_by_the_mean_of_its_models_q_values(tmp_path: Path) -> 
     assert twice.pop("policy") == f"{shipped},{shipped}"
     assert twice == {k: v for k, v in alone.items() if k != "policy"}
     pair = run_eval(EvalConfig(**base, ensemble=(str(tmp_path / "other.safetensors"),)))
-    train = TrainConfig(model="reach", state=card["state"], encoding=card["encoding"])
+    train = model_train_config(card, "reach")  # the card's shield: walls, closed gaps
     mean = evaluate_act(train, greedy(params, True, [other]), 64, 3)
     assert {k: v for k, v in pair.items() if k != "policy"} == {"suite": "reach", "seed": 3, **mean}
     lone_other = evaluate_act(train, greedy(other, True), 64, 3)
@@ -380,16 +381,17 @@ def test_a_step_limit_runs_the_same_episodes_shorter_or_longer(tmp_path: Path) -
 
 
 def test_a_model_is_evaluated_with_the_shield_its_card_names() -> None:
-    """Walls in the env's shield where the card's shield has them; a card from before walls
-    (no ``walls`` entry) gets the bodies-only shield it was trained with; a bad entry is a
-    one-line error naming the card's shield."""
+    """Walls in the env's shield where the card's shield has them, closed gaps where it names
+    them; a card from before walls (no ``walls`` entry) gets the bodies-only shield it was
+    trained with; a bad entry is a one-line error naming the card's shield."""
     from swarm.config import ConfigError
-    from swarm.learn.evaluate import model_train_config
 
     base = {"state": "paper", "encoding": "unit"}
     old = {"tau": 0.15, "lookahead_steps": 4, "substeps": 2}
     walls = model_train_config({**base, "shield": {**old, "walls": True}}, "reach")
-    assert walls.shield and walls.shield_walls
+    assert walls.shield and walls.shield_walls and walls.shield_gaps == 0.0
+    gaps = model_train_config({**base, "shield": {**old, "walls": True, "gaps": 0.03}}, "reach")
+    assert gaps.shield_gaps == 0.03
     before = model_train_config({**base, "shield": old}, "reach")
     assert before.shield and not before.shield_walls
     bare = model_train_config({**base, "shield": False}, "keep")

@@ -145,6 +145,10 @@ class EnvConfig:
     """With ``shield``, the shield also predicts the arena's four walls, from the follower's
     measured position (:func:`swarm.policy.shield.wall_clearances`); False: the bodies only,
     the shield of the models trained before it predicted walls."""
+    shield_gaps: float = 0.0
+    """With ``shield``, the shield closes the gaps narrower than this [m] between two
+    cylinders, or a cylinder and a wall (:attr:`swarm.policy.shield.ShieldParams.gaps`; the
+    sensed target, reference plus offset, keeps a gap open that holds it); 0: none."""
     start_pool: bool = True
     """Draw episode starts ``n_envs`` at a time and hand them out in order (resets of a few
     envs cost one draw's overhead per ``n_envs`` episodes, not one per step; the first reset's
@@ -156,8 +160,10 @@ class EnvConfig:
     @property
     def shield_params(self) -> ShieldParams:
         """Prediction of the shield: its velocity loop is the robot's (``velocity_tau``), walls
-        as ``shield_walls``."""
-        return ShieldParams(tau=self.robot.velocity_tau, walls=self.shield_walls)
+        as ``shield_walls``, gaps as ``shield_gaps``."""
+        return ShieldParams(
+            tau=self.robot.velocity_tau, walls=self.shield_walls, gaps=self.shield_gaps
+        )
 
     def __post_init__(self) -> None:
         def positive(name: str) -> None:
@@ -213,6 +219,7 @@ class EnvConfig:
             "bearing_noise",
             "distance_noise",
             "min_slot_gap",
+            "shield_gaps",
         ):
             non_negative(name)
         for name in ("reach_distance", "offset_range", "keep_size"):

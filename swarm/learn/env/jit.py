@@ -585,9 +585,11 @@ def shield_masks(
     robot_radius: float,
     params: ShieldParams | None = None,
     walls: ArrayLike | None = None,
+    target: ArrayLike | None = None,
 ) -> BoolArray:
     """:func:`swarm.policy.shield.shield_masks`, compiled: safe headings of n followers, (n, 8)
-    bool. Arguments, units and frames as there."""
+    bool. Arguments, units and frames as there; closed gaps (``params.gaps``) are numpy's
+    (:func:`swarm.policy.shield.gap_clearances`), not compiled."""
     if _kernel is None or _walls is None:
         return numpy_shield.shield_masks(
             rel,
@@ -602,6 +604,7 @@ def shield_masks(
             robot_radius=robot_radius,
             params=params,
             walls=walls,
+            target=target,
         )
     p = params if params is not None else ShieldParams()
     r = np.ascontiguousarray(rel, dtype=np.float64)
@@ -622,4 +625,9 @@ def shield_masks(
         wall_safe = numpy_shield.wall_safe_distance(safety_distance, robot_radius)
         wv = np.ascontiguousarray(walls, dtype=np.float64).reshape(n, -1, 2)
         _walls(wv, v0, t, g, p.tau, headings, wall_safe, clearance)
+    if p.gaps > 0.0:
+        gaps = numpy_shield.bulk_gap_clearances(
+            r, radii, vis, static, target, v0, walls, dt, speed, safety_distance, robot_radius, p
+        )
+        np.minimum(clearance, gaps, out=clearance)
     return numpy_shield.mask_of_clearance(clearance)

@@ -196,6 +196,7 @@ class Sensing:
                 robot_radius=robot.radius,
                 params=cfg.shield_params,
                 walls=walls,
+                target=rel[:, 0] + w.offset[idx],
             )
             self.mask[idx] = mask
         fast = (
