@@ -20,8 +20,9 @@ defaults to other seeds (the test set), so the exported model is never chosen on
 from __future__ import annotations
 
 import itertools
+import math
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -339,6 +340,11 @@ class EvalConfig:
         "more models (comma-separated .safetensors) of --model's card: act by the mean of all "
         "their Q-values (--env numpy)",
     )
+    shield_gaps: float | None = opt(
+        None,
+        "close the gaps narrower than this [m] in the shield instead of as --model's card says "
+        "(--policy: none); the planners' and the model's mask alike (--env numpy)",
+    )
     max_steps: int | None = opt(
         None,
         "reach suite: a step limit instead of the suite's (300): the same episodes, run longer "
@@ -360,6 +366,11 @@ class EvalConfig:
             raise ConfigError("--env bullet runs --model, --policy baseline or pursuit")
         if self.policy == "lead" and self.suite != "reach":
             raise ConfigError("--policy lead predicts the reach suite's random walk: --suite reach")
+        if self.shield_gaps is not None:
+            if not (math.isfinite(self.shield_gaps) and self.shield_gaps >= 0):
+                raise ConfigError(f"--shield-gaps must be >= 0 [m], got {self.shield_gaps}")
+            if self.env != "numpy":
+                raise ConfigError("--shield-gaps applies to --env numpy")
         if self.max_steps is not None:
             if self.max_steps < 1:
                 raise ConfigError(f"--max-steps must be >= 1, got {self.max_steps}")
@@ -495,6 +506,8 @@ def run_eval(cfg: EvalConfig) -> dict[str, Any]:
         def runtime() -> Any:
             return BaselinePolicy(params_b)
 
+    if cfg.shield_gaps is not None:
+        train = replace(train, shield_gaps=cfg.shield_gaps)
     polyline: Polyline = ()
     if cfg.polyline:
         arena = make_env(train, 1, 0, robot=robot).cfg
@@ -535,6 +548,7 @@ def run_eval(cfg: EvalConfig) -> dict[str, Any]:
         **({"polyline": cfg.polyline} if polyline else {}),
         **({"scene": cfg.scene} if cfg.scene != "full" else {}),
         **({"max_steps": cfg.max_steps} if cfg.max_steps is not None else {}),
+        **({"shield_gaps": cfg.shield_gaps} if cfg.shield_gaps is not None else {}),
         **result,
     }
 

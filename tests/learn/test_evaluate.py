@@ -118,6 +118,8 @@ def test_eval_checks_the_polyline(tmp_path: Path) -> None:
         (dict(max_steps=0), "^--max-steps must be >= 1, got 0"),
         (dict(max_steps=400, suite="keep"), "^--max-steps applies to --suite reach"),
         (dict(max_steps=400, env="bullet"), "^--max-steps applies to --suite reach"),
+        (dict(shield_gaps=-0.01), r"^--shield-gaps must be >= 0 \[m\], got -0.01"),
+        (dict(shield_gaps=0.03, env="bullet"), "^--shield-gaps applies to --env numpy"),
         (dict(policy="heading", env="bullet"), "^--env bullet runs"),
         (dict(policy="tangent", env="bullet"), "^--env bullet runs"),
         (dict(suite="reach", polyline="p.csv"), "^--polyline applies to --suite keep"),

@@ -188,6 +188,17 @@ def test_the_shipped_model_stalls_at_fewer_gaps_with_them_closed(tmp_path: Path)
     base: dict[str, Any] = dict(suite="reach", episodes=1000, seed=5)
     open_ = run_eval(EvalConfig(model=str(opened), **base))
     closed = run_eval(EvalConfig(model=str(shipped), **base))
+    # --shield-gaps overrides the card's: 0 opens the shipped card's gaps, 0.03 closes them.
+    assert run_eval(EvalConfig(model=str(shipped), shield_gaps=0.0, **base)) == {
+        **open_,
+        "policy": str(shipped),
+        "shield_gaps": 0.0,
+    }
+    assert run_eval(EvalConfig(model=str(opened), shield_gaps=0.03, **base)) == {
+        **closed,
+        "policy": str(opened),
+        "shield_gaps": 0.03,
+    }
     assert open_["timeout_stalled_rate"] >= 0.006
     assert closed["timeout_stalled_rate"] <= 0.004
     assert closed["collision_rate"] == 0.0
