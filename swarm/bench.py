@@ -137,10 +137,13 @@ class ActorBenchConfig:
     n_envs: tuple[int, ...] = opt((256, 1024), "env counts, comma-separated")
     seconds: float = opt(3.0, "length of each measurement [s]")
     out: str = opt("runs/bench", "directory of actor.json")
+    shield_gaps: float = opt(0.0, "the shield closes gaps narrower than this [m] (0: none)")
 
     def __post_init__(self) -> None:
         _counts(self.n_envs, "--n-envs")
         _seconds(self.seconds, "--seconds")
+        if not (math.isfinite(self.shield_gaps) and self.shield_gaps >= 0):
+            raise ConfigError(f"--shield-gaps must be >= 0 [m], got {self.shield_gaps}")
 
 
 BENCH_OPTIONS = (
@@ -403,9 +406,10 @@ def run_actor_bench(cfg: ActorBenchConfig) -> dict[str, Any]:
     from swarm.learn.numpy_mlp import init_params
     from swarm.learn.setup import make_env
 
+    train = TrainConfig(shield_gaps=cfg.shield_gaps)
     rows = []
     for n in cfg.n_envs:
-        env = make_env(TrainConfig(), n, seed=0)
+        env = make_env(train, n, seed=0)
         rng = np.random.default_rng(0)
         env.reset(seed=0)
         steps, start = 0, time.perf_counter()
@@ -413,7 +417,7 @@ def run_actor_bench(cfg: ActorBenchConfig) -> dict[str, Any]:
             env.step(rng.integers(0, 8, n))
             steps += n
         env_rate = steps / (time.perf_counter() - start)
-        actor = Actor(make_env(TrainConfig(), n, seed=1), ActorConfig(batch_transitions=4096))
+        actor = Actor(make_env(train, n, seed=1), ActorConfig(batch_transitions=4096))
         actor.set_params(init_params(env.observation_size, (64, 64), 8, seed=0), 0)
         done, start = 0, time.perf_counter()
         while time.perf_counter() - start < cfg.seconds:
@@ -425,7 +429,7 @@ def run_actor_bench(cfg: ActorBenchConfig) -> dict[str, Any]:
                 "actor_per_s": done / (time.perf_counter() - start),
             }
         )
-    data = {"runs": rows}
+    data = {"runs": rows, "shield_gaps": cfg.shield_gaps}
     _write(Path(cfg.out), "actor", data)
     return data
 

@@ -146,3 +146,10 @@ def test_actor_bench_measures_each_env_count(tmp_path: Path) -> None:
     assert [r["n_envs"] for r in data["runs"]] == [4, 8]
     assert all(r["env_random_per_s"] > 0 and r["actor_per_s"] > 0 for r in data["runs"])
     assert json.loads((tmp_path / "actor.json").read_text()) == data
+    assert data["shield_gaps"] == 0.0
+    gaps = run_actor_bench(
+        ActorBenchConfig(n_envs=(8,), seconds=0.05, out=str(tmp_path), shield_gaps=0.03)
+    )
+    assert gaps["shield_gaps"] == 0.03 and gaps["runs"][0]["actor_per_s"] > 0
+    with pytest.raises(ConfigError, match=r"^--shield-gaps must be >= 0"):
+        ActorBenchConfig(shield_gaps=-1.0)
