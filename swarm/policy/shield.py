@@ -132,6 +132,17 @@ def _prediction(params: ShieldParams) -> BaselineParams:
     )
 
 
+def _robot_of(obs: Observation) -> dict[str, float]:
+    """The follower's control period [s], speed [m/s], safety distance and radius [m] of
+    ``obs``, as the keyword arguments of :func:`wall_clearances` and :func:`gap_clearances`."""
+    return {
+        "dt": obs.dt,
+        "speed": obs.speed,
+        "safety_distance": obs.safety_distance,
+        "robot_radius": obs.robot_radius,
+    }
+
+
 def shield_mask(obs: Observation, params: ShieldParams | None = None) -> BoolArray:
     """Safe headings of one observation, shape (8,) bool (at least one True); with
     ``params.walls``, ``obs.walls`` are predicted as well."""
@@ -139,13 +150,7 @@ def shield_mask(obs: Observation, params: ShieldParams | None = None) -> BoolArr
     clearance = predicted_clearance(obs, _prediction(p))
     if p.walls and len(obs.walls):
         walls = wall_clearances(
-            obs.walls[None],
-            obs.own_velocity[None],
-            dt=obs.dt,
-            speed=obs.speed,
-            safety_distance=obs.safety_distance,
-            robot_radius=obs.robot_radius,
-            params=p,
+            obs.walls[None], obs.own_velocity[None], **_robot_of(obs), params=p
         )[0]
         clearance = np.minimum(clearance, walls)
     if p.gaps > 0.0 and len(obs.obstacles):
@@ -157,10 +162,7 @@ def shield_mask(obs: Observation, params: ShieldParams | None = None) -> BoolArr
             obs.target[None],
             obs.own_velocity[None],
             obs.walls[None] if p.walls and len(obs.walls) else None,
-            dt=obs.dt,
-            speed=obs.speed,
-            safety_distance=obs.safety_distance,
-            robot_radius=obs.robot_radius,
+            **_robot_of(obs),
             params=p,
         )[0]
         clearance = np.minimum(clearance, gaps)
