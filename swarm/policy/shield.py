@@ -278,7 +278,7 @@ def gap_clearances(
     radii: ArrayLike,
     present: ArrayLike,
     static: ArrayLike,
-    target: ArrayLike,
+    target: ArrayLike | None,
     own_velocity: ArrayLike,
     walls: ArrayLike | None = None,
     *,
@@ -309,9 +309,12 @@ def gap_clearances(
         target: vectors follower -> target, (n, 2) [m, world frame].
         own_velocity: estimated own velocities, (n, 2) [m/s, world frame].
         walls: vectors follower -> nearest point of each wall, (n, W, 2) [m, world frame],
-            or None.
+            or None; read where ``params.walls``.
         dt, speed, safety_distance, robot_radius: as in :class:`Observation`.
         params: the prediction and ``gaps`` (default :class:`ShieldParams`: no gap closed).
+
+    Raises:
+        ValueError: ``params.gaps`` closes gaps and ``target`` is None.
     """
     p = params if params is not None else ShieldParams()
     r = np.asarray(rel, dtype=np.float64)
@@ -319,7 +322,11 @@ def gap_clearances(
     out = np.full((n, N_ACTIONS), np.inf)
     cyl = np.asarray(present, dtype=bool) & np.asarray(static, dtype=bool)  # (n, B)
     cols = np.nonzero(cyl.any(axis=0))[0]  # the bodies that are a cylinder somewhere
-    if p.gaps <= 0.0 or not len(cols):
+    if p.gaps <= 0.0:
+        return out
+    if target is None:
+        raise ValueError("a shield that closes gaps needs the followers' targets")
+    if not len(cols):
         return out
     r, cyl = r[:, cols], cyl[:, cols]
     safe = safe_distances(
@@ -576,7 +583,7 @@ def shield_masks(
     if p.gaps > 0.0:
         clearance = np.minimum(
             clearance,
-            bulk_gap_clearances(
+            gap_clearances(
                 r,
                 rad,
                 vis,
@@ -584,51 +591,14 @@ def shield_masks(
                 target,
                 own_velocity,
                 walls,
-                dt,
-                speed,
-                safety_distance,
-                robot_radius,
-                p,
+                dt=dt,
+                speed=speed,
+                safety_distance=safety_distance,
+                robot_radius=robot_radius,
+                params=p,
             ),
         )
     return mask_of_clearance(clearance)
-
-
-def bulk_gap_clearances(
-    rel: ArrayLike,
-    radii: ArrayLike,
-    present: ArrayLike,
-    static: ArrayLike,
-    target: ArrayLike | None,
-    own_velocity: ArrayLike,
-    walls: ArrayLike | None,
-    dt: float,
-    speed: float,
-    safety_distance: float,
-    robot_radius: float,
-    params: ShieldParams,
-) -> FloatArray:
-    """:func:`gap_clearances` as :func:`shield_masks` and its compiled twin call it.
-
-    Raises:
-        ValueError: ``params.gaps`` closes gaps and no ``target`` is given.
-    """
-    if target is None:
-        raise ValueError("a shield that closes gaps needs the followers' targets")
-    return gap_clearances(
-        rel,
-        radii,
-        present,
-        static,
-        target,
-        own_velocity,
-        walls if params.walls else None,
-        dt=dt,
-        speed=speed,
-        safety_distance=safety_distance,
-        robot_radius=robot_radius,
-        params=params,
-    )
 
 
 def masked_argmax(q: ArrayLike, mask: ArrayLike) -> NDArray[np.int64]:

@@ -626,8 +626,19 @@ def shield_masks(
         wv = np.ascontiguousarray(walls, dtype=np.float64).reshape(n, -1, 2)
         _walls(wv, v0, t, g, p.tau, headings, wall_safe, clearance)
     if p.gaps > 0.0:
-        gaps = numpy_shield.bulk_gap_clearances(
-            r, radii, vis, static, target, v0, walls, dt, speed, safety_distance, robot_radius, p
+        gaps = numpy_shield.gap_clearances(
+            r,
+            radii,
+            vis,
+            static,
+            target,
+            v0,
+            walls,
+            dt=dt,
+            speed=speed,
+            safety_distance=safety_distance,
+            robot_radius=robot_radius,
+            params=p,
         )
         np.minimum(clearance, gaps, out=clearance)
     return numpy_shield.mask_of_clearance(clearance)
