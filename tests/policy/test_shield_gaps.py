@@ -188,17 +188,16 @@ def test_the_shipped_model_stalls_at_fewer_gaps_with_them_closed(tmp_path: Path)
     base: dict[str, Any] = dict(suite="reach", episodes=1000, seed=5)
     open_ = run_eval(EvalConfig(model=str(opened), **base))
     closed = run_eval(EvalConfig(model=str(shipped), **base))
-    # --shield-gaps overrides the card's: 0 opens the shipped card's gaps, 0.03 closes them.
-    assert run_eval(EvalConfig(model=str(shipped), shield_gaps=0.0, **base)) == {
-        **open_,
-        "policy": str(shipped),
-        "shield_gaps": 0.0,
-    }
-    assert run_eval(EvalConfig(model=str(opened), shield_gaps=0.03, **base)) == {
-        **closed,
-        "policy": str(opened),
-        "shield_gaps": 0.03,
-    }
+    # --shield-gaps overrides the card's: 0 opens the shipped card's gaps, 0.03 closes them
+    # (on fewer episodes: the same figures either way is the point).
+    few: dict[str, Any] = {**base, "episodes": 200}
+    by_card = {str(m): run_eval(EvalConfig(model=str(m), **few)) for m in (shipped, opened)}
+    assert (
+        by_card[str(shipped)]["mean_steps_to_reach"] != by_card[str(opened)]["mean_steps_to_reach"]
+    )
+    for model, width, same in ((shipped, 0.0, opened), (opened, 0.03, shipped)):
+        override = run_eval(EvalConfig(model=str(model), shield_gaps=width, **few))
+        assert override == {**by_card[str(same)], "policy": str(model), "shield_gaps": width}
     assert open_["timeout_stalled_rate"] >= 0.006
     assert closed["timeout_stalled_rate"] <= 0.004
     assert closed["collision_rate"] == 0.0
