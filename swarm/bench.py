@@ -27,7 +27,7 @@ from pathlib import Path
 from typing import Any, ClassVar
 
 from swarm import formations
-from swarm.config import ConfigError, LeaderConfig, opt
+from swarm.config import ConfigError, LeaderConfig, non_negative_metres, opt
 from swarm.launch.up import UpConfig, fit_leader, run_up
 
 MISSED_TICKS_LIMIT = 0.01
@@ -142,8 +142,7 @@ class ActorBenchConfig:
     def __post_init__(self) -> None:
         _counts(self.n_envs, "--n-envs")
         _seconds(self.seconds, "--seconds")
-        if not (math.isfinite(self.shield_gaps) and self.shield_gaps >= 0):
-            raise ConfigError(f"--shield-gaps must be >= 0 [m], got {self.shield_gaps}")
+        non_negative_metres(self.shield_gaps, "--shield-gaps")
 
 
 BENCH_OPTIONS = (

@@ -745,6 +745,13 @@ def _control_mode(value: str) -> None:
         raise ConfigError(f"--control must be event or tick, got {value!r}")
 
 
+def non_negative_metres(value: float, option: str) -> None:
+    """A one-line :class:`ConfigError` naming ``option`` unless ``value`` is a finite length
+    >= 0 [m]."""
+    if not (math.isfinite(value) and value >= 0):
+        raise ConfigError(f"{option} must be >= 0 [m], got {value}")
+
+
 def _positive(value: float, name: str) -> None:
     if not (math.isfinite(value) and value > 0):
         raise ConfigError(f"{name} must be a positive number, got {value}")

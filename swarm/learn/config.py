@@ -13,7 +13,7 @@ from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
-from swarm.config import ConfigError, opt
+from swarm.config import ConfigError, non_negative_metres, opt
 from swarm.learn.rewards import COLLISION_PENALTY
 from swarm.messages import ID_PATTERN
 
@@ -169,8 +169,7 @@ class TrainConfig:
             raise ConfigError(f"--hidden must be one or more widths >= 1, got {self.hidden}")
         if not 0 <= self.advantage < 1:
             raise ConfigError(f"--advantage must be in [0, 1), got {self.advantage}")
-        if not (math.isfinite(self.shield_gaps) and self.shield_gaps >= 0):
-            raise ConfigError(f"--shield-gaps must be >= 0 [m], got {self.shield_gaps}")
+        non_negative_metres(self.shield_gaps, "--shield-gaps")
         lo_hi = self.reach_starts
         if (
             len(lo_hi) != 2

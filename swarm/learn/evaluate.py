@@ -20,7 +20,6 @@ defaults to other seeds (the test set), so the exported model is never chosen on
 from __future__ import annotations
 
 import itertools
-import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -29,7 +28,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from swarm.config import ConfigError, opt
+from swarm.config import ConfigError, non_negative_metres, opt
 from swarm.geometry import HEADINGS
 from swarm.learn.config import TrainConfig
 from swarm.learn.env import (
@@ -367,8 +366,7 @@ class EvalConfig:
         if self.policy == "lead" and self.suite != "reach":
             raise ConfigError("--policy lead predicts the reach suite's random walk: --suite reach")
         if self.shield_gaps is not None:
-            if not (math.isfinite(self.shield_gaps) and self.shield_gaps >= 0):
-                raise ConfigError(f"--shield-gaps must be >= 0 [m], got {self.shield_gaps}")
+            non_negative_metres(self.shield_gaps, "--shield-gaps")
             if self.env != "numpy":
                 raise ConfigError("--shield-gaps applies to --env numpy")
         if self.max_steps is not None:

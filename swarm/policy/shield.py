@@ -161,7 +161,7 @@ def shield_mask(obs: Observation, params: ShieldParams | None = None) -> BoolArr
             obs.obstacle_static[None],
             obs.target[None],
             obs.own_velocity[None],
-            obs.walls[None] if p.walls and len(obs.walls) else None,
+            obs.walls[None],
             **_robot_of(obs),
             params=p,
         )[0]
@@ -320,12 +320,12 @@ def gap_clearances(
     r = np.asarray(rel, dtype=np.float64)
     n = r.shape[0]
     out = np.full((n, N_ACTIONS), np.inf)
-    cyl = np.asarray(present, dtype=bool) & np.asarray(static, dtype=bool)  # (n, B)
-    cols = np.nonzero(cyl.any(axis=0))[0]  # the bodies that are a cylinder somewhere
     if p.gaps <= 0.0:
         return out
     if target is None:
         raise ValueError("a shield that closes gaps needs the followers' targets")
+    cyl = np.asarray(present, dtype=bool) & np.asarray(static, dtype=bool)  # (n, B)
+    cols = np.nonzero(cyl.any(axis=0))[0]  # the bodies that are a cylinder somewhere
     if not len(cols):
         return out
     r, cyl = r[:, cols], cyl[:, cols]
@@ -453,7 +453,7 @@ def scene_clearance(scene: Scene, params: ShieldParams | None = None) -> list[fl
             np.array(scene.static, dtype=bool).reshape(1, -1),
             np.array(scene.target, dtype=np.float64).reshape(1, 2),
             np.array(scene.own_velocity, dtype=np.float64).reshape(1, 2),
-            np.array(scene.walls, dtype=np.float64).reshape(1, -1, 2) if p.walls else None,
+            np.array(scene.walls, dtype=np.float64).reshape(1, -1, 2),
             dt=robot.dt,
             speed=robot.speed,
             safety_distance=robot.safety_distance,
@@ -569,35 +569,18 @@ def shield_masks(
     safe_d = safe_distances(rad, stat, safety_distance, robot_radius)  # (n, B)
     clearance = dist.min(axis=-1) - safe_d[:, None, :]  # (n, 8, B)
     clearance = np.where(vis[:, None, :], clearance, np.inf).min(axis=-1)  # (n, 8)
+    robot = {
+        "dt": dt,
+        "speed": speed,
+        "safety_distance": safety_distance,
+        "robot_radius": robot_radius,
+    }
     if walls is not None and p.walls:
-        near = wall_clearances(
-            walls,
-            own_velocity,
-            dt=dt,
-            speed=speed,
-            safety_distance=safety_distance,
-            robot_radius=robot_radius,
-            params=p,
-        )
+        near = wall_clearances(walls, own_velocity, **robot, params=p)
         clearance = np.minimum(clearance, near)
     if p.gaps > 0.0:
-        clearance = np.minimum(
-            clearance,
-            gap_clearances(
-                r,
-                rad,
-                vis,
-                stat,
-                target,
-                own_velocity,
-                walls,
-                dt=dt,
-                speed=speed,
-                safety_distance=safety_distance,
-                robot_radius=robot_radius,
-                params=p,
-            ),
-        )
+        gaps = gap_clearances(r, rad, vis, stat, target, own_velocity, walls, **robot, params=p)
+        clearance = np.minimum(clearance, gaps)
     return mask_of_clearance(clearance)
 
 

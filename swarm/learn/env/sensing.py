@@ -196,7 +196,7 @@ class Sensing:
                 robot_radius=robot.radius,
                 params=cfg.shield_params,
                 walls=walls,
-                target=rel[:, 0] + w.offset[idx],
+                target=rel[:, 0] + w.offset[idx] if cfg.shield_gaps > 0 else None,
             )
             self.mask[idx] = mask
         fast = (
