@@ -125,8 +125,8 @@ def reach_rollout(env: FormationEnv, act: ActFn, seed: int) -> tuple[dict[str, A
     obs, info = env.reset(seed=seed)
     start = np.asarray(info["target_distance"], dtype=np.float64)
     origin = env.follower_position.copy()
-    targets = [env.target_position.copy()]  # the targets' path, valid while an episode runs
-    followers = [origin]  # the followers' path, likewise
+    targets = [env.target_position]  # the targets' path, before any reset
+    followers = [origin]  # the followers' path, valid while an episode runs
     outcome = np.zeros(n, dtype=np.int8)  # 0 running, 1 success, 2 collision, 3 timeout
     wall = np.zeros(n, dtype=bool)  # the collision touched a wall
     steps = np.zeros(n, dtype=np.int64)
@@ -153,7 +153,7 @@ def reach_rollout(env: FormationEnv, act: ActFn, seed: int) -> tuple[dict[str, A
         free_steps += int(free.sum())
         free_best += int((free & (action == best)).sum())
         obs, _, terminated, truncated, info = env.step(action)
-        targets.append(env.target_position.copy())
+        targets.append(info["target_position"])
         followers.append(env.follower_position.copy())
         closest = np.where(live, np.minimum(closest, info["target_distance"]), closest)
         ended = (terminated | truncated) & (outcome == 0)

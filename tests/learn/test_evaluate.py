@@ -400,3 +400,36 @@ def test_a_model_is_evaluated_with_the_shield_its_card_names() -> None:
     assert not bare.shield and not bare.shield_walls and bare.model == "keep"
     with pytest.raises(ConfigError, match="card 'shield'"):
         model_train_config({**base, "shield": {**old, "walls": 1}}, "reach")
+
+
+def test_the_target_path_of_a_time_out_ends_before_the_auto_reset() -> None:
+    """In 20 steps (1 s) no robot covers the 0.25 m that a start of >= 0.3 m leaves outside
+    the tolerance, less what the target at 0.08 m/s comes closer: every time-out is
+    unreachable. The path read after the reset would hold the next episode's target, closer
+    to some of the old origins."""
+    from swarm.learn.evaluate import run_reach
+
+    env = FormationEnv(EnvConfig(n_envs=400, max_steps=20))
+    figures = run_reach(env, lambda env, obs: np.full(env.n_envs, 4), 5)
+    assert figures["timeout_rate"] > 0.5
+    assert figures["timeout_unreachable_rate"] == figures["timeout_rate"]
+
+
+def test_the_step_info_holds_the_positions_before_the_auto_reset() -> None:
+    """``info``'s target and follower positions are those the step's distance was measured
+    between; where no episode ended they are the env's, where one ended the env holds the
+    next episode's."""
+    env = FormationEnv(EnvConfig(n_envs=64, max_steps=15))
+    env.reset(seed=2)
+    ended_seen = False
+    for t in range(40):
+        _, _, terminated, truncated, info = env.step(np.full(64, t % 8))
+        done = terminated | truncated
+        gap = info["target_position"] - info["follower_position"]
+        assert np.allclose(np.hypot(gap[:, 0], gap[:, 1]), info["target_distance"])
+        assert np.allclose(info["target_position"][~done], env.target_position[~done])
+        assert np.allclose(info["follower_position"][~done], env.follower_position[~done])
+        if done.any():
+            ended_seen = True
+            assert not np.allclose(info["follower_position"][done], env.follower_position[done])
+    assert ended_seen

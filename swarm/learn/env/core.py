@@ -205,8 +205,11 @@ class FormationEnv:
             (step limit, not terminated). ``info``: ``final_obs`` (n, d) float32, the
             observation after this step before any reset (equal to ``obs`` where nothing
             ended; bootstrap from it), ``_final_obs`` (n,) bool (the episode ended),
-            ``success``, ``collision`` (n,) bool, ``wall_collision`` (n,) bool (the
-            collisions in which the follower touched a wall; a shield without
+            ``target_position`` and ``follower_position`` (n, 2) [m, world frame] after this
+            step, before any reset (where an episode ended, the properties of the same names
+            already hold the next episode's), ``success``, ``collision`` (n,) bool,
+            ``wall_collision`` (n,) bool (the collisions in which the follower touched a
+            wall; a shield without
             ``shield_walls`` predicts only the sensed bodies), ``episode_steps`` (n,) int
             (steps of the episode this step belonged to), ``episode_return`` (n,) float, and
             ``target_distance`` (n,) [m] after this step, before any reset.
@@ -279,6 +282,8 @@ class FormationEnv:
             "episode_steps": self._steps.copy(),
             "episode_return": self._return.copy(),
             "target_distance": d,
+            "target_position": leader + w.offset,
+            "follower_position": f.copy(),
         }
         if done.any():
             self._reset_envs(np.flatnonzero(done))
