@@ -342,7 +342,7 @@ class EvalConfig:
     shield_gaps: float | None = opt(
         None,
         "close the gaps narrower than this [m] in the shield instead of as --model's card says "
-        "(--policy: none); the planners' and the model's mask alike (--env numpy)",
+        "(--policy tangent|lead: none); the planners' and the model's mask alike (--env numpy)",
     )
     max_steps: int | None = opt(
         None,
@@ -369,6 +369,11 @@ class EvalConfig:
             non_negative_metres(self.shield_gaps, "--shield-gaps")
             if self.env != "numpy":
                 raise ConfigError("--shield-gaps applies to --env numpy")
+            if self.policy in SHIELDLESS_POLICIES:
+                raise ConfigError(
+                    f"--shield-gaps applies to --model and --policy tangent|lead: "
+                    f"--policy {self.policy} does not use the env's shield"
+                )
         if self.max_steps is not None:
             if self.max_steps < 1:
                 raise ConfigError(f"--max-steps must be >= 1, got {self.max_steps}")
@@ -398,6 +403,10 @@ class EvalConfig:
 
 POLICIES = ("baseline", "pursuit", "heading", "tangent", "lead")
 """The named policies of ``swarm eval --policy``."""
+
+SHIELDLESS_POLICIES = ("baseline", "pursuit", "heading")
+"""The named policies that do not act through the env's shield: the classical controller runs
+its own safety filter, ``heading`` none, so ``--shield-gaps`` would change nothing of theirs."""
 
 SCENES: dict[str, dict[str, int]] = {
     "full": {},

@@ -120,6 +120,10 @@ def test_eval_checks_the_polyline(tmp_path: Path) -> None:
         (dict(max_steps=400, env="bullet"), "^--max-steps applies to --suite reach"),
         (dict(shield_gaps=-0.01), r"^--shield-gaps must be >= 0 \[m\], got -0.01"),
         (dict(shield_gaps=0.03, env="bullet"), "^--shield-gaps applies to --env numpy"),
+        *(
+            (dict(policy=p, shield_gaps=0.03), f"^--shield-gaps applies .*--policy {p} does not")
+            for p in ("baseline", "pursuit", "heading")
+        ),
         (dict(policy="heading", env="bullet"), "^--env bullet runs"),
         (dict(policy="tangent", env="bullet"), "^--env bullet runs"),
         (dict(suite="reach", polyline="p.csv"), "^--polyline applies to --suite keep"),
