@@ -90,6 +90,11 @@ class TrainConfig:
         "the shield closes gaps narrower than this [m] between two cylinders or a cylinder and "
         "a wall, so the follower goes round them (0: none)",
     )
+    escape: bool = opt(
+        True,
+        "reach: the model acts with the stall escape (swarm.policy.escape), in validation and "
+        "in its card; not part of what it learns",
+    )
     augment: bool = opt(
         True, "learn from a random rotation/reflection (D8) of every sampled transition"
     )

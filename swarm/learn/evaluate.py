@@ -42,6 +42,7 @@ from swarm.learn.env import (
 from swarm.learn.episodes import ReachEpisodes, paired_figures
 from swarm.policy.baseline import BaselineParams, BaselinePolicy
 from swarm.policy.dqn import mlp_forward
+from swarm.policy.escape import EscapeParams, StallEscapes
 from swarm.policy.shield import ShieldParams, mask_of_obs, masked_argmax
 from swarm.robot import RobotSpec
 
@@ -67,17 +68,27 @@ def greedy(
     params: dict[str, NDArray[Any]],
     shield: bool = False,
     more: Sequence[dict[str, NDArray[Any]]] = (),
+    escape: EscapeParams | None = None,
 ) -> ActFn:
     """Acting function of a Q-network: argmax of its Q-values (numpy inference); with
     ``shield`` the best action the shield allows (the mask at the end of each observation).
     ``more``: further networks of the same input; the argmax is then of the mean of all their
-    Q-values (an ensemble)."""
+    Q-values (an ensemble). ``escape``: the stall escape (:mod:`swarm.policy.escape`) on the
+    sensed target of a reach env, each env's forgotten where its episode begins, as a
+    follower's policy acts with a card that names one."""
+    escapes: list[StallEscapes] = []
 
     def act(env: FormationEnv, obs: NDArray[np.float32]) -> NDArray[np.int64]:
         q = mlp_forward(params, obs)
         if more:
             q = np.mean([q, *(mlp_forward(other, obs) for other in more)], axis=0)
-        return masked_argmax(q, mask_of_obs(obs)) if shield else np.argmax(q, axis=-1)
+        mask = mask_of_obs(obs) if shield else np.ones(q.shape, dtype=bool)
+        if escape is None or env.cfg.task != "reach":
+            return masked_argmax(q, mask)
+        if not escapes or escapes[0].n != env.n_envs:
+            escapes[:] = [StallEscapes(escape, env.n_envs)]
+        escapes[0].reset(env.episode_steps == 0)
+        return escapes[0].choose(env.raw_features[:, 2:4], q, mask)
 
     return act
 
@@ -250,7 +261,8 @@ def evaluate(
 ) -> dict[str, Any]:
     """Figures of a Q-network on the task of ``cfg`` over a seeded scenario set, for ``robot``
     (default: the default spec)."""
-    return evaluate_act(cfg, greedy(params, cfg.shield), episodes, seed, robot=robot)
+    act = greedy(params, cfg.shield, escape=EscapeParams() if cfg.escape else None)
+    return evaluate_act(cfg, act, episodes, seed, robot=robot)
 
 
 def evaluate_act(
@@ -349,6 +361,11 @@ class EvalConfig:
         "reach suite: a step limit instead of the suite's (300): the same episodes, run longer "
         "or shorter, to see what the limit costs (--env numpy)",
     )
+    escape: bool | None = opt(
+        None,
+        "--model: act with the stall escape (true: the card's, or the default where the card "
+        "has none) or without it (false) instead of as the card says",
+    )
 
     def __post_init__(self) -> None:
         if self.suite not in ("reach", "keep"):
@@ -385,6 +402,8 @@ class EvalConfig:
             raise ConfigError(f"--scene must be one of {tuple(SCENES)}, got {self.scene!r}")
         if self.scene != "full" and self.suite != "reach":
             raise ConfigError("--scene applies to --suite reach")
+        if self.escape is not None and not self.model:
+            raise ConfigError("--escape applies to --model")
         if self.ensemble and (not self.model or self.env != "numpy"):
             raise ConfigError("--ensemble applies to --model with --env numpy")
         for name in ("episodes_out", "paired_with"):
@@ -439,6 +458,7 @@ def model_train_config(card: Mapping[str, Any], suite: str) -> TrainConfig:
         shield=shield,
         shield_walls=prediction is not None and prediction.walls,
         shield_gaps=prediction.gaps if prediction is not None else 0.0,
+        escape=card.get("escape") not in (None, False),
     )
 
 
@@ -485,13 +505,21 @@ def run_eval(cfg: EvalConfig) -> dict[str, Any]:
         except (ModelError, OSError) as exc:
             raise ConfigError(f"--model: {exc}") from None
 
+        try:
+            escape = EscapeParams.from_card(card.get("escape"))
+        except (TypeError, ValueError) as exc:
+            raise ConfigError(f"--model: card 'escape': {exc}") from None
+        if cfg.escape is not None:
+            escape = (escape or EscapeParams()) if cfg.escape else None
+        card = {**card, "escape": escape.card() if escape is not None else False}
+
         def runtime() -> Any:
             from swarm.policy.dqn import DQNPolicy
 
             return DQNPolicy((params, card))
 
         train = model_train_config(card, cfg.suite)
-        act = greedy(params, train.shield, _ensemble(cfg.ensemble, card))
+        act = greedy(params, train.shield, _ensemble(cfg.ensemble, card), escape)
         name = ",".join((cfg.model, *cfg.ensemble))
         robot = RobotSpec.from_card(card.get("robot"))  # the robot it was trained for
     else:
@@ -556,6 +584,7 @@ def run_eval(cfg: EvalConfig) -> dict[str, Any]:
         **({"scene": cfg.scene} if cfg.scene != "full" else {}),
         **({"max_steps": cfg.max_steps} if cfg.max_steps is not None else {}),
         **({"shield_gaps": cfg.shield_gaps} if cfg.shield_gaps is not None else {}),
+        **({"escape": cfg.escape} if cfg.escape is not None else {}),
         **result,
     }
 

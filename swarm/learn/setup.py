@@ -8,6 +8,7 @@ from swarm.learn.config import TrainConfig
 from swarm.learn.env import EnvConfig, FormationEnv
 from swarm.learn.hyper import DDQNConfig, LearnerConfig
 from swarm.learn.rewards import ShapedReward
+from swarm.policy.escape import EscapeParams
 from swarm.policy.shield import ShieldParams
 from swarm.robot import RobotSpec
 
@@ -96,7 +97,8 @@ def model_card_base(cfg: TrainConfig, robot: RobotSpec | None = None) -> dict[st
     ``shield`` is the safety shield's prediction (:meth:`ShieldParams.card`, its velocity loop
     that of ``robot``, default :class:`~swarm.robot.RobotSpec`'s) when the model was trained
     with it (its input then ends with the shield's 8 mask entries and it acts by the best safe
-    heading), else ``False``.
+    heading), else ``False``; ``escape`` the stall escape's parameters
+    (:meth:`EscapeParams.card`) for a reaching model trained with ``escape``, else ``False``.
     """
     spec = robot if robot is not None else RobotSpec()
     return {
@@ -109,6 +111,7 @@ def model_card_base(cfg: TrainConfig, robot: RobotSpec | None = None) -> dict[st
             if cfg.shield
             else False
         ),
+        "escape": EscapeParams().card() if cfg.escape and cfg.model == "reach" else False,
         "n_actions": 8,
         "robot": spec.card(),
     }

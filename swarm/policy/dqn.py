@@ -8,7 +8,9 @@ an :class:`~swarm.policy.base.Observation` becomes the network input (through
 code the training environment uses). The action is the argmax of the Q-values (ties to the lowest
 index, as in training). A card with a ``shield`` entry (a model trained with the safety shield,
 :mod:`swarm.policy.shield`) makes the input the encoded state followed by the shield's mask of
-the observation, and the action the best *safe* one (the masked argmax), as in training.
+the observation, and the action the best *safe* one (the masked argmax), as in training. A card
+with an ``escape`` entry adds the stall escape of :mod:`swarm.policy.escape` in the reach mode
+(the policy then keeps the few numbers it needs; :meth:`DQNPolicy.reset` forgets them).
 
 Importing this module does not import torch (a test checks it): robot processes stay light.
 """
@@ -24,6 +26,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from swarm.geometry import N_ACTIONS
 from swarm.policy.base import Observation, Scene
+from swarm.policy.escape import EscapeParams, StallEscape
 from swarm.policy.features import (
     ENCODINGS,
     STATE_KINDS,
@@ -33,7 +36,7 @@ from swarm.policy.features import (
     scene_features,
 )
 from swarm.policy.modelio import ModelError, load_model
-from swarm.policy.shield import ShieldParams, masked_argmax, scene_mask, shield_mask, with_mask
+from swarm.policy.shield import ShieldParams, scene_mask, shield_mask, with_mask
 
 F32 = NDArray[np.float32]
 Layers = list[tuple[F32, F32]]
@@ -125,6 +128,12 @@ class DQNPolicy:
             """The shield the model was trained with (None: none)."""
         except (TypeError, ValueError) as exc:
             raise ModelError(f"{source}: card 'shield': {exc}") from None
+        try:
+            self.escape: EscapeParams | None = EscapeParams.from_card(card.get("escape"))
+            """The stall escape of the reach mode (None: none)."""
+        except (TypeError, ValueError) as exc:
+            raise ModelError(f"{source}: card 'escape': {exc}") from None
+        self._escape = StallEscape(self.escape) if self.escape is not None else None
         layers = mlp_layers(params)
         for i, (w, b) in enumerate(layers):
             if not (np.all(np.isfinite(w)) and np.all(np.isfinite(b))):
@@ -161,12 +170,24 @@ class DQNPolicy:
         return layers_forward(self._layers, self.features(obs))
 
     def act(self, obs: Observation) -> int:
-        """Greedy action 0..7 (heading ``index * pi/4``); with a shield the best safe one."""
-        if self.shield is None:
-            return int(np.argmax(self.q_values(obs)))
+        """Greedy action 0..7 (heading ``index * pi/4``); with a shield the best safe one; with
+        the escape, in the reach mode, its choice among them."""
         mask = self.safe_actions(obs)
-        x = with_mask(encode(features_of(obs, self.state), self.encoding), mask)
-        return int(masked_argmax(layers_forward(self._layers, x), mask))
+        x = encode(features_of(obs, self.state), self.encoding)
+        q = layers_forward(self._layers, x if self.shield is None else with_mask(x, mask))
+        allowed = [a for a in range(N_ACTIONS) if mask[a]]
+        return self._choose((float(obs.target[0]), float(obs.target[1])), obs.mode, q, allowed)
+
+    def _choose(self, target: tuple[float, float], mode: str, q: F32, allowed: list[int]) -> int:
+        """The best of ``allowed`` by ``q``, or the escape's choice in the reach mode (which it
+        forgets in the keep mode)."""
+        values = q.tolist()
+        if self._escape is None:
+            return max(allowed, key=values.__getitem__)
+        if mode != "reach":
+            self._escape.reset()
+            return max(allowed, key=values.__getitem__)
+        return self._escape.choose(target, values, allowed)
 
     def act_scene(self, scene: Scene) -> int:
         """:meth:`act` on ``scene.observation()``, the same action, in plain floats and one
@@ -177,13 +198,15 @@ class DQNPolicy:
         """
         scene.check()
         x = scene_features(scene, self.state, self.encoding)
-        allowed: list[int] | range = range(N_ACTIONS)
+        allowed: list[int] = list(range(N_ACTIONS))
         if self.shield is not None:
             mask = scene_mask(scene, self.shield)
             x.extend(1.0 if safe else 0.0 for safe in mask)
             allowed = [a for a in range(N_ACTIONS) if mask[a]]
-        q = layers_forward(self._layers, np.array(x, dtype=np.float32)).tolist()
-        return max(allowed, key=q.__getitem__)
+        q = layers_forward(self._layers, np.array(x, dtype=np.float32))
+        return self._choose(scene.target, scene.mode, q, allowed)
 
     def reset(self) -> None:
-        """Nothing to forget: the policy is stateless."""
+        """Forget the escape's distances and side (nothing without an escape)."""
+        if self._escape is not None:
+            self._escape.reset()

@@ -21,6 +21,7 @@ from swarm.learn.evaluate import (
     model_train_config,
     run_eval,
 )
+from swarm.policy.escape import EscapeParams
 from swarm.policy.modelio import load_model, save_model
 from swarm.policy.registry import models_dir
 from swarm.trajectory import load_csv
@@ -342,9 +343,10 @@ def test_an_ensemble_acts_by_the_mean_of_its_models_q_values(tmp_path: Path) -> 
     assert twice == {k: v for k, v in alone.items() if k != "policy"}
     pair = run_eval(EvalConfig(**base, ensemble=(str(tmp_path / "other.safetensors"),)))
     train = model_train_config(card, "reach")  # the card's shield: walls, closed gaps
-    mean = evaluate_act(train, greedy(params, True, [other]), 64, 3)
+    escape = EscapeParams.from_card(card["escape"])  # and its stall escape
+    mean = evaluate_act(train, greedy(params, True, [other], escape), 64, 3)
     assert {k: v for k, v in pair.items() if k != "policy"} == {"suite": "reach", "seed": 3, **mean}
-    lone_other = evaluate_act(train, greedy(other, True), 64, 3)
+    lone_other = evaluate_act(train, greedy(other, True, escape=escape), 64, 3)
     lone = {k: v for k, v in alone.items() if k not in ("policy", "suite", "seed")}
     assert mean != lone_other and mean != lone  # neither network's choice alone
     save_model(tmp_path / "polar.safetensors", params, {**card, "encoding": "polar"})

@@ -149,10 +149,12 @@ def test_the_scene_features_are_the_encoded_observation(kind: str, encoding: str
 
 
 def test_the_shipped_models_act_the_same_on_a_scene() -> None:
+    """Two copies of each model, one on the scenes, one on their observations: the reach
+    model's stall escape keeps state, so each copy sees every scene once."""
     for name in ("reach", "keep"):
-        policy = DQNPolicy(model_path("", name))
+        fast, slow = DQNPolicy(model_path("", name)), DQNPolicy(model_path("", name))
         for sc in scenes(1500, 5):
-            assert policy.act_scene(sc) == policy.act(sc.observation())
+            assert fast.act_scene(sc) == slow.act(sc.observation())
 
 
 @pytest.mark.parametrize(("state", "encoding"), [("extended", "polar"), ("paper", "cartesian")])

@@ -177,15 +177,16 @@ def test_the_four_implementations_agree_with_gaps() -> None:
 
 def test_the_shipped_model_stalls_at_fewer_gaps_with_them_closed(tmp_path: Path) -> None:
     """``models/reach`` on 1 000 episodes of seed 5, its card's shield closing gaps of 0.03 m
-    as shipped and with ``gaps`` 0: 8 of its time-outs stall at a narrow gap or a cylinder by
-    a wall without, 2 with (docs/learning.md); the figures are deterministic, so a bound
-    between them is the check that the closed gaps still reach the model's shield."""
+    as shipped and with ``gaps`` 0, without its stall escape: 8 of its time-outs stall at a
+    narrow gap or a cylinder by a wall without, 2 with (docs/learning.md); the figures are
+    deterministic, so a bound between them is the check that the closed gaps still reach the
+    model's shield."""
     shipped = models_dir() / "reach.safetensors"
     params, card = load_model(shipped)
     assert card["shield"]["gaps"] == 0.03
     opened = tmp_path / "open.safetensors"
     save_model(opened, params, {**card, "shield": {**card["shield"], "gaps": 0.0}})
-    base: dict[str, Any] = dict(suite="reach", episodes=1000, seed=5)
+    base: dict[str, Any] = dict(suite="reach", episodes=1000, seed=5, escape=False)
     open_ = run_eval(EvalConfig(model=str(opened), **base))
     closed = run_eval(EvalConfig(model=str(shipped), **base))
     # --shield-gaps overrides the card's: 0 opens the shipped card's gaps, 0.03 closes them

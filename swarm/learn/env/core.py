@@ -105,6 +105,11 @@ class FormationEnv:
         return self._w.offset.copy()
 
     @property
+    def episode_steps(self) -> NDArray[np.int64]:
+        """Steps taken so far in each env's current episode, (n,) (0: it has just begun)."""
+        return self._steps.copy()
+
+    @property
     def target_position(self) -> FloatArray:
         """Target points (leader + offset), (n, 2) [m, world frame]."""
         return self._w.bodies[:, 0] + self._w.offset

@@ -1,0 +1,187 @@
+"""Tests of the stall escape: when it takes a side and for how long, that it leaves a follower
+that closes alone, that its two implementations agree step for step, how a model card and the
+follower's policy carry it, and that it clears the shipped model's stalls in ``swarm eval``."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+import pytest
+
+from swarm.config import ConfigError
+from swarm.learn.config import TrainConfig
+from swarm.learn.evaluate import EvalConfig, model_train_config, run_eval
+from swarm.learn.setup import model_card_base
+from swarm.policy.base import Scene
+from swarm.policy.dqn import DQNPolicy
+from swarm.policy.escape import EscapeParams, StallEscape, StallEscapes, target_heading
+from swarm.policy.modelio import ModelError, load_model
+from swarm.policy.registry import models_dir
+from swarm.robot import RobotSpec
+
+P = EscapeParams(window_steps=10, min_progress=0.02, hold_steps=6)
+ALL = list(range(8))
+
+
+def dither(step: int) -> list[float]:
+    """Values that prefer heading 1 (45 deg) on even steps and 7 (-45 deg) on odd ones, each
+    heading's value falling with its angle from the preferred one: the two sides of a blocked
+    heading 0 in turn, as at a stall."""
+    best = 1 if step % 2 == 0 else 7
+    return [-float(min((a - best) % 8, (best - a) % 8)) for a in range(8)]
+
+
+def test_a_follower_that_stops_closing_keeps_to_one_side_then_to_the_other() -> None:
+    """Target straight ahead at a fixed 1 m, heading 0 unsafe. For 10 steps it dithers as
+    its values say; at the 11th the window shows no progress and it keeps to the side it
+    chose then (step 10: heading 1, anticlockwise) for 6 steps; a full window after the
+    stall's step (11 steps on) it stalls again and keeps to the other side."""
+    escape = StallEscape(P)
+    safe = [a for a in ALL if a != 0]
+    actions = [escape.choose((1.0, 0.0), dither(t), safe) for t in range(40)]
+    assert actions[:10] == [1, 7] * 5
+    assert actions[10:16] == [1] * 6  # anticlockwise only: 1 is the best there at every step
+    assert actions[16:21] == [1, 7, 1, 7, 1]  # the hold is over
+    assert actions[21:27] == [7] * 6  # the second stall: clockwise
+    assert actions[27:32] == [7, 1, 7, 1, 7]
+    assert actions[32:38] == [1] * 6  # and back
+
+
+def test_a_follower_that_closes_is_left_alone() -> None:
+    escape = StallEscape(P)
+    for t in range(200):
+        d = 1.5 - 0.0021 * t  # 0.021 m in 10 steps: just over the progress asked for
+        assert escape.choose((0.0, d), dither(t), ALL) == (1 if t % 2 == 0 else 7)
+
+
+def test_no_safe_heading_on_its_side_leaves_the_policy_s_choice() -> None:
+    escape = StallEscape(P)
+    for _ in range(10):
+        escape.choose((1.0, 0.0), dither(0), [1, 7])
+    # the stall picks side +1 (heading 1 was chosen); then only 7 and 6 are safe
+    assert escape.choose((1.0, 0.0), dither(0), [1, 7]) == 1
+    assert escape.choose((1.0, 0.0), dither(0), [6, 7]) == 7
+
+
+def test_the_target_heading_is_the_nearest_action_direction() -> None:
+    for a in range(8):
+        ang = a * math.pi / 4
+        for off in (-0.3, 0.0, 0.3):
+            assert target_heading(math.cos(ang + off), math.sin(ang + off)) == a
+
+
+def test_the_vector_escape_is_the_one_robot_escape_step_for_step() -> None:
+    """64 robots, 600 steps: random values and masks, targets that close, stall, and jump
+    (a new episode, where the vector is reset as the one-robot escape is)."""
+    rng = np.random.default_rng(7)
+    n = 64
+    vec = StallEscapes(P, n)
+    one = [StallEscape(P) for _ in range(n)]
+    pos = rng.uniform(-1.5, 1.5, (n, 2))
+    engaged = 0
+    for _ in range(600):
+        fresh = rng.random(n) < 0.01
+        pos[fresh] = rng.uniform(-1.5, 1.5, (int(fresh.sum()), 2))
+        stuck = rng.random(n) < 0.7
+        pos[~stuck] *= 0.97
+        pos += rng.normal(0.0, 0.002, (n, 2))
+        q = rng.normal(size=(n, 8))
+        mask = rng.random((n, 8)) < 0.6
+        mask[np.arange(n), rng.integers(0, 8, n)] = True
+        vec.reset(fresh)
+        for i in np.flatnonzero(fresh):
+            one[i].reset()
+        got = vec.choose(pos, q, mask)
+        for i in range(n):
+            allowed = [a for a in range(8) if mask[i, a]]
+            want = one[i].choose((float(pos[i, 0]), float(pos[i, 1])), q[i].tolist(), allowed)
+            assert got[i] == want
+        engaged += int((vec._left > 0).sum())
+    assert engaged > 1000  # the escape was on for much of the run
+
+
+def test_the_card_carries_the_escape_and_refuses_a_bad_one() -> None:
+    p = EscapeParams()
+    assert EscapeParams.from_card(p.card()) == p
+    assert EscapeParams.from_card(None) is None and EscapeParams.from_card(False) is None
+    bad: list[Any] = [
+        True,
+        {"window_steps": 0},
+        {"hold_steps": 2.5},
+        {"min_progress_m": -0.01},
+        {"min_progress_m": True},
+        {"window": 80},
+    ]
+    for entry in bad:
+        with pytest.raises(ValueError, match="escape"):
+            EscapeParams.from_card(entry)
+    reach, keep = TrainConfig(model="reach"), TrainConfig(model="keep")
+    assert model_card_base(reach)["escape"] == p.card()
+    assert model_card_base(keep)["escape"] is False
+    assert model_card_base(TrainConfig(model="reach", escape=False))["escape"] is False
+    params, card = load_model(models_dir() / "reach.safetensors")
+    assert card["escape"] == p.card()
+    assert model_train_config(card, "reach").escape
+    assert not model_train_config({**card, "escape": False}, "reach").escape
+    with pytest.raises(ModelError, match="card 'escape'"):
+        DQNPolicy((params, {**card, "escape": {"hold_steps": 0}}))
+    with pytest.raises(ConfigError, match=r"^--escape applies to --model"):
+        EvalConfig(policy="tangent", escape=True)
+
+
+def _scene(mode: str) -> Scene:
+    """The target 1 m straight ahead (heading 0) of a follower in free space, its reference
+    0.3 m beyond it; fed again and again, the follower makes no progress: a stall."""
+    return Scene(
+        reference=(1.3, 0.0),
+        offset=(-0.3, 0.0),
+        bodies=((1.3, 0.0),),
+        radii=(0.0365,),
+        static=(False,),
+        reference_index=0,
+        reference_velocity=(0.0, 0.0),
+        own_velocity=(0.0, 0.0),
+        mode=mode,  # type: ignore[arg-type]
+        robot=RobotSpec(),
+    )
+
+
+def test_the_follower_s_policy_escapes_in_the_reach_mode_only() -> None:
+    """The shipped reach model fed one scene whose target never comes closer. Its card's
+    escape (80-tick window, 60-tick hold) keeps it heading straight for 80 ticks, then
+    anticlockwise of the target for 60, straight again until a window has passed since the
+    stall (81 ticks after it), then clockwise. The keep mode, and a reset (as when the follower
+    loses its reference), forget the window; without the escape it heads straight throughout."""
+    params, card = load_model(models_dir() / "reach.safetensors")
+    escape = EscapeParams.from_card(card["escape"])
+    assert escape == EscapeParams(window_steps=80, min_progress=0.02, hold_steps=60)
+    plain = DQNPolicy((params, {**card, "escape": False}))
+    policy = DQNPolicy((params, card))
+    reach, keep = _scene("reach"), _scene("keep")
+    assert [plain.act_scene(reach) for _ in range(300)] == [0] * 300
+    assert [policy.act_scene(reach) for _ in range(79)] == [0] * 79
+    assert [policy.act(keep.observation()) for _ in range(3)] == [plain.act_scene(keep)] * 3
+    assert [policy.act_scene(reach) for _ in range(79)] == [0] * 79  # the window forgotten
+    policy.reset()
+    ticks = [policy.act_scene(reach) for _ in range(300)]
+    assert ticks[:80] == [0] * 80
+    assert len(set(ticks[80:140])) == 1 and ticks[80] in (1, 2, 3)  # anticlockwise
+    assert ticks[140:161] == [0] * 21
+    assert len(set(ticks[161:221])) == 1 and ticks[161] in (5, 6, 7)  # clockwise
+    assert ticks[221:242] == [0] * 21 and ticks[242] == ticks[80]  # and back
+
+
+def test_the_shipped_model_stalls_less_with_its_escape() -> None:
+    """Seed 10, 1 000 episodes: 3 time-outs stall without the escape, none with it
+    (docs/learning.md, "The stall escape"); the figures are deterministic."""
+    base: dict[str, Any] = dict(
+        model=str(models_dir() / "reach.safetensors"), suite="reach", episodes=1000, seed=10
+    )
+    with_it = run_eval(EvalConfig(**base))
+    without = run_eval(EvalConfig(**base, escape=False))
+    assert without["timeout_stalled_rate"] >= 0.002
+    assert with_it["timeout_stalled_rate"] <= 0.001
+    assert with_it["collision_rate"] == 0.0 and "escape" not in with_it
+    assert without["escape"] is False
