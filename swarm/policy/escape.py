@@ -5,8 +5,9 @@ A shielded follower can stall at a body: the heading best aligned with its targe
 and the safe headings it takes step after step alternate between the two sides of it, so it
 stays where it is (``timeout_stalled_rate`` in ``swarm eval``). The escape watches the sensed
 target distance. Where it has fallen by less than ``min_progress`` over the last
-``window_steps`` control periods, the follower picks a side of the target heading: the side of
-the heading the policy chose, or, at a later stall, the other side from the last time. For
+``window_steps`` control periods and the action heading nearest the target's direction is
+unsafe now, the follower picks a side of that heading: the side of the heading the policy
+chose, or, at a later stall, the other side from the last time. For
 ``hold_steps`` periods it then acts by the best of the policy's safe headings on that side
 (at most 180 deg from the target heading) and goes round the body. Where no safe heading lies on
 that side, it acts as the policy says. The escape then watches again from the start.
@@ -39,8 +40,8 @@ _SECTOR = 2.0 * math.pi / N_ACTIONS
 class EscapeParams:
     """When a follower counts as stalled, and how long it then keeps to one side."""
 
-    window_steps: int = 80
-    """Control periods over which the target distance must fall (80: 4 s at 20 Hz) [-]."""
+    window_steps: int = 120
+    """Control periods over which the target distance must fall (120: 6 s at 20 Hz) [-]."""
     min_progress: float = 0.02
     """The fall in target distance over the window below which the follower stalled [m]."""
     hold_steps: int = 60
@@ -132,7 +133,7 @@ class StallEscape:
         full = len(self._distances) == self.params.window_steps
         old = self._distances[0] if full else math.inf
         self._distances.append(d)
-        if self._left == 0 and old - d < self.params.min_progress:
+        if self._left == 0 and old - d < self.params.min_progress and heading not in allowed:
             if self._side == 0:
                 first = _side(chosen, heading)
                 self._side = first if first in (1, -1) else 1
@@ -185,6 +186,7 @@ class StallEscapes:
         self._distances[self._at] = d
         self._at = (self._at + 1) % self.params.window_steps
         stalled = (self._left == 0) & (old - d < self.params.min_progress)
+        stalled &= ~ok[rows, heading]
         first = side[rows, chosen]
         first = np.where(np.isin(first, (1, -1)), first, 1)
         self._side = np.where(stalled, np.where(self._side == 0, first, -self._side), self._side)

@@ -34,10 +34,10 @@ def dither(step: int) -> list[float]:
 
 
 def test_a_follower_that_stops_closing_keeps_to_one_side_then_to_the_other() -> None:
-    """Target straight ahead at a fixed 1 m, heading 0 unsafe. For 10 steps it dithers as
-    its values say; at the 11th the window shows no progress and it keeps to the side it
-    chose then (step 10: heading 1, anticlockwise) for 6 steps; a full window after the
-    stall's step (11 steps on) it stalls again and keeps to the other side."""
+    """Target straight ahead at a fixed 1 m, heading 0 unsafe. For 10 steps it dithers as its
+    values say; at the 11th the window shows no progress and it keeps to the side it chose
+    then (step 10: heading 1, anticlockwise) for 6 steps; a full window after the stall's
+    step (11 steps on) it stalls again and keeps to the other side."""
     escape = StallEscape(P)
     safe = [a for a in ALL if a != 0]
     actions = [escape.choose((1.0, 0.0), dither(t), safe) for t in range(40)]
@@ -49,11 +49,16 @@ def test_a_follower_that_stops_closing_keeps_to_one_side_then_to_the_other() -> 
     assert actions[32:38] == [1] * 6  # and back
 
 
-def test_a_follower_that_closes_is_left_alone() -> None:
-    escape = StallEscape(P)
+def test_a_follower_that_closes_or_whose_way_is_open_is_left_alone() -> None:
+    """No escape where the distance falls by more than 0.02 m in 10 steps, nor where it does
+    not but the target heading is safe (the policy may be waiting for a way to open)."""
+    closing, open_way = StallEscape(P), StallEscape(P)
+    blocked = [a for a in ALL if a != 2]  # the target is at +90 deg: heading 2
     for t in range(200):
         d = 1.5 - 0.0021 * t  # 0.021 m in 10 steps: just over the progress asked for
-        assert escape.choose((0.0, d), dither(t), ALL) == (1 if t % 2 == 0 else 7)
+        want = 1 if t % 2 == 0 else 7
+        assert closing.choose((0.0, d), dither(t), blocked) == want
+        assert open_way.choose((0.0, 1.0), dither(t), ALL) == want
 
 
 def test_no_safe_heading_on_its_side_leaves_the_policy_s_choice() -> None:
@@ -132,14 +137,15 @@ def test_the_card_carries_the_escape_and_refuses_a_bad_one() -> None:
 
 
 def _scene(mode: str) -> Scene:
-    """The target 1 m straight ahead (heading 0) of a follower in free space, its reference
-    0.3 m beyond it; fed again and again, the follower makes no progress: a stall."""
+    """The target 1 m straight ahead (heading 0) of a follower, a cylinder 0.1 m ahead in the
+    way (headings 7, 0 and 1 unsafe), the reference 0.3 m beyond the target; fed again and
+    again, the follower makes no progress: a stall."""
     return Scene(
         reference=(1.3, 0.0),
         offset=(-0.3, 0.0),
-        bodies=((1.3, 0.0),),
-        radii=(0.0365,),
-        static=(False,),
+        bodies=((1.3, 0.0), (0.1, 0.0)),
+        radii=(0.0365, 0.03),
+        static=(False, True),
         reference_index=0,
         reference_velocity=(0.0, 0.0),
         own_velocity=(0.0, 0.0),
@@ -149,28 +155,27 @@ def _scene(mode: str) -> Scene:
 
 
 def test_the_follower_s_policy_escapes_in_the_reach_mode_only() -> None:
-    """The shipped reach model fed one scene whose target never comes closer. Its card's
-    escape (80-tick window, 60-tick hold) keeps it heading straight for 80 ticks, then
-    anticlockwise of the target for 60, straight again until a window has passed since the
-    stall (81 ticks after it), then clockwise. The keep mode, and a reset (as when the follower
-    loses its reference), forget the window; without the escape it heads straight throughout."""
+    """The shipped reach model fed one scene whose target never comes closer and whose target
+    heading is unsafe; the network heads clockwise of it (heading 6). Its card's escape
+    (120-tick window, 60-tick hold) keeps that side at the first stall (tick 120), and a window
+    after it (121 ticks on) takes the other side for 60 ticks, then the network's heading
+    again. The keep mode, and a reset (as when the follower loses its reference), forget the
+    window; without the escape it heads clockwise throughout."""
     params, card = load_model(models_dir() / "reach.safetensors")
     escape = EscapeParams.from_card(card["escape"])
-    assert escape == EscapeParams(window_steps=80, min_progress=0.02, hold_steps=60)
+    assert escape == EscapeParams(window_steps=120, min_progress=0.02, hold_steps=60)
     plain = DQNPolicy((params, {**card, "escape": False}))
     policy = DQNPolicy((params, card))
     reach, keep = _scene("reach"), _scene("keep")
-    assert [plain.act_scene(reach) for _ in range(300)] == [0] * 300
-    assert [policy.act_scene(reach) for _ in range(79)] == [0] * 79
+    assert [plain.act_scene(reach) for _ in range(400)] == [6] * 400
+    assert [policy.act_scene(reach) for _ in range(240)] == [6] * 240
     assert [policy.act(keep.observation()) for _ in range(3)] == [plain.act_scene(keep)] * 3
-    assert [policy.act_scene(reach) for _ in range(79)] == [0] * 79  # the window forgotten
+    assert [policy.act_scene(reach) for _ in range(240)] == [6] * 240  # the window forgotten
     policy.reset()
-    ticks = [policy.act_scene(reach) for _ in range(300)]
-    assert ticks[:80] == [0] * 80
-    assert len(set(ticks[80:140])) == 1 and ticks[80] in (1, 2, 3)  # anticlockwise
-    assert ticks[140:161] == [0] * 21
-    assert len(set(ticks[161:221])) == 1 and ticks[161] in (5, 6, 7)  # clockwise
-    assert ticks[221:242] == [0] * 21 and ticks[242] == ticks[80]  # and back
+    ticks = [policy.act_scene(reach) for _ in range(400)]
+    assert ticks[:241] == [6] * 241
+    assert len(set(ticks[241:301])) == 1 and ticks[241] in (2, 3)  # anticlockwise, safe
+    assert ticks[301:] == [6] * 99
 
 
 def test_the_shipped_model_stalls_less_with_its_escape() -> None:
