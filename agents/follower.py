@@ -94,6 +94,7 @@ def _counters(
         "brake_ticks": c["brake_ticks"],
         "lost_ticks": c["lost_ticks"],
         "mode_switches": c["mode_switches"],
+        "escape_ticks": int(getattr(controller.policies["reach"], "escape_ticks", 0)),
         **loop.counters(),
         "rate_hz": rate,
         "target_distance_m": distance,

@@ -723,6 +723,7 @@ def _metrics(
         cmd_clamped=int(sim.get("cmd_clamped", 0)) if sim else None,
         cmd_refused=int(sim.get("cmd_refused", 0)) if sim else None,
         brake_ticks=sum_counter(counters, "brake_ticks", ("follower",)),
+        escape_ticks=sum_counter(counters, "escape_ticks", ("follower",)),
         leader_filtered_ticks=sum_counter(counters, "safety_filtered_ticks", ("leader",)),
         ticks=sum_counter(counters, "ticks", ("follower",)),
         missed_ticks=sum_counter(counters, "missed_ticks", ("follower",)),

@@ -206,6 +206,12 @@ class DQNPolicy:
         q = layers_forward(self._layers, np.array(x, dtype=np.float32))
         return self._choose(scene.target, scene.mode, q, allowed)
 
+    @property
+    def escape_ticks(self) -> int:
+        """Ticks in which the stall escape kept to a side since the policy was made (0
+        without one; :meth:`reset` does not clear it)."""
+        return self._escape.held_ticks if self._escape is not None else 0
+
     def reset(self) -> None:
         """Forget the escape's distances and side (nothing without an escape)."""
         if self._escape is not None:

@@ -109,6 +109,9 @@ class StallEscape:
         self._distances: deque[float] = deque(maxlen=params.window_steps)
         self._side = 0
         self._left = 0
+        self.held_ticks = 0
+        """Periods in which the escape kept to a side, since construction (not cleared by
+        :meth:`reset`): the follower's ``escape_ticks`` status counter."""
 
     def reset(self) -> None:
         """Forget the distances and the side (a new approach)."""
@@ -143,6 +146,7 @@ class StallEscape:
             self._distances.clear()
         if self._left > 0:
             self._left -= 1
+            self.held_ticks += 1
             sides = [a for a in allowed if _side(a, heading) in (self._side, 2)]
             if sides:
                 return max(sides, key=q.__getitem__)

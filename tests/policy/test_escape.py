@@ -176,6 +176,8 @@ def test_the_follower_s_policy_escapes_in_the_reach_mode_only() -> None:
     assert ticks[:241] == [6] * 241
     assert len(set(ticks[241:301])) == 1 and ticks[241] in (2, 3)  # anticlockwise, safe
     assert ticks[301:] == [6] * 99
+    # held: 60 in each of the two windows before the reset, 60 + 60 + 38 after it
+    assert policy.escape_ticks == 60 + 60 + 60 + 60 + 38 and plain.escape_ticks == 0
 
 
 def test_the_shipped_model_stalls_less_with_its_escape() -> None:

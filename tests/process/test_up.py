@@ -118,6 +118,7 @@ def test_formation_run_is_clean_decentralised_and_robust(tmp_path: Path, endpoin
     assert m["formation_error_m"]["mean"] < 0.05  # generous: measured ~0.007 m
     assert m["min_separation_m"] > 2 * 0.0365
     assert m["ticks"] > 0 and m["latency_ms"]["samples"] > 0
+    assert isinstance(m["escape_ticks"], int)  # the followers' stall-escape ticks, summed
     assert (out / "run.png").stat().st_size > 10_000
     assert "formation error" in stdout
 
