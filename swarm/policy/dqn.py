@@ -182,12 +182,11 @@ class DQNPolicy:
         """The best of ``allowed`` by ``q``, or the escape's choice in the reach mode (which it
         forgets in the keep mode)."""
         values = q.tolist()
-        if self._escape is None:
-            return max(allowed, key=values.__getitem__)
-        if mode != "reach":
+        if self._escape is not None:
+            if mode == "reach":
+                return self._escape.choose(target, values, allowed)
             self._escape.reset()
-            return max(allowed, key=values.__getitem__)
-        return self._escape.choose(target, values, allowed)
+        return max(allowed, key=values.__getitem__)
 
     def act_scene(self, scene: Scene) -> int:
         """:meth:`act` on ``scene.observation()``, the same action, in plain floats and one

@@ -32,6 +32,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from swarm.geometry import N_ACTIONS
+from swarm.policy.shield import masked_argmax
 
 _SECTOR = 2.0 * math.pi / N_ACTIONS
 
@@ -181,11 +182,12 @@ class StallEscapes:
         n = len(q)
         rows = np.arange(n)
         d = np.hypot(target[:, 0], target[:, 1])
-        chosen = np.argmax(np.where(ok, q, -np.inf), axis=1)
+        chosen = masked_argmax(q, ok)
         heading = np.rint(np.arctan2(target[:, 1], target[:, 0]) / _SECTOR).astype(np.int64)
         heading %= N_ACTIONS
         o = (np.arange(N_ACTIONS)[None, :] - heading[:, None]) % N_ACTIONS
-        side = np.where(o == N_ACTIONS // 2, 2, np.where(o == 0, 0, np.where(o < 4, 1, -1)))
+        half = N_ACTIONS // 2
+        side = np.where(o == half, 2, np.where(o == 0, 0, np.where(o < half, 1, -1)))
         old = self._distances[self._at].copy()
         self._distances[self._at] = d
         self._at = (self._at + 1) % self.params.window_steps
@@ -200,7 +202,6 @@ class StallEscapes:
         self._left[on] -= 1
         keep = ok & ((side == self._side[:, None]) | (side == 2))
         use = on & keep.any(axis=1)
-        out: NDArray[np.int64] = np.where(
-            use, np.argmax(np.where(keep, q, -np.inf), axis=1), chosen
-        )
+        # rows not kept to a side take ``chosen``; their mask is opened so every row has a True
+        out: NDArray[np.int64] = np.where(use, masked_argmax(q, keep | ~use[:, None]), chosen)
         return out
