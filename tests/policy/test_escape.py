@@ -5,6 +5,7 @@ follower's policy carry it, and that it clears the shipped model's stalls in ``s
 from __future__ import annotations
 
 import math
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -17,7 +18,7 @@ from swarm.learn.setup import model_card_base
 from swarm.policy.base import Scene
 from swarm.policy.dqn import DQNPolicy
 from swarm.policy.escape import EscapeParams, StallEscape, StallEscapes, target_heading
-from swarm.policy.modelio import ModelError, load_model
+from swarm.policy.modelio import ModelError, load_model, save_model
 from swarm.policy.registry import models_dir
 from swarm.robot import RobotSpec
 
@@ -107,7 +108,7 @@ def test_the_vector_escape_is_the_one_robot_escape_step_for_step() -> None:
     assert engaged > 1000  # the escape was on for much of the run
 
 
-def test_the_card_carries_the_escape_and_refuses_a_bad_one() -> None:
+def test_the_card_carries_the_escape_and_refuses_a_bad_one(tmp_path: Path) -> None:
     p = EscapeParams()
     assert EscapeParams.from_card(p.card()) == p
     assert EscapeParams.from_card(None) is None and EscapeParams.from_card(False) is None
@@ -132,6 +133,10 @@ def test_the_card_carries_the_escape_and_refuses_a_bad_one() -> None:
     assert not model_train_config({**card, "escape": False}, "reach").escape
     with pytest.raises(ModelError, match="card 'escape'"):
         DQNPolicy((params, {**card, "escape": {"hold_steps": 0}}))
+    broken = tmp_path / "broken.safetensors"
+    save_model(broken, params, {**card, "escape": {"hold_steps": 0}})
+    with pytest.raises(ConfigError, match=r"^--model: card 'escape': escape 'hold_steps'"):
+        run_eval(EvalConfig(model=str(broken), suite="reach", episodes=2))
     with pytest.raises(ConfigError, match=r"^--escape applies to --model"):
         EvalConfig(policy="tangent", escape=True)
 
