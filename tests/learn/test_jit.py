@@ -53,6 +53,31 @@ def test_the_compiled_shield_takes_the_params_and_no_present_body() -> None:
     assert got[:100].all()
 
 
+@pytest.mark.parametrize("spread", [0.2, 0.5, 1.0])
+def test_the_compiled_shield_closes_the_numpy_gaps(spread: float) -> None:
+    """Closed gaps between cylinders and between a cylinder and a wall, near and out of the
+    horizon's reach, with targets inside and outside their hulls: the numpy masks, with the
+    walls and without them."""
+    rng = np.random.default_rng(int(spread * 100) + 1)
+    kw = KW | {"safety_distance": 0.1}
+    for b in (2, 4, 6):
+        rel, radii, present, static, vref, vown = _inputs(rng, 2000, b, spread)
+        static = rng.random((2000, b)) < 0.8
+        static[:, 0] = False
+        pos = rng.uniform(0.0, 1.0, (2000, 2)) * rng.choice([0.2, 2.0], (2000, 1))
+        walls = shield.arena_walls(pos, 2.5, 2.0)
+        target = rel[:, 0] + rng.uniform(-0.4, 0.4, (2000, 2))
+        args = (rel, radii, present, static, vref, vown)
+        for params in (shield.ShieldParams(gaps=0.05), shield.ShieldParams(gaps=0.2, walls=False)):
+            want = shield.shield_masks(*args, walls=walls, target=target, params=params, **kw)
+            opened = shield.shield_masks(*args, walls=walls, params=shield.ShieldParams(), **kw)
+            assert (want != opened).any()  # the gaps do close headings
+            got = jit.shield_masks(*args, walls=walls, target=target, params=params, **kw)
+            np.testing.assert_array_equal(got, want)
+        with pytest.raises(ValueError, match="targets"):
+            jit.shield_masks(*args, walls=walls, params=shield.ShieldParams(gaps=0.05), **kw)
+
+
 _RUN = """
 import sys
 import numpy as np
@@ -61,6 +86,8 @@ from swarm.learn.env import EnvConfig, FormationEnv, jit
 from swarm.learn.setup import make_env
 if sys.argv[2] == "train":
     env = make_env(TrainConfig(), 256, seed=3)
+elif sys.argv[2] == "gaps":  # the shield of models/reach: walls and closed gaps
+    env = make_env(TrainConfig(shield_gaps=0.03), 256, seed=3)
 else:  # sensing errors, the extended state, keeping on every path
     env = FormationEnv(EnvConfig(
         n_envs=256, seed=3, shield=True, encoding="unit", state="extended", task=sys.argv[2],
@@ -78,11 +105,12 @@ print(jit.ENGINE)
 """
 
 
-@pytest.mark.parametrize("case", ["train", "keep"])
+@pytest.mark.parametrize("case", ["train", "gaps", "keep"])
 def test_a_compiled_env_run_is_the_numpy_run_bit_for_bit(tmp_path: Path, case: str) -> None:
     """400 steps of 256 shielded envs (episodes end, reset, collide): the same observations,
-    rewards and ends with SWARM_JIT=0 (numpy) and with numba; the training env (reaching), and
-    keeping with sensing errors and the extended state."""
+    rewards and ends with SWARM_JIT=0 (numpy) and with numba; the training env (reaching), the
+    same with closed gaps in its shield, and keeping with sensing errors and the extended
+    state."""
     out = {}
     for engine, flag in (("numba", "1"), ("numpy", "0")):
         path = tmp_path / f"{engine}.npy"

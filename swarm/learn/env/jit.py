@@ -166,6 +166,124 @@ def _wall_kernel(
                     out[i, h] = c
 
 
+def _hull_distance(
+    px: float, py: float, c1x: float, c1y: float, r1: float, c2x: float, c2y: float, r2: float
+) -> float:  # pragma: no cover - compiled by numba; the numpy twin is tested against it
+    """:func:`swarm.policy.shield.hull_distance` of one point [m], in its operations' order."""
+    dx = c2x - c1x
+    dy = c2y - c1y
+    h = max(math.sqrt(dx * dx + dy * dy), 1e-12)
+    ux = dx / h
+    uy = dy / h
+    qx = px - c1x
+    qy = py - c1y
+    y = qx * ux + qy * uy
+    x = abs(qx * uy - qy * ux)
+    b = min(max((r1 - r2) / h, -1.0), 1.0)
+    a = math.sqrt(1.0 - b * b)
+    k = a * y - b * x
+    if k < 0.0:
+        return math.sqrt(qx * qx + qy * qy) - r1
+    if k > a * h:
+        return math.sqrt((px - c2x) ** 2 + (py - c2y) ** 2) - r2
+    return a * x + b * y - r1
+
+
+def _gap_kernel(
+    rel: Any,
+    safe_d: Any,
+    cyl: Any,
+    target: Any,
+    v0: Any,
+    walls: Any,
+    gaps: float,
+    wall_safe: float,
+    t: Any,
+    g: Any,
+    tau: float,
+    headings: Any,
+    out: Any,
+) -> None:  # pragma: no cover - compiled by numba; the numpy twin is tested against it
+    """Lower each follower's clearance per heading in ``out`` (n, 8) [m] to its smallest
+    clearance to the closed gaps: :func:`swarm.policy.shield.gap_clearances`, one follower
+    at a time, its pairs of cylinders and of a cylinder and a wall (``walls`` (n, W, 2) [m];
+    W = 0 for none) in its operations' order. A closed hull that holds the target is open,
+    and one farther than the follower can move within the horizon is skipped (its clearance
+    is positive on every heading, so no mask changes)."""
+    n, b = cyl.shape
+    nw = walls.shape[1]
+    m = t.shape[0]
+    nh = headings.shape[0]
+    horizon = t[m - 1]
+    speed = math.sqrt(headings[0, 0] ** 2 + headings[0, 1] ** 2)
+    npair = b * (b - 1) // 2 + b * nw
+    pairs = np.empty((npair, 6))  # c1x, c1y, r1, c2x, c2y, r2 of one follower's closed gaps
+    for i in range(n):
+        own = math.sqrt(v0[i, 0] ** 2 + v0[i, 1] ** 2)
+        reach = speed * horizon + (own + speed) * tau * g[m - 1]
+        count = 0
+        for k in range(b):
+            if not cyl[i, k]:
+                continue
+            for q in range(k + 1, b):
+                if not cyl[i, q]:
+                    continue
+                dx = rel[i, q, 0] - rel[i, k, 0]
+                dy = rel[i, q, 1] - rel[i, k, 1]
+                apart = math.sqrt(dx * dx + dy * dy)
+                r1 = safe_d[i, k]
+                r2 = safe_d[i, q]
+                if apart - r1 - r2 < gaps and apart > abs(r1 - r2):
+                    pairs[count, 0] = rel[i, k, 0]
+                    pairs[count, 1] = rel[i, k, 1]
+                    pairs[count, 2] = r1
+                    pairs[count, 3] = rel[i, q, 0]
+                    pairs[count, 4] = rel[i, q, 1]
+                    pairs[count, 5] = r2
+                    count += 1
+            for w in range(nw):
+                wx = walls[i, w, 0]
+                wy = walls[i, w, 1]
+                d = math.sqrt(wx * wx + wy * wy)
+                nx = wx / max(d, 1e-12)
+                ny = wy / max(d, 1e-12)
+                to_wall = d - (rel[i, k, 0] * nx + rel[i, k, 1] * ny)
+                gap = to_wall - safe_d[i, k] - wall_safe
+                if gap < gaps and to_wall > 0.0 and d > 0.0:
+                    pairs[count, 0] = rel[i, k, 0]
+                    pairs[count, 1] = rel[i, k, 1]
+                    pairs[count, 2] = safe_d[i, k]
+                    pairs[count, 3] = rel[i, k, 0] + nx * to_wall
+                    pairs[count, 4] = rel[i, k, 1] + ny * to_wall
+                    pairs[count, 5] = safe_d[i, k]
+                    count += 1
+        for e in range(count):
+            c1x, c1y, r1, c2x, c2y, r2 = (
+                pairs[e, 0],
+                pairs[e, 1],
+                pairs[e, 2],
+                pairs[e, 3],
+                pairs[e, 4],
+                pairs[e, 5],
+            )
+            if _hull(target[i, 0], target[i, 1], c1x, c1y, r1, c2x, c2y, r2) < 0.0:
+                continue  # the hull holds the target: open
+            if _hull(0.0, 0.0, c1x, c1y, r1, c2x, c2y, r2) - reach > 1e-6:
+                continue  # out of reach within the horizon
+            for h in range(nh):
+                ux = headings[h, 0]
+                uy = headings[h, 1]
+                near = np.inf
+                for j in range(m):
+                    px = ux * t[j] + (v0[i, 0] - ux) * tau * g[j]
+                    py = uy * t[j] + (v0[i, 1] - uy) * tau * g[j]
+                    c = _hull(px, py, c1x, c1y, r1, c2x, c2y, r2)
+                    if c < near:
+                        near = c
+                if near < out[i, h]:
+                    out[i, h] = near
+
+
 def _lag_kernel(
     follower: Any,
     bodies: Any,
@@ -425,6 +543,8 @@ _compile = compile_kernel
 
 _kernel = _compile(_clearance_kernel)
 _walls = _compile(_wall_kernel)
+_hull = _compile(_hull_distance)
+_gaps = _compile(_gap_kernel)
 _lag = _compile(_lag_kernel)
 _others = _compile(_others_kernel)
 _walk = _compile(_walk_kernel)
@@ -588,9 +708,8 @@ def shield_masks(
     target: ArrayLike | None = None,
 ) -> BoolArray:
     """:func:`swarm.policy.shield.shield_masks`, compiled: safe headings of n followers, (n, 8)
-    bool. Arguments, units and frames as there; closed gaps (``params.gaps``) are numpy's
-    (:func:`swarm.policy.shield.gap_clearances`), not compiled."""
-    if _kernel is None or _walls is None:
+    bool. Arguments, units and frames as there, closed gaps (``params.gaps``) included."""
+    if _kernel is None or _walls is None or _gaps is None:
         return numpy_shield.shield_masks(
             rel,
             radii,
@@ -626,19 +745,15 @@ def shield_masks(
         wv = np.ascontiguousarray(walls, dtype=np.float64).reshape(n, -1, 2)
         _walls(wv, v0, t, g, p.tau, headings, wall_safe, clearance)
     if p.gaps > 0.0:
-        gaps = numpy_shield.gap_clearances(
-            r,
-            radii,
-            vis,
-            static,
-            target,
-            v0,
-            walls,
-            dt=dt,
-            speed=speed,
-            safety_distance=safety_distance,
-            robot_radius=robot_radius,
-            params=p,
+        if target is None:
+            raise ValueError("a shield that closes gaps needs the followers' targets")
+        cyl = vis & np.asarray(static, dtype=np.bool_).reshape(vis.shape)
+        wv = (
+            np.ascontiguousarray(walls, dtype=np.float64).reshape(n, -1, 2)
+            if walls is not None and p.walls
+            else np.zeros((n, 0, 2))
         )
-        np.minimum(clearance, gaps, out=clearance)
+        tgt = np.ascontiguousarray(target, dtype=np.float64).reshape(n, 2)
+        wall_safe = numpy_shield.wall_safe_distance(safety_distance, robot_radius)
+        _gaps(r, safe_d, cyl, tgt, v0, wv, p.gaps, wall_safe, t, g, p.tau, headings, clearance)
     return numpy_shield.mask_of_clearance(clearance)
