@@ -115,6 +115,19 @@ def _clearance_kernel(
             out[i, h] = best
 
 
+def _path_kernel(
+    v0x: float, v0y: float, t: Any, g: Any, tau: float, headings: Any, out: Any
+) -> None:  # pragma: no cover - compiled by numba; the numpy twin is tested against it
+    """Each heading's predicted displacement at each sample into ``out`` (8, m, 2) [m]:
+    ``u t_j + (v0 - u) tau g_j``, :func:`swarm.policy.shield._paths` in its order."""
+    for h in range(headings.shape[0]):
+        ux = headings[h, 0]
+        uy = headings[h, 1]
+        for j in range(t.shape[0]):
+            out[h, j, 0] = ux * t[j] + (v0x - ux) * tau * g[j]
+            out[h, j, 1] = uy * t[j] + (v0y - uy) * tau * g[j]
+
+
 def _wall_kernel(
     walls: Any,
     v0: Any,
@@ -135,9 +148,11 @@ def _wall_kernel(
     nh = headings.shape[0]
     horizon = t[m - 1]
     speed = math.sqrt(headings[0, 0] ** 2 + headings[0, 1] ** 2)
+    path = np.empty((nh, m, 2))  # one follower's, filled where a wall is near
     for i in range(n):
         own = math.sqrt(v0[i, 0] ** 2 + v0[i, 1] ** 2)
         reach = speed * horizon + (own + speed) * tau * g[m - 1]
+        filled = False
         for k in range(nw):
             wx = walls[i, k, 0]
             wy = walls[i, k, 1]
@@ -151,14 +166,13 @@ def _wall_kernel(
                 continue
             nx = wx / d
             ny = wy / d
+            if not filled:
+                _path(v0[i, 0], v0[i, 1], t, g, tau, headings, path)
+                filled = True
             for h in range(nh):
-                ux = headings[h, 0]
-                uy = headings[h, 1]
                 gap = np.inf
                 for j in range(m):
-                    px = ux * t[j] + (v0[i, 0] - ux) * tau * g[j]
-                    py = uy * t[j] + (v0[i, 1] - uy) * tau * g[j]
-                    c = d - (px * nx + py * ny)
+                    c = d - (path[h, j, 0] * nx + path[h, j, 1] * ny)
                     if c < gap:
                         gap = c
                 c = gap - wall_safe
@@ -218,10 +232,12 @@ def _gap_kernel(
     speed = math.sqrt(headings[0, 0] ** 2 + headings[0, 1] ** 2)
     npair = b * (b - 1) // 2 + b * nw
     pairs = np.empty((npair, 6))  # c1x, c1y, r1, c2x, c2y, r2 of one follower's closed gaps
+    path = np.empty((nh, m, 2))  # one follower's, filled where a closed hull is near
     for i in range(n):
         own = math.sqrt(v0[i, 0] ** 2 + v0[i, 1] ** 2)
         reach = speed * horizon + (own + speed) * tau * g[m - 1]
         count = 0
+        filled = False
         for k in range(b):
             if not cyl[i, k]:
                 continue
@@ -270,14 +286,13 @@ def _gap_kernel(
                 continue  # the hull holds the target: open
             if _hull(0.0, 0.0, c1x, c1y, r1, c2x, c2y, r2) - reach > 1e-6:
                 continue  # out of reach within the horizon
+            if not filled:
+                _path(v0[i, 0], v0[i, 1], t, g, tau, headings, path)
+                filled = True
             for h in range(nh):
-                ux = headings[h, 0]
-                uy = headings[h, 1]
                 near = np.inf
                 for j in range(m):
-                    px = ux * t[j] + (v0[i, 0] - ux) * tau * g[j]
-                    py = uy * t[j] + (v0[i, 1] - uy) * tau * g[j]
-                    c = _hull(px, py, c1x, c1y, r1, c2x, c2y, r2)
+                    c = _hull(path[h, j, 0], path[h, j, 1], c1x, c1y, r1, c2x, c2y, r2)
                     if c < near:
                         near = c
                 if near < out[i, h]:
@@ -542,6 +557,7 @@ _compile = compile_kernel
 
 
 _kernel = _compile(_clearance_kernel)
+_path = _compile(_path_kernel)
 _walls = _compile(_wall_kernel)
 _hull = _compile(_hull_distance)
 _gaps = _compile(_gap_kernel)
