@@ -124,10 +124,15 @@ class LearnerBenchConfig:
     batch_sizes: tuple[int, ...] = opt((64, 256), "batch sizes, comma-separated")
     seconds: float = opt(3.0, "length of each measurement [s]")
     out: str = opt("runs/bench", "directory of learner.json")
+    replay_capacities: tuple[int, ...] = opt(
+        (200_000, 2_000_000),
+        "replay capacities of the experience-in measurement (decode + insert), comma-separated",
+    )
 
     def __post_init__(self) -> None:
         _counts(self.batch_sizes, "--batch-sizes")
         _seconds(self.seconds, "--seconds")
+        _counts(self.replay_capacities, "--replay-capacities")
 
 
 @dataclass(frozen=True)
@@ -369,9 +374,10 @@ def tracker_table(report: dict[str, Any]) -> str:
 def run_learner_bench(cfg: LearnerBenchConfig) -> dict[str, Any]:
     """Updates/s of the learners (:func:`swarm.learn.bench_learner.bench_learner`), also written
     to ``cfg.out/learner.json``."""
-    from swarm.learn.bench_learner import bench_learner
+    from swarm.learn.bench_learner import bench_ingest, bench_learner
 
     data = bench_learner(cfg.batch_sizes, cfg.seconds)
+    data["ingest"] = bench_ingest(cfg.replay_capacities, cfg.seconds)
     _write(Path(cfg.out), "learner", data)
     return data
 
@@ -389,6 +395,15 @@ def learner_table(data: dict[str, Any]) -> str:
         ]
         lines.append(f"| {size} | " + " | ".join(cells) + " |")
     lines.append("updates/s alone (with prioritized replay sampling and priority updates)")
+    ingest = data.get("ingest")
+    if ingest:
+        lines.append(
+            f"\nexperience in: {ingest['bytes_per_transition']:.1f} bytes per transition "
+            f"(batches of {ingest['batch_transitions']}, observations of {ingest['obs_size']}); "
+            f"decoded {ingest['decode_per_s']:.0f} transitions/s"
+        )
+        for capacity, rate in ingest["decode_insert_per_s"].items():
+            lines.append(f"decoded and inserted, replay of {capacity}: {rate:.0f} transitions/s")
     return "\n".join(lines)
 
 

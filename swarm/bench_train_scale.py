@@ -80,7 +80,11 @@ def read_scalars(path: Path) -> list[dict[str, float]]:
 
 def run_figures(rows: list[dict[str, float]], summary: dict[str, Any]) -> dict[str, Any]:
     """One run's figures from its validation rows (``time_s`` [s], ``env_steps``, ``updates``,
-    ``success_rate``, ``collision_rate``) and its summary."""
+    ``received``, ``success_rate``, ``collision_rate``) and its summary. ``taken_in``: the
+    share of the actors' env steps whose transitions the learner took into its replay
+    (``received / env_steps``; under 1 where batches were lost on the way, or overwritten in
+    the learner's channel because it fell behind; None for runs written before ``received``
+    was a column)."""
     if not rows:
         return {"ok": False, "message": "no validation row", "summary_ok": summary.get("ok")}
     last = rows[-1]
@@ -100,6 +104,11 @@ def run_figures(rows: list[dict[str, float]], summary: dict[str, Any]) -> dict[s
         "updates": int(last["updates"]),
         "env_steps_per_s": last["env_steps"] / t if t > 0 else math.nan,
         "updates_per_s": last["updates"] / t if t > 0 else math.nan,
+        "taken_in": (
+            last["received"] / last["env_steps"]
+            if "received" in last and last["env_steps"] > 0
+            else None
+        ),
         "first_at": reach,
         "best": {
             "success_rate": best.get("success_rate"),
@@ -248,18 +257,19 @@ def train_scale_table(data: dict[str, Any]) -> str:
         return "-" if hit is None else f"{hit['time_s']:.0f} s, {hit['env_steps'] / 1e6:.1f} M"
 
     lines = [
-        "| hosts | actors | env steps/s | efficiency | updates/s | 0.90 | 0.95 | 0.97 "
-        "| best (at) |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| hosts | actors | env steps/s | efficiency | taken in | updates/s | 0.90 | 0.95 "
+        "| 0.97 | best (at) |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in data["runs"]:
         if not r.get("ok"):
             lines.append(f"| {r['hosts']} | {r['actors']} | failed: {r.get('message')} |")
             continue
         eff = "-" if r["efficiency"] is None else f"{100 * r['efficiency']:.0f} %"
+        taken = "-" if r.get("taken_in") is None else f"{100 * r['taken_in']:.0f} %"
         best = r["best"]
         lines.append(
-            f"| {r['hosts']} | {r['actors']} | {r['env_steps_per_s']:.0f} | {eff} | "
+            f"| {r['hosts']} | {r['actors']} | {r['env_steps_per_s']:.0f} | {eff} | {taken} | "
             f"{r['updates_per_s']:.0f} | {at(r, '0.90')} | {at(r, '0.95')} | {at(r, '0.97')} | "
             f"{best['success_rate']:.3f} ({best['time_s']:.0f} s) |"
         )

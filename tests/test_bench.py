@@ -117,6 +117,16 @@ def test_tables_render_each_run() -> None:
         }
     }
     assert "| 64 | 10 (5) | 10 (5) | 10 (5) |" in learner_table(learner)
+    learner["ingest"] = {
+        "bytes_per_transition": 173.46,
+        "batch_transitions": 1024,
+        "obs_size": 20,
+        "decode_per_s": 1.5e7,
+        "decode_insert_per_s": {"200000": 2.5e6},
+    }
+    table = learner_table(learner)
+    assert "experience in: 173.5 bytes per transition (batches of 1024" in table
+    assert table.endswith("decoded and inserted, replay of 200000: 2500000 transitions/s")
     actor = {"runs": [{"n_envs": 8, "env_random_per_s": 1e4, "actor_per_s": 5e3}]}
     assert "| 8 | 10000 | 5000 |" in actor_table(actor)
 
@@ -153,3 +163,18 @@ def test_actor_bench_measures_each_env_count(tmp_path: Path) -> None:
     assert gaps["shield_gaps"] == 0.03 and gaps["runs"][0]["actor_per_s"] > 0
     with pytest.raises(ConfigError, match=r"^--shield-gaps must be >= 0"):
         ActorBenchConfig(shield_gaps=-1.0)
+
+
+def test_experience_in_is_measured_on_the_wire_format_and_a_filled_replay() -> None:
+    """bench_ingest: one actor batch's bytes per transition (the arrays, float32 and uint8, and
+    a header shared by its 1 024 transitions) and decode/insert rates for each replay."""
+    from swarm.learn.bench_learner import bench_ingest
+
+    got = bench_ingest(capacities=(5_000, 20_000), seconds=0.2)
+    obs = got["obs_size"]
+    raw = 2 * 4 * obs + 1 + 3 * 4  # obs and next_obs, action, reward, discount, priority
+    assert got["batch_transitions"] == 1024 and obs == 20
+    assert raw < got["bytes_per_transition"] < raw + 2  # the header: under 2 kB a batch
+    assert list(got["decode_insert_per_s"]) == ["5000", "20000"]
+    for rate in got["decode_insert_per_s"].values():
+        assert 0 < rate < got["decode_per_s"]  # inserting costs more than decoding alone

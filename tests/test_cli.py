@@ -212,6 +212,7 @@ def test_a_follower_at_another_rate_than_its_model_refuses_to_start() -> None:
         (["bench", "scale", "--followers", "three"], "--followers"),
         (["bench", "formation", "--camera", "usb"], "--camera"),
         (["bench", "learner", "--batch-sizes", "x"], "--batch-sizes"),
+        (["bench", "learner", "--replay-capacities", "0"], "--replay-capacities"),
         (["bench", "actor", "--seconds", "0"], "--seconds"),
     ],
 )

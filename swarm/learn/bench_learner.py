@@ -13,6 +13,15 @@ each as ``update`` (the update alone, on pre-sampled batches) and ``with_replay`
 the replay, update, write the new priorities back: one learner step), plus ``replay`` alone
 (sample + update_priorities per second). Soft target updates, MSE loss, clipping on.
 
+:func:`bench_ingest` measures the other half of a learner's work, taking experience in: the
+bytes one transition costs on the wire (an actor's :class:`~swarm.messages.Experience` of
+1 024 transitions of the training env's observation width, with its terms) and the
+transitions per second one thread turns from those bytes into replay entries: decode
+(msgpack, the field checks, the arrays) and the prioritized replay's insert, as the learner's
+loop does for every batch. ``K`` actors of ``R`` transitions/s take ``K R / rate`` of the
+learner's core and ``K R bytes`` per second of its network. In-process: the bus's own cost
+(Zenoh's threads, the hand-over to the learner's channel) is not in it.
+
 Torch runs single-threaded during the measurement (``torch.set_num_threads(1)``, restored
 afterwards); numpy's BLAS keeps its own thread setting (set ``OMP_NUM_THREADS=1`` for a strict
 single-thread comparison). Figures are wall-clock rates and vary with the machine and its load;
@@ -120,6 +129,72 @@ def bench_learner(
         return out
     finally:
         torch.set_num_threads(threads)
+
+
+def bench_ingest(
+    capacities: Sequence[int] = (200_000, 2_000_000),
+    seconds: float = 3.0,
+    batch: int = 1024,
+    seed: int = 0,
+) -> dict[str, Any]:
+    """Experience in, per learner thread (see the module docstring): ``{"obs_size",
+    "batch_transitions", "bytes_per_transition", "decode_per_s": transitions/s decoded,
+    "decode_insert_per_s": {"<capacity>": transitions/s decoded and inserted}}``; takes about
+    ``(1 + len(capacities)) * seconds`` seconds after filling each replay."""
+    from swarm.learn.config import TrainConfig
+    from swarm.learn.handshake import actor_terms, terms_text
+    from swarm.learn.setup import make_env
+    from swarm.messages import Experience, decode, encode
+    from swarm.robot import RobotSpec
+
+    cfg = TrainConfig()
+    obs_size = make_env(cfg, 1, seed).observation_size
+    rng = np.random.default_rng(seed)
+    msg = Experience(
+        seq=1,
+        t=time.time(),
+        actor="actor-0",
+        **Experience.pack(
+            {
+                "obs": rng.normal(size=(batch, obs_size)),
+                "action": rng.integers(0, 8, batch),
+                "reward": rng.normal(size=batch),
+                "next_obs": rng.normal(size=(batch, obs_size)),
+                "discount": np.where(rng.random(batch) < 0.05, 0.0, 0.97),
+                "priority": rng.random(batch),
+            }
+        ),
+        params_version=7,
+        env_steps=10**7,
+        episodes=10**5,
+        epsilon=0.4,
+        success_rate=0.9,
+        instance="0123456789abcdef",
+        terms=terms_text(actor_terms(cfg, RobotSpec(), obs_size)),
+    )
+    wire = encode(msg)
+
+    def decoded() -> dict[str, Any]:
+        return decode(Experience, wire).arrays()
+
+    out: dict[str, Any] = {
+        "obs_size": obs_size,
+        "batch_transitions": batch,
+        "bytes_per_transition": len(wire) / batch,
+        "decode_per_s": batch * _rate(decoded, seconds),
+        "decode_insert_per_s": {},
+    }
+    for capacity in capacities:
+        replay = filled_replay(capacity, obs_size, seed)
+
+        def ingest(replay: PrioritizedReplay = replay) -> None:
+            t = decoded()
+            replay.add(
+                t["obs"], t["action"], t["reward"], t["next_obs"], t["discount"], t["priority"]
+            )
+
+        out["decode_insert_per_s"][str(capacity)] = batch * _rate(ingest, seconds)
+    return out
 
 
 def _cycle(learner: _Learner, pool: list[Batch]) -> Callable[[], Any]:

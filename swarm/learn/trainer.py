@@ -139,6 +139,7 @@ class TrainingSession:
             "time_s": round(self.elapsed, 2),
             "env_steps": self.env_steps,
             "updates": self.core.updates,
+            "received": self.core.received,
             **figures,
         }
         self.history.append(row)
