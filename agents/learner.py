@@ -116,7 +116,7 @@ def main(
         if session.core.updates:
             session.validate()
         session.save_checkpoint()
-        session.write_summary()
+        session.write_summary(overwritten=experience.overwritten)
         session.close()
         # The last status carries every counter: a short run may end before a periodic one.
         status.final(counters(rates))

@@ -84,7 +84,8 @@ def run_figures(rows: list[dict[str, float]], summary: dict[str, Any]) -> dict[s
     share of the actors' env steps whose transitions the learner took into its replay
     (``received / env_steps``; under 1 where batches were lost on the way, or overwritten in
     the learner's channel because it fell behind; None for runs written before ``received``
-    was a column)."""
+    was a column). ``overwritten``: the batches the learner's experience channel overwrote
+    because it fell behind (its ``summary.json``; None for older runs)."""
     if not rows:
         return {"ok": False, "message": "no validation row", "summary_ok": summary.get("ok")}
     last = rows[-1]
@@ -115,6 +116,7 @@ def run_figures(rows: list[dict[str, float]], summary: dict[str, Any]) -> dict[s
             "collision_rate": best.get("collision_rate"),
             "time_s": best["time_s"],
         },
+        "overwritten": summary.get("overwritten"),
         "summary_ok": summary.get("ok"),
     }
 

@@ -80,6 +80,7 @@ def test_a_one_actor_run_reports_its_rates(tmp_path: Path) -> None:
     assert run["env_steps_per_s"] > 0 and run["updates"] > 0 and run["efficiency"] == 1.0
     assert run["validations"] >= 1
     assert 0.5 < run["taken_in"] <= 1.0, run  # a learner of one actor takes its batches in
+    assert isinstance(run["overwritten"], int)  # from the learner's summary.json
     saved = json.loads((tmp_path / "train-scale.json").read_text())
     assert saved["runs"][0]["env_steps"] == run["env_steps"]
     assert (tmp_path / "train-scale" / "local-1" / "model.safetensors").exists()

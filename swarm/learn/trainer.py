@@ -261,13 +261,17 @@ class TrainingSession:
             "model": self.cfg.model,
             "env_steps": self.env_steps,
             "updates": self.core.updates,
+            "received": self.core.received,
             "wall_time_s": round(self.elapsed, 1),
             "best": self.best,
             "history": self.history,
         }
 
-    def write_summary(self) -> None:
-        (self.out / "summary.json").write_text(json.dumps(self.summary(), indent=2) + "\n")
+    def write_summary(self, **extra: Any) -> None:
+        """:meth:`summary`, and ``extra`` (the learner process adds the batches its experience
+        channel overwrote), to ``out/summary.json``."""
+        text = json.dumps({**self.summary(), **extra}, indent=2)
+        (self.out / "summary.json").write_text(text + "\n")
 
     def close(self) -> None:
         if self._tb:

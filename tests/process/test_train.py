@@ -58,6 +58,9 @@ def test_tiny_training_run_gives_a_loadable_model(tmp_path: Path, endpoint: str)
     assert "validation" in card and 0.0 <= card["validation"]["success_rate"] <= 1.0
     summary = json.loads((out / "summary.json").read_text())
     assert summary["env_steps"] >= 60000 and summary["updates"] > 0
+    # every transition is one env step's; the learner's channel counts what it overwrote
+    assert 0 < summary["received"] <= summary["env_steps"]
+    assert isinstance(summary["overwritten"], int) and summary["overwritten"] >= 0
     # A follower can use it with numpy alone.
     width = 12 + 8  # unit-encoded paper state, then the shield's mask
     assert mlp_forward(params, np.zeros((3, width), dtype=np.float32)).shape == (3, 8)
