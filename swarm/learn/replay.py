@@ -98,13 +98,15 @@ class SumTree:
         """:meth:`update` without the checks."""
         self._sum[0][i] = p
         self._min[0][i] = p
+        # A batch of neighbouring leaves (an actor's batch, stored in consecutive slots)
+        # shares its parents: each parent is recomputed once, not once per child.
         k, node = self.fanout, i
         for below, above in zip(self._sum[:-1], self._sum[1:], strict=True):
-            node = node // k
+            node = _parents(node, k)
             above[node] = np.take(below.reshape(-1, k), node, axis=0) @ self._ones
         k, node = self.min_fanout, i
         for below, above in zip(self._min[:-1], self._min[1:], strict=True):
-            node = node // k
+            node = _parents(node, k)
             above[node] = np.take(below.reshape(-1, k), node, axis=0).min(axis=1)
 
     def find(self, values: ArrayLike) -> I64:
@@ -131,6 +133,19 @@ class SumTree:
             v -= cum.ravel()[flat_row + child]
             node = node * k + child
         return node
+
+
+def _parents(node: I64, k: int) -> I64:
+    """The parents of ``node`` in a tree of fanout ``k``, a run of equal parents once: a batch
+    of consecutive leaves (an actor's, in a ring) then recomputes each of its parents once.
+    Parents of nodes in no order may repeat, which recomputes them again and changes nothing."""
+    up = node // k
+    if len(up) <= k:
+        return up
+    first = np.empty(len(up), dtype=bool)
+    first[0] = True
+    np.not_equal(up[1:], up[:-1], out=first[1:])
+    return up[first]
 
 
 def _level_sizes(capacity: int, k: int) -> list[int]:
@@ -259,12 +274,16 @@ class PrioritizedReplay:
             keep = slice(n - self.capacity, n)
             o, no, a, r, d, p = o[keep], no[keep], a[keep], r[keep], d[keep], p[keep]
             n = self.capacity
-        idx = (self._pos + np.arange(n)) % self.capacity
-        self._obs[idx] = o
-        self._next_obs[idx] = no
-        self._action[idx] = a
-        self._reward[idx] = r
-        self._discount[idx] = d
+        if self._pos + n <= self.capacity:  # one block of rows: slices, not an index
+            idx = np.arange(self._pos, self._pos + n)
+            at: slice | I64 = slice(self._pos, self._pos + n)
+        else:
+            idx = at = (self._pos + np.arange(n)) % self.capacity
+        self._obs[at] = o
+        self._next_obs[at] = no
+        self._action[at] = a
+        self._reward[at] = r
+        self._discount[at] = d
         self.tree._set(idx, self._weight(p))
         self.max_priority = max(self.max_priority, float(np.abs(p).max()))
         self._pos = int((self._pos + n) % self.capacity)

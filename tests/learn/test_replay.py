@@ -42,6 +42,43 @@ def test_sum_tree_update_is_vectorised_and_last_write_wins() -> None:
     assert tree.total == pytest.approx(98 + 2.0 + 4.0)
 
 
+def _levels_from_leaves(tree: SumTree) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    """Every level of ``tree`` recomputed from its leaves (sums and minima)."""
+    sums, mins = [tree._sum[0]], [tree._min[0]]
+    for level in tree._sum[1:]:
+        below = sums[-1].reshape(-1, tree.fanout).sum(axis=1)
+        sums.append(np.pad(below, (0, len(level) - len(below))))
+    for level in tree._min[1:]:
+        below = mins[-1].reshape(-1, tree.min_fanout).min(axis=1)
+        mins.append(np.pad(below, (0, len(level) - len(below)), constant_values=np.inf))
+    return sums, mins
+
+
+def test_every_parent_of_a_batch_is_recomputed_in_order_or_not() -> None:
+    """A batch of consecutive leaves recomputes each parent once; a batch in no order, with
+    repeats, and one wrapping round the ring still leave every level the sums and minima of
+    its leaves (the replay's rows too)."""
+    rng = np.random.default_rng(5)
+    replay = PrioritizedReplay(3000, 2, fanout=4)
+    tree = replay.tree
+    ring = np.zeros((3000, 2), dtype=np.float32)
+    pos = 0
+    for _ in range(40):
+        n = int(rng.integers(1, 700))
+        obs = rng.normal(size=(n, 2)).astype(np.float32)
+        replay.add(obs, np.zeros(n), np.zeros(n), obs, np.ones(n), rng.random(n))
+        ring[(pos + np.arange(n)) % 3000] = obs
+        pos = (pos + n) % 3000
+        scattered = rng.integers(0, len(replay), 300)  # in no order, with repeats
+        replay.update_priorities(scattered, rng.random(300))
+        sums, mins = _levels_from_leaves(tree)
+        for got, want in zip(tree._sum, sums, strict=True):
+            np.testing.assert_allclose(got, want, rtol=1e-12)
+        for got, want in zip(tree._min, mins, strict=True):
+            np.testing.assert_array_equal(got, want)
+    assert np.array_equal(replay._obs, ring)
+
+
 def test_sum_tree_never_finds_zero_priority_leaves() -> None:
     tree = SumTree(64, fanout=4)
     p = np.zeros(64)
