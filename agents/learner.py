@@ -81,10 +81,10 @@ def main(
                 **{f"val_{k}": v for k, v in last_val.items() if k != "time_s"},
             }
 
-        while not stop.is_set() and not session.done():
-            for key, up in actors_alive.poll():
-                if not up:  # that process is gone: a restart may take its id at once
-                    gate.release(last_part(key))
+        def take_in() -> None:
+            """Every batch waiting in the experience channel into the replay (from admitted
+            actors; a bad batch is dropped and counted)."""
+            nonlocal refusals_logged
             for _, msg in experience.drain():
                 if not gate.admit(msg.actor, msg.instance, msg.terms, msg.obs_size, time.time()):
                     reason = gate.refused[msg.instance]
@@ -98,6 +98,12 @@ def main(
                 except (MessageError, ValueError) as exc:  # no batch can crash the learner
                     bus.stats.count_dropped("experience", f"{msg.actor}: {exc}")
                     continue
+
+        while not stop.is_set() and not session.done():
+            for key, up in actors_alive.poll():
+                if not up:  # that process is gone: a restart may take its id at once
+                    gate.release(last_part(key))
+            take_in()
             if session.train_for(0.05) == 0:
                 time.sleep(0.01)
             if schedule.due(session.core.updates, time.monotonic()):
@@ -105,7 +111,7 @@ def main(
                 schedule.published(session.core.updates, time.monotonic())
             evaluate_now, checkpoint_now = session.due()
             if evaluate_now and session.core.updates > 0:
-                row = session.validate()
+                row = session.validate(between=take_in)  # no batch waits out a validation
                 last_val = {k: float(v) for k, v in row.items() if isinstance(v, int | float)}
             if checkpoint_now:
                 session.save_checkpoint()

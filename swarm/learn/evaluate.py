@@ -258,10 +258,20 @@ def evaluate(
     episodes: int,
     seed: int,
     robot: RobotSpec | None = None,
+    between: Callable[[], object] | None = None,
 ) -> dict[str, Any]:
     """Figures of a Q-network on the task of ``cfg`` over a seeded scenario set, for ``robot``
-    (default: the default spec)."""
+    (default: the default spec). ``between``: called before every step of the rollouts (a
+    learner takes its waiting experience in, so that none is overwritten while it validates);
+    it does not change the figures."""
     act = greedy(params, cfg.shield, escape=EscapeParams() if cfg.escape else None)
+    if between is not None:
+        policy, hook = act, between
+
+        def act(env: FormationEnv, obs: NDArray[np.float32]) -> NDArray[np.int64]:
+            hook()
+            return policy(env, obs)
+
     return evaluate_act(cfg, act, episodes, seed, robot=robot)
 
 

@@ -14,6 +14,7 @@ import json
 import os
 import subprocess
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -121,8 +122,10 @@ class TrainingSession:
         now = self.clock()
         return now >= self._next_eval, now >= self._next_checkpoint
 
-    def validate(self) -> dict[str, Any]:
+    def validate(self, between: Callable[[], object] | None = None) -> dict[str, Any]:
         """Evaluate the current parameters on the validation set; export if best so far.
+        ``between``: called before every step of the validation's rollouts
+        (:func:`~swarm.learn.evaluate.evaluate`).
 
         The next evaluation is due ``eval_every_s`` after this one ends, or as long as this
         one took if that is longer, so that validation never takes more than half of the
@@ -131,7 +134,12 @@ class TrainingSession:
         started = self.clock()
         params = self.core.params()
         figures = evaluate(
-            self.cfg, params, self.cfg.eval_episodes, VALIDATION_SEED, robot=self.robot
+            self.cfg,
+            params,
+            self.cfg.eval_episodes,
+            VALIDATION_SEED,
+            robot=self.robot,
+            between=between,
         )
         took = self.clock() - started
         self._next_eval = self.clock() + max(self.cfg.eval_every_s, took)

@@ -14,6 +14,7 @@ from swarm.learn.config import TrainConfig
 from swarm.learn.env import EnvConfig, FormationEnv, baseline_actions, heading_to_target_actions
 from swarm.learn.evaluate import (
     EvalConfig,
+    evaluate,
     evaluate_act,
     figures_text,
     greedy,
@@ -439,3 +440,15 @@ def test_the_step_info_holds_the_positions_before_the_auto_reset() -> None:
             ended_seen = True
             assert not np.allclose(info["follower_position"][done], env.follower_position[done])
     assert ended_seen
+
+
+def test_a_hook_between_the_validation_steps_leaves_the_figures_as_they_were() -> None:
+    """evaluate(between=...): called before every step of the rollouts (the learner takes its
+    waiting experience in there), the figures those without it."""
+    params, card = load_model(models_dir() / "reach.safetensors")
+    cfg = model_train_config(card, "reach")
+    calls = []
+    plain = evaluate(cfg, params, 40, 5)
+    hooked = evaluate(cfg, params, 40, 5, between=lambda: calls.append(1))
+    assert hooked == plain
+    assert 1 < len(calls) <= cfg.max_steps + 1  # once a step, until every episode has ended
