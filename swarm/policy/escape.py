@@ -93,13 +93,17 @@ def target_heading(tx: float, ty: float) -> int:
     return round(math.atan2(ty, tx) / _SECTOR) % N_ACTIONS
 
 
+_SIDE_OF_TURN = tuple(
+    2 if o == N_ACTIONS // 2 else (0 if o == 0 else (1 if o < N_ACTIONS // 2 else -1))
+    for o in range(N_ACTIONS)
+)
+"""The side of a turn of ``o`` sectors anticlockwise (0..7): +1 anticlockwise (1-3 sectors),
+-1 clockwise, 0 none; 4 sectors (opposite) is on both sides: +2. Both twins read it."""
+
+
 def _side(action: int, heading: int) -> int:
-    """+1 where ``action`` turns anticlockwise from ``heading`` (1-3 sectors), -1 clockwise,
-    0 for the heading itself; 4 sectors (opposite) is on both sides: +2."""
-    o = (action - heading) % N_ACTIONS
-    if o == N_ACTIONS // 2:
-        return 2
-    return 0 if o == 0 else (1 if o < N_ACTIONS // 2 else -1)
+    """The side of ``action`` from ``heading`` (:data:`_SIDE_OF_TURN`)."""
+    return _SIDE_OF_TURN[(action - heading) % N_ACTIONS]
 
 
 class StallEscape:
@@ -185,9 +189,9 @@ class StallEscapes:
         chosen = masked_argmax(q, ok)
         heading = np.rint(np.arctan2(target[:, 1], target[:, 0]) / _SECTOR).astype(np.int64)
         heading %= N_ACTIONS
-        o = (np.arange(N_ACTIONS)[None, :] - heading[:, None]) % N_ACTIONS
-        half = N_ACTIONS // 2
-        side = np.where(o == half, 2, np.where(o == 0, 0, np.where(o < half, 1, -1)))
+        side = np.asarray(_SIDE_OF_TURN)[
+            (np.arange(N_ACTIONS)[None, :] - heading[:, None]) % N_ACTIONS
+        ]
         old = self._distances[self._at].copy()
         self._distances[self._at] = d
         self._at = (self._at + 1) % self.params.window_steps
