@@ -53,6 +53,17 @@ ENGINE = "numba" if _numba is not None else "numpy"
 """``numba`` when the compiled kernels are in use, else ``numpy``."""
 
 
+def _reach_kernel(
+    v0x: float, v0y: float, speed: float, horizon: float, tau: float, g_last: float
+) -> float:  # pragma: no cover - compiled by numba; the numpy twin is tested against it
+    """How far [m] a follower moving at ``(v0x, v0y)`` [m/s] can get within the horizon
+    [s] under any command of ``speed`` [m/s] through its velocity loop (``g_last``: the
+    loop's ``1 - exp(-horizon / tau)``): a body or wall farther than this plus its safe
+    distance changes no heading's mask."""
+    own = math.sqrt(v0x**2 + v0y**2)
+    return speed * horizon + (own + speed) * tau * g_last
+
+
 def _clearance_kernel(
     rel: Any,
     vis: Any,
@@ -82,8 +93,7 @@ def _clearance_kernel(
         # follower and the body can move within the horizon: such a body is safe whatever the
         # heading, and skipping it changes no mask (its clearance is positive where another's
         # is negative, and never the largest of a row's smallest clearances when all are).
-        own = math.sqrt(v0[i, 0] ** 2 + v0[i, 1] ** 2)
-        reach = speed * horizon + (own + speed) * tau * g[m - 1]
+        reach = _reach(v0[i, 0], v0[i, 1], speed, horizon, tau, g[m - 1])
         for k in range(b):
             moves = horizon * math.sqrt(vref[i, 0] ** 2 + vref[i, 1] ** 2) if k == 0 else 0.0
             now = math.sqrt(rel[i, k, 0] ** 2 + rel[i, k, 1] ** 2)
@@ -150,8 +160,7 @@ def _wall_kernel(
     speed = math.sqrt(headings[0, 0] ** 2 + headings[0, 1] ** 2)
     path = np.empty((nh, m, 2))  # one follower's, filled where a wall is near
     for i in range(n):
-        own = math.sqrt(v0[i, 0] ** 2 + v0[i, 1] ** 2)
-        reach = speed * horizon + (own + speed) * tau * g[m - 1]
+        reach = _reach(v0[i, 0], v0[i, 1], speed, horizon, tau, g[m - 1])
         filled = False
         for k in range(nw):
             wx = walls[i, k, 0]
@@ -203,6 +212,19 @@ def _hull_distance(
     return a * x + b * y - r1
 
 
+def _pair_kernel(
+    pairs: Any, row: int, c1x: float, c1y: float, r1: float, c2x: float, c2y: float, r2: float
+) -> None:  # pragma: no cover - compiled by numba; the numpy twin is tested against it
+    """Write one closed gap, the circles (``c1``, ``r1``) and (``c2``, ``r2``) [m], into row
+    ``row`` of ``pairs`` (P, 6)."""
+    pairs[row, 0] = c1x
+    pairs[row, 1] = c1y
+    pairs[row, 2] = r1
+    pairs[row, 3] = c2x
+    pairs[row, 4] = c2y
+    pairs[row, 5] = r2
+
+
 def _gap_kernel(
     rel: Any,
     safe_d: Any,
@@ -234,8 +256,7 @@ def _gap_kernel(
     pairs = np.empty((npair, 6))  # c1x, c1y, r1, c2x, c2y, r2 of one follower's closed gaps
     path = np.empty((nh, m, 2))  # one follower's, filled where a closed hull is near
     for i in range(n):
-        own = math.sqrt(v0[i, 0] ** 2 + v0[i, 1] ** 2)
-        reach = speed * horizon + (own + speed) * tau * g[m - 1]
+        reach = _reach(v0[i, 0], v0[i, 1], speed, horizon, tau, g[m - 1])
         count = 0
         filled = False
         for k in range(b):
@@ -250,12 +271,9 @@ def _gap_kernel(
                 r1 = safe_d[i, k]
                 r2 = safe_d[i, q]
                 if apart - r1 - r2 < gaps and apart > abs(r1 - r2):
-                    pairs[count, 0] = rel[i, k, 0]
-                    pairs[count, 1] = rel[i, k, 1]
-                    pairs[count, 2] = r1
-                    pairs[count, 3] = rel[i, q, 0]
-                    pairs[count, 4] = rel[i, q, 1]
-                    pairs[count, 5] = r2
+                    _pair(
+                        pairs, count, rel[i, k, 0], rel[i, k, 1], r1, rel[i, q, 0], rel[i, q, 1], r2
+                    )
                     count += 1
             for w in range(nw):
                 wx = walls[i, w, 0]
@@ -265,13 +283,9 @@ def _gap_kernel(
                 ny = wy / max(d, 1e-12)
                 to_wall = d - (rel[i, k, 0] * nx + rel[i, k, 1] * ny)
                 gap = to_wall - safe_d[i, k] - wall_safe
-                if gap < gaps and to_wall > 0.0 and d > 0.0:
-                    pairs[count, 0] = rel[i, k, 0]
-                    pairs[count, 1] = rel[i, k, 1]
-                    pairs[count, 2] = safe_d[i, k]
-                    pairs[count, 3] = rel[i, k, 0] + nx * to_wall
-                    pairs[count, 4] = rel[i, k, 1] + ny * to_wall
-                    pairs[count, 5] = safe_d[i, k]
+                if gap < gaps and to_wall > 0.0 and d > 0.0:  # the cylinder and its foot
+                    cx, cy, r = rel[i, k, 0], rel[i, k, 1], safe_d[i, k]
+                    _pair(pairs, count, cx, cy, r, cx + nx * to_wall, cy + ny * to_wall, r)
                     count += 1
         for e in range(count):
             c1x, c1y, r1, c2x, c2y, r2 = (
@@ -556,10 +570,12 @@ def compile_kernel(fn: Any) -> Any:
 _compile = compile_kernel
 
 
+_reach = _compile(_reach_kernel)
 _kernel = _compile(_clearance_kernel)
 _path = _compile(_path_kernel)
 _walls = _compile(_wall_kernel)
 _hull = _compile(_hull_distance)
+_pair = _compile(_pair_kernel)
 _gaps = _compile(_gap_kernel)
 _lag = _compile(_lag_kernel)
 _others = _compile(_others_kernel)
@@ -725,7 +741,7 @@ def shield_masks(
 ) -> BoolArray:
     """:func:`swarm.policy.shield.shield_masks`, compiled: safe headings of n followers, (n, 8)
     bool. Arguments, units and frames as there, closed gaps (``params.gaps``) included."""
-    if _kernel is None or _walls is None or _gaps is None:
+    if _kernel is None:  # no numba: every kernel is None
         return numpy_shield.shield_masks(
             rel,
             radii,
@@ -756,20 +772,18 @@ def shield_masks(
     headings = np.ascontiguousarray(HEADINGS * speed, dtype=np.float64)
     clearance = np.empty((n, N_ACTIONS))
     _kernel(r, vis, safe_d, vref, v0, t, g, p.tau, headings, clearance)
-    if walls is not None and p.walls:
-        wall_safe = numpy_shield.wall_safe_distance(safety_distance, robot_radius)
-        wv = np.ascontiguousarray(walls, dtype=np.float64).reshape(n, -1, 2)
+    wall_safe = numpy_shield.wall_safe_distance(safety_distance, robot_radius)
+    wv = (  # the walls the shield predicts, (n, W, 2); W = 0 for none
+        np.ascontiguousarray(walls, dtype=np.float64).reshape(n, -1, 2)
+        if walls is not None and p.walls
+        else np.zeros((n, 0, 2))
+    )
+    if wv.shape[1]:
         _walls(wv, v0, t, g, p.tau, headings, wall_safe, clearance)
     if p.gaps > 0.0:
         if target is None:
             raise ValueError("a shield that closes gaps needs the followers' targets")
         cyl = vis & np.asarray(static, dtype=np.bool_).reshape(vis.shape)
-        wv = (
-            np.ascontiguousarray(walls, dtype=np.float64).reshape(n, -1, 2)
-            if walls is not None and p.walls
-            else np.zeros((n, 0, 2))
-        )
         tgt = np.ascontiguousarray(target, dtype=np.float64).reshape(n, 2)
-        wall_safe = numpy_shield.wall_safe_distance(safety_distance, robot_radius)
         _gaps(r, safe_d, cyl, tgt, v0, wv, p.gaps, wall_safe, t, g, p.tau, headings, clearance)
     return numpy_shield.mask_of_clearance(clearance)
