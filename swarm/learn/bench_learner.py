@@ -17,8 +17,9 @@ the replay, update, write the new priorities back: one learner step), plus ``rep
 bytes one transition costs on the wire (an actor's :class:`~swarm.messages.Experience` of
 1 024 transitions of the training env's observation width, with its terms) and the
 transitions per second one thread turns from those bytes into replay entries: decode
-(msgpack, the field checks, the arrays) and the prioritized replay's insert, as the learner's
-loop does for every batch. ``K`` actors of ``R`` transitions/s take ``K R / rate`` of the
+(msgpack, the field checks, the arrays) and :meth:`LearnerCore.ingest
+<swarm.learn.apex.LearnerCore.ingest>` into the prioritized replay, as the learner's loop does
+for every batch. ``K`` actors of ``R`` transitions/s take ``K R / rate`` of the
 learner's core and ``K R bytes`` per second of its network. In-process: the bus's own cost
 (Zenoh's threads, the hand-over to the learner's channel) is not in it.
 
@@ -65,8 +66,13 @@ def _rate(step: Callable[[], Any], seconds: float, warmup: int = 20) -> float:
 
 def filled_replay(capacity: int, obs_size: int, seed: int = 0) -> PrioritizedReplay:
     """A replay of ``capacity`` random transitions with random priorities (for benchmarks)."""
+    return fill_replay(PrioritizedReplay(capacity, obs_size, seed=seed), seed)
+
+
+def fill_replay(replay: PrioritizedReplay, seed: int = 0) -> PrioritizedReplay:
+    """``replay`` filled to its capacity with random transitions and priorities; returned."""
     rng = np.random.default_rng(seed)
-    replay = PrioritizedReplay(capacity, obs_size, seed=seed)
+    capacity, obs_size = replay.capacity, replay.obs_size
     replay.add(
         rng.normal(size=(capacity, obs_size)),
         rng.integers(0, 8, capacity),
@@ -141,9 +147,10 @@ def bench_ingest(
     "batch_transitions", "bytes_per_transition", "decode_per_s": transitions/s decoded,
     "decode_insert_per_s": {"<capacity>": transitions/s decoded and inserted}}``; takes about
     ``(1 + len(capacities)) * seconds`` seconds after filling each replay."""
+    from swarm.learn.apex import LearnerCore
     from swarm.learn.config import TrainConfig
     from swarm.learn.handshake import actor_terms, terms_text
-    from swarm.learn.setup import make_env
+    from swarm.learn.setup import learner_config, make_env
     from swarm.messages import Experience, decode, encode
     from swarm.robot import RobotSpec
 
@@ -184,14 +191,14 @@ def bench_ingest(
         "decode_per_s": batch * _rate(decoded, seconds),
         "decode_insert_per_s": {},
     }
-    for capacity in capacities:
-        replay = filled_replay(capacity, obs_size, seed)
+    for capacity in capacities:  # the learner's own intake, into its own replay
+        core = LearnerCore(
+            learner_config(dataclasses.replace(cfg, replay_capacity=capacity), obs_size)
+        )
+        fill_replay(core.replay, seed)
 
-        def ingest(replay: PrioritizedReplay = replay) -> None:
-            t = decoded()
-            replay.add(
-                t["obs"], t["action"], t["reward"], t["next_obs"], t["discount"], t["priority"]
-            )
+        def ingest(core: LearnerCore = core) -> None:
+            core.ingest(decoded())
 
         out["decode_insert_per_s"][str(capacity)] = batch * _rate(ingest, seconds)
     return out
