@@ -50,6 +50,7 @@ def main(
     torch.set_num_threads(1)  # per-call overhead dominates this small network
     cfg = with_preset(cfg)
     session = TrainingSession(cfg, robot)
+    session.warm_up()  # before any experience is queued for us
     gate = ActorGate(actor_terms(cfg, robot, session.obs_size))
     refusals_logged = 0
     with Bus(bus_cfg, "learner", cfg.run) as bus:
@@ -119,10 +120,13 @@ def main(
             rates = window.update(time.monotonic(), (session.core.updates, session.env_steps))
             if status.due():
                 status.maybe_publish(counters=counters(rates))
+        # What the channel overwrote while the run trained: the batches that come while the
+        # learner validates and saves for the last time are not for this run.
+        overwritten = experience.overwritten
         if session.core.updates:
             session.validate()
         session.save_checkpoint()
-        session.write_summary(overwritten=experience.overwritten)
+        session.write_summary(overwritten=overwritten)
         session.close()
         # The last status carries every counter: a short run may end before a periodic one.
         status.final(counters(rates))

@@ -404,6 +404,11 @@ def learner_table(data: dict[str, Any]) -> str:
         )
         for capacity, rate in ingest["decode_insert_per_s"].items():
             lines.append(f"decoded and inserted, replay of {capacity}: {rate:.0f} transitions/s")
+        for capacity, ckpt in ingest.get("checkpoint", {}).items():
+            lines.append(
+                f"checkpoint with a full replay of {capacity}: {ckpt['seconds'] * 1e3:.0f} ms "
+                f"({ckpt['megabytes']:.0f} MB)"
+            )
     return "\n".join(lines)
 
 

@@ -123,10 +123,12 @@ def test_tables_render_each_run() -> None:
         "obs_size": 20,
         "decode_per_s": 1.5e7,
         "decode_insert_per_s": {"200000": 2.5e6},
+        "checkpoint": {"200000": {"seconds": 0.0214, "megabytes": 54.5}},
     }
     table = learner_table(learner)
     assert "experience in: 173.5 bytes per transition (batches of 1024" in table
-    assert table.endswith("decoded and inserted, replay of 200000: 2500000 transitions/s")
+    assert "decoded and inserted, replay of 200000: 2500000 transitions/s\n" in table
+    assert table.endswith("checkpoint with a full replay of 200000: 21 ms (54 MB)")
     actor = {"runs": [{"n_envs": 8, "env_random_per_s": 1e4, "actor_per_s": 5e3}]}
     assert "| 8 | 10000 | 5000 |" in actor_table(actor)
 
@@ -178,3 +180,7 @@ def test_experience_in_is_measured_on_the_wire_format_and_a_filled_replay() -> N
     assert list(got["decode_insert_per_s"]) == ["5000", "20000"]
     for rate in got["decode_insert_per_s"].values():
         assert 0 < rate < got["decode_per_s"]  # inserting costs more than decoding alone
+    small, large = (got["checkpoint"][c] for c in ("5000", "20000"))
+    assert small["seconds"] > 0 and 0 < small["megabytes"] < large["megabytes"]
+    # the file holds the replay's observations and next observations, 4 bytes each
+    assert large["megabytes"] > 20_000 * 2 * 4 * obs / 1e6

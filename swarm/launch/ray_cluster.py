@@ -50,6 +50,7 @@ from swarm.launch.train import (
     open_router,
     train_roles,
 )
+from swarm.learn.checkpoint import checkpoint_file
 from swarm.learn.config import TrainConfig
 from swarm.messages import Status
 from swarm.robot import RobotSpec
@@ -200,7 +201,8 @@ class RoleProcess:
         (its ``connect`` is replaced by :func:`dial_endpoint`'s); ``listen``, ``router_ip``: the
         router's endpoint and host; ``log_dir``: where the process's log goes on this node;
         ``restart``: a non-zero exit ends this Ray worker so that Ray restarts it; ``resume``: a
-        checkpoint file whose presence, in a restarted actor, adds ``--resume true``;
+        run directory whose checkpoint, when there is one, makes a restarted actor add
+        ``--resume true``;
         ``grace_s``: how long the process may take to leave after SIGINT [s]."""
         ray = import_ray()
         ctx = ray.get_runtime_context()
@@ -240,7 +242,7 @@ class RoleProcess:
         dial = dial_endpoint(self._listen, self._router_ip, self._node_ip)
         bus = dataclasses.replace(self._bus, connect=(dial,))
         argv = role_argv(self._role, bus, self._sections)
-        if self._restarted and self._resume and Path(self._resume).exists():
+        if self._restarted and self._resume and checkpoint_file(Path(self._resume)) is not None:
             argv += ["--resume", "true"]
         sup = Supervisor(self._log_dir)
         if self._restarted:
@@ -566,7 +568,7 @@ def run_ray_train(
                 options["scheduling_strategy"] = NodeAffinitySchedulingStrategy(
                     node_id, soft=True, _spill_on_unavailable=True
                 )
-            resume = str(out / "checkpoint.pt") if learner else ""
+            resume = str(out) if learner else ""
             args = (role, sections, client_cfg, router_cfg.listen[0], router_ip)
             grace = LEARNER_GRACE_S if learner else 5.0
             run.start(name, options, *args, str(out / "logs"), again, resume, grace)

@@ -30,6 +30,7 @@ from swarm.launch.local import (
 from swarm.launch.restart import Restarter, RestartPolicy
 from swarm.launch.roles import role_argv
 from swarm.launch.supervisor import Exit, Supervisor
+from swarm.learn.checkpoint import checkpoint_file
 from swarm.learn.config import ActorSlot, TrainConfig
 from swarm.messages import Status
 from swarm.robot import RobotSpec
@@ -104,7 +105,7 @@ def train_failure_summary(
         "processes": {e.name: dataclasses.asdict(e) for e in exits},
         "last_status": last,
         "model": str(model) if model.exists() else None,
-        "checkpoint": str(out / "checkpoint.pt") if (out / "checkpoint.pt").exists() else None,
+        "checkpoint": str(ckpt) if (ckpt := checkpoint_file(out)) is not None else None,
     }
 
 
@@ -241,7 +242,7 @@ def run_train(
                 on_tick(now - t0, sup)
             progress.feed(statuses.drain())
             for name in restarter.due(now):
-                resume = name == learner_name and (out / "checkpoint.pt").exists()
+                resume = name == learner_name and checkpoint_file(out) is not None
                 pid = sup.restart(name, extra=("--resume", "true") if resume else ())
                 restarter.started(name, now)
                 write_json(out / "processes.json", sup.pids)

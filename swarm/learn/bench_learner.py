@@ -19,7 +19,9 @@ bytes one transition costs on the wire (an actor's :class:`~swarm.messages.Exper
 transitions per second one thread turns from those bytes into replay entries: decode
 (msgpack, the field checks, the arrays) and :meth:`LearnerCore.ingest
 <swarm.learn.apex.LearnerCore.ingest>` into the prioritized replay, as the learner's loop does
-for every batch. ``K`` actors of ``R`` transitions/s take ``K R / rate`` of the
+for every batch; and the seconds it takes to write the learner's checkpoint with that replay
+full (:mod:`swarm.learn.checkpoint`), during which the experience waits in the learner's
+channel. ``K`` actors of ``R`` transitions/s take ``K R / rate`` of the
 learner's core and ``K R bytes`` per second of its network. In-process: the bus's own cost
 (Zenoh's threads, the hand-over to the learner's channel) is not in it.
 
@@ -145,8 +147,10 @@ def bench_ingest(
 ) -> dict[str, Any]:
     """Experience in, per learner thread (see the module docstring): ``{"obs_size",
     "batch_transitions", "bytes_per_transition", "decode_per_s": transitions/s decoded,
-    "decode_insert_per_s": {"<capacity>": transitions/s decoded and inserted}}``; takes about
-    ``(1 + len(capacities)) * seconds`` seconds after filling each replay."""
+    "decode_insert_per_s": {"<capacity>": transitions/s decoded and inserted}, "checkpoint":
+    {"<capacity>": {"seconds", "megabytes"}}}`` (the last: the learner's checkpoint with that
+    replay full, which the learner writes while its experience waits); takes about ``(1 +
+    len(capacities)) * seconds`` seconds after filling each replay."""
     from swarm.learn.apex import LearnerCore
     from swarm.learn.config import TrainConfig
     from swarm.learn.handshake import actor_terms, terms_text
@@ -190,6 +194,7 @@ def bench_ingest(
         "bytes_per_transition": len(wire) / batch,
         "decode_per_s": batch * _rate(decoded, seconds),
         "decode_insert_per_s": {},
+        "checkpoint": {},
     }
     for capacity in capacities:  # the learner's own intake, into its own replay
         core = LearnerCore(
@@ -201,7 +206,28 @@ def bench_ingest(
             core.ingest(decoded())
 
         out["decode_insert_per_s"][str(capacity)] = batch * _rate(ingest, seconds)
+        out["checkpoint"][str(capacity)] = _checkpoint_write(core)
     return out
+
+
+def _checkpoint_write(core: Any, repeats: int = 3) -> dict[str, float]:
+    """The learner's checkpoint of ``core`` (its full replay) written to a temporary
+    directory as :meth:`~swarm.learn.trainer.TrainingSession.save_checkpoint` writes it:
+    ``{"seconds": median, "megabytes": file size}``."""
+    import tempfile
+    from pathlib import Path
+
+    from swarm.learn.checkpoint import CHECKPOINT, write_checkpoint
+
+    times = []
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / CHECKPOINT
+        for _ in range(repeats):
+            start = time.perf_counter()
+            write_checkpoint(path, {"core": core.state_dict()})
+            times.append(time.perf_counter() - start)
+        size = path.stat().st_size
+    return {"seconds": float(np.median(times)), "megabytes": size / 1e6}
 
 
 def _cycle(learner: _Learner, pool: list[Batch]) -> Callable[[], Any]:

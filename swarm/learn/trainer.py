@@ -11,23 +11,19 @@ from __future__ import annotations
 import csv
 import dataclasses
 import json
-import os
 import subprocess
 import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-import torch
-
 from swarm.learn.apex import Arrays, LearnerCore
+from swarm.learn.checkpoint import CHECKPOINT, checkpoint_file, read_checkpoint, write_checkpoint
 from swarm.learn.config import TrainConfig
 from swarm.learn.evaluate import VALIDATION_SEED, evaluate
 from swarm.learn.setup import learner_config, make_env, model_card_base
 from swarm.policy.modelio import save_model
 from swarm.robot import RobotSpec
-
-CHECKPOINT = "checkpoint.pt"
 
 TRAIN_LOG_S = 5.0
 """A row of training figures (loss, Q, replay size, rates) goes to ``train.csv`` and TensorBoard
@@ -80,7 +76,7 @@ class TrainingSession:
         self._next_train_log = self.started + TRAIN_LOG_S
         self._train_mark = (self.started, 0, 0)  # (time, env steps, updates) of the last row
         self._tb: Any = None
-        if cfg.resume and (self.out / CHECKPOINT).exists():
+        if cfg.resume and checkpoint_file(self.out) is not None:
             self.load_checkpoint()
 
     # ---------------------------------------------------------------------------------- data
@@ -157,6 +153,13 @@ class TrainingSession:
             self.best["updates"] = self.core.updates
             self.export(params, figures)
         return row
+
+    def warm_up(self) -> None:
+        """Run the validation's code once on one episode, discarding the figures: the first
+        validation of a process otherwise loads and compiles the env's kernels before its
+        first ``between`` call (0.6 s on an idle core, several seconds beside busy actors,
+        while a learner's experience channel fills)."""
+        evaluate(self.cfg, self.core.params(), 1, VALIDATION_SEED, robot=self.robot)
 
     def export(self, params: Arrays, figures: dict[str, Any]) -> Path:
         """Write ``out/model.safetensors`` and its card ``out/model.json``."""
@@ -248,14 +251,16 @@ class TrainingSession:
             "history": self.history,
         }
         path = self.out / CHECKPOINT
-        tmp = path.with_suffix(".tmp")
-        torch.save(state, tmp)
-        os.replace(tmp, path)
+        write_checkpoint(path, state)
         return path
 
     def load_checkpoint(self) -> None:
-        """Continue from the checkpoint in ``out``."""
-        state = torch.load(self.out / CHECKPOINT, weights_only=False)
+        """Continue from the checkpoint in ``out``
+        (:func:`~swarm.learn.checkpoint.checkpoint_file`)."""
+        path = checkpoint_file(self.out)
+        if path is None:
+            raise FileNotFoundError(f"{self.out}: no checkpoint to resume from")
+        state = read_checkpoint(path)
         self.core.load_state_dict(state["core"])
         self.wall_before = float(state["elapsed"])
         self.started = self.clock()

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from swarm.learn.apex import Actor, ActorConfig, LearnerConfig, LearnerCore, apex_epsilon
+from swarm.learn.checkpoint import CHECKPOINT
 from swarm.learn.config import ActorSlot, TrainConfig
 from swarm.learn.ddqn import DDQNConfig
 from swarm.learn.setup import learner_config, make_env
@@ -235,7 +236,7 @@ def test_learner_and_actor_agents_over_loopback_zenoh(router: str, tmp_path: Pat
     assert results.get("learner") == 0, results
     params, card = load_model(tmp_path / "run" / "model.safetensors")
     assert card["model"] == "reach" and card["env_steps"] >= 1000
-    assert (tmp_path / "run" / "checkpoint.pt").exists()
+    assert (tmp_path / "run" / CHECKPOINT).exists()
     assert set(params) and all(np.isfinite(v).all() for v in params.values())
 
 

@@ -89,3 +89,27 @@ def test_training_figures_are_logged_every_few_seconds(tmp_path: Path) -> None:
     with open(tmp_path / "train.csv", newline="") as f:
         rows = list(csv.DictReader(f))
     assert [float(r["updates"]) for r in rows] == [3.0, 3.0]
+
+
+def test_the_warm_up_runs_the_validation_once_and_leaves_no_trace(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # The learner warms its validation before it subscribes to experience: one episode of the
+    # same code, whose figures go nowhere (no row, no best, no export, the next one still due).
+    calls: list[int] = []
+    real = trainer.evaluate
+
+    def counting(cfg: TrainConfig, params: Any, episodes: int, *a: Any, **k: Any) -> Any:
+        calls.append(episodes)
+        return real(cfg, params, episodes, *a, **k)
+
+    monkeypatch.setattr(trainer, "evaluate", counting)
+    clock = Clock()
+    cfg = TrainConfig(model="reach", out=str(tmp_path), eval_every_s=20.0, eval_episodes=4)
+    session = trainer.TrainingSession(cfg, clock=clock)
+    session.warm_up()
+    assert calls == [1]
+    assert session.history == [] and session.best is None
+    assert not (tmp_path / "scalars.csv").exists() and not (tmp_path / "model.safetensors").exists()
+    clock.now += 20.0
+    assert session.due()[0]

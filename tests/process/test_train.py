@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import pickle
 import signal
 import subprocess
 import sys
@@ -13,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from swarm.learn.checkpoint import CHECKPOINT, read_checkpoint
 from swarm.policy.base import build_observation
 from swarm.policy.dqn import DQNPolicy, mlp_forward
 from swarm.policy.modelio import load_model
@@ -71,7 +73,7 @@ def test_tiny_training_run_gives_a_loadable_model(tmp_path: Path, endpoint: str)
 def test_resume_after_the_learner_is_killed(tmp_path: Path, endpoint: str) -> None:
     out = tmp_path / "run"
     proc = train(out, endpoint, "--minutes", "5")
-    checkpoint = out / "checkpoint.pt"
+    checkpoint = out / CHECKPOINT
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline and not (
         checkpoint.exists() and (out / "processes.json").exists() and _updates(out) > 0
@@ -96,11 +98,9 @@ def test_resume_after_the_learner_is_killed(tmp_path: Path, endpoint: str) -> No
 
 
 def _updates(out: Path) -> int:
-    import torch
-
     try:
-        return int(torch.load(out / "checkpoint.pt", weights_only=False)["core"]["updates"])
-    except (OSError, EOFError, RuntimeError, KeyError):
+        return int(read_checkpoint(out / CHECKPOINT)["core"]["updates"])
+    except (OSError, EOFError, KeyError, pickle.UnpicklingError):
         return 0
 
 
