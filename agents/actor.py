@@ -137,7 +137,7 @@ def main(
             sent += len(t["obs"])
             out.send(
                 actor=ident,
-                **Experience.pack(t),
+                **Experience.pack(t, mask_bits=env.mask_columns),
                 params_version=actor.params_version,
                 env_steps=actor.env_steps,
                 episodes=actor.episodes,

@@ -399,9 +399,15 @@ def learner_table(data: dict[str, Any]) -> str:
     if ingest:
         lines.append(
             f"\nexperience in: {ingest['bytes_per_transition']:.1f} bytes per transition "
-            f"(batches of {ingest['batch_transitions']}, observations of {ingest['obs_size']}); "
+            f"(batches of {ingest['batch_transitions']}, observations of {ingest['obs_size']}"
+            f", {ingest.get('mask_bits', 0)} of them as bits); "
             f"decoded {ingest['decode_per_s']:.0f} transitions/s"
         )
+        if "floats" in ingest:
+            lines.append(
+                f"with the mask as floats: {ingest['floats']['bytes_per_transition']:.1f} bytes "
+                f"per transition, decoded {ingest['floats']['decode_per_s']:.0f} transitions/s"
+            )
         for capacity, rate in ingest["decode_insert_per_s"].items():
             lines.append(f"decoded and inserted, replay of {capacity}: {rate:.0f} transitions/s")
         for capacity, ckpt in ingest.get("checkpoint", {}).items():

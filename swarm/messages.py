@@ -27,7 +27,11 @@ from msgspec import Meta
 
 SCHEMA_VERSION = 3
 """Version of every schema in this module; bump on any incompatible change (3: sense entries
-say whether they are a wall)."""
+say whether they are a wall). Not bumped when :class:`Experience` gained ``mask_bits``,
+``obs_mask`` and ``next_obs_mask`` (2026-12-25): only the processes of one training run
+exchange it, a batch from an actor of an older build is dropped and counted as "missing field
+'mask_bits'", and a bump would have made every recorded run unreadable for a message that is
+never recorded."""
 
 MAX_MESSAGE_BYTES = 1 << 20
 """Larger payloads are rejected before unpacking [bytes]."""
@@ -394,6 +398,9 @@ MAX_TRANSITIONS = 1 << 16
 MAX_OBS_SIZE = 64
 """Largest observation vector in experience messages."""
 
+MAX_MASK_BYTES = MAX_TRANSITIONS * MAX_OBS_SIZE // 8
+"""Largest block of observation bits in an experience message."""
+
 MAX_TENSOR_ELEMENTS = 1 << 20
 """Largest single tensor in a parameter message (elements)."""
 
@@ -431,18 +438,30 @@ def _finite_array(blob: bytes, dtype: str, count: int, name: str) -> Any:
 class Experience(Message):
     """A batch of n-step transitions from one actor (``train/<run>/experience/<actor>``).
 
-    Arrays are little-endian bytes: ``obs``/``next_obs`` float32 (n, obs_size), ``action``
-    uint8 (n,) in 0..7, ``reward`` float32 (n,) (the n-step return), ``discount`` float32 (n,)
-    (gamma^k, 0 after termination), ``priority`` float32 (n,) (initial priorities, >= 0).
+    Arrays are little-endian bytes: ``obs``/``next_obs`` float32 (n, obs_size - mask_bits),
+    ``action`` uint8 (n,) in 0..7, ``reward`` float32 (n,) (the n-step return), ``discount``
+    float32 (n,) (gamma^k, 0 after termination), ``priority`` float32 (n,) (initial priorities,
+    >= 0). The last ``mask_bits`` columns of each observation (the shield's mask of safe
+    headings: 0 or 1) travel as bits, ``obs_mask``/``next_obs_mask`` (n, ceil(mask_bits / 8))
+    bytes, the first column in the lowest bit (``np.packbits(..., bitorder="little")``), so that
+    a transition of the training env costs 111.5 bytes instead of 173.5; :meth:`arrays` gives
+    the whole (n, obs_size) float32 observations back.
     """
 
     actor: str = spec(_ident, "actor id")
     n: int = spec(_int(1, MAX_TRANSITIONS), "number of transitions")
     obs_size: int = spec(_int(1, MAX_OBS_SIZE), "length of one observation")
-    obs: bytes = spec(_blob(MAX_MESSAGE_BYTES), "float32 (n, obs_size): states")
+    mask_bits: int = spec(
+        _int(0, MAX_OBS_SIZE), "the observations' last columns (0 or 1) sent as bits [-]"
+    )
+    obs: bytes = spec(_blob(MAX_MESSAGE_BYTES), "float32 (n, obs_size - mask_bits): states")
+    obs_mask: bytes = spec(_blob(MAX_MASK_BYTES), "(n, ceil(mask_bits / 8)) bytes: their bits")
     action: bytes = spec(_blob(MAX_TRANSITIONS), "uint8 (n,): actions")
     reward: bytes = spec(_blob(4 * MAX_TRANSITIONS), "float32 (n,): n-step returns")
-    next_obs: bytes = spec(_blob(MAX_MESSAGE_BYTES), "float32 (n, obs_size): states k steps on")
+    next_obs: bytes = spec(
+        _blob(MAX_MESSAGE_BYTES), "float32 (n, obs_size - mask_bits): states k steps on"
+    )
+    next_obs_mask: bytes = spec(_blob(MAX_MASK_BYTES), "(n, ceil(mask_bits / 8)) bytes: their bits")
     discount: bytes = spec(_blob(4 * MAX_TRANSITIONS), "float32 (n,): gamma^k, 0 if terminated")
     priority: bytes = spec(_blob(4 * MAX_TRANSITIONS), "float32 (n,): initial priorities")
     params_version: int = spec(_int(-1, 2**62), "version of the parameters acting (-1: none)")
@@ -460,16 +479,28 @@ class Experience(Message):
     family: ClassVar[str] = "experience"
 
     @staticmethod
-    def pack(arrays: dict[str, Any]) -> dict[str, Any]:
-        """The array fields (n, obs_size, obs, ..., priority) of a batch of transitions."""
+    def pack(arrays: dict[str, Any], mask_bits: int = 0) -> dict[str, Any]:
+        """The array fields (n, obs_size, mask_bits, obs, obs_mask, ..., priority) of a batch of
+        transitions; the last ``mask_bits`` columns of ``obs`` and ``next_obs`` as bits (a
+        ValueError where one of them is not 0 or 1)."""
         import numpy as np
 
         obs = np.ascontiguousarray(arrays["obs"], dtype="<f4")
-        out: dict[str, Any] = {"n": obs.shape[0], "obs_size": obs.shape[1], "obs": obs.tobytes()}
+        n, d = obs.shape
+        if not 0 <= mask_bits <= d:
+            raise ValueError(f"mask_bits: {mask_bits} columns of observations {d} wide")
+        out: dict[str, Any] = {"n": n, "obs_size": d, "mask_bits": mask_bits}
+        for name in ("obs", "next_obs"):
+            values = np.asarray(arrays[name], dtype="<f4")
+            head, tail = values[:, : d - mask_bits], values[:, d - mask_bits :]
+            if not ((tail == 0.0) | (tail == 1.0)).all():
+                raise ValueError(f"{name}: its last {mask_bits} columns are not all 0 or 1")
+            out[name] = np.ascontiguousarray(head).tobytes()
+            bits = np.packbits(tail != 0.0, axis=1, bitorder="little") if mask_bits else b""
+            out[f"{name}_mask"] = bytes(bits)
         for name, dtype in (
             ("action", "u1"),
             ("reward", "<f4"),
-            ("next_obs", "<f4"),
             ("discount", "<f4"),
             ("priority", "<f4"),
         ):
@@ -477,16 +508,36 @@ class Experience(Message):
         return out
 
     def arrays(self) -> dict[str, Any]:
-        """The transitions as validated numpy arrays (read-only views of the payload)."""
-        n, d = self.n, self.obs_size
-        out = {
-            "obs": _finite_array(self.obs, "<f4", n * d, "obs").reshape(n, d),
-            "action": _finite_array(self.action, "u1", n, "action"),
-            "reward": _finite_array(self.reward, "<f4", n, "reward"),
-            "next_obs": _finite_array(self.next_obs, "<f4", n * d, "next_obs").reshape(n, d),
-            "discount": _finite_array(self.discount, "<f4", n, "discount"),
-            "priority": _finite_array(self.priority, "<f4", n, "priority"),
-        }
+        """The transitions as validated numpy arrays, read-only (views of the payload, except
+        the observations where ``mask_bits`` > 0: new arrays, floats and bits put together)."""
+        out = self._checked()
+        for name in ("obs", "next_obs"):
+            head, bits = out[name], out.pop(f"{name}_mask")
+            if bits is not None:
+                out[name] = _with_bits(head, bits, self.mask_bits)
+        return out
+
+    def _checked(self) -> dict[str, Any]:
+        """Every field's array, checked: the observations' floats (n, obs_size - mask_bits)
+        and their bits (n, ceil(mask_bits / 8)) uint8, or None without bits, apart."""
+        n, d, k = self.n, self.obs_size, self.mask_bits
+        if k > d:
+            raise MessageError(f"mask_bits: {k}, more than the obs_size of {d}")
+        width = (k + 7) // 8
+        out: dict[str, Any] = {}
+        for name in ("obs", "next_obs"):
+            head = _finite_array(getattr(self, name), "<f4", n * (d - k), name)
+            out[name] = head.reshape(n, d - k)
+            bits = getattr(self, f"{name}_mask")
+            if len(bits) != n * width:
+                raise MessageError(f"{name}_mask: {len(bits)} bytes, expected {n} x {width}")
+            out[f"{name}_mask"] = _finite_array(bits, "u1", n * width, name).reshape(n, width)
+            if not k:
+                out[f"{name}_mask"] = None
+        out["action"] = _finite_array(self.action, "u1", n, "action")
+        out["reward"] = _finite_array(self.reward, "<f4", n, "reward")
+        out["discount"] = _finite_array(self.discount, "<f4", n, "discount")
+        out["priority"] = _finite_array(self.priority, "<f4", n, "priority")
         if (out["action"] >= 8).any():
             raise MessageError("action: values outside 0..7")
         if ((out["discount"] < 0) | (out["discount"] > 1)).any():
@@ -496,8 +547,30 @@ class Experience(Message):
         return out
 
     def validate(self) -> None:
-        """Cross-field checks, run by :func:`decode`."""
-        self.arrays()
+        """Cross-field checks, run by :func:`decode` (the observations are not put together)."""
+        self._checked()
+
+
+@functools.cache
+def _bit_table() -> Any:
+    """Each byte's 8 bits as float32 0.0/1.0, lowest bit first: (256, 8)."""
+    import numpy as np
+
+    codes = np.arange(256, dtype=np.uint8)[:, None]
+    return np.unpackbits(codes, axis=1, bitorder="little").astype(np.float32)
+
+
+def _with_bits(head: Any, bits: Any, k: int) -> Any:
+    """Observations (n, d - k + k) float32, read-only: the floats ``head`` (n, d - k), then the
+    first ``k`` bits of each row of ``bits`` (n, ceil(k / 8)) uint8, lowest bit first."""
+    import numpy as np
+
+    n, width = bits.shape
+    full = np.empty((n, head.shape[1] + k), dtype=np.float32)
+    full[:, : head.shape[1]] = head
+    full[:, head.shape[1] :] = _bit_table().take(bits, axis=0).reshape(n, 8 * width)[:, :k]
+    full.flags.writeable = False
+    return full
 
 
 @dataclass(frozen=True)

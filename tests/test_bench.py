@@ -121,12 +121,15 @@ def test_tables_render_each_run() -> None:
         "bytes_per_transition": 173.46,
         "batch_transitions": 1024,
         "obs_size": 20,
+        "mask_bits": 8,
         "decode_per_s": 1.5e7,
+        "floats": {"bytes_per_transition": 235.46, "decode_per_s": 2e7},
         "decode_insert_per_s": {"200000": 2.5e6},
         "checkpoint": {"200000": {"seconds": 0.0214, "megabytes": 54.5}},
     }
     table = learner_table(learner)
-    assert "experience in: 173.5 bytes per transition (batches of 1024" in table
+    assert "173.5 bytes per transition (batches of 1024, observations of 20, 8 of them as" in table
+    assert "with the mask as floats: 235.5 bytes per transition, decoded 20000000" in table
     assert "decoded and inserted, replay of 200000: 2500000 transitions/s\n" in table
     assert table.endswith("checkpoint with a full replay of 200000: 21 ms (54 MB)")
     actor = {"runs": [{"n_envs": 8, "env_random_per_s": 1e4, "actor_per_s": 5e3}]}
@@ -168,15 +171,20 @@ def test_actor_bench_measures_each_env_count(tmp_path: Path) -> None:
 
 
 def test_experience_in_is_measured_on_the_wire_format_and_a_filled_replay() -> None:
-    """bench_ingest: one actor batch's bytes per transition (the arrays, float32 and uint8, and
-    a header shared by its 1 024 transitions) and decode/insert rates for each replay."""
+    """bench_ingest: one actor batch's bytes per transition (the arrays, float32 and uint8, the
+    shield's mask as bits, and a header shared by its 1 024 transitions) and decode/insert rates
+    for each replay."""
     from swarm.learn.bench_learner import bench_ingest
 
     got = bench_ingest(capacities=(5_000, 20_000), seconds=0.2)
-    obs = got["obs_size"]
-    raw = 2 * 4 * obs + 1 + 3 * 4  # obs and next_obs, action, reward, discount, priority
-    assert got["batch_transitions"] == 1024 and obs == 20
+    obs, bits = got["obs_size"], got["mask_bits"]
+    # obs and next_obs (floats, then one byte of bits each), action, reward, discount, priority
+    raw = 2 * (4 * (obs - bits) + 1) + 1 + 3 * 4
+    assert got["batch_transitions"] == 1024 and obs == 20 and bits == 8
     assert raw < got["bytes_per_transition"] < raw + 2  # the header: under 2 kB a batch
+    as_floats = 2 * 4 * obs + 1 + 3 * 4
+    assert as_floats < got["floats"]["bytes_per_transition"] < as_floats + 2
+    assert got["floats"]["decode_per_s"] > 0
     assert list(got["decode_insert_per_s"]) == ["5000", "20000"]
     for rate in got["decode_insert_per_s"].values():
         assert 0 < rate < got["decode_per_s"]  # inserting costs more than decoding alone

@@ -116,10 +116,13 @@ def _experience(n: int = 3, d: int = 8) -> Experience:
         actor="actor1",
         n=n,
         obs_size=d,
+        mask_bits=0,
         obs=f32(n, d),
+        obs_mask=b"",
         action=np.array([0, 7, 3][:n], dtype="u1").tobytes(),
         reward=f32(n),
         next_obs=f32(n, d),
+        next_obs_mask=b"",
         discount=np.array([0.99, 0.0, 0.97][:n], dtype="<f4").tobytes(),
         priority=np.abs(rng.normal(size=n)).astype("<f4").tobytes(),
         params_version=50,
@@ -130,6 +133,16 @@ def _experience(n: int = 3, d: int = 8) -> Experience:
         instance="0123456789abcdef",
         terms='{"model": "reach"}',
     )
+
+
+def _experience_with_bits(n: int = 3, d: int = 8, k: int = 3) -> Experience:
+    """:func:`_experience` whose last ``k`` observation columns are 0/1, sent as bits."""
+    rng = np.random.default_rng(1)
+    arrays = _experience(n, d).arrays()
+    for name in ("obs", "next_obs"):
+        arrays[name] = arrays[name].copy()
+        arrays[name][:, d - k :] = rng.integers(0, 2, (n, k))
+    return dataclasses.replace(_experience(n, d), **Experience.pack(arrays, mask_bits=k))
 
 
 def _params() -> Params:
@@ -166,6 +179,7 @@ VALID: dict[str, Message] = {
     "frame-bgr": _frame(channels=3),
     "frame-jpeg": dataclasses.replace(_frame(), encoding="jpeg", data=b"\xff\xd8 not checked here"),
     "experience": _experience(),
+    "experience-bits": _experience_with_bits(),
     "params": _params(),
     "truth": _truth(),
     "pose": _pose(),
@@ -897,6 +911,9 @@ def test_random_truth_round_trips(
         ({"reward": np.array([np.nan, 0, 0], dtype="<f4").tobytes()}, "not finite"),
         ({"obs": "text"}, "expected bytes"),
         ({"epsilon": 1.5}, "epsilon"),
+        ({"obs_mask": b"\x01\x00\x01"}, "obs_mask: 3 bytes, expected 3 x 0"),
+        ({"mask_bits": 9}, "more than the obs_size"),
+        ({"mask_bits": 65}, "mask_bits"),
     ],
 )
 def test_experience_cross_field_checks(change: dict[str, Any], error: str) -> None:
@@ -904,6 +921,54 @@ def test_experience_cross_field_checks(change: dict[str, Any], error: str) -> No
     data.update(change)
     with pytest.raises(MessageError, match=error):
         decode(Experience, _pack(data))
+
+
+@pytest.mark.parametrize(
+    ("change", "error"),
+    [
+        ({"obs_mask": b"\x01\x00"}, "obs_mask: 2 bytes, expected 3 x 1"),
+        ({"next_obs_mask": b""}, "next_obs_mask: 0 bytes"),
+        ({"mask_bits": 2}, "obs: 60 bytes, expected 18 x 4"),  # the floats no longer fit
+        ({"obs": bytes(4 * 3 * 8)}, "obs: 96 bytes, expected 15 x 4"),
+    ],
+)
+def test_experience_with_bits_cross_field_checks(change: dict[str, Any], error: str) -> None:
+    data = _wire(_experience_with_bits())
+    data.update(change)
+    with pytest.raises(MessageError, match=error):
+        decode(Experience, _pack(data))
+
+
+@pytest.mark.parametrize(("d", "k"), [(8, 0), (8, 3), (20, 8), (20, 11), (9, 9)])
+def test_observation_bits_round_trip_exactly(d: int, k: int) -> None:
+    # An actor sends the shield's mask (the last columns, 0 or 1) as bits; the learner gets
+    # every observation back, float for float.
+    rng = np.random.default_rng(d * 100 + k)
+    n = 37
+    arrays: dict[str, Any] = {
+        "action": rng.integers(0, 8, n),
+        "reward": rng.normal(size=n),
+        "discount": np.full(n, 0.97),
+        "priority": rng.random(n),
+    }
+    for name in ("obs", "next_obs"):
+        arrays[name] = np.hstack([rng.normal(size=(n, d - k)), rng.integers(0, 2, (n, k))])
+    packed = Experience.pack(arrays, mask_bits=k)
+    assert len(packed["obs"]) == 4 * n * (d - k) and len(packed["obs_mask"]) == n * -(-k // 8)
+    msg = decode(Experience, encode(dataclasses.replace(_experience(), **packed)))
+    got = msg.arrays()
+    for name in ("obs", "next_obs"):
+        assert got[name].shape == (n, d) and got[name].dtype == np.float32
+        np.testing.assert_array_equal(got[name], arrays[name].astype(np.float32))
+        assert not got[name].flags.writeable
+
+
+def test_only_zeros_and_ones_are_sent_as_bits() -> None:
+    arrays = _experience().arrays()
+    with pytest.raises(ValueError, match="obs: its last 2 columns are not all 0 or 1"):
+        Experience.pack(arrays, mask_bits=2)
+    with pytest.raises(ValueError, match="mask_bits: 9 columns of observations 8 wide"):
+        Experience.pack(arrays, mask_bits=9)
 
 
 @pytest.mark.parametrize(

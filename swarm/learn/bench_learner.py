@@ -15,7 +15,8 @@ the replay, update, write the new priorities back: one learner step), plus ``rep
 
 :func:`bench_ingest` measures the other half of a learner's work, taking experience in: the
 bytes one transition costs on the wire (an actor's :class:`~swarm.messages.Experience` of
-1 024 transitions of the training env's observation width, with its terms) and the
+1 024 transitions of the training env's observation width, the shield's mask as bits as an
+actor sends it, with its terms) and the
 transitions per second one thread turns from those bytes into replay entries: decode
 (msgpack, the field checks, the arrays) and :meth:`LearnerCore.ingest
 <swarm.learn.apex.LearnerCore.ingest>` into the prioritized replay, as the learner's loop does
@@ -146,10 +147,12 @@ def bench_ingest(
     seed: int = 0,
 ) -> dict[str, Any]:
     """Experience in, per learner thread (see the module docstring): ``{"obs_size",
-    "batch_transitions", "bytes_per_transition", "decode_per_s": transitions/s decoded,
+    "mask_bits", "batch_transitions", "bytes_per_transition", "decode_per_s": transitions/s
+    decoded, "floats": {"bytes_per_transition", "decode_per_s"} of the same batch with no column
+    sent as bits,
     "decode_insert_per_s": {"<capacity>": transitions/s decoded and inserted}, "checkpoint":
     {"<capacity>": {"seconds", "megabytes"}}}`` (the last: the learner's checkpoint with that
-    replay full, which the learner writes while its experience waits); takes about ``(1 +
+    replay full, which the learner writes while its experience waits); takes about ``(2 +
     len(capacities)) * seconds`` seconds after filling each replay."""
     from swarm.learn.apex import LearnerCore
     from swarm.learn.config import TrainConfig
@@ -159,22 +162,27 @@ def bench_ingest(
     from swarm.robot import RobotSpec
 
     cfg = TrainConfig()
-    obs_size = make_env(cfg, 1, seed).observation_size
+    env = make_env(cfg, 1, seed)
+    obs_size, bits = env.observation_size, env.mask_columns
     rng = np.random.default_rng(seed)
+
+    def observations() -> Any:  # the encoded state, then the shield's mask (0 or 1)
+        state = rng.normal(size=(batch, obs_size - bits))
+        return np.hstack([state, rng.integers(0, 2, (batch, bits))])
+
+    arrays = {
+        "obs": observations(),
+        "action": rng.integers(0, 8, batch),
+        "reward": rng.normal(size=batch),
+        "next_obs": observations(),
+        "discount": np.where(rng.random(batch) < 0.05, 0.0, 0.97),
+        "priority": rng.random(batch),
+    }
     msg = Experience(
         seq=1,
         t=time.time(),
         actor="actor-0",
-        **Experience.pack(
-            {
-                "obs": rng.normal(size=(batch, obs_size)),
-                "action": rng.integers(0, 8, batch),
-                "reward": rng.normal(size=batch),
-                "next_obs": rng.normal(size=(batch, obs_size)),
-                "discount": np.where(rng.random(batch) < 0.05, 0.0, 0.97),
-                "priority": rng.random(batch),
-            }
-        ),
+        **Experience.pack(arrays, mask_bits=bits),
         params_version=7,
         env_steps=10**7,
         episodes=10**5,
@@ -184,15 +192,21 @@ def bench_ingest(
         terms=terms_text(actor_terms(cfg, RobotSpec(), obs_size)),
     )
     wire = encode(msg)
+    floats = encode(dataclasses.replace(msg, **Experience.pack(arrays)))  # the mask as floats
 
-    def decoded() -> dict[str, Any]:
+    def decoded(wire: bytes = wire) -> dict[str, Any]:
         return decode(Experience, wire).arrays()
 
     out: dict[str, Any] = {
         "obs_size": obs_size,
+        "mask_bits": bits,
         "batch_transitions": batch,
         "bytes_per_transition": len(wire) / batch,
         "decode_per_s": batch * _rate(decoded, seconds),
+        "floats": {  # the same batch with its mask sent as floats, as before 2026-12-25
+            "bytes_per_transition": len(floats) / batch,
+            "decode_per_s": batch * _rate(lambda: decoded(floats), seconds),
+        },
         "decode_insert_per_s": {},
         "checkpoint": {},
     }

@@ -65,7 +65,7 @@ def _experience_msg(actor: Actor, t: dict[str, np.ndarray]) -> bytes:
             seq=0,
             t=time.time(),
             actor="actor0",
-            **Experience.pack(t),
+            **Experience.pack(t, mask_bits=actor.env.mask_columns),  # as agents/actor.py sends
             params_version=actor.params_version,
             env_steps=actor.env_steps,
             episodes=actor.episodes,
@@ -125,9 +125,15 @@ def test_actor_and_learner_exchange_through_messages() -> None:
     # Before any parameters the actor explores uniformly and sends priority 1.
     first = actor.collect()
     assert actor.params_version == -1 and np.all(first["priority"] == 1.0)
+    assert env.mask_columns == 8  # the default shield's mask travels as bits
     for _ in range(3):
-        msg = decode(Experience, _experience_msg(actor, actor.collect()))
-        core.ingest(msg.arrays())
+        sent = actor.collect()
+        msg = decode(Experience, _experience_msg(actor, sent))
+        assert msg.mask_bits == 8 and len(msg.obs) == 4 * 256 * (env.observation_size - 8)
+        got = msg.arrays()
+        for name in ("obs", "next_obs", "reward", "discount", "priority", "action"):
+            np.testing.assert_array_equal(got[name], sent[name].astype(got[name].dtype))
+        core.ingest(got)
     assert core.received == 768 and len(core.replay) == 768
     n = 0
     while core.can_update() and n < 50:

@@ -110,7 +110,8 @@ def test_a_mismatched_actor_and_a_hostile_batch_never_stop_the_training(
         n, d = 4, 16  # a width the learner does not have, with terms copied from a good actor
         f32 = np.zeros((n, d), dtype="<f4").tobytes()
         hostile.send(
-            actor="actor9", n=n, obs_size=d, obs=f32, next_obs=f32,
+            actor="actor9", n=n, obs_size=d, mask_bits=0, obs=f32, next_obs=f32,
+            obs_mask=b"", next_obs_mask=b"",
             action=bytes(n), reward=bytes(4 * n), discount=bytes(4 * n), priority=bytes(4 * n),
             params_version=0, env_steps=0, episodes=0, epsilon=0.0, success_rate=0.0,
             instance="hostile", terms=terms_text(actor_terms(cfg, RobotSpec(), 32)),

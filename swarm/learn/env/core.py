@@ -54,6 +54,8 @@ class FormationEnv:
         observation_size: length of one observation (8 or 10, 12 or 14 in the ``unit``
             encoding; 8 more with ``cfg.shield``).
         n_actions: number of actions (8).
+        mask_columns: the observation's last columns that are the shield's mask, each 0.0 or
+            1.0 (8 with ``cfg.shield``, else 0): an actor sends them as bits.
     """
 
     def __init__(self, cfg: EnvConfig) -> None:
@@ -73,6 +75,7 @@ class FormationEnv:
         self._return = np.zeros(n)
         self._sensing = Sensing(cfg, n, 1 + m + k)
         self.observation_size = self._sensing.observation_size
+        self.mask_columns = N_ACTIONS if cfg.shield else 0
         self._started = False
 
     # -------------------------------------------------------------------------------------------
