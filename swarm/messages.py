@@ -444,7 +444,7 @@ class Experience(Message):
     >= 0). The last ``mask_bits`` columns of each observation (the shield's mask of safe
     headings: 0 or 1) travel as bits, ``obs_mask``/``next_obs_mask`` (n, ceil(mask_bits / 8))
     bytes, the first column in the lowest bit (``np.packbits(..., bitorder="little")``), so that
-    a transition of the training env costs 111.5 bytes instead of 173.5; :meth:`arrays` gives
+    a transition of the training env costs 111.6 bytes instead of 173.5; :meth:`arrays` gives
     the whole (n, obs_size) float32 observations back.
     """
 
@@ -528,12 +528,8 @@ class Experience(Message):
         for name in ("obs", "next_obs"):
             head = _finite_array(getattr(self, name), "<f4", n * (d - k), name)
             out[name] = head.reshape(n, d - k)
-            bits = getattr(self, f"{name}_mask")
-            if len(bits) != n * width:
-                raise MessageError(f"{name}_mask: {len(bits)} bytes, expected {n} x {width}")
-            out[f"{name}_mask"] = _finite_array(bits, "u1", n * width, name).reshape(n, width)
-            if not k:
-                out[f"{name}_mask"] = None
+            bits = _finite_array(getattr(self, f"{name}_mask"), "u1", n * width, f"{name}_mask")
+            out[f"{name}_mask"] = bits.reshape(n, width) if k else None
         out["action"] = _finite_array(self.action, "u1", n, "action")
         out["reward"] = _finite_array(self.reward, "<f4", n, "reward")
         out["discount"] = _finite_array(self.discount, "<f4", n, "discount")

@@ -911,7 +911,7 @@ def test_random_truth_round_trips(
         ({"reward": np.array([np.nan, 0, 0], dtype="<f4").tobytes()}, "not finite"),
         ({"obs": "text"}, "expected bytes"),
         ({"epsilon": 1.5}, "epsilon"),
-        ({"obs_mask": b"\x01\x00\x01"}, "obs_mask: 3 bytes, expected 3 x 0"),
+        ({"obs_mask": b"\x01\x00\x01"}, "obs_mask: 3 bytes, expected 0 x 1"),
         ({"mask_bits": 9}, "more than the obs_size"),
         ({"mask_bits": 65}, "mask_bits"),
     ],
