@@ -485,8 +485,7 @@ class Experience(Message):
         ValueError where one of them is not 0 or 1)."""
         import numpy as np
 
-        obs = np.ascontiguousarray(arrays["obs"], dtype="<f4")
-        n, d = obs.shape
+        n, d = np.shape(arrays["obs"])
         if not 0 <= mask_bits <= d:
             raise ValueError(f"mask_bits: {mask_bits} columns of observations {d} wide")
         out: dict[str, Any] = {"n": n, "obs_size": d, "mask_bits": mask_bits}

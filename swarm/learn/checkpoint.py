@@ -52,10 +52,10 @@ def read_checkpoint(path: Path) -> dict[str, Any]:
     if zipfile.is_zipfile(path):
         import torch
 
-        state: dict[str, Any] = torch.load(path, weights_only=False)
-        return state
-    with open(path, "rb") as f:
-        state = pickle.load(f)
+        state = torch.load(path, weights_only=False)
+    else:
+        with open(path, "rb") as f:
+            state = pickle.load(f)
     if not isinstance(state, dict):
         raise ValueError(f"{path}: not a checkpoint (a {type(state).__name__}, not a dict)")
     return state

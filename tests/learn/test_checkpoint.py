@@ -48,9 +48,8 @@ def _trained(out: Path) -> TrainingSession:
 def _same_state(a: TrainingSession, b: TrainingSession) -> None:
     sa, sb = a.core.state_dict(), b.core.state_dict()
     assert sa["updates"] == sb["updates"] and sa["received"] == sb["received"]
-    for part in ("replay",):
-        for key, value in sa[part].items():
-            np.testing.assert_array_equal(value, sb[part][key], err_msg=key)
+    for key, value in sa["replay"].items():
+        np.testing.assert_array_equal(value, sb["replay"][key], err_msg=key)
     for key in ("online", "target", "adam_m", "adam_v"):
         for name, value in sa["learner"][key].items():
             np.testing.assert_array_equal(value, sb["learner"][key][name], err_msg=name)

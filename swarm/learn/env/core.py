@@ -75,7 +75,7 @@ class FormationEnv:
         self._return = np.zeros(n)
         self._sensing = Sensing(cfg, n, 1 + m + k)
         self.observation_size = self._sensing.observation_size
-        self.mask_columns = N_ACTIONS if cfg.shield else 0
+        self.mask_columns = self._sensing.mask_columns
         self._started = False
 
     # -------------------------------------------------------------------------------------------

@@ -40,6 +40,7 @@ class Sensing:
     Attributes (read them, never write):
         observation_size: length of one observation (the encoded state, then with ``shield``
             its 8 mask entries).
+        mask_columns: how many of its last columns are the mask (8 with ``shield``, else 0).
         cur_rel, cur_vis, cur_vel: the measurement each follower sees now (delayed): vectors
             to the bodies (n, B, 2) [m, world frame], which are sensed (n, B), the reference
             velocity estimate (n, 2) [m/s].
@@ -51,9 +52,8 @@ class Sensing:
     def __init__(self, cfg: EnvConfig, n: int, n_bodies: int) -> None:
         self.cfg = cfg
         b = n_bodies
-        self.observation_size = encoded_size(cfg.state, cfg.encoding) + (
-            N_ACTIONS if cfg.shield else 0
-        )
+        self.mask_columns = N_ACTIONS if cfg.shield else 0
+        self.observation_size = encoded_size(cfg.state, cfg.encoding) + self.mask_columns
         self.bearing_std = np.full(n, cfg.bearing_noise)
         self.distance_std = np.full(n, cfg.distance_noise)
         self.dropout = np.full(n, cfg.dropout)
