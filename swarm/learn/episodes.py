@@ -10,7 +10,11 @@ CSV columns: ``episode`` (0-based), ``start_distance_m`` (initial follower-to-ta
 distance [m]), ``outcome`` (``success``, ``collision`` or ``timeout``), ``steps`` (control
 steps until the episode ended), ``closest_m`` (closest approach to the target [m]),
 ``reachable`` (1 unless not even a robot knowing the leader's future could have reached the
-target in time: :func:`swarm.learn.evaluate.run_reach`).
+target in time: :func:`swarm.learn.evaluate.run_reach`), ``foresight_step`` (with ``swarm
+eval --foresight``, for each time-out: the first step at which a robot that knew the leader's
+future, going round the cylinders, could have reached the target, -1 if at none; empty for the
+other episodes, and in tables written without ``--foresight``). Tables written before
+``foresight_step`` are read as well.
 """
 
 from __future__ import annotations
@@ -27,8 +31,20 @@ from swarm.config import ConfigError
 OUTCOMES = ("success", "collision", "timeout")
 """Outcome names, indexed by outcome code - 1 (the code 0 is a running episode)."""
 
-COLUMNS = ("episode", "start_distance_m", "outcome", "steps", "closest_m", "reachable")
-"""The CSV header of :meth:`ReachEpisodes.write_csv`."""
+UNKNOWN = -2
+"""``foresight_step`` of an episode for which it was not computed (an empty CSV cell)."""
+
+COLUMNS = (
+    "episode",
+    "start_distance_m",
+    "outcome",
+    "steps",
+    "closest_m",
+    "reachable",
+    "foresight_step",
+)
+"""The CSV header of :meth:`ReachEpisodes.write_csv` (tables without the last column, from
+before it, are read too)."""
 
 
 @dataclass(frozen=True)
@@ -45,6 +61,10 @@ class ReachEpisodes:
     """Closest approach to the target over the episode [m]."""
     reachable: NDArray[np.bool_]
     """False where not even a robot knowing the leader's future could have reached in time."""
+    foresight_step: NDArray[np.int64]
+    """Time-outs: the first step at which a robot knowing the leader's future, round the
+    cylinders, could have reached the target (:mod:`swarm.learn.foresight`); -1 where at none;
+    :data:`UNKNOWN` for the other episodes and where not computed [steps]."""
 
     def __len__(self) -> int:
         return len(self.outcome)
@@ -70,6 +90,7 @@ class ReachEpisodes:
                         int(self.steps[i]),
                         f"{self.closest_m[i]:.6f}",
                         int(bool(self.reachable[i])),
+                        "" if self.foresight_step[i] == UNKNOWN else int(self.foresight_step[i]),
                     )
                 )
 
@@ -83,7 +104,7 @@ class ReachEpisodes:
         except OSError as exc:
             raise ConfigError(f"--paired-with {path}: {exc.strerror or exc}") from None
         try:
-            if not rows or tuple(rows[0]) != COLUMNS:
+            if not rows or tuple(rows[0]) not in (COLUMNS, COLUMNS[:-1]):
                 raise ValueError(f"not an episodes table (header {','.join(COLUMNS)})")
             if [int(r["episode"]) for r in rows] != list(range(len(rows))):
                 raise ValueError("episodes not numbered 0, 1, ...")
@@ -96,6 +117,9 @@ class ReachEpisodes:
                 steps=np.array([int(r["steps"]) for r in rows], np.int64),
                 closest_m=np.array([float(r["closest_m"]) for r in rows]),
                 reachable=np.array([r["reachable"] == "1" for r in rows]),
+                foresight_step=np.array(
+                    [int(r.get("foresight_step") or UNKNOWN) for r in rows], np.int64
+                ),
             )
             if not np.isfinite(table.start_m).all():
                 raise ValueError("a start distance is not finite")

@@ -39,7 +39,8 @@ from swarm.learn.env import (
     lead_actions,
     tangent_actions,
 )
-from swarm.learn.episodes import ReachEpisodes, paired_figures
+from swarm.learn.episodes import UNKNOWN, ReachEpisodes, paired_figures
+from swarm.learn.foresight import ForesightGrid, segment_clear, straight_steps
 from swarm.policy.baseline import BaselineParams, BaselinePolicy
 from swarm.policy.dqn import mlp_forward
 from swarm.policy.escape import EscapeParams, StallEscapes
@@ -107,6 +108,12 @@ was this many steps before (5 s; at full speed it covers 0.6 m in them) [steps].
 STALL_DISTANCE_M = 0.1
 """See :data:`STALL_WINDOW_STEPS` [m]."""
 
+SLACK_STEPS = 50
+"""A time-out had *slack* when a robot that knew the leader's future could have reached its
+target, round the cylinders, this many steps before the limit (2.5 s) [steps]: a failure of
+the policy, where the time-outs without slack are the far starts a robot that cannot see the
+walk's future wins only by luck."""
+
 
 def run_reach(env: FormationEnv, act: ActFn, seed: int) -> dict[str, Any]:
     """Run the first episode of every env of a reach env; its outcome figures
@@ -114,7 +121,9 @@ def run_reach(env: FormationEnv, act: ActFn, seed: int) -> dict[str, Any]:
     return reach_rollout(env, act, seed)[0]
 
 
-def reach_rollout(env: FormationEnv, act: ActFn, seed: int) -> tuple[dict[str, Any], ReachEpisodes]:
+def reach_rollout(
+    env: FormationEnv, act: ActFn, seed: int, foresight: bool = False
+) -> tuple[dict[str, Any], ReachEpisodes]:
     """Run the first episode of every env of a reach env; its outcome figures, and each
     episode's row (:class:`~swarm.learn.episodes.ReachEpisodes`).
 
@@ -125,17 +134,26 @@ def reach_rollout(env: FormationEnv, act: ActFn, seed: int) -> tuple[dict[str, A
     ``timeout_closest_median_m`` (median closest approach to the target of the timed-out
     episodes), which show whether failures come from slow approaches or from hovering, and
     ``timeout_unreachable_rate``: the share of episodes that timed out and that not even a robot
-    knowing the leader's future could have ended in time (:func:`_reachable`), so that
+    knowing the leader's future could have ended in time, heading straight for it through every
+    body at full speed (:func:`~swarm.learn.foresight.straight_steps`), so that
     ``1 - timeout_unreachable_rate`` bounds the success any policy can have on the suite, and
     ``wall_collision_rate``: the share of episodes ended by touching a wall (part of
     ``collision_rate``; a shield without walls predicts only the sensed bodies), and
     ``timeout_stalled_rate``: the share of episodes that timed out with the follower stalled
     (:data:`STALL_WINDOW_STEPS`), caught at a body or a gap rather than chasing its target.
+
+    With ``foresight`` (about 0.2 s per time-out) also, from the same robot that knows the
+    leader's future but goes round the cylinders inside the walls
+    (:class:`~swarm.learn.foresight.ForesightGrid`): ``timeout_unreachable_around_rate`` (the
+    time-outs it could not have ended in time either: a tighter bound) and
+    ``timeout_slack_rate`` (those it could have ended :data:`SLACK_STEPS` steps early), and
+    each time-out's ``foresight_step`` in the table.
     """
     n = env.cfg.n_envs
     obs, info = env.reset(seed=seed)
     start = np.asarray(info["target_distance"], dtype=np.float64)
     origin = env.follower_position.copy()
+    layout = env.bodies  # the first episodes' cylinders, static until their episodes end
     targets = [env.target_position]  # the targets' path, before any reset
     followers = [origin]  # the followers' path, valid while an episode runs
     outcome = np.zeros(n, dtype=np.int8)  # 0 running, 1 success, 2 collision, 3 timeout
@@ -178,7 +196,9 @@ def reach_rollout(env: FormationEnv, act: ActFn, seed: int) -> tuple[dict[str, A
     steps[outcome == 0] = env.cfg.max_steps
     outcome[outcome == 0] = 3
     success = outcome == 1
-    unreachable = (outcome == 3) & ~_reachable(env, origin, np.stack(targets))
+    path = np.stack(targets)[: env.cfg.max_steps + 1]
+    straight = straight_steps(env.cfg.robot, origin, path, env.cfg.reach_tolerance)
+    unreachable = (outcome == 3) & (straight < 0)
     stalled = (outcome == 3) & _stalled(np.stack(followers), env.cfg.max_steps)
     by_start: dict[str, float | None] = {}
     for lo, hi in itertools.pairwise(START_BINS_M):
@@ -201,8 +221,46 @@ def reach_rollout(env: FormationEnv, act: ActFn, seed: int) -> tuple[dict[str, A
         "wall_collision_rate": float(wall.mean()),
         "timeout_stalled_rate": float(stalled.mean()),
     }
-    table = ReachEpisodes(start, outcome, steps, closest, ~unreachable)
+    ahead = np.full(n, UNKNOWN, dtype=np.int64)
+    if foresight:
+        timeouts = np.flatnonzero(outcome == 3)
+        ahead[timeouts] = _foresight_steps(env, origin, path, layout, straight, timeouts)
+        early = (ahead >= 0) & (ahead <= env.cfg.max_steps - SLACK_STEPS)
+        figures["timeout_unreachable_around_rate"] = float(((outcome == 3) & (ahead < 0)).mean())
+        figures["timeout_slack_rate"] = float(((outcome == 3) & early).mean())
+    table = ReachEpisodes(start, outcome, steps, closest, ~unreachable, ahead)
     return figures, table
+
+
+def _foresight_steps(
+    env: FormationEnv,
+    origin: NDArray[np.float64],
+    path: NDArray[np.float64],
+    layout: tuple[NDArray[Any], ...],
+    straight: NDArray[np.int64],
+    episodes: NDArray[np.int64],
+) -> NDArray[np.int64]:
+    """For the ``episodes`` (indices), the first step at which a robot from ``origin`` (n, 2)
+    [m] knowing the target path ``path`` (steps + 1, n, 2) [m] could have reached it round the
+    static cylinders of ``layout`` (:attr:`FormationEnv.bodies` at the episodes' start) inside
+    the walls; -1 where at no step. ``straight``: :func:`straight_steps` of every episode. Where
+    the straight segment at that step clears every cylinder, it is the answer; the grid runs
+    for the others."""
+    cfg = env.cfg
+    positions, radii, present, static = layout
+    grid: ForesightGrid | None = None
+    out = np.empty(len(episodes), dtype=np.int64)
+    for row, i in enumerate(episodes):
+        cylinders = present[i] & static[i]
+        centres, r = positions[i][cylinders], radii[i][cylinders]
+        k = int(straight[i])
+        if k < 0 or segment_clear(origin[i], path[k, i], centres, r + cfg.robot.radius):
+            out[row] = k  # nothing in the way of the straight line, or not even it in time
+            continue
+        if grid is None:
+            grid = ForesightGrid(cfg.arena_width, cfg.arena_height, cfg.robot)
+        out[row] = grid.earliest_step(origin[i], centres, r, path[:, i], cfg.reach_tolerance)
+    return out
 
 
 def _stalled(followers: NDArray[np.float64], max_steps: int) -> Any:
@@ -214,19 +272,6 @@ def _stalled(followers: NDArray[np.float64], max_steps: int) -> Any:
     end = min(max_steps - 1, len(followers) - 1)
     moved = followers[end] - followers[max(0, end - STALL_WINDOW_STEPS)]
     return np.hypot(moved[:, 0], moved[:, 1]) < STALL_DISTANCE_M
-
-
-def _reachable(env: FormationEnv, origin: NDArray[np.float64], targets: NDArray[np.float64]) -> Any:
-    """Per episode, whether a robot starting at rest at ``origin`` (n, 2) [m] could have come
-    within the reach tolerance of the target's actual path ``targets`` (steps + 1, n, 2) [m]
-    within the step limit: straight at full speed through the velocity loop (``tau``), knowing
-    the leader's future, through every body. An episode that ran to its limit has its whole
-    path in ``targets``; where no such robot could reach it, no policy can."""
-    robot, cfg = env.cfg.robot, env.cfg
-    t = robot.dt * np.arange(len(targets))
-    travel = robot.speed * (t - robot.velocity_tau * (1.0 - np.exp(-t / robot.velocity_tau)))
-    gap = np.hypot(*(targets - origin[None]).transpose(2, 0, 1)) - cfg.reach_tolerance
-    return (gap <= travel[:, None]).any(axis=0)
 
 
 def run_keep(env: FormationEnv, act: ActFn, seed: int) -> dict[str, Any]:
@@ -376,6 +421,11 @@ class EvalConfig:
         "--model: act with the stall escape (true: the card's, or the default where the card "
         "has none) or without it (false) instead of as the card says",
     )
+    foresight: bool = opt(
+        False,
+        "reach suite: bound each time-out by a robot that knew the leader's future and went "
+        "round the cylinders inside the walls (about 0.2 s a time-out; --env numpy)",
+    )
 
     def __post_init__(self) -> None:
         if self.suite not in ("reach", "keep"):
@@ -416,7 +466,7 @@ class EvalConfig:
             raise ConfigError("--escape applies to --model")
         if self.ensemble and (not self.model or self.env != "numpy"):
             raise ConfigError("--ensemble applies to --model with --env numpy")
-        for name in ("episodes_out", "paired_with"):
+        for name in ("episodes_out", "paired_with", "foresight"):
             if getattr(self, name) and (self.suite != "reach" or self.env != "numpy"):
                 flag = name.replace("_", "-")
                 raise ConfigError(f"--{flag} applies to --suite reach with --env numpy")
@@ -579,7 +629,7 @@ def run_eval(cfg: EvalConfig) -> dict[str, Any]:
         others = {p: ReachEpisodes.read_csv(Path(p)) for p in cfg.paired_with}  # fail early
         steps = {} if cfg.max_steps is None else {"max_steps": cfg.max_steps}
         env = make_env(train, episodes, cfg.seed, robot=robot, **steps, **SCENES[cfg.scene])
-        result, table = reach_rollout(env, act, cfg.seed)
+        result, table = reach_rollout(env, act, cfg.seed, foresight=cfg.foresight)
         if others:
             result.update(paired_figures(table, others))
         if cfg.episodes_out:

@@ -214,20 +214,50 @@ def test_a_stalled_time_out_is_a_follower_that_ended_where_it_was_100_steps_befo
     assert figures["square"]["timeout_stalled_rate"] == 0.0
 
 
-def test_an_unreachable_target_is_one_no_robot_at_full_speed_reaches_in_time() -> None:
-    """0.12 m/s through the 0.15 s velocity loop covers 1.782 m in 300 steps: a target 1.80 m
-    away (less the 0.05 m tolerance) is reachable, one at 1.85 m is not, and a target that
-    comes towards the robot is."""
-    from swarm.learn.evaluate import _reachable
+def test_foresight_bounds_each_time_out_round_the_cylinders(tmp_path: Path) -> None:
+    """East and west in turn, in the full suite: the follower stays where it started, and
+    nearly every episode times out. With ``--foresight`` each time-out gets the step a robot
+    that knew the target's path could have reached it at, round the cylinders (the other
+    episodes none); fewer of them are reachable so than straight through every body, and the
+    time-outs with slack are most of them. The CSV holds the steps; a table written before
+    the column is read, with the steps unknown."""
+    import itertools
 
-    env = FormationEnv(EnvConfig(n_envs=3))
-    steps = env.cfg.max_steps
-    origin = np.zeros((3, 2))
-    targets = np.zeros((steps + 1, 3, 2))
-    targets[:, 0] = (1.80, 0.0)
-    targets[:, 1] = (1.85, 0.0)
-    targets[:, 2, 0] = np.linspace(3.0, 1.0, steps + 1)  # coming closer
-    assert _reachable(env, origin, targets).tolist() == [True, False, True]
+    from swarm.learn.episodes import UNKNOWN, ReachEpisodes
+    from swarm.learn.evaluate import SLACK_STEPS, reach_rollout, run_reach
+
+    def dither() -> Any:
+        steps = itertools.count()
+        return lambda env, obs: np.full(env.n_envs, 4 * (next(steps) % 2))
+
+    figures, table = reach_rollout(FormationEnv(EnvConfig(n_envs=32, seed=7)), dither(), 7, True)
+    timeouts = table.outcome == 3
+    assert figures["timeout_rate"] > 0.8
+    assert (table.foresight_step[~timeouts] == UNKNOWN).all()
+    assert (table.foresight_step[timeouts] >= -1).all()
+    reached = table.foresight_step >= 0
+    assert (table.reachable[reached]).all()  # round the cylinders implies straight through
+    around = figures["timeout_unreachable_around_rate"]
+    assert figures["timeout_unreachable_rate"] <= around <= figures["timeout_rate"]
+    assert around == float((timeouts & ~reached).mean())
+    slack = timeouts & reached & (table.foresight_step <= 300 - SLACK_STEPS)
+    assert figures["timeout_slack_rate"] == float(slack.mean()) > 0.5
+    plain = run_reach(FormationEnv(EnvConfig(n_envs=32, seed=7)), dither(), 7)
+    assert "timeout_slack_rate" not in plain
+    assert plain["timeout_rate"] == figures["timeout_rate"]
+
+    out = tmp_path / "dither.csv"
+    table.write_csv(out)
+    back = ReachEpisodes.read_csv(out)
+    assert (back.foresight_step == table.foresight_step).all()
+    old = tmp_path / "old.csv"
+    rows = out.read_text().splitlines()
+    old.write_text("\n".join(",".join(row.split(",")[:-1]) for row in rows) + "\n")
+    assert (ReachEpisodes.read_csv(old).foresight_step == UNKNOWN).all()
+    with pytest.raises(
+        ConfigError, match=r"^--foresight applies to --suite reach with --env numpy"
+    ):
+        EvalConfig(policy="heading", suite="keep", foresight=True)
 
 
 def test_the_episodes_table_pairs_two_policies_episode_by_episode(tmp_path: Path) -> None:

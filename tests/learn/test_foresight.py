@@ -1,0 +1,144 @@
+"""The foresight bound: a robot that knew the target's path, straight or round the cylinders
+inside the walls, against path lengths worked out by hand."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+import pytest
+
+from swarm.learn.foresight import CELL_M, ForesightGrid, segment_clear, straight_steps, travel_m
+from swarm.robot import RobotSpec
+
+ROBOT = RobotSpec()
+R_ROBOT = ROBOT.radius
+TOL = 0.05
+STEPS = 300
+CELL = CELL_M
+
+
+def optimism_m(length_m: Any) -> Any:
+    """What the grid gives a robot [m] on a path of ``length_m``: 0.75 % of it, half a cell's
+    diagonal at the start and as much at the target."""
+    return length_m * (1.0 - math.cos(math.atan2(1.0, 4.0) / 2.0)) + CELL * math.sqrt(2.0)
+
+
+def first_step(length_m: float | np.ndarray) -> int:
+    """The first step by which a robot from rest covers ``length_m`` of path (or, per step,
+    the path to that step's target)."""
+    ok = travel_m(ROBOT, STEPS) >= length_m
+    return int(np.argmax(ok)) if ok.any() else -1
+
+
+def assert_bound(
+    k: int, length_m: float | np.ndarray, shrunk_m: float | np.ndarray | None = None
+) -> None:
+    """The grid's step ``k`` for a shortest path of ``length_m`` to the target (to each step's
+    target) lies between the exact step and that of the path less the grid's optimism;
+    ``shrunk_m``: the path's length round the cylinders shrunk by a cell, as the grid has them."""
+    exact = first_step(length_m - TOL)
+    shrunk = length_m if shrunk_m is None else shrunk_m
+    lower = first_step(shrunk - TOL - optimism_m(shrunk))
+    assert lower <= k <= exact, (lower, k, exact)
+
+
+def round_circle(a: tuple[float, float], b: tuple[float, float], c: tuple[float, float], r: float):
+    """Lengths of the two ways from ``a`` to ``b`` round a circle (centre ``c``, radius ``r``)
+    that the segment crosses: tangent, arc, tangent (the shorter first)."""
+    da, db = math.dist(a, c), math.dist(b, c)
+    ta, tb = math.sqrt(da**2 - r**2), math.sqrt(db**2 - r**2)
+    ua = np.subtract(a, c) / da
+    ub = np.subtract(b, c) / db
+    phi = math.acos(float(np.clip(ua @ ub, -1.0, 1.0)))
+    wrap = math.acos(r / da) + math.acos(r / db)
+    return ta + tb + r * (phi - wrap), ta + tb + r * (2 * math.pi - phi - wrap)
+
+
+@pytest.fixture(scope="module")
+def grid() -> ForesightGrid:
+    return ForesightGrid(2.5, 2.0, ROBOT)
+
+
+def test_a_robot_from_rest_covers_1_782_m_in_300_steps() -> None:
+    travel = travel_m(ROBOT, STEPS)
+    assert travel[0] == 0.0 and np.all(np.diff(travel) > 0)
+    assert travel[-1] == pytest.approx(0.12 * (15.0 - 0.15 * (1 - math.exp(-100))), abs=1e-12)
+
+
+def test_straight_to_a_target_reaches_it_when_its_path_is_covered() -> None:
+    """A target 1.80 m away (less the 0.05 m tolerance) is reachable in 300 steps, one at
+    1.85 m is not, and one that comes towards the robot is, sooner than it would be at rest."""
+    origin = np.zeros((3, 2))
+    targets = np.zeros((STEPS + 1, 3, 2))
+    targets[:, 0] = (1.80, 0.0)
+    targets[:, 1] = (1.85, 0.0)
+    targets[:, 2, 0] = np.linspace(3.0, 1.0, STEPS + 1)
+    steps = straight_steps(ROBOT, origin, targets, TOL)
+    assert steps[0] == first_step(1.75) and steps[1] == -1
+    assert 0 < steps[2] < first_step(1.75)
+
+
+def test_in_free_space_the_grid_is_the_straight_line_to_a_few_steps(grid: ForesightGrid) -> None:
+    """Optimistic, never pessimistic: a cell's worth of start and tolerance, and the 32 moves'
+    1.3 % divided out."""
+    origin = np.array([0.5, 1.0])
+    for end in ((1.5, 1.0), (1.3, 1.6), (2.2, 0.4)):
+        path = np.tile(end, (STEPS + 1, 1))
+        k = grid.earliest_step(origin, np.zeros((0, 2)), np.zeros(0), path, TOL)
+        assert_bound(k, math.dist(origin, end))
+
+
+def test_round_a_cylinder_the_grid_takes_the_detour(grid: ForesightGrid) -> None:
+    """A 0.1 m cylinder on the way: tangent, arc, tangent of its circle grown by a robot
+    radius, 7 steps longer than the straight line."""
+    a, b, c, rc = (0.5, 1.0), (1.5, 1.0), (1.0, 1.0), 0.1
+    short, _ = round_circle(a, b, c, rc + R_ROBOT)
+    exact = first_step(short - TOL)
+    straight = first_step(1.0 - TOL)
+    assert exact >= straight + 6
+    path = np.tile(b, (STEPS + 1, 1))
+    k = grid.earliest_step(np.array(a), np.array([c]), np.array([rc]), path, TOL)
+    assert_bound(k, short, round_circle(a, b, c, rc + R_ROBOT - CELL)[0])
+    assert k > straight
+
+
+def test_a_cylinder_at_a_wall_closes_the_way_between_them(grid: ForesightGrid) -> None:
+    """The shorter way round lies between the cylinder and the west wall, where its grown
+    circle leaves no room for a robot's centre: the grid goes the longer way, east."""
+    a, b, c, rc = (0.2, 0.4), (0.2, 1.4), (0.25, 0.9), 0.2
+    assert c[0] - (rc + R_ROBOT) < R_ROBOT  # no room at the wall
+    short, long = round_circle(a, b, c, rc + R_ROBOT)
+    assert first_step(short - TOL) < first_step(long - TOL) - 10
+    path = np.tile(b, (STEPS + 1, 1))
+    k = grid.earliest_step(np.array(a), np.array([c]), np.array([rc]), path, TOL)
+    assert_bound(k, long, round_circle(a, b, c, rc + R_ROBOT - CELL)[1])
+    assert k > first_step(short - TOL)
+
+
+def test_a_target_inside_a_cylinder_is_never_reached(grid: ForesightGrid) -> None:
+    path = np.tile((1.0, 1.0), (STEPS + 1, 1))
+    k = grid.earliest_step(np.array([0.5, 1.0]), np.array([[1.0, 1.0]]), np.array([0.1]), path, TOL)
+    assert k == -1
+
+
+def test_a_moving_target_is_met_where_its_path_first_comes_in_reach(grid: ForesightGrid) -> None:
+    """A target leaving at 0.08 m/s from 0.3 m away, straight away from the robot: met where
+    the robot's travel catches 0.3 m + 0.004 m a step, less the tolerance."""
+    origin = np.array([0.5, 1.0])
+    path = np.zeros((STEPS + 1, 2))
+    path[:, 0] = 0.8 + 0.004 * np.arange(STEPS + 1)
+    path[:, 1] = 1.0
+    path[:, 0] = np.minimum(path[:, 0], 2.3)  # turned back at the wall, as the walk does
+    k = grid.earliest_step(origin, np.zeros((0, 2)), np.zeros(0), path, TOL)
+    assert_bound(k, path[:, 0] - origin[0])
+
+
+def test_segment_clear_keeps_the_clearance_from_every_centre() -> None:
+    a, b = np.array([0.0, 0.0]), np.array([1.0, 0.0])
+    centres = np.array([[0.5, 0.2], [2.0, 0.0]])
+    assert segment_clear(a, b, centres, np.array([0.19, 0.5]))
+    assert not segment_clear(a, b, centres, np.array([0.21, 0.5]))
+    assert not segment_clear(a, b, centres, np.array([0.1, 1.01]))  # beyond the end
+    assert segment_clear(a, b, np.zeros((0, 2)), np.zeros(0))
