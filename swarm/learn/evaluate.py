@@ -110,9 +110,10 @@ STALL_DISTANCE_M = 0.1
 
 SLACK_STEPS = 50
 """A time-out had *slack* when a robot that knew the leader's future could have reached its
-target, round the cylinders, this many steps before the limit (2.5 s) [steps]: a failure of
-the policy, where the time-outs without slack are the far starts a robot that cannot see the
-walk's future wins only by luck."""
+target, round the cylinders, this many steps before the limit (2.5 s) [steps]. Those are at
+most the policy's own failures (that robot passes through the leader and the other robots);
+the time-outs without slack are far starts that a robot which cannot see the walk's future
+wins only by luck."""
 
 
 def run_reach(env: FormationEnv, act: ActFn, seed: int) -> dict[str, Any]:
@@ -142,10 +143,11 @@ def reach_rollout(
     ``timeout_stalled_rate``: the share of episodes that timed out with the follower stalled
     (:data:`STALL_WINDOW_STEPS`), caught at a body or a gap rather than chasing its target.
 
-    With ``foresight`` (about 0.2 s per time-out) also, from the same robot that knows the
-    leader's future but goes round the cylinders inside the walls
-    (:class:`~swarm.learn.foresight.ForesightGrid`): ``timeout_unreachable_around_rate`` (the
-    time-outs it could not have ended in time either: a tighter bound) and
+    With ``foresight`` (about 0.2 s for each time-out whose straight line crosses a cylinder)
+    also, from the same robot that knows the leader's future but goes round the cylinders
+    inside the walls (:class:`~swarm.learn.foresight.ForesightGrid`):
+    ``timeout_unreachable_around_rate`` (the time-outs it could not have ended in time
+    either: a tighter bound) and
     ``timeout_slack_rate`` (those it could have ended :data:`SLACK_STEPS` steps early), and
     each time-out's ``foresight_step`` in the table.
     """

@@ -95,8 +95,8 @@ class ForesightGrid:
     :data:`CELL_M` cells, for robots of ``robot``'s radius in a ``width`` x ``height`` arena [m]
     (world frame: x along the width, y along the height, the origin at a corner).
 
-    The grid's moves are built once (a few MB for the suite's arena); every query blocks the
-    cells of its cylinders and runs Dijkstra from its start.
+    The grid's moves are built once (4.5 M of them, 40 MB, for the suite's 2.5 x 2 m arena);
+    every query blocks the cells of its cylinders and runs Dijkstra from its start.
     """
 
     def __init__(self, width: float, height: float, robot: RobotSpec, cell: float = CELL_M):
@@ -113,17 +113,18 @@ class ForesightGrid:
         )
         self._inside = inside
         index = np.arange(self.nx * self.ny).reshape(self.nx, self.ny)
-        heads, tails, lengths = [], [], []
-        for di, dj in _OFFSETS:
+        heads, tails, moves = [], [], []
+        for move, (di, dj) in enumerate(_OFFSETS):
             a = index[: self.nx - di, max(0, -dj) : self.ny - max(0, dj)]
             b = index[di:, max(0, dj) : self.ny - max(0, -dj) or None]
             keep = inside.ravel()[a.ravel()] & inside.ravel()[b.ravel()]
             heads.append(a.ravel()[keep])
             tails.append(b.ravel()[keep])
-            lengths.append(np.full(int(keep.sum()), cell * math.hypot(di, dj)))
+            moves.append(np.full(int(keep.sum()), move, dtype=np.uint8))
         self._heads = np.concatenate(heads).astype(np.int32)
         self._tails = np.concatenate(tails).astype(np.int32)
-        self._lengths = np.concatenate(lengths)
+        self._moves = np.concatenate(moves)
+        self._move_m = cell * np.hypot(*np.array(_OFFSETS, dtype=np.float64).T)
 
     def cell_of(self, point: FloatArray) -> tuple[int, int]:
         """Grid indices (ix, iy) of the cell holding ``point`` (2,) [m], clipped to the grid."""
@@ -155,7 +156,8 @@ class ForesightGrid:
         keep = free[self._heads] & free[self._tails]
         n = self.nx * self.ny
         graph = coo_matrix(
-            (self._lengths[keep], (self._heads[keep], self._tails[keep])), shape=(n, n)
+            (self._move_m[self._moves[keep]], (self._heads[keep], self._tails[keep])),
+            shape=(n, n),
         ).tocsr()
         ix, iy = self.cell_of(origin)
         grid = dijkstra(graph, directed=False, indices=ix * self.ny + iy, limit=limit)
