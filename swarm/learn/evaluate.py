@@ -143,7 +143,7 @@ def reach_rollout(
     ``timeout_stalled_rate``: the share of episodes that timed out with the follower stalled
     (:data:`STALL_WINDOW_STEPS`), caught at a body or a gap rather than chasing its target.
 
-    With ``foresight`` (about 0.2 s for each time-out whose straight line crosses a cylinder)
+    With ``foresight`` (about 0.25 s for each time-out whose straight line crosses a cylinder)
     also, from the same robot that knows the leader's future but goes round the cylinders
     inside the walls (:class:`~swarm.learn.foresight.ForesightGrid`):
     ``timeout_unreachable_around_rate`` (the time-outs it could not have ended in time
@@ -426,7 +426,7 @@ class EvalConfig:
     foresight: bool = opt(
         False,
         "reach suite: bound each time-out by a robot that knew the leader's future and went "
-        "round the cylinders inside the walls (about 0.2 s a time-out; --env numpy)",
+        "round the cylinders inside the walls (about 0.25 s a time-out; --env numpy)",
     )
 
     def __post_init__(self) -> None:
