@@ -12,7 +12,7 @@ steps until the episode ended), ``closest_m`` (closest approach to the target [m
 ``reachable`` (1 unless not even a robot knowing the leader's future could have reached the
 target in time: :func:`swarm.learn.evaluate.run_reach`), ``foresight_step`` (with ``swarm
 eval --foresight``, for each time-out: the first step at which a robot that knew the leader's
-future, going round the cylinders, could have reached the target, -1 if at none; empty for the
+future, going round the bodies, could have reached the target, -1 if at none; empty for the
 other episodes, and in tables written without ``--foresight``). Tables written before
 ``foresight_step`` are read as well.
 """
@@ -63,7 +63,7 @@ class ReachEpisodes:
     """False where not even a robot knowing the leader's future could have reached in time."""
     foresight_step: NDArray[np.int64]
     """Time-outs: the first step at which a robot knowing the leader's future, round the
-    cylinders, could have reached the target (:mod:`swarm.learn.foresight`); -1 where at none;
+    bodies, could have reached the target (:mod:`swarm.learn.foresight`); -1 where at none;
     :data:`UNKNOWN` for the other episodes and where not computed [steps]."""
 
     def __len__(self) -> int:

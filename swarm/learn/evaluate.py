@@ -40,7 +40,7 @@ from swarm.learn.env import (
     tangent_actions,
 )
 from swarm.learn.episodes import UNKNOWN, ReachEpisodes, paired_figures
-from swarm.learn.foresight import ForesightGrid, segment_clear, straight_steps
+from swarm.learn.foresight import ForesightGrid, straight_steps
 from swarm.policy.baseline import BaselineParams, BaselinePolicy
 from swarm.policy.dqn import mlp_forward
 from swarm.policy.escape import EscapeParams, StallEscapes
@@ -110,10 +110,10 @@ STALL_DISTANCE_M = 0.1
 
 SLACK_STEPS = 50
 """A time-out had *slack* when a robot that knew the leader's future could have reached its
-target, round the cylinders, this many steps before the limit (2.5 s) [steps]. Those are at
-most the policy's own failures (that robot passes through the leader and the other robots);
-the time-outs without slack are far starts that a robot which cannot see the walk's future
-wins only by luck."""
+target, round the bodies, this many steps before the limit (2.5 s) [steps]: a failure of the
+policy (to within the bound's optimism, :mod:`swarm.learn.foresight`), where the time-outs
+without slack are far starts that a robot which cannot see the walk's future wins only by
+luck."""
 
 
 def run_reach(env: FormationEnv, act: ActFn, seed: int) -> dict[str, Any]:
@@ -143,11 +143,10 @@ def reach_rollout(
     ``timeout_stalled_rate``: the share of episodes that timed out with the follower stalled
     (:data:`STALL_WINDOW_STEPS`), caught at a body or a gap rather than chasing its target.
 
-    With ``foresight`` (about 0.25 s for each time-out whose straight line crosses a cylinder)
-    also, from the same robot that knows the leader's future but goes round the cylinders
-    inside the walls (:class:`~swarm.learn.foresight.ForesightGrid`):
-    ``timeout_unreachable_around_rate`` (the time-outs it could not have ended in time
-    either: a tighter bound) and
+    With ``foresight`` (about 0.4 s for each time-out) also, from the same robot that knows the
+    leader's future but goes round the cylinders inside the walls and out of the moving robots'
+    way (:class:`~swarm.learn.foresight.ForesightGrid`): ``timeout_unreachable_around_rate``
+    (the time-outs it could not have ended in time either: a tighter bound) and
     ``timeout_slack_rate`` (those it could have ended :data:`SLACK_STEPS` steps early), and
     each time-out's ``foresight_step`` in the table.
     """
@@ -156,6 +155,7 @@ def reach_rollout(
     start = np.asarray(info["target_distance"], dtype=np.float64)
     origin = env.follower_position.copy()
     layout = env.bodies  # the first episodes' cylinders, static until their episodes end
+    moving = [layout[0]] if foresight else []  # every body after each step (foresight)
     targets = [env.target_position]  # the targets' path, before any reset
     followers = [origin]  # the followers' path, valid while an episode runs
     outcome = np.zeros(n, dtype=np.int8)  # 0 running, 1 success, 2 collision, 3 timeout
@@ -186,6 +186,8 @@ def reach_rollout(
         obs, _, terminated, truncated, info = env.step(action)
         targets.append(info["target_position"])
         followers.append(env.follower_position.copy())
+        if foresight:
+            moving.append(env.bodies[0])  # the next episode's where one ended: not read
         closest = np.where(live, np.minimum(closest, info["target_distance"]), closest)
         ended = (terminated | truncated) & (outcome == 0)
         if ended.any():
@@ -226,7 +228,9 @@ def reach_rollout(
     ahead = np.full(n, UNKNOWN, dtype=np.int64)
     if foresight:
         timeouts = np.flatnonzero(outcome == 3)
-        ahead[timeouts] = _foresight_steps(env, origin, path, layout, straight, timeouts)
+        bodies = np.stack(moving)[: env.cfg.max_steps]  # a time-out's last step resets it
+        bodies = np.concatenate([bodies, bodies[-1:]])  # held at its last position
+        ahead[timeouts] = _foresight_steps(env, origin, path, layout, bodies, straight, timeouts)
         early = (ahead >= 0) & (ahead <= env.cfg.max_steps - SLACK_STEPS)
         figures["timeout_unreachable_around_rate"] = float(((outcome == 3) & (ahead < 0)).mean())
         figures["timeout_slack_rate"] = float(((outcome == 3) & early).mean())
@@ -239,29 +243,40 @@ def _foresight_steps(
     origin: NDArray[np.float64],
     path: NDArray[np.float64],
     layout: tuple[NDArray[Any], ...],
+    bodies: NDArray[np.float64],
     straight: NDArray[np.int64],
     episodes: NDArray[np.int64],
 ) -> NDArray[np.int64]:
     """For the ``episodes`` (indices), the first step at which a robot from ``origin`` (n, 2)
-    [m] knowing the target path ``path`` (steps + 1, n, 2) [m] could have reached it round the
-    static cylinders of ``layout`` (:attr:`FormationEnv.bodies` at the episodes' start) inside
-    the walls; -1 where at no step. ``straight``: :func:`straight_steps` of every episode. Where
-    the straight segment at that step clears every cylinder, it is the answer; the grid runs
-    for the others."""
+    [m] knowing the target path ``path`` (steps + 1, n, 2) [m] and the bodies' paths
+    ``bodies`` (steps + 1, n, B, 2) [m] could have reached the target round the static
+    cylinders of ``layout`` (:attr:`FormationEnv.bodies` at the episodes' start) inside the
+    walls and out of the way of the leader and the other robots; -1 where at no step.
+    ``straight``: :func:`straight_steps` of every episode, where no step is -1 here too."""
     cfg = env.cfg
     positions, radii, present, static = layout
     grid: ForesightGrid | None = None
     out = np.empty(len(episodes), dtype=np.int64)
     for row, i in enumerate(episodes):
-        cylinders = present[i] & static[i]
-        centres, r = positions[i][cylinders], radii[i][cylinders]
         k = int(straight[i])
-        if k < 0 or segment_clear(origin[i], path[k, i], centres, r + cfg.robot.radius):
-            out[row] = k  # nothing in the way of the straight line, or not even it in time
+        if k < 0:
+            out[row] = k  # not even straight through every body in time
             continue
+        cylinders = present[i] & static[i]
+        robots = present[i] & ~static[i]
         if grid is None:
             grid = ForesightGrid(cfg.arena_width, cfg.arena_height, cfg.robot)
-        out[row] = grid.earliest_step(origin[i], centres, r, path[:, i], cfg.reach_tolerance)
+        around = grid.earliest_step(
+            origin[i],
+            positions[i][cylinders],
+            radii[i][cylinders],
+            path[:, i],
+            cfg.reach_tolerance,
+            robots=bodies[:, i][:, robots],
+            robot_radii=radii[i][robots],
+        )
+        # Both are bounds from below of the true step; the straight one is exact for itself.
+        out[row] = max(around, k) if around >= 0 else -1
     return out
 
 
@@ -425,8 +440,8 @@ class EvalConfig:
     )
     foresight: bool = opt(
         False,
-        "reach suite: bound each time-out by a robot that knew the leader's future and went "
-        "round the cylinders inside the walls (about 0.25 s a time-out; --env numpy)",
+        "reach suite: bound each time-out by a robot that knew every body's path and went "
+        "round the cylinders and robots inside the walls (about 0.4 s a time-out; --env numpy)",
     )
 
     def __post_init__(self) -> None:

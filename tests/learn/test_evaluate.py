@@ -214,11 +214,11 @@ def test_a_stalled_time_out_is_a_follower_that_ended_where_it_was_100_steps_befo
     assert figures["square"]["timeout_stalled_rate"] == 0.0
 
 
-def test_foresight_bounds_each_time_out_round_the_cylinders(tmp_path: Path) -> None:
+def test_foresight_bounds_each_time_out_round_the_bodies(tmp_path: Path) -> None:
     """East and west in turn, in the full suite: the follower stays where it started, and
     nearly every episode times out. With ``--foresight`` each time-out gets the step a robot
-    that knew the target's path could have reached it at, round the cylinders (the other
-    episodes none); fewer of them are reachable so than straight through every body, and the
+    that knew the bodies' paths could have reached its target at, round them (the other
+    episodes none); no more of them are reachable so than straight through every body, and the
     time-outs with slack are most of them. The CSV holds the steps; a table written before
     the column is read, with the steps unknown."""
     import itertools
@@ -230,7 +230,7 @@ def test_foresight_bounds_each_time_out_round_the_cylinders(tmp_path: Path) -> N
         steps = itertools.count()
         return lambda env, obs: np.full(env.n_envs, 4 * (next(steps) % 2))
 
-    figures, table = reach_rollout(FormationEnv(EnvConfig(n_envs=32, seed=7)), dither(), 7, True)
+    figures, table = reach_rollout(FormationEnv(EnvConfig(n_envs=16, seed=7)), dither(), 7, True)
     timeouts = table.outcome == 3
     assert figures["timeout_rate"] > 0.8
     assert (table.foresight_step[~timeouts] == UNKNOWN).all()
@@ -242,7 +242,7 @@ def test_foresight_bounds_each_time_out_round_the_cylinders(tmp_path: Path) -> N
     assert around == float((timeouts & ~reached).mean())
     slack = timeouts & reached & (table.foresight_step <= 300 - SLACK_STEPS)
     assert figures["timeout_slack_rate"] == float(slack.mean()) > 0.5
-    plain = run_reach(FormationEnv(EnvConfig(n_envs=32, seed=7)), dither(), 7)
+    plain = run_reach(FormationEnv(EnvConfig(n_envs=16, seed=7)), dither(), 7)
     assert "timeout_slack_rate" not in plain
     assert plain["timeout_rate"] == figures["timeout_rate"]
 

@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from swarm.learn.foresight import CELL_M, ForesightGrid, segment_clear, straight_steps, travel_m
+from swarm.learn.foresight import CELL_M, ForesightGrid, straight_steps, travel_m
 from swarm.robot import RobotSpec
 
 ROBOT = RobotSpec()
@@ -135,10 +135,69 @@ def test_a_moving_target_is_met_where_its_path_first_comes_in_reach(grid: Foresi
     assert_bound(k, path[:, 0] - origin[0])
 
 
-def test_segment_clear_keeps_the_clearance_from_every_centre() -> None:
-    a, b = np.array([0.0, 0.0]), np.array([1.0, 0.0])
-    centres = np.array([[0.5, 0.2], [2.0, 0.0]])
-    assert segment_clear(a, b, centres, np.array([0.19, 0.5]))
-    assert not segment_clear(a, b, centres, np.array([0.21, 0.5]))
-    assert not segment_clear(a, b, centres, np.array([0.1, 1.01]))  # beyond the end
-    assert segment_clear(a, b, np.zeros((0, 2)), np.zeros(0))
+ONE_ROBOT = np.array([R_ROBOT])
+
+
+def test_a_robot_holds_the_cells_within_its_collision_distance_but_at_the_last_step(
+    grid: ForesightGrid,
+) -> None:
+    """A parked robot holds the cells whose centres lie within two robot radii less a cell of
+    it, at every step but the last; one that moves holds less by its largest step."""
+    parked = np.tile([[1.0, 1.0]], (11, 1, 1))
+    column, blocked = grid.blocked_steps(parked, ONE_ROBOT)
+    held = column >= 0
+    cx = np.repeat(grid.x, grid.ny)
+    cy = np.tile(grid.y, grid.nx)
+    within = np.hypot(cx - 1.0, cy - 1.0) < 2 * R_ROBOT - CELL
+    assert (held == within).all()
+    assert blocked[:-1, column[held]].all() and not blocked[-1].any()
+    moving = parked.copy()
+    moving[:, 0, 0] += 0.006 * np.arange(11)  # 6 mm a step
+    column, blocked = grid.blocked_steps(moving, ONE_ROBOT)
+    at_start = (column >= 0) & blocked[0, np.maximum(column, 0)]
+    assert (at_start == (np.hypot(cx - 1.0, cy - 1.0) < 2 * R_ROBOT - CELL - 0.006)).all()
+
+
+def test_a_robot_on_the_target_holds_it_off_until_it_leaves(grid: ForesightGrid) -> None:
+    """A robot parked on a target 0.7 m away for 200 steps, then driven off north at 0.12 m/s:
+    the target is reached only once the robot has left it (free space: in about 120 steps)."""
+    origin, end = np.array([0.5, 1.0]), (1.2, 1.0)
+    path = np.tile(end, (STEPS + 1, 1))
+    free = grid.earliest_step(origin, np.zeros((0, 2)), np.zeros(0), path, TOL)
+    assert free < 130
+    robot = np.tile([[end]], (STEPS + 1, 1, 1)).astype(float)
+    robot[200:, 0, 1] += 0.006 * np.arange(STEPS + 1 - 200)
+    k = grid.earliest_step(origin, np.zeros((0, 2)), np.zeros(0), path, TOL, robot, ONE_ROBOT)
+    # It may enter the tolerance disk where the robot's circle no longer covers it.
+    assert 200 <= k <= 200 + math.ceil((2 * R_ROBOT + TOL) / 0.006)
+
+
+def test_a_robot_in_a_gap_sends_the_search_the_long_way(grid: ForesightGrid) -> None:
+    """A cylinder leaves a 0.13 m way between it and the west wall; a robot parked in it
+    closes it, and the search goes east round the cylinder, as far as it would without its
+    velocity loop (which only the search without robots has)."""
+    a, b, c, rc = (0.2, 0.4), (0.2, 1.4), (0.35, 0.9), 0.15
+    centres, radii = np.array([c]), np.array([rc])
+    path = np.tile(b, (STEPS + 1, 1))
+    short, long = round_circle(a, b, c, rc + R_ROBOT)
+    open_way = grid.earliest_step(np.array(a), centres, radii, path, TOL)
+    assert_bound(open_way, short, round_circle(a, b, c, rc + R_ROBOT - CELL)[0])
+    robot = np.tile([[(0.1, 0.9)]], (STEPS + 1, 1, 1))
+    k = grid.earliest_step(np.array(a), centres, radii, path, TOL, robot, ONE_ROBOT)
+    shrunk = round_circle(a, b, c, rc + R_ROBOT - CELL)[1]
+    no_loop = math.ceil((shrunk - TOL - optimism_m(shrunk)) / (ROBOT.speed * ROBOT.dt))
+    assert no_loop <= k <= first_step(long - TOL)
+    assert k > open_way + 10
+
+
+def test_a_robot_that_crosses_early_costs_nothing(grid: ForesightGrid) -> None:
+    """A robot that crosses the straight way 0.3 m out in the first 20 steps, long before the
+    searching robot gets there, leaves the answer as in free space."""
+    origin, end = np.array([0.5, 1.0]), (1.5, 1.0)
+    path = np.tile(end, (STEPS + 1, 1))
+    robot = np.zeros((STEPS + 1, 1, 2))
+    robot[:, 0, 0] = 0.8
+    robot[:, 0, 1] = np.clip(0.88 + 0.012 * np.arange(STEPS + 1), 0.0, 1.8)
+    none = np.zeros((0, 2)), np.zeros(0)
+    free = grid.earliest_step(origin, *none, path, TOL)
+    assert grid.earliest_step(origin, *none, path, TOL, robot, ONE_ROBOT) == free
