@@ -40,7 +40,7 @@ from swarm.learn.env import (
     tangent_actions,
 )
 from swarm.learn.episodes import UNKNOWN, ReachEpisodes, paired_figures
-from swarm.learn.foresight import ForesightGrid, straight_steps
+from swarm.learn.foresight import ROBOTS_IN_BOUND, ForesightGrid, straight_steps
 from swarm.policy.baseline import BaselineParams, BaselinePolicy
 from swarm.policy.dqn import mlp_forward
 from swarm.policy.escape import EscapeParams, StallEscapes
@@ -147,8 +147,9 @@ def reach_rollout(
     leader's future but goes round the cylinders inside the walls and out of the moving robots'
     way (:class:`~swarm.learn.foresight.ForesightGrid`): ``timeout_unreachable_around_rate``
     (the time-outs it could not have ended in time either: a tighter bound) and
-    ``timeout_slack_rate`` (those it could have ended :data:`SLACK_STEPS` steps early), and
-    each time-out's ``foresight_step`` in the table.
+    ``timeout_slack_rate`` (those it could have ended :data:`SLACK_STEPS` steps early),
+    ``foresight_robots`` (whether that robot kept out of the moving robots' way: with numba),
+    and each time-out's ``foresight_step`` in the table.
     """
     n = env.cfg.n_envs
     obs, info = env.reset(seed=seed)
@@ -234,6 +235,7 @@ def reach_rollout(
         early = (ahead >= 0) & (ahead <= env.cfg.max_steps - SLACK_STEPS)
         figures["timeout_unreachable_around_rate"] = float(((outcome == 3) & (ahead < 0)).mean())
         figures["timeout_slack_rate"] = float(((outcome == 3) & early).mean())
+        figures["foresight_robots"] = ROBOTS_IN_BOUND
     table = ReachEpisodes(start, outcome, steps, closest, ~unreachable, ahead)
     return figures, table
 

@@ -139,6 +139,10 @@ def _arrival_kernel(
 
 _arrivals = compile_kernel(_arrival_kernel)
 
+ROBOTS_IN_BOUND = _arrivals is not None
+"""Whether :meth:`ForesightGrid.earliest_step` keeps out of the moving robots' way: the search
+in time is compiled with numba, and without it (or with ``SWARM_JIT=0``) they are left out."""
+
 
 class ForesightGrid:
     """Shortest paths inside an arena's walls round static cylinders (and moving robots), on

@@ -243,7 +243,8 @@ def test_foresight_bounds_each_time_out_round_the_bodies(tmp_path: Path) -> None
     slack = timeouts & reached & (table.foresight_step <= 300 - SLACK_STEPS)
     assert figures["timeout_slack_rate"] == float(slack.mean()) > 0.5
     plain = run_reach(FormationEnv(EnvConfig(n_envs=16, seed=7)), dither(), 7)
-    assert "timeout_slack_rate" not in plain
+    assert "timeout_slack_rate" not in plain and "foresight_robots" not in plain
+    assert isinstance(figures["foresight_robots"], bool)
     assert plain["timeout_rate"] == figures["timeout_rate"]
 
     out = tmp_path / "dither.csv"

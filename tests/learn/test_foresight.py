@@ -9,7 +9,13 @@ from typing import Any
 import numpy as np
 import pytest
 
-from swarm.learn.foresight import CELL_M, ForesightGrid, straight_steps, travel_m
+from swarm.learn.foresight import (
+    CELL_M,
+    ROBOTS_IN_BOUND,
+    ForesightGrid,
+    straight_steps,
+    travel_m,
+)
 from swarm.robot import RobotSpec
 
 ROBOT = RobotSpec()
@@ -136,6 +142,7 @@ def test_a_moving_target_is_met_where_its_path_first_comes_in_reach(grid: Foresi
 
 
 ONE_ROBOT = np.array([R_ROBOT])
+needs_numba = pytest.mark.skipif(not ROBOTS_IN_BOUND, reason="the search in time needs numba")
 
 
 def test_a_robot_holds_the_cells_within_its_collision_distance_but_at_the_last_step(
@@ -158,6 +165,7 @@ def test_a_robot_holds_the_cells_within_its_collision_distance_but_at_the_last_s
     assert (at_start == (np.hypot(cx - 1.0, cy - 1.0) < 2 * R_ROBOT - CELL - 0.006)).all()
 
 
+@needs_numba
 def test_a_robot_on_the_target_holds_it_off_until_it_leaves(grid: ForesightGrid) -> None:
     """A robot parked on a target 0.7 m away for 200 steps, then driven off north at 0.12 m/s:
     the target is reached only once the robot has left it (free space: in about 120 steps)."""
@@ -172,6 +180,7 @@ def test_a_robot_on_the_target_holds_it_off_until_it_leaves(grid: ForesightGrid)
     assert 200 <= k <= 200 + math.ceil((2 * R_ROBOT + TOL) / 0.006)
 
 
+@needs_numba
 def test_a_robot_in_a_gap_sends_the_search_the_long_way(grid: ForesightGrid) -> None:
     """A cylinder leaves a 0.13 m way between it and the west wall; a robot parked in it
     closes it, and the search goes east round the cylinder, as far as it would without its
@@ -190,6 +199,7 @@ def test_a_robot_in_a_gap_sends_the_search_the_long_way(grid: ForesightGrid) -> 
     assert k > open_way + 10
 
 
+@needs_numba
 def test_a_robot_that_crosses_early_costs_nothing(grid: ForesightGrid) -> None:
     """A robot that crosses the straight way 0.3 m out in the first 20 steps, long before the
     searching robot gets there, leaves the answer as in free space."""
