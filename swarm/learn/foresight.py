@@ -180,7 +180,9 @@ class ForesightGrid:
         self._heads = np.concatenate(heads).astype(np.int32)
         self._tails = np.concatenate(tails).astype(np.int32)
         self._moves = np.concatenate(moves)
-        self._move_m = cell * np.hypot(*np.array(_OFFSETS, dtype=np.float64).T)
+        offsets = np.array(_OFFSETS, dtype=np.int64)
+        self._di, self._dj = offsets[:, 0].copy(), offsets[:, 1].copy()
+        self._move_m = cell * np.hypot(self._di, self._dj)
 
     def cell_of(self, point: FloatArray) -> tuple[int, int]:
         """Grid indices (ix, iy) of the cell holding ``point`` (2,) [m], clipped to the grid."""
@@ -200,15 +202,15 @@ class ForesightGrid:
         return free
 
     def distances(
-        self, origin: FloatArray, centres: FloatArray, radii: FloatArray, limit: float = np.inf
+        self, origin: FloatArray, cells: NDArray[np.bool_], limit: float = np.inf
     ) -> FloatArray:
         """(nx, ny) lower bounds [m] of the shortest path from ``origin`` (2,) [m] to each cell's
-        centre, inside the walls and round the cylinders ``centres`` (k, 2), ``radii`` (k,) [m];
-        ``inf`` beyond ``limit`` [m] of grid path or where no path is."""
+        centre through the ``cells`` (nx, ny) a robot may hold (:meth:`free_cells`); ``inf``
+        beyond ``limit`` [m] of grid path or where no path is."""
         from scipy.sparse import coo_matrix
         from scipy.sparse.csgraph import dijkstra
 
-        free = self.free_cells(centres, radii).ravel()
+        free = cells.ravel()
         keep = free[self._heads] & free[self._tails]
         n = self.nx * self.ny
         graph = coo_matrix(
@@ -255,30 +257,27 @@ class ForesightGrid:
     def arrivals(
         self,
         origin: FloatArray,
-        centres: FloatArray,
-        radii: FloatArray,
+        cells: NDArray[np.bool_],
         robots: FloatArray,
         robot_radii: FloatArray,
     ) -> FloatArray | None:
         """(nx, ny) lower bounds [s] of the earliest time at which a robot from ``origin`` (2,)
-        [m] at full speed (no velocity loop) could be at each cell's centre, round the cylinders
-        ``centres`` (k, 2), ``radii`` (k,) [m] inside the walls and out of the way of the
-        moving robots ``robots`` (steps + 1, m, 2), ``robot_radii`` (m,) [m]
-        (:meth:`blocked_steps`), waiting where it must; ``inf`` where not within the steps.
-        None without numba (the search is compiled)."""
+        [m] at full speed (no velocity loop) could be at each cell's centre, through the
+        ``cells`` (nx, ny) it may hold (:meth:`free_cells`) and out of the way of the moving
+        robots ``robots`` (steps + 1, m, 2), ``robot_radii`` (m,) [m] (:meth:`blocked_steps`),
+        waiting where it must; ``inf`` where not within the steps. None without numba (the
+        search is compiled)."""
         if _arrivals is None:
             return None
-        free = self.free_cells(centres, radii).ravel()
         column, blocked = self.blocked_steps(robots, robot_radii)
-        offsets = np.array(_OFFSETS, dtype=np.int64)
         speed, dt = self.robot.speed, self.robot.dt
         out = np.empty(self.nx * self.ny)
         ix, iy = self.cell_of(origin)
         _arrivals(
-            free,
+            cells.ravel(),
             self.ny,
-            offsets[:, 0].copy(),
-            offsets[:, 1].copy(),
+            self._di,
+            self._dj,
             self._move_m / (_RATIO * speed),
             ix * self.ny + iy,
             -self.cell * math.sqrt(0.5) / speed,  # the start cell's centre, half a diagonal off
@@ -306,11 +305,12 @@ class ForesightGrid:
         ``robots`` (steps + 1, m, 2) [m] and ``robot_radii`` (m,) [m] it must also keep out of
         their way (:meth:`arrivals`; left out without numba)."""
         travel = travel_m(self.robot, len(targets) - 1)
-        field = self.distances(origin, centres, radii, limit=_RATIO * (travel[-1] + tolerance))
+        free = self.free_cells(centres, radii)
+        field = self.distances(origin, free, limit=_RATIO * (travel[-1] + tolerance))
         cells = np.array([self.cell_of(p) for p in targets])
         ok = self._near(field, tolerance)[cells[:, 0], cells[:, 1]] <= travel
         if robots is not None and robot_radii is not None and len(robot_radii) and ok.any():
-            times = self.arrivals(origin, centres, radii, robots, robot_radii)
+            times = self.arrivals(origin, free, robots, robot_radii)
             if times is not None:
                 due = self.robot.dt * np.arange(len(targets))
                 ok &= self._near(times, tolerance)[cells[:, 0], cells[:, 1]] <= due
