@@ -403,6 +403,11 @@ def learner_table(data: dict[str, Any]) -> str:
             f", {ingest.get('mask_bits', 0)} of them as bits); "
             f"decoded {ingest['decode_per_s']:.0f} transitions/s"
         )
+        if "checked_twice_decode_per_s" in ingest:
+            lines.append(
+                "with every array checked twice (the intake before 2026-12-25): decoded "
+                f"{ingest['checked_twice_decode_per_s']:.0f} transitions/s"
+            )
         if "floats" in ingest:
             lines.append(
                 f"with the mask as floats: {ingest['floats']['bytes_per_transition']:.1f} bytes "

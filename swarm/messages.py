@@ -518,7 +518,19 @@ class Experience(Message):
 
     def _checked(self) -> dict[str, Any]:
         """Every field's array, checked: the observations' floats (n, obs_size - mask_bits)
-        and their bits (n, ceil(mask_bits / 8)) uint8, or None without bits, apart."""
+        and their bits (n, ceil(mask_bits / 8)) uint8, or None without bits, apart. The
+        arrays of the message checked last are kept (:func:`decode` checks them, and the
+        :meth:`arrays` that follows reads the same views instead of checking every float
+        again): a new dict of them each call."""
+        global _last_checked
+        last = _last_checked
+        if last is not None and last[0] is self:
+            return dict(last[1])
+        done = self._check_arrays()
+        _last_checked = (self, done)
+        return dict(done)
+
+    def _check_arrays(self) -> dict[str, Any]:
         n, d, k = self.n, self.obs_size, self.mask_bits
         if k > d:
             raise MessageError(f"mask_bits: {k}, more than the obs_size of {d}")
@@ -544,6 +556,13 @@ class Experience(Message):
     def validate(self) -> None:
         """Cross-field checks, run by :func:`decode` (the observations are not put together)."""
         self._checked()
+
+
+_last_checked: tuple[Experience, dict[str, Any]] | None = None
+"""The :class:`Experience` checked last and its checked arrays: one slot, held by reference
+(so no other message can share its identity), replaced as a whole (so a thread that reads it
+sees one message's pair). A message keeps no extra attribute (:func:`to_wire` copies its
+``__dict__``)."""
 
 
 @functools.cache

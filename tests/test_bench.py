@@ -123,12 +123,14 @@ def test_tables_render_each_run() -> None:
         "obs_size": 20,
         "mask_bits": 8,
         "decode_per_s": 1.5e7,
+        "checked_twice_decode_per_s": 1.1e7,
         "floats": {"bytes_per_transition": 235.46, "decode_per_s": 2e7},
         "decode_insert_per_s": {"200000": 2.5e6},
         "checkpoint": {"200000": {"seconds": 0.0214, "megabytes": 54.5}},
     }
     table = learner_table(learner)
     assert "173.5 bytes per transition (batches of 1024, observations of 20, 8 of them as" in table
+    assert "checked twice (the intake before 2026-12-25): decoded 11000000" in table
     assert "with the mask as floats: 235.5 bytes per transition, decoded 20000000" in table
     assert "decoded and inserted, replay of 200000: 2500000 transitions/s\n" in table
     assert table.endswith("checkpoint with a full replay of 200000: 21 ms (54 MB)")
@@ -184,7 +186,7 @@ def test_experience_in_is_measured_on_the_wire_format_and_a_filled_replay() -> N
     assert raw < got["bytes_per_transition"] < raw + 2  # the header: under 2 kB a batch
     as_floats = 2 * 4 * obs + 1 + 3 * 4
     assert as_floats < got["floats"]["bytes_per_transition"] < as_floats + 2
-    assert got["floats"]["decode_per_s"] > 0
+    assert got["floats"]["decode_per_s"] > 0 and got["checked_twice_decode_per_s"] > 0
     assert list(got["decode_insert_per_s"]) == ["5000", "20000"]
     for rate in got["decode_insert_per_s"].values():
         assert 0 < rate < got["decode_per_s"]  # inserting costs more than decoding alone

@@ -16,6 +16,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+import swarm.messages as messages_module
 from swarm.messages import (
     MAX_COORD_M,
     MAX_ENTRIES,
@@ -1150,3 +1151,24 @@ def test_validate_wire_accepts_and_refuses_what_decode_does(name: str) -> None:
             validate_wire(cls, payload)
         refusals += refused
     assert refusals > 0  # the corruptions did test refusals
+
+
+def test_experience_arrays_are_checked_once_per_message(monkeypatch: pytest.MonkeyPatch) -> None:
+    # decode checks every array; arrays() then reads the same checked views, not a second
+    # pass over the floats (the learner's intake ran every check twice before).
+    msg = decode(Experience, encode(_experience_with_bits()))
+    calls: list[str] = []
+    real = messages_module._finite_array
+
+    def counted(blob: bytes, dtype: str, count: int, name: str) -> Any:
+        calls.append(name)
+        return real(blob, dtype, count, name)
+
+    monkeypatch.setattr(messages_module, "_finite_array", counted)
+    first, second = msg.arrays(), msg.arrays()
+    assert calls == []
+    assert all(np.array_equal(first[k], second[k]) for k in first)
+    fresh = dataclasses.replace(msg, priority=np.array([-1, 0, 0], dtype="<f4").tobytes())
+    with pytest.raises(MessageError, match="priority"):  # a new message is checked anew
+        fresh.arrays()
+    assert "priority" in calls

@@ -148,11 +148,12 @@ def bench_ingest(
 ) -> dict[str, Any]:
     """Experience in, per learner thread (see the module docstring): ``{"obs_size",
     "mask_bits", "batch_transitions", "bytes_per_transition", "decode_per_s": transitions/s
-    decoded, "floats": {"bytes_per_transition", "decode_per_s"} of the same batch with no column
-    sent as bits,
+    decoded, "checked_twice_decode_per_s": the same with every array checked a second time
+    (the learner's intake before its checks ran once per message), "floats":
+    {"bytes_per_transition", "decode_per_s"} of the same batch with no column sent as bits,
     "decode_insert_per_s": {"<capacity>": transitions/s decoded and inserted}, "checkpoint":
     {"<capacity>": {"seconds", "megabytes"}}}`` (the last: the learner's checkpoint with that
-    replay full, which the learner writes while its experience waits); takes about ``(2 +
+    replay full, which the learner writes while its experience waits); takes about ``(3 +
     len(capacities)) * seconds`` seconds after filling each replay."""
     from swarm.learn.apex import LearnerCore
     from swarm.learn.config import TrainConfig
@@ -197,12 +198,18 @@ def bench_ingest(
     def decoded(wire: bytes = wire) -> dict[str, Any]:
         return decode(Experience, wire).arrays()
 
+    def checked_twice() -> dict[str, Any]:  # as the learner took a batch in before 2026-12-25
+        msg = decode(Experience, wire)
+        msg._check_arrays()
+        return msg.arrays()
+
     out: dict[str, Any] = {
         "obs_size": obs_size,
         "mask_bits": bits,
         "batch_transitions": batch,
         "bytes_per_transition": len(wire) / batch,
         "decode_per_s": batch * _rate(decoded, seconds),
+        "checked_twice_decode_per_s": batch * _rate(checked_twice, seconds),
         "floats": {  # the same batch with its mask sent as floats, as before 2026-12-25
             "bytes_per_transition": len(floats) / batch,
             "decode_per_s": batch * _rate(lambda: decoded(floats), seconds),
