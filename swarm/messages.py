@@ -17,6 +17,7 @@ import functools
 import math
 import operator
 import re
+import weakref
 from collections.abc import Callable
 from dataclasses import dataclass, field, fields
 from typing import Annotated, Any, ClassVar, Literal, TypeVar
@@ -519,15 +520,15 @@ class Experience(Message):
     def _checked(self) -> dict[str, Any]:
         """Every field's array, checked: the observations' floats (n, obs_size - mask_bits)
         and their bits (n, ceil(mask_bits / 8)) uint8, or None without bits, apart. The
-        arrays of the message checked last are kept (:func:`decode` checks them, and the
-        :meth:`arrays` that follows reads the same views instead of checking every float
-        again): a new dict of them each call."""
-        global _last_checked
-        last = _last_checked
-        if last is not None and last[0] is self:
-            return dict(last[1])
-        done = self._check_arrays()
-        _last_checked = (self, done)
+        arrays are checked once per message: :func:`decode` checks them (on the subscriber's
+        thread) and :meth:`arrays` reads the same views, however many messages came between;
+        a new dict of them each call."""
+        key = id(self)
+        done = _checked_arrays.get(key)
+        if done is None:
+            done = self._check_arrays()
+            _checked_arrays[key] = done
+            weakref.finalize(self, _checked_arrays.pop, key, None)  # gone with the message
         return dict(done)
 
     def _check_arrays(self) -> dict[str, Any]:
@@ -558,11 +559,10 @@ class Experience(Message):
         self._checked()
 
 
-_last_checked: tuple[Experience, dict[str, Any]] | None = None
-"""The :class:`Experience` checked last and its checked arrays: one slot, held by reference
-(so no other message can share its identity), replaced as a whole (so a thread that reads it
-sees one message's pair). A message keeps no extra attribute (:func:`to_wire` copies its
-``__dict__``)."""
+_checked_arrays: dict[int, dict[str, Any]] = {}
+"""Each live :class:`Experience`'s checked arrays, by ``id``: an entry leaves when its message
+is collected (so no other message can take its ``id`` while it is here). A message keeps no
+extra attribute (:func:`to_wire` copies its ``__dict__``)."""
 
 
 @functools.cache

@@ -5,6 +5,7 @@ from __future__ import annotations
 import contextlib
 import copy
 import dataclasses
+import gc
 import math
 import re
 import struct
@@ -1154,9 +1155,11 @@ def test_validate_wire_accepts_and_refuses_what_decode_does(name: str) -> None:
 
 
 def test_experience_arrays_are_checked_once_per_message(monkeypatch: pytest.MonkeyPatch) -> None:
-    # decode checks every array; arrays() then reads the same checked views, not a second
-    # pass over the floats (the learner's intake ran every check twice before).
+    # decode checks every array (on the subscriber's thread); arrays() then reads the same
+    # checked views, however many batches were decoded since, not a second pass over the
+    # floats (the learner's intake ran every check twice before).
     msg = decode(Experience, encode(_experience_with_bits()))
+    later = [decode(Experience, encode(_experience_with_bits())) for _ in range(3)]
     calls: list[str] = []
     real = messages_module._finite_array
 
@@ -1166,9 +1169,15 @@ def test_experience_arrays_are_checked_once_per_message(monkeypatch: pytest.Monk
 
     monkeypatch.setattr(messages_module, "_finite_array", counted)
     first, second = msg.arrays(), msg.arrays()
-    assert calls == []
+    assert calls == [] and all(m.arrays() for m in later) and calls == []
     assert all(np.array_equal(first[k], second[k]) for k in first)
     fresh = dataclasses.replace(msg, priority=np.array([-1, 0, 0], dtype="<f4").tobytes())
     with pytest.raises(MessageError, match="priority"):  # a new message is checked anew
         fresh.arrays()
     assert "priority" in calls
+    # what was kept of a message goes with it
+    key = id(msg)
+    assert key in messages_module._checked_arrays
+    del msg, first, second
+    gc.collect()
+    assert key not in messages_module._checked_arrays
