@@ -1,8 +1,8 @@
-"""swarm bench train-scale: its options, its figures from a run's validation rows, a real run."""
+"""swarm bench train-scale: its options, its figures from a run's validation rows, its table (a
+real run: tests/process/test_device_script.py, through the script prepared for a device)."""
 
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 
@@ -12,11 +12,9 @@ from swarm.bench_train_scale import (
     TrainScaleBenchConfig,
     read_scalars,
     run_figures,
-    run_train_scale_bench,
     train_scale_table,
 )
 from swarm.config import ConfigError
-from tests.conftest import free_port
 
 
 @pytest.mark.parametrize(
@@ -63,25 +61,31 @@ def test_figures_are_the_first_crossings_and_the_rates_over_the_run(tmp_path: Pa
     assert run_figures([], {})["ok"] is False
 
 
-@pytest.mark.slow
-def test_a_one_actor_run_reports_its_rates(tmp_path: Path) -> None:
-    cfg = TrainScaleBenchConfig(
-        actors=(1,),
-        minutes=0.15,
-        n_envs=32,
-        eval_every_s=3.0,
-        eval_episodes=20,
-        port=free_port(),
-        out=str(tmp_path),
+def test_the_table_has_a_row_per_run_and_names_a_failed_one() -> None:
+    rows = [
+        {
+            "time_s": 10.0,
+            "env_steps": 1e5,
+            "updates": 500.0,
+            "received": 9e4,
+            "success_rate": 0.96,
+            "collision_rate": 0.0,
+        },
+        {
+            "time_s": 20.0,
+            "env_steps": 3e5,
+            "updates": 1500.0,
+            "received": 3e5,
+            "success_rate": 0.98,
+            "collision_rate": 0.0,
+        },
+    ]
+    one = {"hosts": "local", "actors": 1, **run_figures(rows, {"ok": True}), "efficiency": 1.0}
+    two = {"hosts": "netns", "actors": 2, "ok": False, "message": "no summary.json"}
+    table = train_scale_table({"runs": [one, two]}).splitlines()
+    assert table[0].startswith("| hosts | actors | env steps/s | efficiency | taken in |")
+    assert table[2] == (
+        "| local | 1 | 15000 | 100 % | 100 % | 75 | 10 s, 0.1 M | 10 s, 0.1 M | 20 s, 0.3 M | "
+        "0.980 (20 s) |"
     )
-    data = run_train_scale_bench(cfg)
-    (run,) = data["runs"]
-    assert run["exit_code"] == 0 and run["ok"], run
-    assert run["env_steps_per_s"] > 0 and run["updates"] > 0 and run["efficiency"] == 1.0
-    assert run["validations"] >= 1
-    assert 0.5 < run["taken_in"] <= 1.0, run  # a learner of one actor takes its batches in
-    assert isinstance(run["overwritten"], int)  # from the learner's summary.json
-    saved = json.loads((tmp_path / "train-scale.json").read_text())
-    assert saved["runs"][0]["env_steps"] == run["env_steps"]
-    assert (tmp_path / "train-scale" / "local-1" / "model.safetensors").exists()
-    assert "| local | 1 |" in train_scale_table(data)
+    assert table[3] == "| netns | 2 | failed: no summary.json |"
