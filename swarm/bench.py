@@ -395,6 +395,12 @@ def learner_table(data: dict[str, Any]) -> str:
         ]
         lines.append(f"| {size} | " + " | ".join(cells) + " |")
     lines.append("updates/s alone (with prioritized replay sampling and priority updates)")
+    for size, row in data["batch"].items():
+        if "replay" in row:
+            lines.append(
+                f"the replay alone, batch {size}: {row['replay']['sample_update']:.0f} samples "
+                "and priority updates/s"
+            )
     ingest = data.get("ingest")
     if ingest:
         lines.append(

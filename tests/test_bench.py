@@ -114,9 +114,13 @@ def test_tables_render_each_run() -> None:
                 k: {"update": 10.4, "with_replay": 5.0}
                 for k in ("torch_fused", "torch_autograd", "numpy")
             }
+            | {"replay": {"sample_update": 15671.4}}
         }
     }
     assert "| 64 | 10 (5) | 10 (5) | 10 (5) |" in learner_table(learner)
+    assert "the replay alone, batch 64: 15671 samples and priority updates/s" in learner_table(
+        learner
+    )
     learner["ingest"] = {
         "bytes_per_transition": 173.46,
         "batch_transitions": 1024,

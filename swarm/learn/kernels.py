@@ -1,4 +1,5 @@
-"""Compiled kernels of the actor's own hot path, with numba where it is installed.
+"""Compiled kernels of the actor's own hot path and of the learner's replay, with numba where
+it is installed.
 
 Outside the env step, an actor spends its time in the network's forward pass (BLAS already), the
 n-step accumulator (:class:`swarm.learn.replay.NStepAccumulator`) and the shielded
@@ -7,7 +8,9 @@ each, on (n_envs, 8) and (n_envs, n) arrays. The kernels here do each in one pas
 same random numbers (drawn by the caller with numpy, in the same order) and give the same
 results as the numpy code, which stays the reference and the fallback (no numba, or
 ``SWARM_JIT=0``; :data:`swarm.learn.env.jit.ENGINE`); ``tests/learn/test_kernels.py`` checks
-that both agree.
+that both agree. The learner's prioritized replay walks its sum tree with two more
+(:func:`_tree_set_kernel`, :func:`_tree_find_kernel`), the same to rounding (a compiled sum
+adds left to right, numpy's by a matrix product).
 """
 
 from __future__ import annotations
@@ -138,6 +141,95 @@ def _priorities_kernel(
     return True
 
 
+def _tree_set_kernel(
+    sums: NDArray[np.float64],
+    sum_ends: NDArray[np.int64],
+    fanout: int,
+    mins: NDArray[np.float64],
+    min_ends: NDArray[np.int64],
+    min_fanout: int,
+    leaves: NDArray[np.int64],
+    values: NDArray[np.float64],
+) -> None:
+    """Set ``leaves`` (n,) of a sum tree to ``values`` (n,) (the last write of a repeated leaf
+    wins) and recompute their parents, level by level, in the flat arrays of
+    :class:`swarm.learn.replay.SumTree` (``sums``: every level of sums, leaves first, level
+    ``l`` at ``sum_ends[l]:sum_ends[l + 1]``; ``mins`` likewise). As its numpy code, a run of
+    equal parents is recomputed once; a parent is the sum (the minimum) of its children, added
+    left to right."""
+    n = len(leaves)
+    for j in range(n):
+        sums[sum_ends[0] + leaves[j]] = values[j]
+        mins[min_ends[0] + leaves[j]] = values[j]
+    nodes = np.empty(n, dtype=np.int64)
+    for tree in range(2):
+        if tree == 0:
+            ends, k, level_values = sum_ends, fanout, sums
+        else:
+            ends, k, level_values = min_ends, min_fanout, mins
+        m = n
+        for j in range(n):
+            nodes[j] = leaves[j]
+        for level in range(len(ends) - 2):
+            below, above = ends[level], ends[level + 1]
+            kept, last = 0, -1
+            for j in range(m):
+                parent = nodes[j] // k
+                if parent == last:
+                    continue
+                last = parent
+                start = below + parent * k
+                acc = level_values[start]
+                for c in range(1, k):
+                    v = level_values[start + c]
+                    if tree == 0:
+                        acc += v
+                    elif v < acc:
+                        acc = v
+                level_values[above + parent] = acc
+                nodes[kept] = parent
+                kept += 1
+            m = kept
+
+
+def _tree_find_kernel(
+    sums: NDArray[np.float64],
+    sum_ends: NDArray[np.int64],
+    fanout: int,
+    values: NDArray[np.float64],
+    out: NDArray[np.int64],
+) -> None:
+    """For each mass in ``values`` (m,), >= 0, the leaf holding it into ``out`` (m,): from the
+    root down, the first child whose upper bound (the sum of the children up to it, left to
+    right) exceeds the mass, the mass first kept below its block's total (so rounding never
+    steps past the last child with mass), as :meth:`swarm.learn.replay.SumTree.find` does."""
+    k = fanout
+    top = len(sum_ends) - 2
+    for j in range(len(values)):
+        v = values[j]
+        node = 0
+        for level in range(top, -1, -1):
+            start = sum_ends[level] + node * k
+            total = 0.0
+            for c in range(k):
+                total += sums[start + c]
+            limit = np.nextafter(total, 0.0)
+            if v > limit:
+                v = limit
+            lower, child = 0.0, 0
+            for c in range(k):
+                upper = lower + sums[start + c]
+                if upper > v:
+                    child = c
+                    break
+                lower = upper
+            else:
+                lower = 0.0  # none (numpy's argmin of all True): the first child
+            v -= lower
+            node = node * k + child
+        out[j] = node
+
+
 choose = compile_kernel(_choose_kernel)
 """The compiled :func:`_choose_kernel`, or None without numba."""
 
@@ -146,3 +238,9 @@ nstep = compile_kernel(_nstep_kernel)
 
 priorities = compile_kernel(_priorities_kernel)
 """The compiled :func:`_priorities_kernel`, or None without numba."""
+
+tree_set = compile_kernel(_tree_set_kernel)
+"""The compiled :func:`_tree_set_kernel`, or None without numba."""
+
+tree_find = compile_kernel(_tree_find_kernel)
+"""The compiled :func:`_tree_find_kernel`, or None without numba."""

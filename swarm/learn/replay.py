@@ -19,6 +19,7 @@ Importing this module starts nothing; every random draw comes from a generator t
 
 from __future__ import annotations
 
+import itertools
 import json
 import math
 from collections.abc import Callable
@@ -48,7 +49,9 @@ class SumTree:
     The minima, needed only at the root, use a wider fanout (64) to have fewer levels.
 
     Leaves never written hold priority 0 (they are never found) and count as +inf for
-    :attr:`min` (they are not in the buffer).
+    :attr:`min` (they are not in the buffer). Where numba is installed, updates and searches
+    run as compiled kernels over the same levels (:mod:`swarm.learn.kernels`), which are kept
+    in one flat array per kind for them.
     """
 
     def __init__(self, capacity: int, fanout: int = 16, min_fanout: int = 64) -> None:
@@ -59,8 +62,10 @@ class SumTree:
         self.capacity = capacity
         self.fanout = fanout
         self.min_fanout = min_fanout
-        self._sum = [np.zeros(n) for n in _level_sizes(capacity, fanout)]
-        self._min = [np.full(n, np.inf) for n in _level_sizes(capacity, min_fanout)]
+        # Each kind of level in one flat array (what the compiled kernels walk), level l at
+        # ends[l]:ends[l + 1]; the lists hold views of those slices for the numpy code.
+        self._sum_ends, self._sum_flat, self._sum = _levels(capacity, fanout, 0.0)
+        self._min_ends, self._min_flat, self._min = _levels(capacity, min_fanout, np.inf)
         self._ones = np.ones(fanout)
         # (k, k+1) with [i, j] = 1 for i < j: children @ it = exclusive prefix sums and total.
         self._prefix = np.triu(np.ones((fanout, fanout + 1)), k=1)
@@ -95,7 +100,20 @@ class SumTree:
         self._set(i, p)
 
     def _set(self, i: I64, p: F64) -> None:
-        """:meth:`update` without the checks."""
+        """:meth:`update` without the checks (compiled where numba is, the same to rounding:
+        the compiled sums add children left to right, numpy's by a matrix product)."""
+        if kernels.tree_set is not None:
+            kernels.tree_set(
+                self._sum_flat,
+                self._sum_ends,
+                self.fanout,
+                self._min_flat,
+                self._min_ends,
+                self.min_fanout,
+                np.ascontiguousarray(i, dtype=np.int64),
+                np.ascontiguousarray(p, dtype=np.float64),
+            )
+            return
         self._sum[0][i] = p
         self._min[0][i] = p
         # A batch of neighbouring leaves (an actor's batch, stored in consecutive slots)
@@ -120,6 +138,10 @@ class SumTree:
         if not self.total > 0:
             raise ValueError("cannot search an empty sum tree (total priority is 0)")
         k = self.fanout
+        if kernels.tree_find is not None:  # the same search, compiled (see _set)
+            out = np.empty(len(v), dtype=np.int64)
+            kernels.tree_find(self._sum_flat, self._sum_ends, k, v, out)
+            return out
         flat_row = np.arange(len(v)) * (k + 1)
         node = np.zeros(len(v), dtype=np.int64)
         for level in reversed(self._sum):
@@ -146,6 +168,15 @@ def _parents(node: I64, k: int) -> I64:
     first[0] = True
     np.not_equal(up[1:], up[:-1], out=first[1:])
     return up[first]
+
+
+def _levels(capacity: int, k: int, fill: float) -> tuple[I64, F64, list[F64]]:
+    """The levels of a tree of fanout ``k`` over ``capacity`` leaves, filled with ``fill``:
+    where each ends in one flat array (leaves first; level l at ends[l]:ends[l + 1]), that
+    array, and a view of each level."""
+    ends = np.concatenate([[0], np.cumsum(_level_sizes(capacity, k))]).astype(np.int64)
+    flat = np.full(int(ends[-1]), fill)
+    return ends, flat, [flat[a:b] for a, b in itertools.pairwise(ends)]
 
 
 def _level_sizes(capacity: int, k: int) -> list[int]:

@@ -83,3 +83,39 @@ def test_the_compiled_priorities_are_the_numpy_ones(shielded: bool) -> None:
     np.testing.assert_array_equal(got, want)
     obs[m // 2, d + 3] = np.nan  # a step taken before any parameters: the caller's to compute
     assert not kernels.priorities(obs, next_obs, d, shielded, action, reward, discount, got)
+
+
+def test_the_compiled_sum_tree_is_the_numpy_one(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The same updates (consecutive batches, wrapping round the ring, scattered slots with
+    repeats, zeros) give the same levels, to rounding, and the same leaves for the same
+    masses, compiled and in numpy."""
+    from swarm.learn.replay import SumTree
+
+    capacity, fanout = 5000, 16
+    compiled, reference = SumTree(capacity, fanout), SumTree(capacity, fanout)
+    rng = np.random.default_rng(11)
+    pos = 0
+    for step in range(60):
+        if step % 3 == 2:  # scattered, with repeats and some zeros
+            idx = rng.integers(0, capacity, 200)
+            p = np.where(rng.random(200) < 0.1, 0.0, rng.random(200) * 5)
+        else:  # an actor's batch in consecutive slots, wrapping round
+            n = int(rng.integers(1, 1500))
+            idx = (pos + np.arange(n)) % capacity
+            pos = (pos + n) % capacity
+            p = rng.random(n) ** 3
+        compiled.update(idx, p)
+        with monkeypatch.context() as m:
+            m.setattr(kernels, "tree_set", None)
+            reference.update(idx, p)
+        for got, want in zip(compiled._sum, reference._sum, strict=True):
+            np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-300)
+        for got, want in zip(compiled._min, reference._min, strict=True):
+            np.testing.assert_array_equal(got, want)
+        masses = np.concatenate([rng.random(300) * reference.total, [0.0, reference.total]])
+        found = compiled.find(masses)
+        with monkeypatch.context() as m:
+            m.setattr(kernels, "tree_find", None)
+            want_found = reference.find(masses)
+        np.testing.assert_array_equal(found, want_found)
+        assert (compiled.get(found) > 0).all()  # a leaf of no mass is never found

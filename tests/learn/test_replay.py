@@ -5,7 +5,21 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from swarm.learn import kernels
 from swarm.learn.replay import NStepAccumulator, PrioritizedReplay, SumTree, linear_schedule
+
+ENGINES = ["numpy"] if kernels.tree_set is None else ["compiled", "numpy"]
+
+
+@pytest.fixture(autouse=True, params=ENGINES)
+def tree_engine(request: pytest.FixtureRequest, monkeypatch: pytest.MonkeyPatch) -> str:
+    """Every test here runs on the sum tree's compiled kernels (where numba is) and on its
+    numpy code."""
+    if request.param == "numpy":
+        monkeypatch.setattr(kernels, "tree_set", None)
+        monkeypatch.setattr(kernels, "tree_find", None)
+    return str(request.param)
+
 
 # ---------------------------------------------------------------------------------- sum tree
 
