@@ -1,4 +1,9 @@
-"""Shared fixtures: a free loopback port per test and a real Zenoh router on it."""
+"""Shared fixtures: a free loopback port per test and a real Zenoh router on it.
+
+Under pytest-xdist (the README's test command runs ``-n auto --dist loadgroup``) every test
+marked ``slow`` or under ``tests/process`` joins one group, so the real multi-process runs go
+one at a time on one worker while the in-process tests share out the others: two process
+runs at once would share the cores that their timeouts were sized for."""
 
 from __future__ import annotations
 
@@ -9,6 +14,16 @@ import pytest
 
 from swarm.bus import Bus
 from swarm.config import BusConfig
+
+PROCESS_GROUP = "processes"
+"""The xdist group of the tests that start real processes (see the module docstring)."""
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Put each multi-process test in :data:`PROCESS_GROUP` (serial under ``--dist loadgroup``)."""
+    for item in items:
+        if item.get_closest_marker("slow") or "process" in item.path.parts:
+            item.add_marker(pytest.mark.xdist_group(PROCESS_GROUP))
 
 
 def free_port() -> int:
