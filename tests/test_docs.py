@@ -1,9 +1,11 @@
-"""The README and docs/ say what is there: every repository path they name exists, and every
-``swarm`` command line they show uses options (and option values) that the CLI accepts."""
+"""The README and docs/ say what is there: every repository path they name exists, every
+Python name they give (``swarm.learn.kernels.tree_set``) resolves, and every ``swarm`` command
+line they show uses options (and option values) that the CLI accepts."""
 
 from __future__ import annotations
 
 import argparse
+import importlib
 import re
 from pathlib import Path
 
@@ -50,6 +52,46 @@ def test_every_repository_path_in_the_docs_exists() -> None:
 def test_the_path_check_finds_a_missing_path() -> None:
     text = "see `swarm/learn/replay.py`, `models/reach`, `swarm/default/cmd/f1` and `infra/gone.sh`"
     assert _missing_paths("x.md", text) == ["x.md: infra/gone.sh"]
+
+
+_DOTTED = re.compile(r"`((?:swarm|agents)\.[\w.]*\w)(?:\([^`]*\))?`")
+
+
+def _unresolved(name: str, text: str) -> list[str]:
+    """The dotted Python names in backticks in ``text`` that import and attribute lookup do
+    not find (the longest importable module, then attributes)."""
+    unresolved = []
+    for dotted in sorted({m.group(1) for m in _DOTTED.finditer(text)}):
+        parts = dotted.split(".")
+        for i in range(len(parts), 0, -1):
+            try:
+                obj: object = importlib.import_module(".".join(parts[:i]))
+            except ImportError:
+                continue
+            rest = parts[i:]
+            break
+        else:  # pragma: no cover - "swarm" itself always imports
+            unresolved.append(f"{name}: {dotted}")
+            continue
+        for attr in rest:
+            if not hasattr(obj, attr):
+                unresolved.append(f"{name}: {dotted}")
+                break
+            obj = getattr(obj, attr)
+    return unresolved
+
+
+def test_every_python_name_in_the_docs_resolves() -> None:
+    unresolved = [u for name, text in _texts() for u in _unresolved(name, text)]
+    assert unresolved == []
+
+
+def test_the_name_check_finds_a_missing_name() -> None:
+    text = "`swarm.learn.kernels.tree_set`, `swarm.learn.replay.NoSuchThing` and `swarm.nomodule.x`"
+    assert _unresolved("x.md", text) == [
+        "x.md: swarm.learn.replay.NoSuchThing",
+        "x.md: swarm.nomodule.x",
+    ]
 
 
 def _subcommands(parser: argparse.ArgumentParser) -> dict[str, argparse.ArgumentParser]:
