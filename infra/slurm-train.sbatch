@@ -26,6 +26,10 @@ set -euo pipefail
 NODES=$(scontrol show hostnames "$SLURM_JOB_NODELIST")
 HEAD=${NODES%%$'\n'*}
 ACTORS=$((SLURM_NTASKS - 1))
+if ((ACTORS < 1)); then
+  echo "slurm-train.sbatch: --ntasks must be at least 2 (1 learner + actors), got $SLURM_NTASKS" >&2
+  exit 2
+fi
 PORT=${SWARM_PORT:-7448}
 LISTEN=${SWARM_LISTEN:-tcp/0.0.0.0:$PORT}
 OUT=${SWARM_OUT:-$PWD/runs/train-slurm-$SLURM_JOB_ID}

@@ -50,9 +50,9 @@ for p in "${pids[@]}"; do while kill -0 "$p" 2>/dev/null; do wait "$p"; done; do
 SCONTROL = "#!/bin/bash\necho 127.0.0.1\nfor i in $(seq 5000); do echo node$i; done\n"
 
 
-def start(tmp_path: Path, *args: str) -> tuple[subprocess.Popen[str], Path, str]:
-    """The batch script with 3 tasks (1 learner + 2 actors) and the stand-ins first on PATH;
-    returns the process, its --out and the router's endpoint."""
+def start(tmp_path: Path, *args: str, tasks: int = 3) -> tuple[subprocess.Popen[str], Path, str]:
+    """The batch script with ``tasks`` tasks (1 learner + actors) and the stand-ins first on
+    PATH; returns the process, its --out and the router's endpoint."""
     shims = tmp_path / "bin"
     shims.mkdir()
     for name, text in (("srun", SRUN), ("scontrol", SCONTROL)):
@@ -63,7 +63,7 @@ def start(tmp_path: Path, *args: str) -> tuple[subprocess.Popen[str], Path, str]
     env = {
         **os.environ,
         "PATH": f"{shims}:{Path(sys.executable).parent}:{os.environ['PATH']}",
-        "SLURM_NTASKS": "3",
+        "SLURM_NTASKS": str(tasks),
         "SLURM_JOB_ID": "42",
         "SLURM_JOB_NODELIST": "node[1-2]",
         "SWARM_PORT": str(port),
@@ -176,3 +176,10 @@ def test_slurms_sigint_before_the_time_limit_ends_the_run_with_a_model(tmp_path:
     while left_over(out) and time.monotonic() < deadline:
         time.sleep(0.2)
     assert left_over(out) == []
+
+
+def test_an_allocation_of_one_task_is_a_one_line_error(tmp_path: Path) -> None:
+    proc, out, _ = start(tmp_path, tasks=1)
+    rc, err = finish(proc, 30)
+    assert rc == 2 and err.count("\n") == 1 and "--ntasks must be at least 2" in err, err
+    assert not out.exists() and left_over(out) == []
