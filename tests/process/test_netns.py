@@ -27,6 +27,7 @@ from swarm.config import BusConfig
 from swarm.keys import process_of
 from swarm.messages import Status
 from swarm.policy.modelio import load_model
+from tests.conftest import finish
 
 pytestmark = pytest.mark.slow
 
@@ -80,16 +81,6 @@ def _wait_processes(out: Path, proc: subprocess.Popen[bytes], timeout: float) ->
     return dict(json.loads(path.read_text()))
 
 
-def _finish(proc: subprocess.Popen[bytes], timeout: float) -> tuple[int, str, str]:
-    try:
-        stdout, stderr = proc.communicate(timeout=timeout)
-    except subprocess.TimeoutExpired:
-        os.killpg(proc.pid, signal.SIGKILL)
-        stdout, stderr = proc.communicate()
-        raise AssertionError(f"swarm hosts did not exit:\n{stderr.decode()[-3000:]}") from None
-    return proc.returncode, stdout.decode(), stderr.decode()
-
-
 def _stop(proc: subprocess.Popen[bytes]) -> None:
     if proc.poll() is None:
         os.killpg(proc.pid, signal.SIGKILL)
@@ -138,7 +129,7 @@ def test_a_formation_on_four_hosts(tmp_path: Path, net4: Any) -> None:
             "follower/f2": net4.ns(3),
             "follower/f3": net4.ns(4),
         }
-        rc, stdout, stderr = _finish(proc, 60)
+        rc, stdout, stderr = finish(proc, 60)
     finally:
         _stop(proc)
     assert rc == 0, stderr[-3000:]
@@ -200,7 +191,7 @@ def test_training_on_three_hosts(tmp_path: Path, net4: Any) -> None:
                 time.sleep(0.2)
                 for key, st in statuses.drain():
                     steps[process_of(key)] = st.counters.get("env_steps", 0.0)
-        rc, _, stderr = _finish(proc, 60)
+        rc, _, stderr = finish(proc, 60)
     finally:
         _stop(proc)
     assert rc == 0, stderr[-3000:]
@@ -274,7 +265,7 @@ def test_a_follower_over_ssh(tmp_path: Path, net4: Any, sshd: tuple[str, str]) -
         remote = subprocess.run(["ip", "netns", "pids", net4.ns(4)], capture_output=True, text=True)
         args = [Path(f"/proc/{pid}/cmdline").read_bytes() for pid in remote.stdout.split()]
         assert any(b"agents.follower" in a and b"--id=f2" in a for a in args), args
-        rc, _, stderr = _finish(proc, 60)
+        rc, _, stderr = finish(proc, 60)
     finally:
         _stop(proc)
     assert rc == 0, stderr[-3000:]

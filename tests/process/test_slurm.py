@@ -8,7 +8,6 @@ from __future__ import annotations
 import json
 import os
 import signal
-import socket
 import stat
 import subprocess
 import sys
@@ -22,7 +21,7 @@ from swarm.config import BusConfig
 from swarm.keys import process_of
 from swarm.messages import Status
 from swarm.policy.modelio import load_model
-from tests.conftest import free_port
+from tests.conftest import finish, free_port, wait_for_port
 
 pytestmark = pytest.mark.slow
 
@@ -88,14 +87,7 @@ def watch(proc: subprocess.Popen[str], endpoint: str, until: float) -> dict[str,
     seconds)."""
     steps: dict[str, float] = {}
     deadline = time.monotonic() + until
-    port = int(endpoint.rsplit(":", 1)[1])
-    while True:  # the router listens once its interpreter has started
-        assert proc.poll() is None, proc.communicate()[1][-3000:]
-        assert time.monotonic() < deadline, "the router never listened"
-        with socket.socket() as s:
-            if s.connect_ex(("127.0.0.1", port)) == 0:
-                break
-        time.sleep(0.1)
+    wait_for_port(endpoint, proc, timeout=until)  # the router listens once it has started
     with Bus(BusConfig(connect=(endpoint,)), "test", "probe") as bus:
         statuses = bus.subscribe(bus.keys.status("actor"), Status, capacity=256)
         while proc.poll() is None and time.monotonic() < deadline:
@@ -105,27 +97,22 @@ def watch(proc: subprocess.Popen[str], endpoint: str, until: float) -> dict[str,
     return steps
 
 
-def finish(proc: subprocess.Popen[str], timeout: float) -> tuple[int, str]:
-    try:
-        _, err = proc.communicate(timeout=timeout)
-    except subprocess.TimeoutExpired:
-        os.killpg(proc.pid, signal.SIGKILL)
-        _, err = proc.communicate()
-        raise
-    return proc.returncode, err
-
-
-def left_over(out: Path) -> list[str]:
-    """The command lines of processes still running with ``out`` in them."""
-    found = []
-    for cmdline in Path("/proc").glob("[0-9]*/cmdline"):
-        try:
-            text = cmdline.read_bytes().replace(b"\0", b" ").decode()
-        except OSError:
-            continue
-        if str(out) in text:
-            found.append(text)
-    return found
+def left_over(out: Path, within: float = 0.0) -> list[str]:
+    """The command lines of processes running with ``out`` in them, once none is or
+    ``within`` seconds have passed."""
+    deadline = time.monotonic() + within
+    while True:
+        found = []
+        for cmdline in Path("/proc").glob("[0-9]*/cmdline"):
+            try:
+                text = cmdline.read_bytes().replace(b"\0", b" ").decode()
+            except OSError:
+                continue
+            if str(out) in text:
+                found.append(text)
+        if not found or time.monotonic() >= deadline:
+            return found
+        time.sleep(0.2)
 
 
 def test_the_slurm_script_trains_one_actor_per_task_and_leaves_no_process(
@@ -134,7 +121,7 @@ def test_the_slurm_script_trains_one_actor_per_task_and_leaves_no_process(
     proc, out, endpoint = start(tmp_path, "--steps", "40000")
     try:
         steps = watch(proc, endpoint, until=180)
-        rc, err = finish(proc, 60)
+        rc, _, err = finish(proc, 60)
     finally:
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
@@ -145,10 +132,7 @@ def test_the_slurm_script_trains_one_actor_per_task_and_leaves_no_process(
     assert summary["env_steps"] >= 40000 and summary["updates"] > 0
     _, card = load_model(out / "model.safetensors")
     assert card["train"]["actors"] == 2
-    deadline = time.monotonic() + 10
-    while left_over(out) and time.monotonic() < deadline:
-        time.sleep(0.2)
-    assert left_over(out) == []
+    assert left_over(out, within=10.0) == []
 
 
 def test_slurms_sigint_before_the_time_limit_ends_the_run_with_a_model(tmp_path: Path) -> None:
@@ -161,7 +145,7 @@ def test_slurms_sigint_before_the_time_limit_ends_the_run_with_a_model(tmp_path:
             time.sleep(0.2)
         sent = time.monotonic()
         proc.send_signal(signal.SIGINT)  # what --signal=B:INT@120 sends to the batch shell
-        rc, err = finish(proc, 90)
+        rc, _, err = finish(proc, 90)
     finally:
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
@@ -172,14 +156,11 @@ def test_slurms_sigint_before_the_time_limit_ends_the_run_with_a_model(tmp_path:
     assert (out / "model.safetensors").exists()
     srun_pids = [int(p) for p in (tmp_path / "srun-pids").read_text().split()]
     assert len(srun_pids) == 2
-    deadline = time.monotonic() + 10
-    while left_over(out) and time.monotonic() < deadline:
-        time.sleep(0.2)
-    assert left_over(out) == []
+    assert left_over(out, within=10.0) == []
 
 
 def test_an_allocation_of_one_task_is_a_one_line_error(tmp_path: Path) -> None:
     proc, out, _ = start(tmp_path, tasks=1)
-    rc, err = finish(proc, 30)
+    rc, _, err = finish(proc, 30)
     assert rc == 2 and err.count("\n") == 1 and "--ntasks must be at least 2" in err, err
     assert not out.exists() and left_over(out) == []

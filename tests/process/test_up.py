@@ -18,6 +18,7 @@ from swarm.bus import Bus
 from swarm.config import BusConfig
 from swarm.messages import Sense, Truth
 from swarm.runtime.introspect import subscriptions
+from tests.conftest import finish
 
 pytestmark = pytest.mark.slow
 
@@ -43,16 +44,6 @@ def wait_processes(out: Path, proc: subprocess.Popen[bytes]) -> dict[str, int]:
     assert wait_for(lambda: path.exists() or proc.poll() is not None, 60), "run never started"
     assert proc.poll() is None, proc.communicate()
     return dict(json.loads(path.read_text()))
-
-
-def finish(proc: subprocess.Popen[bytes], timeout: float = 60) -> tuple[int, str, str]:
-    try:
-        stdout, stderr = proc.communicate(timeout=timeout)
-    except subprocess.TimeoutExpired:
-        os.killpg(proc.pid, signal.SIGKILL)
-        stdout, stderr = proc.communicate()
-        raise AssertionError(f"swarm up did not exit:\n{stderr.decode()}") from None
-    return proc.returncode, stdout.decode(), stderr.decode()
 
 
 def test_formation_run_is_clean_decentralised_and_robust(tmp_path: Path, endpoint: str) -> None:

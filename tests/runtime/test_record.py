@@ -21,6 +21,7 @@ from swarm.config import BusConfig
 from swarm.formations import Formation
 from swarm.messages import Frame, Led, Log, Pose, Sense, Status, Truth, entry
 from swarm.runtime.record import LED_OFF_COLOR, Recorder, family_of, led_colour
+from tests.conftest import wait_for_port
 
 
 def _read(path: Path) -> tuple[dict[str, str], dict[str, list[bytes]]]:
@@ -319,20 +320,6 @@ def test_the_live_view_serves_the_channels_to_a_foxglove_client(
     assert "/scene" in topics
 
 
-def _wait_for_port(endpoint: str, proc: Any, timeout: float = 60.0) -> None:
-    import socket
-
-    host, port = endpoint.removeprefix("tcp/").rsplit(":", 1)
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        assert proc.poll() is None, proc.stderr.read()
-        with socket.socket() as s:
-            if s.connect_ex((host, int(port))) == 0:
-                return
-        time.sleep(0.1)
-    raise AssertionError(f"the router never listened on {endpoint}")
-
-
 @pytest.mark.slow
 def test_the_router_records_from_its_own_session(endpoint: str, tmp_path: Path) -> None:
     """``swarm agent router --record-out``: every message through the router lands in the file
@@ -350,7 +337,7 @@ def test_the_router_records_from_its_own_session(endpoint: str, tmp_path: Path) 
     proc = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     written = 0.0
     try:
-        _wait_for_port(endpoint, proc)
+        wait_for_port(endpoint, proc)
         with Bus(BusConfig(connect=(endpoint,)), "test", "pub") as pub:
             statuses = pub.subscribe(pub.keys.status("router", "router"), Status)
             key = pub.keys.truth("f1")
@@ -391,7 +378,7 @@ def test_a_recorder_that_fails_leaves_the_router_routing(endpoint: str, tmp_path
     proc = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     got: list[Truth] = []
     try:
-        _wait_for_port(endpoint, proc)
+        wait_for_port(endpoint, proc)
         cfg = BusConfig(connect=(endpoint,))
         with Bus(cfg, "test", "pub") as pub, Bus(cfg, "test", "sub") as sub:
             inbox = sub.subscribe(sub.keys.truth("f1"), Truth)
