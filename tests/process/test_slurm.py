@@ -164,3 +164,11 @@ def test_an_allocation_of_one_task_is_a_one_line_error(tmp_path: Path) -> None:
     rc, _, err = finish(proc, 30)
     assert rc == 2 and err.count("\n") == 1 and "--ntasks must be at least 2" in err, err
     assert not out.exists() and left_over(out) == []
+
+
+def test_a_bad_training_option_ends_the_job_with_the_learners_error(tmp_path: Path) -> None:
+    proc, out, _ = start(tmp_path, "--n-envs", "0")
+    rc, _, err = finish(proc, 60)
+    assert rc == 2, err[-3000:]  # the learner's exit status, as the job's
+    assert "swarm agent learner: error: --n-envs must be >= 1" in err.splitlines()
+    assert left_over(out, within=10.0) == []
